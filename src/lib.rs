@@ -1,0 +1,14 @@
+//! latticedb: reuse simulated robot subtask executions through a hyperspherical lattice of
+//! input-error directions (Buch et al., "Reusing simulated robot subtask executions", ICINCO 2016).
+//!
+//! The concepts, each in its module (see ARCHITECTURE.md for the bird's-eye view):
+//! - [`lattice`]: direction sets on the unit sphere (the paper's Lovisolo-da Silva construction,
+//!   the circle, the icosahedron and its geodesic subdivisions);
+//! - [`cells`]: their triangulation into spherical simplices, and O(1) location of any direction
+//!   in its cell with barycentric weights;
+//! - [`subtask`]: the `Subtask` trait (a deterministic action mapping input error to outcome) and
+//!   analytic subtasks with exact ground truth.
+
+#![warn(missing_docs)]
+
+pub mod lattice;
