@@ -11,4 +11,6 @@
 
 #![warn(missing_docs)]
 
+pub mod cells;
 pub mod lattice;
+pub mod subtask;

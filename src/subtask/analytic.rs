@@ -1,0 +1,236 @@
+//! Analytic subtasks: success regions and output errors given by formulas, so that every
+//! prediction and probability the database makes can be checked against the exact answer.
+//!
+//! Both regions are star-shaped around the origin (the error-free execution succeeds, and along
+//! every direction success holds up to a boundary radius and fails beyond it), which is what the
+//! paper's per-direction radii `d_k` assume:
+//! - [`Ellipsoid`]: convex, `sum (s_i / a_i)^2 <= 1` in scaled units, with a linear-plus-coupling
+//!   output error;
+//! - [`Star`]: non-convex, boundary radius `r0 (1 + a f(u))` with a lobed polynomial `f`, and a
+//!   smooth nonlinear output error.
+
+use serde_json::json;
+
+use super::{
+    check_error, pose_axes, ErrorAxis, Outcome, OutputAxis, StatusFlags, Subtask, SubtaskError,
+};
+use crate::lattice::{MAX_DIMS, MIN_DIMS};
+
+/// A subtask whose success region is known exactly.
+pub trait GroundTruth: Subtask {
+    /// The exact boundary radius, in scaled lattice units, along the unit direction `u` (scaled
+    /// coordinates): errors `r u` succeed for `r <= boundary_radius(u)` and fail beyond.
+    fn boundary_radius(&self, u: &[f64]) -> f64;
+}
+
+fn check_dims(dims: usize) -> Result<(), SubtaskError> {
+    if (MIN_DIMS..=MAX_DIMS).contains(&dims) {
+        Ok(())
+    } else {
+        Err(SubtaskError::InvalidParameters(format!(
+            "error dimension {dims} is not supported (must be {MIN_DIMS}..={MAX_DIMS})"
+        )))
+    }
+}
+
+/// Output axes mirroring the error axes (`e_y` has the same units as `e_x`).
+fn mirrored_outputs(axes: &[ErrorAxis]) -> Vec<OutputAxis> {
+    axes.iter()
+        .map(|a| OutputAxis::new(&format!("out_{}", a.name), a.unit))
+        .collect()
+}
+
+/// Scaled coordinates and radius of a physical error.
+fn scaled(axes: &[ErrorAxis], error: &[f64]) -> ([f64; MAX_DIMS], f64) {
+    let mut s = [0.0; MAX_DIMS];
+    for (i, (a, e)) in axes.iter().zip(error).enumerate() {
+        s[i] = a.to_scaled(*e);
+    }
+    let r = s.iter().map(|x| x * x).sum::<f64>().sqrt();
+    (s, r)
+}
+
+/// A convex success region: an axis-aligned ellipsoid in scaled units.
+#[derive(Debug, Clone)]
+pub struct Ellipsoid {
+    name: String,
+    axes: Vec<ErrorAxis>,
+    outputs: Vec<OutputAxis>,
+    semi_axes: Vec<f64>,
+}
+
+impl Ellipsoid {
+    /// An ellipsoid with the given semi-axes (scaled lattice units, one per error axis).
+    pub fn new(axes: Vec<ErrorAxis>, semi_axes: Vec<f64>) -> Result<Self, SubtaskError> {
+        check_dims(axes.len())?;
+        if semi_axes.len() != axes.len() || semi_axes.iter().any(|a| !(a.is_finite() && *a > 0.0)) {
+            return Err(SubtaskError::InvalidParameters(
+                "one finite positive semi-axis per error axis is needed".into(),
+            ));
+        }
+        Ok(Ellipsoid {
+            name: format!("ellipsoid-{}d", axes.len()),
+            outputs: mirrored_outputs(&axes),
+            axes,
+            semi_axes,
+        })
+    }
+
+    /// The standard test ellipsoid: pose axes at the paper's scales, semi-axes cycling through
+    /// 1.5, 2.5 and 1.0 lattice units (1.5 cm, 2.5 cm, 1 cm; 0.45 rad, ...).
+    pub fn standard(dims: usize) -> Result<Self, SubtaskError> {
+        check_dims(dims)?;
+        let semi = (0..dims).map(|i| [1.5, 2.5, 1.0][i % 3]).collect();
+        Ellipsoid::new(pose_axes(dims), semi)
+    }
+}
+
+impl Subtask for Ellipsoid {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn error_axes(&self) -> &[ErrorAxis] {
+        &self.axes
+    }
+    fn output_axes(&self) -> &[OutputAxis] {
+        &self.outputs
+    }
+    fn parameters(&self) -> serde_json::Value {
+        json!({ "kind": "ellipsoid", "semi_axes_lattice_units": self.semi_axes })
+    }
+    fn simulate(&self, error: &[f64]) -> Result<Outcome, SubtaskError> {
+        check_error(&self.axes, error)?;
+        let k = self.axes.len();
+        let (s, _) = scaled(&self.axes, error);
+        let q: f64 = (0..k).map(|i| (s[i] / self.semi_axes[i]).powi(2)).sum();
+        // e_y = half the error plus a small coupling to the next coordinate (physical units).
+        let output = (0..k)
+            .map(|i| self.axes[i].to_physical(0.5 * s[i] + 0.1 * s[(i + 1) % k]))
+            .collect();
+        let flags = if q <= 1.0 {
+            StatusFlags::SUCCESS
+        } else {
+            StatusFlags::default()
+        };
+        Ok(Outcome { flags, output })
+    }
+}
+
+impl GroundTruth for Ellipsoid {
+    fn boundary_radius(&self, u: &[f64]) -> f64 {
+        let q: f64 = u
+            .iter()
+            .zip(&self.semi_axes)
+            .map(|(x, a)| (x / a).powi(2))
+            .sum();
+        1.0 / q.sqrt()
+    }
+}
+
+/// A non-convex, star-shaped success region with boundary radius
+/// `R(u) = r0 (1 + a f(u))`, where `f` sums `Re((u_i + i u_j)^3) = u_i^3 - 3 u_i u_j^2` over the
+/// coordinate pairs (1,2), (3,4), ... (a lone last coordinate adds `u_K^3`).
+///
+/// Each term is the three-lobed `rho^3 cos(3 theta)` of its pair, so `|f(u)| <= 1` on the unit
+/// sphere and `R` ranges over `[r0 (1 - a), r0 (1 + a)]`; for `a > 0.1` the region has concave
+/// notches between the lobes (in 2D it is non-convex where `R^2 + 2R'^2 - R R'' < 0`, which
+/// holds at the notches for `a = 0.4`).
+#[derive(Debug, Clone)]
+pub struct Star {
+    name: String,
+    axes: Vec<ErrorAxis>,
+    outputs: Vec<OutputAxis>,
+    base_radius: f64,
+    amplitude: f64,
+}
+
+impl Star {
+    /// A star region with base radius `r0` (scaled lattice units) and lobe amplitude `a` in [0, 1).
+    pub fn new(
+        axes: Vec<ErrorAxis>,
+        base_radius: f64,
+        amplitude: f64,
+    ) -> Result<Self, SubtaskError> {
+        check_dims(axes.len())?;
+        if !(base_radius.is_finite() && base_radius > 0.0 && (0.0..1.0).contains(&amplitude)) {
+            return Err(SubtaskError::InvalidParameters(
+                "base radius must be finite and positive, amplitude in [0, 1)".into(),
+            ));
+        }
+        Ok(Star {
+            name: format!("star-{}d", axes.len()),
+            outputs: mirrored_outputs(&axes),
+            axes,
+            base_radius,
+            amplitude,
+        })
+    }
+
+    /// The standard test star: pose axes at the paper's scales, r0 = 1.5 lattice units, a = 0.4.
+    pub fn standard(dims: usize) -> Result<Self, SubtaskError> {
+        check_dims(dims)?;
+        Star::new(pose_axes(dims), 1.5, 0.4)
+    }
+
+    /// The lobe function `f(u)` in [-1, 1] for a unit `u`.
+    fn lobes(u: &[f64]) -> f64 {
+        let mut f = 0.0;
+        let mut pairs = u.chunks_exact(2);
+        for p in &mut pairs {
+            f += p[0] * p[0] * p[0] - 3.0 * p[0] * p[1] * p[1];
+        }
+        if let [last] = pairs.remainder() {
+            f += last * last * last;
+        }
+        f
+    }
+}
+
+impl Subtask for Star {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn error_axes(&self) -> &[ErrorAxis] {
+        &self.axes
+    }
+    fn output_axes(&self) -> &[OutputAxis] {
+        &self.outputs
+    }
+    fn parameters(&self) -> serde_json::Value {
+        json!({
+            "kind": "star",
+            "base_radius_lattice_units": self.base_radius,
+            "amplitude": self.amplitude,
+        })
+    }
+    fn simulate(&self, error: &[f64]) -> Result<Outcome, SubtaskError> {
+        check_error(&self.axes, error)?;
+        let k = self.axes.len();
+        let (s, r) = scaled(&self.axes, error);
+        let inside = if r == 0.0 {
+            true
+        } else {
+            let mut u = [0.0; MAX_DIMS];
+            for i in 0..k {
+                u[i] = s[i] / r;
+            }
+            r <= self.boundary_radius(&u[..k])
+        };
+        // A smooth nonlinear e_y: sin of the own coordinate plus a quadratic coupling.
+        let output = (0..k)
+            .map(|i| self.axes[i].to_physical(s[i].sin() + 0.25 * s[(i + 1) % k].powi(2)))
+            .collect();
+        let flags = if inside {
+            StatusFlags::SUCCESS
+        } else {
+            StatusFlags::default()
+        };
+        Ok(Outcome { flags, output })
+    }
+}
+
+impl GroundTruth for Star {
+    fn boundary_radius(&self, u: &[f64]) -> f64 {
+        self.base_radius * (1.0 + self.amplitude * Star::lobes(u))
+    }
+}

@@ -1,0 +1,141 @@
+//! Analytic subtasks: exact boundaries, non-convexity, determinism, units and input checks.
+
+use latticedb::lattice;
+use latticedb::subtask::analytic::{Ellipsoid, GroundTruth, Star};
+use latticedb::subtask::{pose_axes, Subtask, SubtaskError, Unit};
+use proptest::prelude::*;
+
+/// The physical error at scaled radius `r` along scaled unit direction `u`.
+fn physical(task: &dyn Subtask, u: &[f64], r: f64) -> Vec<f64> {
+    task.error_axes()
+        .iter()
+        .zip(u)
+        .map(|(a, x)| a.to_physical(r * x))
+        .collect()
+}
+
+fn subtasks(dims: usize) -> Vec<Box<dyn GroundTruthTask>> {
+    vec![
+        Box::new(Ellipsoid::standard(dims).unwrap()),
+        Box::new(Star::standard(dims).unwrap()),
+    ]
+}
+
+trait GroundTruthTask: GroundTruth {}
+impl<T: GroundTruth> GroundTruthTask for T {}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    /// Just inside the stated boundary radius succeeds, just outside fails, in K = 2, 3 and 6.
+    #[test]
+    fn boundary_radius_is_exact(dims in prop::sample::select(vec![2usize, 3, 6]), raw in prop::collection::vec(-1.0f64..1.0, 6)) {
+        let mut u = raw[..dims].to_vec();
+        prop_assume!(lattice::normalise(&mut u) > 1e-3);
+        for task in subtasks(dims) {
+            let r = task.boundary_radius(&u);
+            prop_assert!(r > 0.0 && r.is_finite());
+            prop_assert!(task.simulate(&physical(&*task, &u, r * (1.0 - 1e-9))).unwrap().success());
+            prop_assert!(!task.simulate(&physical(&*task, &u, r * (1.0 + 1e-9))).unwrap().success());
+            // Star-shaped: everything closer along the ray succeeds too.
+            prop_assert!(task.simulate(&physical(&*task, &u, r * 0.5)).unwrap().success());
+        }
+    }
+}
+
+#[test]
+fn origin_succeeds_and_outputs_have_the_right_shape() {
+    for dims in [2, 3, 6] {
+        for task in subtasks(dims) {
+            assert_eq!(task.error_dims(), dims);
+            assert_eq!(task.output_dims(), dims);
+            let o = task.simulate(&vec![0.0; dims]).unwrap();
+            assert!(o.success());
+            assert_eq!(o.output.len(), dims);
+            assert!(o.output.iter().all(|y| *y == 0.0));
+        }
+    }
+}
+
+#[test]
+fn star_region_is_not_convex() {
+    // Two successful errors on neighbouring lobes whose midpoint lies in the notch between them.
+    let star = Star::standard(2).unwrap();
+    let at = |angle: f64, r: f64| physical(&star, &[angle.cos(), angle.sin()], r);
+    let (a, b) = (
+        at(0.0, 1.3 * 1.5),
+        at(2.0 * std::f64::consts::PI / 3.0, 1.3 * 1.5),
+    );
+    assert!(star.simulate(&a).unwrap().success());
+    assert!(star.simulate(&b).unwrap().success());
+    let mid: Vec<f64> = a.iter().zip(&b).map(|(x, y)| 0.5 * (x + y)).collect();
+    assert!(!star.simulate(&mid).unwrap().success());
+    // The ellipsoid is convex: the same construction stays inside.
+    let ell = Ellipsoid::standard(2).unwrap();
+    let u = [[1.0, 0.0], [-0.5, 0.75f64.sqrt()]];
+    let p: Vec<Vec<f64>> = u
+        .iter()
+        .map(|d| physical(&ell, d, 0.999 * ell.boundary_radius(d)))
+        .collect();
+    let mid: Vec<f64> = p[0].iter().zip(&p[1]).map(|(x, y)| 0.5 * (x + y)).collect();
+    assert!(ell.simulate(&mid).unwrap().success());
+}
+
+#[test]
+fn output_error_is_smooth_and_nonlinear() {
+    let star = Star::standard(3).unwrap();
+    let e = |x: f64| star.simulate(&[x, 0.0, 0.0]).unwrap().output[0];
+    // Not linear: the midpoint value differs from the mean of the ends.
+    let (a, b) = (e(0.0), e(0.02));
+    assert!((e(0.01) - 0.5 * (a + b)).abs() > 1e-4);
+    // Smooth: a small step changes the output a little.
+    assert!((e(0.010001) - e(0.01)).abs() < 1e-5);
+}
+
+#[test]
+fn simulation_is_deterministic() {
+    let task = Star::standard(6).unwrap();
+    let x = [0.004, -0.007, 0.001, 0.12, -0.3, 0.05];
+    let a = task.simulate(&x).unwrap();
+    let b = std::thread::spawn(move || task.simulate(&x).unwrap())
+        .join()
+        .unwrap();
+    assert_eq!(a.flags, b.flags);
+    assert_eq!(
+        a.output.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+        b.output.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+    );
+}
+
+#[test]
+fn bad_inputs_are_clear_errors() {
+    let task = Ellipsoid::standard(3).unwrap();
+    assert_eq!(
+        task.simulate(&[0.0, 0.0]),
+        Err(SubtaskError::WrongDims {
+            expected: 3,
+            got: 2
+        })
+    );
+    assert!(matches!(
+        task.simulate(&[0.0, f64::NAN, 0.0]),
+        Err(SubtaskError::NonFinite { index: 1, .. })
+    ));
+    assert!(Star::standard(1).is_err());
+    assert!(Star::new(pose_axes(2), -1.0, 0.4).is_err());
+    assert!(Star::new(pose_axes(2), 1.0, 1.0).is_err());
+    assert!(Ellipsoid::new(pose_axes(2), vec![1.0]).is_err());
+}
+
+#[test]
+fn pose_axes_follow_the_papers_unit_equivalence() {
+    let axes = pose_axes(6);
+    let names: Vec<&str> = axes.iter().map(|a| a.name.as_str()).collect();
+    assert_eq!(names, ["x", "y", "z", "roll", "pitch", "yaw"]);
+    assert_eq!(axes[0].unit, Unit::Metre);
+    assert_eq!(axes[5].unit, Unit::Radian);
+    // 1 cm and 0.3 rad are both one lattice unit.
+    assert!((axes[0].to_scaled(0.01) - 1.0).abs() < 1e-15);
+    assert!((axes[3].to_scaled(0.3) - 1.0).abs() < 1e-15);
+    assert!((axes[4].to_physical(axes[4].to_scaled(0.123)) - 0.123).abs() < 1e-15);
+}
