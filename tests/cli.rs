@@ -1,0 +1,102 @@
+//! The `latticedb` binary, run as a user would.
+
+use std::process::Command;
+
+fn latticedb(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_latticedb"))
+        .args(args)
+        .output()
+        .expect("binary runs")
+}
+
+#[test]
+fn lattice_json_reports_the_papers_6d_lattice() {
+    let out = latticedb(&["lattice", "--dims", "6", "--delta", "0.8", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["dims"], 6);
+    assert_eq!(v["directions"], 98);
+    assert!(v["cells"].as_u64().unwrap() > 5000);
+    assert!((v["covering_radius"].as_f64().unwrap() - 1.073).abs() < 2e-3);
+}
+
+#[test]
+fn lattice_without_flags_is_the_papers_6d_lattice() {
+    let out = latticedb(&["lattice", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        (v["dims"].as_u64(), v["directions"].as_u64()),
+        (Some(6), Some(98))
+    );
+}
+
+#[test]
+fn lattice_by_count_for_each_family() {
+    for (args, directions) in [
+        (
+            vec!["--dims", "2", "--count", "12", "--family", "circle"],
+            12,
+        ),
+        (
+            vec!["--dims", "3", "--count", "42", "--family", "geodesic"],
+            42,
+        ),
+        (vec!["--dims", "6", "--count", "1004"], 1004),
+    ] {
+        let mut all = vec!["lattice", "--json"];
+        all.extend(&args);
+        let out = latticedb(&all);
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["directions"], directions, "{args:?}");
+    }
+}
+
+#[test]
+fn human_table_names_every_figure() {
+    let out = latticedb(&[
+        "lattice", "--dims", "3", "--count", "12", "--family", "geodesic",
+    ]);
+    assert!(out.status.success());
+    let text = String::from_utf8(out.stdout).unwrap();
+    for key in ["directions", "cells", "covering radius", "build time"] {
+        assert!(text.contains(key), "missing {key}: {text}");
+    }
+}
+
+#[test]
+fn bad_arguments_fail_with_a_message_not_a_panic() {
+    for args in [
+        vec!["lattice", "--dims", "9", "--delta", "0.5"],
+        vec![
+            "lattice", "--dims", "3", "--count", "40", "--family", "geodesic",
+        ],
+        vec![
+            "lattice", "--dims", "3", "--delta", "0.5", "--family", "circle",
+        ],
+        vec!["lattice", "--dims", "6", "--delta", "nan"],
+        vec!["lattice", "--delta", "0.5", "--count", "12"],
+        vec![
+            "lattice", "--family", "geodesic", "--delta", "0.5", "--dims", "3",
+        ],
+    ] {
+        let out = latticedb(&args);
+        assert!(!out.status.success(), "{args:?} should fail");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+        assert!(!err.trim().is_empty(), "{args:?}: no message");
+    }
+}
