@@ -208,8 +208,8 @@ fn jitter_value(index: u64) -> f64 {
 /// saves a fraction of a walk step.
 const MAX_GUIDE_BUCKETS: usize = 1 << 22;
 
-/// Number of guide buckets for a resolution.
-fn guide_len(dims: usize, resolution: u32) -> usize {
+/// Number of guide buckets for a resolution: `2K * resolution^(K-1)`.
+pub fn guide_len(dims: usize, resolution: u32) -> usize {
     2 * dims * (resolution as usize).pow(dims as u32 - 1)
 }
 
@@ -571,6 +571,102 @@ fn build_guide(cells: &CellsRef<'_>, resolution: u32) -> Vec<u32> {
 }
 
 impl<'a> CellsRef<'a> {
+    /// Checks the structural invariants that queries rely on: consistent lengths, indices in
+    /// range, finite matrices, unit directions, start cells that hold their direction. O(C K^2).
+    /// A triangulation read from a file passes this before it is used; the message says what
+    /// is wrong.
+    pub fn validate(&self) -> Result<(), String> {
+        let k = self.dims;
+        if !(lattice::MIN_DIMS..=MAX_DIMS).contains(&k) {
+            return Err(format!("dimension {k} is not supported"));
+        }
+        let n = self.directions.len() / k;
+        let c = self.corners.len() / k;
+        if self.directions.len() != n * k || n < k + 1 {
+            return Err(format!(
+                "{} direction coordinates do not make {k}-vectors",
+                self.directions.len()
+            ));
+        }
+        if self.corners.len() != c * k || c == 0 {
+            return Err(format!(
+                "{} corner indices do not make cells of {k}",
+                self.corners.len()
+            ));
+        }
+        if self.inverse.len() != c * k * k {
+            return Err(format!(
+                "{} inverse entries for {c} cells (expected {})",
+                self.inverse.len(),
+                c * k * k
+            ));
+        }
+        if self.neighbours.len() != c * k {
+            return Err(format!(
+                "{} neighbours for {c} cells (expected {})",
+                self.neighbours.len(),
+                c * k
+            ));
+        }
+        if self.start.len() != n {
+            return Err(format!(
+                "{} start cells for {n} directions",
+                self.start.len()
+            ));
+        }
+        if self.guide_resolution == 0
+            || self.guide_resolution > 64
+            || self.guide.len() != guide_len(k, self.guide_resolution)
+        {
+            return Err(format!(
+                "guide of {} buckets does not match resolution {}",
+                self.guide.len(),
+                self.guide_resolution
+            ));
+        }
+        for (i, d) in self.directions.chunks_exact(k).enumerate() {
+            let norm = lattice::dot(d, d).sqrt();
+            if norm.is_nan() || (norm - 1.0).abs() >= 1e-9 {
+                return Err(format!("direction {i} has norm {norm}, not 1"));
+            }
+        }
+        if let Some(i) = self.corners.iter().position(|&x| x as usize >= n) {
+            return Err(format!(
+                "cell {} names direction {} of {n}",
+                i / k,
+                self.corners[i]
+            ));
+        }
+        if let Some(i) = (0..self.neighbours.len()).find(|&i| {
+            let x = self.neighbours[i] as usize;
+            x >= c || x == i / k
+        }) {
+            return Err(format!(
+                "cell {} has invalid neighbour {}",
+                i / k,
+                self.neighbours[i]
+            ));
+        }
+        if let Some(i) = self.inverse.iter().position(|x| !x.is_finite()) {
+            return Err(format!(
+                "cell {} has a non-finite inverse matrix",
+                i / (k * k)
+            ));
+        }
+        for (i, &s) in self.start.iter().enumerate() {
+            if s as usize >= c || !self.cell_corners(s as usize).contains(&(i as u32)) {
+                return Err(format!("start cell {s} of direction {i} does not hold it"));
+            }
+        }
+        if let Some(i) = self.guide.iter().position(|&x| x as usize >= c) {
+            return Err(format!(
+                "guide bucket {i} names cell {} of {c}",
+                self.guide[i]
+            ));
+        }
+        Ok(())
+    }
+
     /// Number of cells.
     pub fn len(&self) -> usize {
         self.corners.len() / self.dims

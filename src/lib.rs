@@ -11,6 +11,8 @@
 
 #![warn(missing_docs)]
 
+pub mod build;
 pub mod cells;
+pub mod db;
 pub mod lattice;
 pub mod subtask;

@@ -1,0 +1,194 @@
+//! Building a database: simulate the origin once and every radial sample `s_ik = i eps u_k`,
+//! `i = 1..=ceil(D / eps)`, of every lattice direction (paper section 6), in parallel.
+//!
+//! Not yet here (see the database issue): the progress bar and the resumable checkpoint.
+
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use rayon::prelude::*;
+
+use crate::cells::{Cells, CellsError};
+use crate::db::{Contents, Metadata};
+use crate::lattice::DirectionSet;
+use crate::subtask::{StatusFlags, Subtask, SubtaskError};
+
+/// The radial schedule of a build, in scaled lattice units.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RadialSchedule {
+    /// Step between samples along a ray.
+    pub epsilon: f64,
+    /// Maximal radius D.
+    pub max_radius: f64,
+}
+
+impl RadialSchedule {
+    /// Number of samples per ray: `ceil(D / eps)`.
+    pub fn steps(&self) -> usize {
+        // Guard against 2.0 / 0.1 = 20.000000000000004 becoming 21 steps.
+        (self.max_radius / self.epsilon - 1e-9).ceil().max(1.0) as usize
+    }
+}
+
+/// Why a build failed.
+#[derive(Debug, thiserror::Error)]
+pub enum BuildError {
+    /// The schedule is not usable.
+    #[error("invalid radial schedule: epsilon = {epsilon}, D = {max_radius} (both must be finite and positive, epsilon <= D, at most 100000 steps)")]
+    BadSchedule {
+        /// Step.
+        epsilon: f64,
+        /// Maximal radius.
+        max_radius: f64,
+    },
+    /// The lattice and the subtask have different dimensions.
+    #[error("the lattice has {lattice} dimensions, the subtask {subtask}")]
+    DimensionMismatch {
+        /// Lattice K.
+        lattice: usize,
+        /// Subtask K.
+        subtask: usize,
+    },
+    /// Triangulation failed.
+    #[error(transparent)]
+    Cells(#[from] CellsError),
+    /// A simulation failed.
+    #[error("simulating sample {sample}: {source}")]
+    Simulation {
+        /// The sample index.
+        sample: usize,
+        /// The cause.
+        source: SubtaskError,
+    },
+    /// The subtask returned an output of the wrong length or a non-finite value.
+    #[error("sample {sample}: the subtask returned an invalid output ({detail})")]
+    BadOutcome {
+        /// The sample index.
+        sample: usize,
+        /// What was wrong.
+        detail: String,
+    },
+}
+
+/// The scaled error vector of sample `index` (0 = origin).
+pub fn sample_point(
+    cells: &crate::cells::CellsRef<'_>,
+    schedule: &RadialSchedule,
+    index: usize,
+) -> Vec<f64> {
+    let k = cells.dims;
+    if index == 0 {
+        return vec![0.0; k];
+    }
+    let steps = schedule.steps();
+    let (direction, step) = ((index - 1) / steps, (index - 1) % steps + 1);
+    let r = step as f64 * schedule.epsilon;
+    cells.direction(direction).iter().map(|u| r * u).collect()
+}
+
+/// Per direction, the largest radius up to which every sample succeeded (the paper's `d_k`):
+/// `D` if all did, 0 if the first step already failed (or the origin did).
+pub fn success_radii(flags: &[u32], directions: usize, schedule: &RadialSchedule) -> Vec<f64> {
+    let steps = schedule.steps();
+    let ok = |f: u32| StatusFlags(f).contains(StatusFlags::SUCCESS);
+    (0..directions)
+        .map(|k| {
+            if !ok(flags[0]) {
+                return 0.0;
+            }
+            let ray = &flags[1 + k * steps..1 + (k + 1) * steps];
+            match ray.iter().position(|&f| !ok(f)) {
+                None => schedule.max_radius,
+                Some(i) => (i as f64 * schedule.epsilon).min(schedule.max_radius),
+            }
+        })
+        .collect()
+}
+
+/// Triangulates `set`, simulates every sample of `schedule` with `subtask` and returns the
+/// database contents (generation 1).
+pub fn build(
+    subtask: &dyn Subtask,
+    set: &DirectionSet,
+    schedule: RadialSchedule,
+) -> Result<Contents, BuildError> {
+    let RadialSchedule {
+        epsilon,
+        max_radius,
+    } = schedule;
+    if !(epsilon.is_finite()
+        && max_radius.is_finite()
+        && epsilon > 0.0
+        && epsilon <= max_radius
+        && max_radius / epsilon <= 1e5)
+    {
+        return Err(BuildError::BadSchedule {
+            epsilon,
+            max_radius,
+        });
+    }
+    if set.dims() != subtask.error_dims() {
+        return Err(BuildError::DimensionMismatch {
+            lattice: set.dims(),
+            subtask: subtask.error_dims(),
+        });
+    }
+    let cells = Cells::build(set)?;
+    let view = cells.as_ref();
+    let n = view.direction_count();
+    let steps = schedule.steps();
+    let m = subtask.output_dims();
+    let axes = subtask.error_axes();
+    let samples = 1 + n * steps;
+    let outcomes: Vec<(u32, Vec<f64>)> = (0..samples)
+        .into_par_iter()
+        .map(|index| {
+            let scaled = sample_point(&view, &schedule, index);
+            let physical: Vec<f64> = axes
+                .iter()
+                .zip(&scaled)
+                .map(|(a, s)| a.to_physical(*s))
+                .collect();
+            let outcome = subtask
+                .simulate(&physical)
+                .map_err(|source| BuildError::Simulation {
+                    sample: index,
+                    source,
+                })?;
+            if outcome.output.len() != m || outcome.output.iter().any(|y| !y.is_finite()) {
+                return Err(BuildError::BadOutcome {
+                    sample: index,
+                    detail: format!("{:?}", outcome.output),
+                });
+            }
+            Ok((outcome.flags.0, outcome.output))
+        })
+        .collect::<Result<_, _>>()?;
+    let flags: Vec<u32> = outcomes.iter().map(|(f, _)| *f).collect();
+    let outputs: Vec<f64> = outcomes.into_iter().flat_map(|(_, y)| y).collect();
+    let radii = success_radii(&flags, n, &schedule);
+    let metadata = Metadata {
+        subtask: subtask.name().to_string(),
+        subtask_parameters: subtask.parameters(),
+        error_axes: axes.to_vec(),
+        output_axes: subtask.output_axes().to_vec(),
+        lattice: set.family(),
+        hull_jitter: cells.jitter(),
+        epsilon,
+        max_radius,
+        simulator: serde_json::Value::Null,
+        samples: samples as u64,
+        created_unix_s: SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_secs())
+            .unwrap_or(0),
+        generation: 1,
+    };
+    Ok(Contents {
+        metadata,
+        cells,
+        radial_steps: steps as u32,
+        flags,
+        outputs,
+        radii,
+    })
+}
