@@ -15,4 +15,5 @@ pub mod build;
 pub mod cells;
 pub mod db;
 pub mod lattice;
+pub mod predict;
 pub mod subtask;

@@ -1,0 +1,265 @@
+//! Prediction on analytic subtasks: exactness where e_y is linear, the conservative verdict's
+//! zero false positives on a convex region, unknown beyond D, bad input.
+
+use latticedb::build::{build, RadialSchedule};
+use latticedb::db::{self, Contents, Database};
+use latticedb::lattice::{self, DirectionSet};
+use latticedb::predict::{PredictError, Predictor, Status};
+use latticedb::subtask::analytic::{Ellipsoid, GroundTruth, Star};
+use latticedb::subtask::Subtask;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+fn scales(contents: &Contents) -> Vec<f64> {
+    contents
+        .metadata
+        .error_axes
+        .iter()
+        .map(|a| a.physical_per_lattice_unit)
+        .collect()
+}
+
+/// A random scaled error: uniform direction, radius uniform in [0, max_r] (so that every radius
+/// is tested as often in 6D as in 2D).
+fn random_scaled(rng: &mut impl Rng, dims: usize, max_r: f64) -> Vec<f64> {
+    let mut v: Vec<f64> = (0..dims)
+        .map(|_| {
+            let (a, b): (f64, f64) = (rng.gen::<f64>().max(1e-300), rng.gen());
+            (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+        })
+        .collect();
+    lattice::normalise(&mut v);
+    let r = rng.gen_range(0.0..max_r);
+    v.iter_mut().for_each(|x| *x *= r);
+    v
+}
+
+fn to_physical(task: &dyn Subtask, scaled: &[f64]) -> Vec<f64> {
+    task.error_axes()
+        .iter()
+        .zip(scaled)
+        .map(|(a, s)| a.to_physical(*s))
+        .collect()
+}
+
+#[test]
+fn interpolation_is_exact_where_the_output_is_linear() {
+    // The ellipsoid's e_y is linear in e_x, so the interpolant must reproduce it everywhere
+    // inside the sampled region.
+    for (task, set) in [
+        (
+            Ellipsoid::standard(2).unwrap(),
+            lattice::circle(12).unwrap(),
+        ),
+        (
+            Ellipsoid::standard(3).unwrap(),
+            lattice::geodesic(1).unwrap(),
+        ),
+        (
+            Ellipsoid::standard(6).unwrap(),
+            lattice::lovisolo(6, 0.8).unwrap(),
+        ),
+    ] {
+        let contents = build(
+            &task,
+            &set,
+            RadialSchedule {
+                epsilon: 0.1,
+                max_radius: 2.0,
+            },
+        )
+        .unwrap();
+        let sc = scales(&contents);
+        let predictor = Predictor::from_contents(&contents, &sc);
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let mut checked = 0;
+        for _ in 0..2000 {
+            let s = random_scaled(&mut rng, task.error_dims(), 2.0);
+            let x = to_physical(&task, &s);
+            let (p, e_y) = predictor.predict(&x).unwrap();
+            if p.status == Status::Unknown {
+                continue;
+            }
+            let truth = task.simulate(&x).unwrap().output;
+            for (a, b) in e_y.iter().zip(&truth) {
+                assert!(
+                    (a - b).abs() < 1e-9,
+                    "{}: e_y {e_y:?} vs {truth:?} at {x:?}",
+                    task.name()
+                );
+            }
+            checked += 1;
+        }
+        assert!(
+            checked > 500,
+            "{}: only {checked} points inside the sampled region",
+            task.name()
+        );
+        // The origin and points on a lattice ray are exact too.
+        let (_, e_y) = predictor.predict(&vec![0.0; task.error_dims()]).unwrap();
+        assert!(e_y.iter().all(|y| y.abs() < 1e-15));
+    }
+}
+
+fn conservative_false_positives(
+    task: &dyn GroundTruth,
+    set: &DirectionSet,
+    samples: usize,
+) -> (usize, usize, f64) {
+    let contents = build(
+        task,
+        set,
+        RadialSchedule {
+            epsilon: 0.05,
+            max_radius: 3.0,
+        },
+    )
+    .unwrap();
+    let sc = scales(&contents);
+    let predictor = Predictor::from_contents(&contents, &sc);
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let (mut false_positives, mut inside, mut correct, mut known) = (0, 0, 0, 0);
+    for _ in 0..samples {
+        let s = random_scaled(&mut rng, task.error_dims(), 3.0);
+        let x = to_physical(task, &s);
+        let (p, _) = predictor.predict(&x).unwrap();
+        let truth = task.simulate(&x).unwrap().success();
+        if p.success_conservative {
+            inside += 1;
+            if !truth {
+                false_positives += 1;
+            }
+        }
+        if p.status == Status::Ok {
+            known += 1;
+            correct += usize::from(p.success == truth);
+        }
+    }
+    (false_positives, inside, correct as f64 / known as f64)
+}
+
+#[test]
+fn conservative_verdict_has_no_false_positives_on_a_convex_region() {
+    for (task, set) in [
+        (Ellipsoid::standard(2).unwrap(), lattice::circle(6).unwrap()),
+        (
+            Ellipsoid::standard(3).unwrap(),
+            lattice::geodesic(1).unwrap(),
+        ),
+        (
+            Ellipsoid::standard(6).unwrap(),
+            lattice::lovisolo(6, 0.8).unwrap(),
+        ),
+    ] {
+        let (fp, inside, accuracy) = conservative_false_positives(&task, &set, 100_000);
+        println!(
+            "{}: {inside} of 100000 conservatively inside, thresholded accuracy {accuracy:.4}",
+            task.name()
+        );
+        assert!(
+            inside > 1000,
+            "{}: the conservative region is nearly empty ({inside})",
+            task.name()
+        );
+        assert_eq!(fp, 0, "{}: {fp} conservative false positives", task.name());
+    }
+}
+
+#[test]
+fn thresholded_verdict_is_mostly_right_on_the_non_convex_region() {
+    for (task, set) in [
+        (Star::standard(2).unwrap(), lattice::circle(12).unwrap()),
+        (Star::standard(3).unwrap(), lattice::geodesic(1).unwrap()),
+    ] {
+        let (_, _, accuracy) = conservative_false_positives(&task, &set, 20_000);
+        println!("{}: thresholded accuracy {accuracy:.4}", task.name());
+        assert!(accuracy > 0.9, "{}: accuracy {accuracy}", task.name());
+    }
+}
+
+#[test]
+fn beyond_the_sampled_radius_is_unknown() {
+    let task = Star::standard(3).unwrap();
+    let contents = build(
+        &task,
+        &lattice::icosahedron(),
+        RadialSchedule {
+            epsilon: 0.25,
+            max_radius: 2.0,
+        },
+    )
+    .unwrap();
+    let sc = scales(&contents);
+    let predictor = Predictor::from_contents(&contents, &sc);
+    let (p, e_y) = predictor
+        .predict(&to_physical(&task, &[2.5, 0.0, 0.0]))
+        .unwrap();
+    assert_eq!(p.status, Status::Unknown);
+    assert!(!p.success_conservative);
+    assert!(e_y.iter().all(|y| y.is_nan()));
+    assert!((p.radius_lattice_units - 2.5).abs() < 1e-12);
+}
+
+#[test]
+fn bad_input_is_an_error() {
+    let task = Star::standard(3).unwrap();
+    let contents = build(
+        &task,
+        &lattice::icosahedron(),
+        RadialSchedule {
+            epsilon: 0.25,
+            max_radius: 2.0,
+        },
+    )
+    .unwrap();
+    let sc = scales(&contents);
+    let predictor = Predictor::from_contents(&contents, &sc);
+    assert_eq!(
+        predictor.predict(&[0.0, 0.0]).unwrap_err(),
+        PredictError::WrongDims {
+            expected: 3,
+            got: 2
+        }
+    );
+    assert_eq!(
+        predictor.predict(&[0.0, f64::NAN, 0.0]).unwrap_err(),
+        PredictError::NonFinite { index: 1 }
+    );
+    let mut short = [0.0; 2];
+    assert!(matches!(
+        predictor.predict_into(&[0.0; 3], &mut short),
+        Err(PredictError::WrongOutputDims { .. })
+    ));
+}
+
+#[test]
+fn a_mapped_database_predicts_like_the_contents_it_was_written_from() {
+    let task = Star::standard(3).unwrap();
+    let contents = build(
+        &task,
+        &lattice::geodesic(1).unwrap(),
+        RadialSchedule {
+            epsilon: 0.1,
+            max_radius: 2.0,
+        },
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("star3.ldb");
+    db::write_atomic(&path, &contents).unwrap();
+    let database = Database::open(&path).unwrap();
+    let mapped = Predictor::new(&database);
+    let sc = scales(&contents);
+    let owned = Predictor::from_contents(&contents, &sc);
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    for _ in 0..1000 {
+        let x = to_physical(&task, &random_scaled(&mut rng, 3, 2.2));
+        let (a, ya) = mapped.predict(&x).unwrap();
+        let (b, yb) = owned.predict(&x).unwrap();
+        assert_eq!(format!("{a:?}"), format!("{b:?}"));
+        assert_eq!(
+            ya.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            yb.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+    }
+}
