@@ -1,5 +1,6 @@
 //! The `latticedb` command line: a thin layer over the library.
 
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -7,8 +8,13 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
+use latticedb::build::{build, RadialSchedule};
 use latticedb::cells::Cells;
+use latticedb::db::{self, Database};
 use latticedb::lattice::{self, DirectionSet};
+use latticedb::predict::{Predictor, Status};
+use latticedb::subtask::analytic::{Ellipsoid, Star};
+use latticedb::subtask::Subtask;
 
 #[derive(Parser)]
 #[command(
@@ -25,6 +31,64 @@ struct Cli {
 enum Command {
     /// Build a lattice of error directions and its cells, and report their size and coverage.
     Lattice(LatticeArgs),
+    /// Simulate a subtask on a lattice and write the outcome database (.ldb).
+    Build(BuildArgs),
+    /// Describe a database file.
+    Info(InfoArgs),
+    /// Predict the outcome of one input error from a database file.
+    Query(QueryArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum SubtaskArg {
+    /// Analytic non-convex star-shaped region (unitless axes).
+    Star,
+    /// Analytic convex ellipsoid (unitless axes).
+    Ellipsoid,
+}
+
+#[derive(clap::Args)]
+struct BuildArgs {
+    /// The subtask to simulate.
+    #[arg(long, value_enum)]
+    subtask: SubtaskArg,
+    #[command(flatten)]
+    lattice: LatticeChoice,
+    /// Radial step between samples, in scaled lattice units.
+    #[arg(long)]
+    epsilon: f64,
+    /// Maximal sampled radius D, in scaled lattice units.
+    #[arg(long)]
+    max_radius: f64,
+    /// Output file (written atomically).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(clap::Args)]
+struct InfoArgs {
+    /// The database file.
+    file: PathBuf,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(clap::Args)]
+struct QueryArgs {
+    /// The database file.
+    file: PathBuf,
+    /// The input error, comma-separated, in the database's physical units (one per axis).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        required = true
+    )]
+    error: Vec<f64>,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -37,11 +101,20 @@ enum FamilyArg {
     Geodesic,
 }
 
+#[derive(clap::Args)]
+struct LatticeArgs {
+    #[command(flatten)]
+    lattice: LatticeChoice,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
 /// With no size given, the paper's lattices: delta 0.8 for lovisolo (98 directions in 6D),
 /// 12 directions for circle, 42 for geodesic.
 #[derive(clap::Args)]
 #[command(group(clap::ArgGroup::new("size").args(["delta", "count"])))]
-struct LatticeArgs {
+struct LatticeChoice {
     /// Error dimension K (2 to 8); 6 is a full pose error.
     #[arg(long, default_value_t = 6)]
     dims: usize,
@@ -54,15 +127,15 @@ struct LatticeArgs {
     /// Construction to use.
     #[arg(long, value_enum, default_value = "lovisolo")]
     family: FamilyArg,
-    /// Print one JSON object instead of a table.
-    #[arg(long)]
-    json: bool,
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Lattice(args) => lattice_command(&args),
+        Command::Build(args) => build_command(&args),
+        Command::Info(args) => info_command(&args),
+        Command::Query(args) => query_command(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -73,7 +146,7 @@ fn main() -> ExitCode {
     }
 }
 
-fn make_directions(args: &LatticeArgs) -> Result<DirectionSet> {
+fn make_directions(args: &LatticeChoice) -> Result<DirectionSet> {
     let set = match (args.family, args.delta, args.count) {
         (FamilyArg::Lovisolo, Some(delta), _) => lattice::lovisolo(args.dims, delta)?,
         (FamilyArg::Lovisolo, None, Some(count)) => lattice::lovisolo_with_count(args.dims, count)?,
@@ -104,7 +177,7 @@ fn make_directions(args: &LatticeArgs) -> Result<DirectionSet> {
 
 fn lattice_command(args: &LatticeArgs) -> Result<()> {
     let t0 = Instant::now();
-    let set = make_directions(args)?;
+    let set = make_directions(&args.lattice)?;
     let lattice_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let cells = Cells::build(&set).context("triangulating the directions")?;
@@ -146,6 +219,98 @@ fn lattice_command(args: &LatticeArgs) -> Result<()> {
             lattice_s,
             cells_s
         );
+    }
+    Ok(())
+}
+
+fn build_command(args: &BuildArgs) -> Result<()> {
+    let set = make_directions(&args.lattice)?;
+    let dims = args.lattice.dims;
+    let subtask: Box<dyn Subtask> = match args.subtask {
+        SubtaskArg::Star => Box::new(Star::standard(dims)?),
+        SubtaskArg::Ellipsoid => Box::new(Ellipsoid::standard(dims)?),
+    };
+    let schedule = RadialSchedule {
+        epsilon: args.epsilon,
+        max_radius: args.max_radius,
+    };
+    let started = Instant::now();
+    let contents = build(subtask.as_ref(), &set, schedule)?;
+    db::write_atomic(&args.out, &contents)?;
+    eprintln!(
+        "wrote {}: {} samples on {} directions in {:.2} s",
+        args.out.display(),
+        contents.metadata.samples,
+        set.len(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+/// The database's service name: the file stem (data/grasp-2d-12.ldb is `grasp-2d-12`).
+fn database_name(path: &Path) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+fn info_command(args: &InfoArgs) -> Result<()> {
+    let database = Database::open(&args.file)?;
+    let meta = database.metadata();
+    let cells = database.cells();
+    let out = json!({
+        "name": database_name(&args.file),
+        "subtask": meta.subtask,
+        "subtask_parameters": meta.subtask_parameters,
+        "dims": database.dims(),
+        "outputs": database.output_dims(),
+        "error_axes": meta.error_axes,
+        "output_axes": meta.output_axes,
+        "lattice": meta.lattice,
+        "directions": database.direction_count(),
+        "cells": cells.len(),
+        "covering_radius": cells.covering_radius_rad(),
+        "radial_steps": database.radial_steps(),
+        "epsilon": database.epsilon(),
+        "max_radius": database.max_radius(),
+        "samples": database.sample_count(),
+        "generation": database.generation(),
+        "created_unix_s": meta.created_unix_s,
+        "format_version": db::FORMAT_VERSION,
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        for (key, value) in out.as_object().expect("an object") {
+            println!("{key:<20}  {value}");
+        }
+    }
+    Ok(())
+}
+
+fn query_command(args: &QueryArgs) -> Result<()> {
+    let database = Database::open(&args.file)?;
+    let predictor = Predictor::new(&database);
+    let (p, e_y) = predictor.predict(&args.error)?;
+    let known = p.status == Status::Ok;
+    let out = json!({
+        "status": if known { "ok" } else { "unknown" },
+        "success_interpolated": if known { json!(p.success_interpolated) } else { json!(null) },
+        "success": if known { json!(p.success) } else { json!(null) },
+        "success_conservative": p.success_conservative,
+        "radius": p.radius_lattice_units,
+        "boundary_radius": p.boundary_radius_lattice_units,
+        "margin": p.margin_lattice_units,
+        "e_y": if known { json!(e_y) } else { json!(null) },
+        "cell": p.cell,
+        "generation": database.generation(),
+    });
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        for (key, value) in out.as_object().expect("an object") {
+            println!("{key:<22}  {value}");
+        }
     }
     Ok(())
 }

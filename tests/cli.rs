@@ -100,3 +100,105 @@ fn bad_arguments_fail_with_a_message_not_a_panic() {
         assert!(!err.trim().is_empty(), "{args:?}: no message");
     }
 }
+
+#[test]
+fn build_info_and_query_work_as_documented() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("star3.ldb");
+    let file_arg = file.to_str().unwrap();
+    let out = latticedb(&[
+        "build",
+        "--subtask",
+        "star",
+        "--dims",
+        "3",
+        "--family",
+        "geodesic",
+        "--count",
+        "42",
+        "--epsilon",
+        "0.05",
+        "--max-radius",
+        "2",
+        "--out",
+        file_arg,
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+
+    let out = latticedb(&["info", file_arg, "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["name"], "star3");
+    assert_eq!(v["subtask"], "star-3d");
+    assert_eq!(v["dims"], 3);
+    assert_eq!(v["directions"], 42);
+    assert_eq!(v["samples"], 1 + 42 * 40);
+    assert_eq!(v["generation"], 1);
+
+    let out = latticedb(&["query", file_arg, "--error", "0.1,0,0", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["status"], "ok");
+    assert_eq!(v["success_conservative"], true);
+    assert!(v["success_interpolated"].as_f64().unwrap() > 0.99);
+    assert!(v["margin"].as_f64().unwrap() > 1.0);
+    assert!((v["e_y"][0].as_f64().unwrap() - 0.1f64.sin()).abs() < 1e-3);
+
+    // Beyond D: unknown, not a guess. Negative values parse.
+    let out = latticedb(&["query", file_arg, "--error", "-3,0,0", "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["status"], "unknown");
+
+    // Wrong dimension: an error message, not a panic.
+    let out = latticedb(&["query", file_arg, "--error", "0.1,0"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("2 coordinates"));
+}
+
+#[test]
+fn info_on_a_damaged_file_exits_non_zero_with_the_reason() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("e2.ldb");
+    let file_arg = file.to_str().unwrap();
+    let out = latticedb(&[
+        "build",
+        "--subtask",
+        "ellipsoid",
+        "--dims",
+        "2",
+        "--family",
+        "circle",
+        "--count",
+        "6",
+        "--epsilon",
+        "0.5",
+        "--max-radius",
+        "2",
+        "--out",
+        file_arg,
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bytes = std::fs::read(&file).unwrap();
+    std::fs::write(&file, &bytes[..bytes.len() / 2]).unwrap();
+    let out = latticedb(&["info", file_arg]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("truncated") && err.contains("e2.ldb"), "{err}");
+    assert!(!err.contains("panicked"));
+}

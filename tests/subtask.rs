@@ -86,16 +86,16 @@ fn output_error_is_smooth_and_nonlinear() {
     let star = Star::standard(3).unwrap();
     let e = |x: f64| star.simulate(&[x, 0.0, 0.0]).unwrap().output[0];
     // Not linear: the midpoint value differs from the mean of the ends.
-    let (a, b) = (e(0.0), e(0.02));
-    assert!((e(0.01) - 0.5 * (a + b)).abs() > 1e-4);
+    let (a, b) = (e(0.0), e(2.0));
+    assert!((e(1.0) - 0.5 * (a + b)).abs() > 0.1);
     // Smooth: a small step changes the output a little.
-    assert!((e(0.010001) - e(0.01)).abs() < 1e-5);
+    assert!((e(1.000001) - e(1.0)).abs() < 1e-5);
 }
 
 #[test]
 fn simulation_is_deterministic() {
     let task = Star::standard(6).unwrap();
-    let x = [0.004, -0.007, 0.001, 0.12, -0.3, 0.05];
+    let x = [0.4, -0.7, 0.1, 0.4, -1.0, 0.17];
     let a = task.simulate(&x).unwrap();
     let b = std::thread::spawn(move || task.simulate(&x).unwrap())
         .join()

@@ -12,7 +12,7 @@
 use serde_json::json;
 
 use super::{
-    check_error, pose_axes, ErrorAxis, Outcome, OutputAxis, StatusFlags, Subtask, SubtaskError,
+    check_error, unit_axes, ErrorAxis, Outcome, OutputAxis, StatusFlags, Subtask, SubtaskError,
 };
 use crate::lattice::{MAX_DIMS, MIN_DIMS};
 
@@ -76,12 +76,11 @@ impl Ellipsoid {
         })
     }
 
-    /// The standard test ellipsoid: pose axes at the paper's scales, semi-axes cycling through
-    /// 1.5, 2.5 and 1.0 lattice units (1.5 cm, 2.5 cm, 1 cm; 0.45 rad, ...).
+    /// The standard test ellipsoid: unitless axes, semi-axes cycling through 1.5, 2.5 and 1.0.
     pub fn standard(dims: usize) -> Result<Self, SubtaskError> {
         check_dims(dims)?;
         let semi = (0..dims).map(|i| [1.5, 2.5, 1.0][i % 3]).collect();
-        Ellipsoid::new(pose_axes(dims), semi)
+        Ellipsoid::new(unit_axes(dims), semi)
     }
 }
 
@@ -166,10 +165,10 @@ impl Star {
         })
     }
 
-    /// The standard test star: pose axes at the paper's scales, r0 = 1.5 lattice units, a = 0.4.
+    /// The standard test star: unitless axes, r0 = 1.5, a = 0.4.
     pub fn standard(dims: usize) -> Result<Self, SubtaskError> {
         check_dims(dims)?;
-        Star::new(pose_axes(dims), 1.5, 0.4)
+        Star::new(unit_axes(dims), 1.5, 0.4)
     }
 
     /// The lobe function `f(u)` in [-1, 1] for a unit `u`.

@@ -200,6 +200,14 @@ pub fn check_error(axes: &[ErrorAxis], error: &[f64]) -> Result<(), SubtaskError
     Ok(())
 }
 
+/// Unitless error axes `e1 .. eK`, one lattice unit each: the axes of the analytic subtasks,
+/// whose regions are defined directly in lattice units.
+pub fn unit_axes(dims: usize) -> Vec<ErrorAxis> {
+    (0..dims)
+        .map(|i| ErrorAxis::new(&format!("e{}", i + 1), Unit::Dimensionless, 1.0))
+        .collect()
+}
+
 /// The pose-error axes the paper uses: positions first (1 cm per lattice unit), then
 /// orientations (0.3 rad per lattice unit), so that 1 cm is equivalent to 0.3 rad.
 ///
