@@ -177,18 +177,21 @@ fn thresholded_verdict_is_mostly_right_on_the_non_convex_region() {
     }
 }
 
+/// The star subtask on the icosahedron with coarse radial steps: a small database for the
+/// edge cases.
+fn coarse_star_3d() -> (Star, Contents) {
+    let task = Star::standard(3).unwrap();
+    let schedule = RadialSchedule {
+        epsilon: 0.25,
+        max_radius: 2.0,
+    };
+    let contents = build(&task, &lattice::icosahedron(), schedule).unwrap();
+    (task, contents)
+}
+
 #[test]
 fn beyond_the_sampled_radius_is_unknown() {
-    let task = Star::standard(3).unwrap();
-    let contents = build(
-        &task,
-        &lattice::icosahedron(),
-        RadialSchedule {
-            epsilon: 0.25,
-            max_radius: 2.0,
-        },
-    )
-    .unwrap();
+    let (task, contents) = coarse_star_3d();
     let sc = scales(&contents);
     let predictor = Predictor::from_contents(&contents, &sc);
     let (p, e_y) = predictor
@@ -202,16 +205,7 @@ fn beyond_the_sampled_radius_is_unknown() {
 
 #[test]
 fn bad_input_is_an_error() {
-    let task = Star::standard(3).unwrap();
-    let contents = build(
-        &task,
-        &lattice::icosahedron(),
-        RadialSchedule {
-            epsilon: 0.25,
-            max_radius: 2.0,
-        },
-    )
-    .unwrap();
+    let (_, contents) = coarse_star_3d();
     let sc = scales(&contents);
     let predictor = Predictor::from_contents(&contents, &sc);
     assert_eq!(
