@@ -694,14 +694,7 @@ impl<'a> CellsRef<'a> {
 
     /// The direction closest to `u` (O(N K); for set-up, not for queries).
     pub fn nearest_direction(&self, u: &[f64]) -> usize {
-        let mut best = (f64::NEG_INFINITY, 0);
-        for (i, d) in self.directions.chunks_exact(self.dims).enumerate() {
-            let dot = lattice::dot(d, u);
-            if dot > best.0 {
-                best = (dot, i);
-            }
-        }
-        best.1
+        lattice::nearest_row(self.directions, self.dims, u)
     }
 
     /// Distance from the origin to the hyperplane through the cell's corners.

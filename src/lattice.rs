@@ -201,15 +201,21 @@ impl DirectionSet {
 
     /// Index of the direction closest to `u` (largest dot product; O(N K)).
     pub fn nearest(&self, u: &[f64]) -> usize {
-        let mut best = (f64::NEG_INFINITY, 0);
-        for (i, d) in self.iter().enumerate() {
-            let dot = dot(d, u);
-            if dot > best.0 {
-                best = (dot, i);
-            }
-        }
-        best.1
+        nearest_row(&self.coords, self.dims, u)
     }
+}
+
+/// Index of the row of `coords` (row-major unit vectors of length `dims`) with the largest dot
+/// product with `u`: the nearest direction. O(N K); for set-up and tests, not for queries.
+pub fn nearest_row(coords: &[f64], dims: usize, u: &[f64]) -> usize {
+    let mut best = (f64::NEG_INFINITY, 0);
+    for (i, d) in coords.chunks_exact(dims).enumerate() {
+        let dot = dot(d, u);
+        if dot > best.0 {
+            best = (dot, i);
+        }
+    }
+    best.1
 }
 
 fn check_dims(dims: usize) -> Result<(), LatticeError> {

@@ -278,14 +278,7 @@ fn info_command(args: &InfoArgs) -> Result<()> {
         "created_unix_s": meta.created_unix_s,
         "format_version": db::FORMAT_VERSION,
     });
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&out)?);
-    } else {
-        for (key, value) in out.as_object().expect("an object") {
-            println!("{key:<20}  {value}");
-        }
-    }
-    Ok(())
+    print_report(&out, args.json)
 }
 
 fn query_command(args: &QueryArgs) -> Result<()> {
@@ -305,11 +298,17 @@ fn query_command(args: &QueryArgs) -> Result<()> {
         "cell": p.cell,
         "generation": database.generation(),
     });
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&out)?);
-    } else {
-        for (key, value) in out.as_object().expect("an object") {
-            println!("{key:<22}  {value}");
+    print_report(&out, args.json)
+}
+
+/// Prints a flat JSON report: pretty JSON with `--json`, otherwise one `key  value` line each.
+fn print_report(out: &serde_json::Value, as_json: bool) -> Result<()> {
+    if as_json {
+        println!("{}", serde_json::to_string_pretty(out)?);
+    } else if let Some(fields) = out.as_object() {
+        let width = fields.keys().map(String::len).max().unwrap_or(0);
+        for (key, value) in fields {
+            println!("{key:<width$}  {value}");
         }
     }
     Ok(())
