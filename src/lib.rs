@@ -7,13 +7,20 @@
 //! - [`cells`]: their triangulation into spherical simplices, and O(1) location of any direction
 //!   in its cell with barycentric weights;
 //! - [`subtask`]: the `Subtask` trait (a deterministic action mapping input error to outcome) and
-//!   analytic subtasks with exact ground truth.
+//!   analytic subtasks with exact ground truth;
+//! - [`build`] and [`db`]: simulating every radial sample of every direction, and the `.ldb`
+//!   file that stores them (memory-mapped, validated, replaced atomically);
+//! - [`predict`]: interpolated output error and success for any input error;
+//! - [`criterion`]: a user's own success criterion `S_Y` over the stored outcomes;
+//! - [`integrate`]: the success probability for an error density (paper eq. 5).
 
 #![warn(missing_docs)]
 
 pub mod build;
 pub mod cells;
+pub mod criterion;
 pub mod db;
+pub mod integrate;
 pub mod lattice;
 pub mod predict;
 pub mod subtask;

@@ -18,6 +18,7 @@
 //! The prediction path does not allocate: the output error is written into a caller's buffer.
 
 use crate::cells::{CellsError, CellsRef};
+use crate::criterion::SuccessTable;
 use crate::db::{Contents, Database};
 use crate::lattice::MAX_DIMS;
 use crate::subtask::StatusFlags;
@@ -78,6 +79,14 @@ pub enum PredictError {
     NonFinite {
         /// Which coordinate.
         index: usize,
+    },
+    /// A success table built for another database.
+    #[error("success table does not belong to this database ({samples} samples, {directions} directions expected)")]
+    TableMismatch {
+        /// Samples of the database.
+        samples: usize,
+        /// Directions of the database.
+        directions: usize,
     },
     /// Location failed (cannot happen for validated input; kept for completeness).
     #[error(transparent)]
@@ -156,6 +165,44 @@ impl<'a> Predictor<'a> {
             max_radius,
             min_radius,
         }
+    }
+
+    /// The same database judged by a user's success criterion instead of the recorded one:
+    /// the success indicator, the conservative verdict and the margins all use `table`
+    /// (built by [`SuccessTable::evaluate`] for this database).
+    pub fn with_criterion(&self, table: &'a SuccessTable) -> Result<Predictor<'a>, PredictError> {
+        if table.flags.len() != self.flags.len() || table.radii.len() != self.radii.len() {
+            return Err(PredictError::TableMismatch {
+                samples: self.flags.len(),
+                directions: self.radii.len(),
+            });
+        }
+        Ok(Predictor::from_parts(
+            self.cells,
+            self.scales,
+            &table.flags,
+            self.outputs,
+            &table.radii,
+            self.output_dims,
+            self.steps,
+            self.epsilon,
+            self.max_radius,
+        ))
+    }
+
+    /// Unit scales (physical per lattice unit), one per error coordinate.
+    pub fn scales(&self) -> &'a [f64] {
+        self.scales
+    }
+
+    /// Radial step epsilon (scaled lattice units).
+    pub fn epsilon(&self) -> f64 {
+        self.epsilon
+    }
+
+    /// Maximal sampled radius D (scaled lattice units).
+    pub fn max_radius(&self) -> f64 {
+        self.max_radius
     }
 
     /// Error dimension K.

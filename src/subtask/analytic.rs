@@ -233,3 +233,96 @@ impl GroundTruth for Star {
         self.base_radius * (1.0 + self.amplitude * Star::lobes(u))
     }
 }
+
+/// A convex polytope success region that the lattice represents *exactly*: the hull of the
+/// lattice's own directions (its cells) scaled by `gauge_radius`, i.e. success iff the gauge
+/// `R(s) = sum_k w_k(s)` of the scaled error is at most `gauge_radius`.
+///
+/// Why: every other region differs from its lattice representation by a discretisation bias,
+/// which hides small errors in prediction or integration. With `gauge_radius = (i + 1/2) eps` the
+/// thresholded interpolated verdict of a database built on the same lattice and step equals this
+/// region exactly (every corner ray changes verdict between steps i and i+1, and the interpolant
+/// is linear in R), so a probability integrated through the database must agree with a plain
+/// Monte Carlo run on this subtask to within their standard errors.
+#[derive(Debug)]
+pub struct Polytope {
+    name: String,
+    axes: Vec<ErrorAxis>,
+    outputs: Vec<OutputAxis>,
+    cells: crate::cells::Cells,
+    gauge_radius: f64,
+}
+
+impl Polytope {
+    /// The hull of `set` (triangulated as a database build does it) scaled by `gauge_radius`
+    /// (scaled lattice units), with unitless axes.
+    pub fn new(
+        set: &crate::lattice::DirectionSet,
+        gauge_radius: f64,
+    ) -> Result<Self, SubtaskError> {
+        check_dims(set.dims())?;
+        if !(gauge_radius.is_finite() && gauge_radius > 0.0) {
+            return Err(SubtaskError::InvalidParameters(
+                "the gauge radius must be finite and positive".into(),
+            ));
+        }
+        let cells = crate::cells::Cells::build(set)
+            .map_err(|e| SubtaskError::InvalidParameters(e.to_string()))?;
+        let axes = unit_axes(set.dims());
+        Ok(Polytope {
+            name: format!("polytope-{}d", set.dims()),
+            outputs: mirrored_outputs(&axes),
+            axes,
+            cells,
+            gauge_radius,
+        })
+    }
+
+    /// The gauge `R(s)` of a scaled error: 1 on the hull's surface, homogeneous of degree 1.
+    pub fn gauge(&self, scaled: &[f64]) -> f64 {
+        let r = scaled.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if r == 0.0 {
+            return 0.0;
+        }
+        let view = self.cells.as_ref();
+        match view.locate(scaled) {
+            Ok(location) => view.raw_weight_sum(location.cell as usize, scaled),
+            Err(_) => f64::INFINITY,
+        }
+    }
+}
+
+impl Subtask for Polytope {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn error_axes(&self) -> &[ErrorAxis] {
+        &self.axes
+    }
+    fn output_axes(&self) -> &[OutputAxis] {
+        &self.outputs
+    }
+    fn parameters(&self) -> serde_json::Value {
+        json!({ "kind": "polytope", "gauge_radius_lattice_units": self.gauge_radius })
+    }
+    fn simulate(&self, error: &[f64]) -> Result<Outcome, SubtaskError> {
+        check_error(&self.axes, error)?;
+        let k = self.axes.len();
+        let (s, _) = scaled(&self.axes, error);
+        let flags = if self.gauge(&s[..k]) <= self.gauge_radius {
+            StatusFlags::SUCCESS
+        } else {
+            StatusFlags::default()
+        };
+        let output = (0..k)
+            .map(|i| self.axes[i].to_physical(0.5 * s[i]))
+            .collect();
+        Ok(Outcome { flags, output })
+    }
+}
+
+impl GroundTruth for Polytope {
+    fn boundary_radius(&self, u: &[f64]) -> f64 {
+        self.gauge_radius / self.gauge(u)
+    }
+}
