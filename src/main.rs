@@ -2,18 +2,18 @@
 
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand, ValueEnum};
 use serde_json::json;
 
-use latticedb::build::{build, RadialSchedule};
+use latticedb::build::{build_file, RadialSchedule};
 use latticedb::cells::Cells;
 use latticedb::db::{self, Database};
 use latticedb::lattice::{self, DirectionSet};
 use latticedb::predict::{Predictor, Status};
-use latticedb::subtask::analytic::{Ellipsoid, Star};
+use latticedb::subtask::analytic::{Costly, Ellipsoid, Star};
 use latticedb::subtask::Subtask;
 
 #[derive(Parser)]
@@ -60,9 +60,17 @@ struct BuildArgs {
     /// Maximal sampled radius D, in scaled lattice units.
     #[arg(long)]
     max_radius: f64,
-    /// Output file (written atomically).
+    /// Output file (written atomically). Finished samples go to OUT.ckpt as they complete; if
+    /// the build is interrupted, rerunning the same command continues from there.
     #[arg(long)]
     out: PathBuf,
+    /// Spend this many milliseconds per simulation (analytic subtasks answer instantly; this
+    /// emulates a physics engine's pace to try out progress, resume and refinement).
+    #[arg(long, value_name = "MS", default_value_t = 0)]
+    emulated_cost_ms: u64,
+    /// Do not draw a progress bar.
+    #[arg(long)]
+    quiet: bool,
 }
 
 #[derive(clap::Args)]
@@ -226,17 +234,17 @@ fn lattice_command(args: &LatticeArgs) -> Result<()> {
 fn build_command(args: &BuildArgs) -> Result<()> {
     let set = make_directions(&args.lattice)?;
     let dims = args.lattice.dims;
+    let cost = Duration::from_millis(args.emulated_cost_ms);
     let subtask: Box<dyn Subtask> = match args.subtask {
-        SubtaskArg::Star => Box::new(Star::standard(dims)?),
-        SubtaskArg::Ellipsoid => Box::new(Ellipsoid::standard(dims)?),
+        SubtaskArg::Star => Box::new(Costly::new(Star::standard(dims)?, cost)),
+        SubtaskArg::Ellipsoid => Box::new(Costly::new(Ellipsoid::standard(dims)?, cost)),
     };
     let schedule = RadialSchedule {
         epsilon: args.epsilon,
         max_radius: args.max_radius,
     };
     let started = Instant::now();
-    let contents = build(subtask.as_ref(), &set, schedule)?;
-    db::write_atomic(&args.out, &contents)?;
+    let contents = build_file(subtask.as_ref(), &set, schedule, &args.out, !args.quiet)?;
     eprintln!(
         "wrote {}: {} samples on {} directions in {:.2} s",
         args.out.display(),

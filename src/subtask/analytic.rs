@@ -326,3 +326,42 @@ impl GroundTruth for Polytope {
         self.gauge_radius / self.gauge(u)
     }
 }
+
+/// Wraps a subtask and spends `cost` of wall time in every simulation.
+///
+/// Why: analytic subtasks answer in nanoseconds, a physics engine in milliseconds. With this
+/// wrapper the build pipeline (progress bar, checkpoint and resume, background refinement) can be
+/// exercised and demonstrated against exact ground truth at a physics engine's pace. The cost
+/// changes no outcome, so it is not part of the recorded parameters: a database built with it is
+/// identical to one built without.
+#[derive(Debug, Clone)]
+pub struct Costly<T> {
+    inner: T,
+    cost: std::time::Duration,
+}
+
+impl<T: Subtask> Costly<T> {
+    /// `inner`, taking at least `cost` per simulation.
+    pub fn new(inner: T, cost: std::time::Duration) -> Self {
+        Costly { inner, cost }
+    }
+}
+
+impl<T: Subtask> Subtask for Costly<T> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn error_axes(&self) -> &[ErrorAxis] {
+        self.inner.error_axes()
+    }
+    fn output_axes(&self) -> &[OutputAxis] {
+        self.inner.output_axes()
+    }
+    fn parameters(&self) -> serde_json::Value {
+        self.inner.parameters()
+    }
+    fn simulate(&self, error: &[f64]) -> Result<Outcome, SubtaskError> {
+        std::thread::sleep(self.cost);
+        self.inner.simulate(error)
+    }
+}

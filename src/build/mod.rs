@@ -1,11 +1,20 @@
 //! Building a database: simulate the origin once and every radial sample `s_ik = i eps u_k`,
 //! `i = 1..=ceil(D / eps)`, of every lattice direction (paper section 6), in parallel.
 //!
-//! Not yet here (see the database issue): the progress bar and the resumable checkpoint.
+//! Builds are resumable: [`build_file`] appends every finished sample to a [`checkpoint`] next
+//! to the output, and rerunning the same build after a crash or Ctrl-C simulates only what is
+//! missing. The result does not depend on interruptions (the file is assembled by sample index).
 
+pub mod checkpoint;
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 use std::time::{SystemTime, UNIX_EPOCH};
 
+use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
+
+use checkpoint::{Checkpoint, CheckpointError, CheckpointHeader};
 
 use crate::cells::{Cells, CellsError};
 use crate::db::{Contents, Metadata};
@@ -59,6 +68,12 @@ pub enum BuildError {
         /// The cause.
         source: SubtaskError,
     },
+    /// The checkpoint could not be used.
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    /// Writing the database failed.
+    #[error(transparent)]
+    Db(#[from] crate::db::DbError),
     /// The subtask returned an output of the wrong length or a non-finite value.
     #[error("sample {sample}: the subtask returned an invalid output ({detail})")]
     BadOutcome {
@@ -104,12 +119,73 @@ pub fn success_radii(flags: &[u32], directions: usize, schedule: &RadialSchedule
         .collect()
 }
 
+/// How a build runs, beyond what it computes.
+#[derive(Debug, Clone, Default)]
+pub struct BuildOptions {
+    /// Append finished samples to this checkpoint and resume from it if it exists (see
+    /// [`checkpoint`]). `None`: nothing is kept if the build is interrupted.
+    pub checkpoint: Option<PathBuf>,
+    /// Draw a progress bar (rate and ETA) on stderr when it is a terminal.
+    pub progress: bool,
+}
+
+/// The creation time recorded in a new database: `SOURCE_DATE_EPOCH` if set (the
+/// reproducible-builds convention, so two builds can be compared byte for byte), else now.
+pub fn creation_time() -> u64 {
+    if let Some(t) = std::env::var("SOURCE_DATE_EPOCH")
+        .ok()
+        .and_then(|v| v.trim().parse::<u64>().ok())
+    {
+        return t;
+    }
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0)
+}
+
 /// Triangulates `set`, simulates every sample of `schedule` with `subtask` and returns the
-/// database contents (generation 1).
+/// database contents (generation 1). No checkpoint, no progress bar.
 pub fn build(
     subtask: &dyn Subtask,
     set: &DirectionSet,
     schedule: RadialSchedule,
+) -> Result<Contents, BuildError> {
+    build_with(subtask, set, schedule, &BuildOptions::default())
+}
+
+/// [`build`] with options, then writes the database atomically to `out`, checkpointing to
+/// `out.ckpt` on the way (resumed if present, deleted once `out` is safely written). Rerunning
+/// an interrupted call continues where it stopped.
+pub fn build_file(
+    subtask: &dyn Subtask,
+    set: &DirectionSet,
+    schedule: RadialSchedule,
+    out: &Path,
+    progress: bool,
+) -> Result<Contents, BuildError> {
+    let checkpoint = Checkpoint::path_for(out);
+    let options = BuildOptions {
+        checkpoint: Some(checkpoint.clone()),
+        progress,
+    };
+    let contents = build_with(subtask, set, schedule, &options)?;
+    crate::db::write_atomic(out, &contents)?;
+    std::fs::remove_file(&checkpoint).map_err(|source| {
+        BuildError::Checkpoint(CheckpointError::Io {
+            path: checkpoint,
+            source,
+        })
+    })?;
+    Ok(contents)
+}
+
+/// [`build`] with a checkpoint and a progress bar as `options` say.
+pub fn build_with(
+    subtask: &dyn Subtask,
+    set: &DirectionSet,
+    schedule: RadialSchedule,
+    options: &BuildOptions,
 ) -> Result<Contents, BuildError> {
     let RadialSchedule {
         epsilon,
@@ -139,7 +215,44 @@ pub fn build(
     let m = subtask.output_dims();
     let axes = subtask.error_axes();
     let samples = 1 + n * steps;
-    let outcomes: Vec<(u32, Vec<f64>)> = (0..samples)
+    let header = CheckpointHeader {
+        format: checkpoint::CHECKPOINT_FORMAT.to_string(),
+        version: checkpoint::CHECKPOINT_VERSION,
+        subtask: subtask.name().to_string(),
+        subtask_parameters: subtask.parameters(),
+        lattice: set.family(),
+        directions_crc: crc32fast::hash(bytemuck::cast_slice(cells.directions())),
+        dims: set.dims(),
+        output_dims: m,
+        epsilon,
+        max_radius,
+        samples: samples as u64,
+        created_unix_s: creation_time(),
+    };
+    let (writer, header, mut finished) = match &options.checkpoint {
+        Some(path) => {
+            let (c, h, f) = Checkpoint::open(path, &header)?;
+            (Some(Mutex::new(c)), h, f)
+        }
+        None => (None, header.clone(), vec![None; samples]),
+    };
+    let todo: Vec<usize> = (0..samples).filter(|&i| finished[i].is_none()).collect();
+    let bar = if options.progress {
+        let bar = ProgressBar::new(samples as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "{msg} [{elapsed_precise}] {wide_bar} {pos}/{len} samples ({per_sec}, ETA {eta})",
+            )
+            .expect("valid template"),
+        );
+        bar.set_message(subtask.name().to_string());
+        bar.set_position((samples - todo.len()) as u64);
+        bar.reset_eta();
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+    let done: Vec<(usize, u32, Vec<f64>)> = todo
         .into_par_iter()
         .map(|index| {
             let scaled = sample_point(&view, &schedule, index);
@@ -160,11 +273,34 @@ pub fn build(
                     detail: format!("{:?}", outcome.output),
                 });
             }
-            Ok((outcome.flags.0, outcome.output))
+            if let Some(writer) = &writer {
+                writer.lock().unwrap_or_else(|e| e.into_inner()).record(
+                    index,
+                    outcome.flags.0,
+                    &outcome.output,
+                )?;
+            }
+            bar.inc(1);
+            Ok((index, outcome.flags.0, outcome.output))
         })
-        .collect::<Result<_, _>>()?;
-    let flags: Vec<u32> = outcomes.iter().map(|(f, _)| *f).collect();
-    let outputs: Vec<f64> = outcomes.into_iter().flat_map(|(_, y)| y).collect();
+        .collect::<Result<_, BuildError>>()?;
+    bar.finish_and_clear();
+    if let Some(writer) = writer {
+        writer
+            .into_inner()
+            .unwrap_or_else(|e| e.into_inner())
+            .sync()?;
+    }
+    for (index, f, y) in done {
+        finished[index] = Some((f, y));
+    }
+    let mut flags = Vec::with_capacity(samples);
+    let mut outputs = Vec::with_capacity(samples * m);
+    for sample in finished {
+        let (f, y) = sample.expect("every sample finished");
+        flags.push(f);
+        outputs.extend_from_slice(&y);
+    }
     let radii = success_radii(&flags, n, &schedule);
     let metadata = Metadata {
         subtask: subtask.name().to_string(),
@@ -177,10 +313,7 @@ pub fn build(
         max_radius,
         simulator: serde_json::Value::Null,
         samples: samples as u64,
-        created_unix_s: SystemTime::now()
-            .duration_since(UNIX_EPOCH)
-            .map(|d| d.as_secs())
-            .unwrap_or(0),
+        created_unix_s: header.created_unix_s,
         generation: 1,
     };
     Ok(Contents {
