@@ -12,7 +12,8 @@
 //!   file that stores them (memory-mapped, validated, replaced atomically);
 //! - [`predict`]: interpolated output error and success for any input error;
 //! - [`criterion`]: a user's own success criterion `S_Y` over the stored outcomes;
-//! - [`integrate`]: the success probability for an error density (paper eq. 5).
+//! - [`integrate`]: the success probability for an error density (paper eq. 5);
+//! - [`plan`]: sample points for outcomes measured elsewhere, and their import.
 
 #![warn(missing_docs)]
 
@@ -22,5 +23,6 @@ pub mod criterion;
 pub mod db;
 pub mod integrate;
 pub mod lattice;
+pub mod plan;
 pub mod predict;
 pub mod subtask;

@@ -10,11 +10,15 @@ use serde_json::json;
 
 use latticedb::build::{build_file, RadialSchedule};
 use latticedb::cells::Cells;
+use latticedb::criterion::{Criterion, SuccessTable};
 use latticedb::db::{self, Database};
+use latticedb::integrate::{integrate, Density, Estimator, Gaussian, IntegrationParams, Verdict};
 use latticedb::lattice::{self, DirectionSet};
+use latticedb::plan::{OutcomeLine, Plan};
 use latticedb::predict::{Predictor, Status};
 use latticedb::subtask::analytic::{Costly, Ellipsoid, Star};
-use latticedb::subtask::Subtask;
+use latticedb::subtask::{ErrorAxis, OutputAxis, Subtask, Unit};
+use rayon::prelude::*;
 
 #[derive(Parser)]
 #[command(
@@ -37,6 +41,149 @@ enum Command {
     Info(InfoArgs),
     /// Predict the outcome of one input error from a database file.
     Query(QueryArgs),
+    /// Success probability for an error density (paper eq. 5).
+    Probability(ProbabilityArgs),
+    /// Write the sample points of a lattice and radial schedule (JSON lines), for outcomes
+    /// measured elsewhere (a laboratory, another simulator, a cluster).
+    Plan(PlanArgs),
+    /// Simulate the samples of a plan with a built-in subtask, optionally one shard of them,
+    /// writing outcome lines for `import`.
+    Simulate(SimulateArgs),
+    /// Build a database from a plan and a JSON-lines file of outcomes for its samples.
+    Import(ImportArgs),
+}
+
+#[derive(clap::Args)]
+struct ProbabilityArgs {
+    /// The database file.
+    file: PathBuf,
+    /// Mean of a Gaussian error density, comma-separated, physical units (default: zero).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    mean: Vec<f64>,
+    /// Full covariance of the Gaussian, K x K row-major, comma-separated, physical units squared.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        conflicts_with = "sigma"
+    )]
+    cov: Vec<f64>,
+    /// Standard deviations of an axis-aligned Gaussian, comma-separated, physical units.
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
+    sigma: Vec<f64>,
+    /// Lower corner of a uniform box density (with --box-upper) instead of a Gaussian.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        requires = "box_upper"
+    )]
+    box_lower: Vec<f64>,
+    /// Upper corner of a uniform box density.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        requires = "box_lower"
+    )]
+    box_upper: Vec<f64>,
+    /// Measured error samples instead of a density: a text file with one error per line
+    /// (comma- or space-separated, physical units).
+    #[arg(long, value_name = "FILE")]
+    empirical: Option<PathBuf>,
+    /// A success criterion over the stored outcomes, as JSON or @FILE, e.g.
+    /// '{"bounds": {"box": {"lower": [-0.1, -0.1], "upper": [0.1, 0.1]}}}'
+    /// (default: the criterion recorded at build time).
+    #[arg(long)]
+    criterion: Option<String>,
+    /// Estimator.
+    #[arg(long, value_enum, default_value = "qmc")]
+    estimator: EstimatorArg,
+    /// Which verdict counts as success.
+    #[arg(long, value_enum, default_value = "interpolated")]
+    verdict: VerdictArg,
+    /// Points (qmc) or directions (directional).
+    #[arg(long)]
+    samples: Option<usize>,
+    /// Seed of the scrambling.
+    #[arg(long, default_value_t = 0)]
+    seed: u32,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum EstimatorArg {
+    /// Scrambled Sobol quasi-Monte Carlo through the interpolant.
+    Qmc,
+    /// Whitened directions with exact radial chi-square mass (Gaussians only).
+    Directional,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum VerdictArg {
+    /// Thresholded interpolated success indicator.
+    Interpolated,
+    /// The paper's conservative polyhedral verdict.
+    Conservative,
+}
+
+#[derive(clap::Args)]
+struct PlanArgs {
+    #[command(flatten)]
+    lattice: LatticeChoice,
+    /// Radial step between samples, in scaled lattice units.
+    #[arg(long)]
+    epsilon: f64,
+    /// Maximal sampled radius D, in scaled lattice units.
+    #[arg(long)]
+    max_radius: f64,
+    /// Take name and error axes from a built-in subtask (then `simulate` can run the plan).
+    #[arg(long, value_enum, conflicts_with = "axes")]
+    subtask: Option<SubtaskArg>,
+    /// Error axes as name:unit:scale, comma-separated (units m, rad, N, 1; scale = physical
+    /// amount per lattice unit), e.g. x:m:0.01,y:m:0.01,yaw:rad:0.3.
+    #[arg(long, value_delimiter = ',')]
+    axes: Vec<String>,
+    /// Name recorded as the subtask of the imported database.
+    #[arg(long, default_value = "external")]
+    name: String,
+    /// The plan file to write.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(clap::Args)]
+struct SimulateArgs {
+    /// The plan file.
+    #[arg(long)]
+    plan: PathBuf,
+    /// The built-in subtask the plan was made for.
+    #[arg(long, value_enum)]
+    subtask: SubtaskArg,
+    /// Only samples with id % N == I, given as I/N (for job arrays).
+    #[arg(long, value_name = "I/N")]
+    shard: Option<String>,
+    /// Outcome file to write (default: standard output).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(clap::Args)]
+struct ImportArgs {
+    /// The plan file the outcomes were computed for.
+    #[arg(long)]
+    plan: PathBuf,
+    /// Outcome lines: {"id": .., "flags": .. | "success": .., "e_y": [..]}.
+    #[arg(long)]
+    outcomes: PathBuf,
+    /// Output axes as name:unit, comma-separated (default y1..yM, dimensionless).
+    #[arg(long, value_delimiter = ',')]
+    outputs: Vec<String>,
+    /// The database file to write (atomically).
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -94,6 +241,9 @@ struct QueryArgs {
         required = true
     )]
     error: Vec<f64>,
+    /// Judge by this success criterion (JSON or @FILE; see `probability --help`).
+    #[arg(long)]
+    criterion: Option<String>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
@@ -144,6 +294,10 @@ fn main() -> ExitCode {
         Command::Build(args) => build_command(&args),
         Command::Info(args) => info_command(&args),
         Command::Query(args) => query_command(&args),
+        Command::Probability(args) => probability_command(&args),
+        Command::Plan(args) => plan_command(&args),
+        Command::Simulate(args) => simulate_command(&args),
+        Command::Import(args) => import_command(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -235,10 +389,7 @@ fn build_command(args: &BuildArgs) -> Result<()> {
     let set = make_directions(&args.lattice)?;
     let dims = args.lattice.dims;
     let cost = Duration::from_millis(args.emulated_cost_ms);
-    let subtask: Box<dyn Subtask> = match args.subtask {
-        SubtaskArg::Star => Box::new(Costly::new(Star::standard(dims)?, cost)),
-        SubtaskArg::Ellipsoid => Box::new(Costly::new(Ellipsoid::standard(dims)?, cost)),
-    };
+    let subtask = make_subtask(args.subtask, dims, cost)?;
     let schedule = RadialSchedule {
         epsilon: args.epsilon,
         max_radius: args.max_radius,
@@ -251,6 +402,261 @@ fn build_command(args: &BuildArgs) -> Result<()> {
         contents.metadata.samples,
         set.len(),
         started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn make_subtask(kind: SubtaskArg, dims: usize, cost: Duration) -> Result<Box<dyn Subtask>> {
+    Ok(match kind {
+        SubtaskArg::Star => Box::new(Costly::new(Star::standard(dims)?, cost)),
+        SubtaskArg::Ellipsoid => Box::new(Costly::new(Ellipsoid::standard(dims)?, cost)),
+    })
+}
+
+fn parse_unit(text: &str) -> Result<Unit> {
+    Ok(match text {
+        "m" | "metre" | "meter" => Unit::Metre,
+        "rad" | "radian" => Unit::Radian,
+        "N" | "newton" => Unit::Newton,
+        "1" | "" | "dimensionless" => Unit::Dimensionless,
+        other => bail!("unknown unit {other:?} (use m, rad, N or 1)"),
+    })
+}
+
+fn parse_error_axis(text: &str) -> Result<ErrorAxis> {
+    let parts: Vec<&str> = text.split(':').collect();
+    let [name, unit, scale] = parts[..] else {
+        bail!("error axis {text:?} is not name:unit:scale");
+    };
+    let scale: f64 = scale
+        .parse()
+        .with_context(|| format!("scale of axis {name:?}"))?;
+    if !(scale.is_finite() && scale > 0.0) {
+        bail!("scale of axis {name:?} must be a positive number");
+    }
+    Ok(ErrorAxis::new(name, parse_unit(unit)?, scale))
+}
+
+fn parse_output_axis(text: &str) -> Result<OutputAxis> {
+    match text.split_once(':') {
+        Some((name, unit)) => Ok(OutputAxis::new(name, parse_unit(unit)?)),
+        None => Ok(OutputAxis::new(text, Unit::Dimensionless)),
+    }
+}
+
+fn parse_criterion(text: &str) -> Result<Criterion> {
+    let json = match text.strip_prefix('@') {
+        Some(path) => std::fs::read_to_string(path)
+            .with_context(|| format!("reading the criterion file {path}"))?,
+        None => text.to_string(),
+    };
+    Ok(Criterion::from_json(&json)?)
+}
+
+fn read_rows(path: &Path, dims: usize) -> Result<Vec<f64>> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut values = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let row: Vec<f64> = line
+            .split(|c: char| c == ',' || c.is_whitespace())
+            .filter(|t| !t.is_empty())
+            .map(|t| t.parse::<f64>())
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("{} line {}: not a row of numbers", path.display(), n + 1))?;
+        if row.len() != dims {
+            bail!(
+                "{} line {}: {} values, the database has {dims} error coordinates",
+                path.display(),
+                n + 1,
+                row.len()
+            );
+        }
+        values.extend(row);
+    }
+    Ok(values)
+}
+
+fn probability_command(args: &ProbabilityArgs) -> Result<()> {
+    let database = Database::open(&args.file)?;
+    let k = database.dims();
+    let base = Predictor::new(&database);
+    let table;
+    let predictor = match &args.criterion {
+        Some(text) => {
+            let criterion = parse_criterion(text)?;
+            table = SuccessTable::for_database(&criterion, &database)?;
+            base.with_criterion(&table)?
+        }
+        None => base,
+    };
+    let density = if let Some(path) = &args.empirical {
+        Density::Empirical {
+            dims: k,
+            samples: read_rows(path, k)?,
+        }
+    } else if !args.box_lower.is_empty() {
+        Density::UniformBox {
+            lower: args.box_lower.clone(),
+            upper: args.box_upper.clone(),
+        }
+    } else {
+        let mean = if args.mean.is_empty() {
+            vec![0.0; k]
+        } else {
+            args.mean.clone()
+        };
+        let gaussian = match (args.cov.is_empty(), args.sigma.is_empty()) {
+            (false, _) => Gaussian::new(&mean, &args.cov)?,
+            (true, false) => Gaussian::diagonal(&mean, &args.sigma)?,
+            (true, true) => bail!(
+                "give an error density: --sigma or --cov (with --mean), --box-lower/--box-upper, or --empirical"
+            ),
+        };
+        Density::Gaussian(gaussian)
+    };
+    let estimator = match args.estimator {
+        EstimatorArg::Qmc => Estimator::QuasiMonteCarlo,
+        EstimatorArg::Directional => Estimator::Directional,
+    };
+    let params = IntegrationParams {
+        samples: args.samples.unwrap_or(match estimator {
+            Estimator::QuasiMonteCarlo => 1 << 18,
+            Estimator::Directional => 1 << 12,
+        }),
+        estimator,
+        verdict: match args.verdict {
+            VerdictArg::Interpolated => Verdict::Interpolated,
+            VerdictArg::Conservative => Verdict::Conservative,
+        },
+        seed: args.seed,
+    };
+    let started = Instant::now();
+    let result = integrate(&predictor, &density, &params)?;
+    let out = json!({
+        "probability": result.probability,
+        "standard_error": result.standard_error,
+        "mass_beyond": result.mass_beyond,
+        "samples": result.samples,
+        "replicates": result.replicates,
+        "estimator": result.estimator,
+        "verdict": params.verdict,
+        "generation": database.generation(),
+        "elapsed_s": started.elapsed().as_secs_f64(),
+    });
+    print_report(&out, args.json)
+}
+
+fn plan_command(args: &PlanArgs) -> Result<()> {
+    let set = make_directions(&args.lattice)?;
+    let schedule = RadialSchedule {
+        epsilon: args.epsilon,
+        max_radius: args.max_radius,
+    };
+    let (name, parameters, axes) = match args.subtask {
+        Some(kind) => {
+            let task = make_subtask(kind, args.lattice.dims, Duration::ZERO)?;
+            (
+                task.name().to_string(),
+                task.parameters(),
+                task.error_axes().to_vec(),
+            )
+        }
+        None if args.axes.is_empty() => bail!("give --axes name:unit:scale,... or --subtask"),
+        None => (
+            args.name.clone(),
+            serde_json::Value::Null,
+            args.axes
+                .iter()
+                .map(|a| parse_error_axis(a))
+                .collect::<Result<_>>()?,
+        ),
+    };
+    let plan = Plan::new(&name, parameters, axes, &set, schedule)?;
+    let tmp = args.out.with_extension("plan.tmp");
+    let file =
+        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    plan.write(std::io::BufWriter::new(file))
+        .with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, &args.out).with_context(|| format!("writing {}", args.out.display()))?;
+    eprintln!(
+        "wrote {}: {} samples on {} directions",
+        args.out.display(),
+        plan.header.samples,
+        plan.header.directions
+    );
+    Ok(())
+}
+
+fn simulate_command(args: &SimulateArgs) -> Result<()> {
+    let plan = Plan::read(&args.plan)?;
+    let task = make_subtask(args.subtask, plan.header.error_axes.len(), Duration::ZERO)?;
+    if task.name() != plan.header.subtask || task.parameters() != plan.header.subtask_parameters {
+        bail!(
+            "the plan was made for {:?}, not {:?}",
+            plan.header.subtask,
+            task.name()
+        );
+    }
+    let (index, count) = match &args.shard {
+        None => (0, 1),
+        Some(text) => {
+            let parsed = text
+                .split_once('/')
+                .and_then(|(i, n)| Some((i.parse::<u64>().ok()?, n.parse::<u64>().ok()?)));
+            match parsed {
+                Some((i, n)) if n > 0 && i < n => (i, n),
+                _ => bail!("--shard must be I/N with 0 <= I < N, got {text:?}"),
+            }
+        }
+    };
+    let ids: Vec<u64> = (0..plan.header.samples)
+        .filter(|id| id % count == index)
+        .collect();
+    let lines: Vec<String> = ids
+        .par_iter()
+        .map(|&id| {
+            let sample = plan.sample(id);
+            let outcome = task.simulate(&sample.e_x)?;
+            Ok(serde_json::to_string(&OutcomeLine {
+                id,
+                flags: Some(outcome.flags.0),
+                success: None,
+                e_y: outcome.output,
+            })?)
+        })
+        .collect::<Result<_>>()?;
+    let mut text = lines.join("\n");
+    text.push('\n');
+    match &args.out {
+        Some(path) => db::write_bytes_atomic(path, text.as_bytes())?,
+        None => std::io::Write::write_all(&mut std::io::stdout().lock(), text.as_bytes())?,
+    }
+    Ok(())
+}
+
+fn import_command(args: &ImportArgs) -> Result<()> {
+    let plan = Plan::read(&args.plan)?;
+    let outputs = if args.outputs.is_empty() {
+        None
+    } else {
+        Some(
+            args.outputs
+                .iter()
+                .map(|a| parse_output_axis(a))
+                .collect::<Result<Vec<_>>>()?,
+        )
+    };
+    let contents = plan.import(&args.outcomes, outputs)?;
+    db::write_atomic(&args.out, &contents)?;
+    eprintln!(
+        "wrote {}: {} imported samples",
+        args.out.display(),
+        contents.metadata.samples
     );
     Ok(())
 }
@@ -291,7 +697,15 @@ fn info_command(args: &InfoArgs) -> Result<()> {
 
 fn query_command(args: &QueryArgs) -> Result<()> {
     let database = Database::open(&args.file)?;
-    let predictor = Predictor::new(&database);
+    let base = Predictor::new(&database);
+    let table;
+    let predictor = match &args.criterion {
+        Some(text) => {
+            table = SuccessTable::for_database(&parse_criterion(text)?, &database)?;
+            base.with_criterion(&table)?
+        }
+        None => base,
+    };
     let (p, e_y) = predictor.predict(&args.error)?;
     let known = p.status == Status::Ok;
     let out = json!({

@@ -84,6 +84,28 @@ pub enum BuildError {
     },
 }
 
+/// Checks that a schedule is usable: finite positive step and radius, step at most the radius,
+/// at most 100 000 steps per ray.
+pub fn check_schedule(schedule: &RadialSchedule) -> Result<(), BuildError> {
+    let RadialSchedule {
+        epsilon,
+        max_radius,
+    } = *schedule;
+    if epsilon.is_finite()
+        && max_radius.is_finite()
+        && epsilon > 0.0
+        && epsilon <= max_radius
+        && max_radius / epsilon <= 1e5
+    {
+        Ok(())
+    } else {
+        Err(BuildError::BadSchedule {
+            epsilon,
+            max_radius,
+        })
+    }
+}
+
 /// The scaled error vector of sample `index` (0 = origin).
 pub fn sample_point(
     cells: &crate::cells::CellsRef<'_>,
@@ -187,21 +209,11 @@ pub fn build_with(
     schedule: RadialSchedule,
     options: &BuildOptions,
 ) -> Result<Contents, BuildError> {
+    check_schedule(&schedule)?;
     let RadialSchedule {
         epsilon,
         max_radius,
     } = schedule;
-    if !(epsilon.is_finite()
-        && max_radius.is_finite()
-        && epsilon > 0.0
-        && epsilon <= max_radius
-        && max_radius / epsilon <= 1e5)
-    {
-        return Err(BuildError::BadSchedule {
-            epsilon,
-            max_radius,
-        });
-    }
     if set.dims() != subtask.error_dims() {
         return Err(BuildError::DimensionMismatch {
             lattice: set.dims(),

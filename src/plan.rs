@@ -1,0 +1,375 @@
+//! Outcomes measured elsewhere: `plan` writes the sample points a lattice and radial schedule
+//! need, `import` builds the database from outcomes computed for them by anything (the paper's
+//! laboratory runs, another simulator, a cluster running `latticedb simulate` in shards).
+//!
+//! Both files are JSON lines, so shell tools, Slurm job arrays and ten-line Python scripts can
+//! shard, process and concatenate them:
+//! - plan: line 1 is `{"plan": PlanHeader}`; every further line is a sample
+//!   `{"id": 12, "e_x": [..physical units..], "direction": 0, "step": 12}` (id 0 is the origin,
+//!   shared by every direction).
+//! - outcomes: one line per sample, `{"id": 12, "flags": 1, "e_y": [..]}` or, for a simulator
+//!   that knows only success, `{"id": 12, "success": true, "e_y": [..]}`. Any order; blank lines
+//!   are ignored.
+//!
+//! Import applies the validation of a simulated build: every id of the plan exactly once, finite
+//! values, one output length throughout; the first bad line is named in the error.
+
+use std::io::{BufRead, Write};
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::build::{creation_time, sample_point, success_radii, RadialSchedule};
+use crate::cells::Cells;
+use crate::db::{Contents, Metadata};
+use crate::lattice::{self, DirectionSet, Family};
+use crate::subtask::{ErrorAxis, OutputAxis, StatusFlags, Unit};
+
+/// The format tag of a plan's first line.
+pub const PLAN_FORMAT: &str = "latticedb-plan";
+/// The version of the plan format.
+pub const PLAN_VERSION: u32 = 1;
+
+/// Everything `import` needs to rebuild the lattice and check the outcomes against it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanHeader {
+    /// Always [`PLAN_FORMAT`].
+    pub format: String,
+    /// Always [`PLAN_VERSION`].
+    pub version: u32,
+    /// Name recorded as the database's subtask.
+    pub subtask: String,
+    /// Parameters recorded as the subtask's (free-form).
+    pub subtask_parameters: serde_json::Value,
+    /// Error axes: names, units and scales of `e_x`.
+    pub error_axes: Vec<ErrorAxis>,
+    /// The lattice family and parameters.
+    pub lattice: Family,
+    /// CRC-32 of the triangulated (jittered) direction coordinates: the samples lie on these.
+    pub directions_crc: u32,
+    /// Number of directions.
+    pub directions: usize,
+    /// Radial step (scaled lattice units).
+    pub epsilon: f64,
+    /// Maximal radius D (scaled lattice units).
+    pub max_radius: f64,
+    /// Number of samples (lines after the header).
+    pub samples: u64,
+}
+
+/// One sample line of a plan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanSample {
+    /// Sample id (index in the database).
+    pub id: u64,
+    /// The input error, physical units.
+    pub e_x: Vec<f64>,
+    /// Direction index (absent for the origin).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub direction: Option<u64>,
+    /// Radial step number along the direction (0 for the origin).
+    pub step: u64,
+}
+
+/// One outcome line.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutcomeLine {
+    /// Sample id from the plan.
+    pub id: u64,
+    /// Status flags (bit 0 = success).
+    #[serde(default)]
+    pub flags: Option<u32>,
+    /// Success, for simulators without flags.
+    #[serde(default)]
+    pub success: Option<bool>,
+    /// Output error.
+    pub e_y: Vec<f64>,
+}
+
+/// Why a plan or an import failed.
+#[derive(Debug, thiserror::Error)]
+pub enum PlanError {
+    /// Reading or writing failed.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A line is malformed or inconsistent.
+    #[error("{path} line {line}: {detail}")]
+    BadLine {
+        /// The file.
+        path: String,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong.
+        detail: String,
+    },
+    /// A sample has no outcome.
+    #[error("{path}: no outcome for sample {id} (of {samples}); every sample of the plan needs exactly one")]
+    Missing {
+        /// The outcomes file.
+        path: String,
+        /// First missing id.
+        id: u64,
+        /// Total samples.
+        samples: u64,
+    },
+    /// The plan's lattice cannot be rebuilt here.
+    #[error("the plan's lattice: {0}")]
+    Lattice(String),
+    /// Output axes given do not fit the outcomes.
+    #[error("{0}")]
+    Axes(String),
+}
+
+/// The header and the triangulated lattice of a plan.
+#[derive(Debug)]
+pub struct Plan {
+    /// The header.
+    pub header: PlanHeader,
+    cells: Cells,
+}
+
+impl Plan {
+    /// A plan for `set` and `schedule` with the given error axes.
+    pub fn new(
+        subtask: &str,
+        subtask_parameters: serde_json::Value,
+        error_axes: Vec<ErrorAxis>,
+        set: &DirectionSet,
+        schedule: RadialSchedule,
+    ) -> Result<Plan, PlanError> {
+        if error_axes.len() != set.dims() {
+            return Err(PlanError::Axes(format!(
+                "{} error axes for a {}-dimensional lattice",
+                error_axes.len(),
+                set.dims()
+            )));
+        }
+        crate::build::check_schedule(&schedule).map_err(|e| PlanError::Lattice(e.to_string()))?;
+        let cells = Cells::build(set).map_err(|e| PlanError::Lattice(e.to_string()))?;
+        let samples = 1 + set.len() as u64 * schedule.steps() as u64;
+        Ok(Plan {
+            header: PlanHeader {
+                format: PLAN_FORMAT.into(),
+                version: PLAN_VERSION,
+                subtask: subtask.into(),
+                subtask_parameters,
+                error_axes,
+                lattice: set.family(),
+                directions_crc: crc32fast::hash(bytemuck::cast_slice(cells.directions())),
+                directions: set.len(),
+                epsilon: schedule.epsilon,
+                max_radius: schedule.max_radius,
+                samples,
+            },
+            cells,
+        })
+    }
+
+    /// Rebuilds the plan of a header (the lattice is deterministic), checking that this machine
+    /// produces the same directions.
+    pub fn from_header(header: PlanHeader) -> Result<Plan, PlanError> {
+        if header.format != PLAN_FORMAT || header.version != PLAN_VERSION {
+            return Err(PlanError::Lattice(format!(
+                "not a version {PLAN_VERSION} latticedb plan (format {:?}, version {})",
+                header.format, header.version
+            )));
+        }
+        let set = lattice::build(header.error_axes.len(), header.lattice)
+            .map_err(|e| PlanError::Lattice(e.to_string()))?;
+        let cells = Cells::build(&set).map_err(|e| PlanError::Lattice(e.to_string()))?;
+        let crc = crc32fast::hash(bytemuck::cast_slice(cells.directions()));
+        if crc != header.directions_crc || set.len() != header.directions {
+            return Err(PlanError::Lattice(
+                "the lattice rebuilt here differs from the planned one (directions checksum)"
+                    .into(),
+            ));
+        }
+        Ok(Plan { header, cells })
+    }
+
+    /// Reads the header line of a plan file and rebuilds the plan.
+    pub fn read(path: &Path) -> Result<Plan, PlanError> {
+        let file = std::fs::File::open(path).map_err(|source| PlanError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        let mut first = String::new();
+        std::io::BufReader::new(file)
+            .read_line(&mut first)
+            .map_err(|source| PlanError::Io {
+                path: path.display().to_string(),
+                source,
+            })?;
+        #[derive(Deserialize)]
+        struct Line1 {
+            plan: PlanHeader,
+        }
+        let line: Line1 = serde_json::from_str(&first).map_err(|e| PlanError::BadLine {
+            path: path.display().to_string(),
+            line: 1,
+            detail: format!("not a plan header ({e})"),
+        })?;
+        Plan::from_header(line.plan)
+    }
+
+    /// The schedule.
+    pub fn schedule(&self) -> RadialSchedule {
+        RadialSchedule {
+            epsilon: self.header.epsilon,
+            max_radius: self.header.max_radius,
+        }
+    }
+
+    /// Sample `id` in physical units.
+    pub fn sample(&self, id: u64) -> PlanSample {
+        let schedule = self.schedule();
+        let scaled = sample_point(&self.cells.as_ref(), &schedule, id as usize);
+        let e_x = self
+            .header
+            .error_axes
+            .iter()
+            .zip(&scaled)
+            .map(|(a, s)| a.to_physical(*s))
+            .collect();
+        let steps = schedule.steps() as u64;
+        let (direction, step) = if id == 0 {
+            (None, 0)
+        } else {
+            (Some((id - 1) / steps), (id - 1) % steps + 1)
+        };
+        PlanSample {
+            id,
+            e_x,
+            direction,
+            step,
+        }
+    }
+
+    /// Writes the plan: header line, then every sample.
+    pub fn write(&self, mut out: impl Write) -> std::io::Result<()> {
+        serde_json::to_writer(&mut out, &serde_json::json!({ "plan": self.header }))?;
+        out.write_all(b"\n")?;
+        for id in 0..self.header.samples {
+            serde_json::to_writer(&mut out, &self.sample(id))?;
+            out.write_all(b"\n")?;
+        }
+        out.flush()
+    }
+
+    /// Builds the database contents from an outcomes file for this plan. `output_axes`: names
+    /// and units of `e_y` (default `y1..yM`, dimensionless).
+    pub fn import(
+        self,
+        outcomes: &Path,
+        output_axes: Option<Vec<OutputAxis>>,
+    ) -> Result<Contents, PlanError> {
+        let path = outcomes.display().to_string();
+        let file = std::fs::File::open(outcomes).map_err(|source| PlanError::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let samples = self.header.samples as usize;
+        let mut flags = vec![0u32; samples];
+        let mut outputs: Vec<f64> = Vec::new();
+        let mut seen_at = vec![0usize; samples];
+        let mut m = output_axes.as_ref().map(|a| a.len());
+        let bad = |line: usize, detail: String| PlanError::BadLine {
+            path: path.clone(),
+            line,
+            detail,
+        };
+        for (n, line) in std::io::BufReader::new(file).lines().enumerate() {
+            let number = n + 1;
+            let line = line.map_err(|source| PlanError::Io {
+                path: path.clone(),
+                source,
+            })?;
+            if line.trim().is_empty() {
+                continue;
+            }
+            let o: OutcomeLine =
+                serde_json::from_str(&line).map_err(|e| bad(number, e.to_string()))?;
+            let id = o.id as usize;
+            if id >= samples {
+                return Err(bad(
+                    number,
+                    format!("sample id {id} is not in the plan (0..{samples})"),
+                ));
+            }
+            if seen_at[id] != 0 {
+                return Err(bad(
+                    number,
+                    format!("sample {id} again (first on line {})", seen_at[id]),
+                ));
+            }
+            let f = match (o.flags, o.success) {
+                (Some(f), None) => f,
+                (None, Some(true)) => StatusFlags::SUCCESS.0,
+                (None, Some(false)) => 0,
+                (Some(_), Some(_)) => {
+                    return Err(bad(number, "give flags or success, not both".into()))
+                }
+                (None, None) => return Err(bad(number, "missing flags (or success)".into())),
+            };
+            let m = *m.get_or_insert(o.e_y.len());
+            if m == 0 || o.e_y.len() != m {
+                return Err(bad(
+                    number,
+                    format!("e_y has {} values, expected {m}", o.e_y.len()),
+                ));
+            }
+            if let Some(i) = o.e_y.iter().position(|v| !v.is_finite()) {
+                return Err(bad(number, format!("e_y[{i}] is not finite")));
+            }
+            if outputs.is_empty() {
+                outputs = vec![0.0; samples * m];
+            }
+            seen_at[id] = number;
+            flags[id] = f;
+            outputs[id * m..(id + 1) * m].copy_from_slice(&o.e_y);
+        }
+        if let Some(id) = seen_at.iter().position(|&s| s == 0) {
+            return Err(PlanError::Missing {
+                path,
+                id: id as u64,
+                samples: samples as u64,
+            });
+        }
+        let m = m.unwrap_or(0);
+        let output_axes = output_axes.unwrap_or_else(|| {
+            (1..=m)
+                .map(|i| OutputAxis::new(&format!("y{i}"), Unit::Dimensionless))
+                .collect()
+        });
+        let schedule = self.schedule();
+        let radii = success_radii(&flags, self.header.directions, &schedule);
+        let metadata = Metadata {
+            subtask: self.header.subtask.clone(),
+            subtask_parameters: self.header.subtask_parameters.clone(),
+            error_axes: self.header.error_axes.clone(),
+            output_axes,
+            lattice: self.header.lattice,
+            hull_jitter: self.cells.jitter(),
+            epsilon: self.header.epsilon,
+            max_radius: self.header.max_radius,
+            simulator: serde_json::json!({ "imported_from": outcomes.file_name().map(|n| n.to_string_lossy().into_owned()) }),
+            samples: samples as u64,
+            created_unix_s: creation_time(),
+            generation: 1,
+        };
+        Ok(Contents {
+            metadata,
+            cells: self.cells,
+            radial_steps: schedule.steps() as u32,
+            flags,
+            outputs,
+            radii,
+        })
+    }
+}
