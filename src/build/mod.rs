@@ -323,7 +323,7 @@ pub fn build_with(
         hull_jitter: cells.jitter(),
         epsilon,
         max_radius,
-        simulator: serde_json::Value::Null,
+        simulator: subtask.simulator(),
         samples: samples as u64,
         created_unix_s: header.created_unix_s,
         generation: 1,

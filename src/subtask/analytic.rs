@@ -360,6 +360,9 @@ impl<T: Subtask> Subtask for Costly<T> {
     fn parameters(&self) -> serde_json::Value {
         self.inner.parameters()
     }
+    fn simulator(&self) -> serde_json::Value {
+        self.inner.simulator()
+    }
     fn simulate(&self, error: &[f64]) -> Result<Outcome, SubtaskError> {
         std::thread::sleep(self.cost);
         self.inner.simulate(error)

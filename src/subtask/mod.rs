@@ -13,9 +13,11 @@
 //! nothing inside the lattice code ever sees a physical unit.
 //!
 //! [`analytic`] holds subtasks with exact ground truth (success regions with known boundary
-//! radius per direction) for tests and benchmarks.
+//! radius per direction) for tests and benchmarks; [`rapier`] the paper's two physical subtasks
+//! (grasp, place in fixture) simulated with the Rapier engine.
 
 pub mod analytic;
+pub mod rapier;
 
 use serde::{Deserialize, Serialize};
 
@@ -175,6 +177,12 @@ pub trait Subtask: Send + Sync {
     fn parameters(&self) -> serde_json::Value;
     /// Runs the action with input error `error_m_rad` (physical units, one per error axis).
     fn simulate(&self, error_m_rad: &[f64]) -> Result<Outcome, SubtaskError>;
+
+    /// The simulator and its settings (engine, version, time step, ...), recorded in the
+    /// database metadata; `null` for subtasks that are formulas.
+    fn simulator(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
 
     /// The error dimension K.
     fn error_dims(&self) -> usize {

@@ -1,0 +1,290 @@
+//! Placing the part on a compliant fixture (paper section 7.2).
+//!
+//! Scene (centimetres, z up): the fixture is a pin with a conical tip on a damped 6-DOF spring
+//! to the world (linear compliance 0.0005 m/N, rotational 0.1 1/(N m), critically damped); the
+//! part (3 cm diameter, 5 cm long, with a bore at its bottom) is carried kinematically from
+//! 15 cm above its target straight down onto the pin, then held. Success = the pin's tip is at
+//! least 1 cm inside the part's bore at the end.
+//!
+//! The input error is the pose of the part in the gripper relative to the expected one (about
+//! the bore's mouth); the gripper's path is nominal. The output error: insertion depth, the tip's
+//! lateral offset from the bore axis (x, y), the tilt between part and pin axes, and the
+//! fixture's displacement.
+
+use rapier3d::prelude::*;
+use serde::{Deserialize, Serialize};
+use serde_json::json;
+
+use super::{error_transform, world_is_finite, ErrorSpace, SimSettings, CM_PER_M};
+use crate::subtask::{
+    check_error, ErrorAxis, Outcome, OutputAxis, StatusFlags, Subtask, SubtaskError, Unit,
+};
+
+/// The tip ended outside the bore (the part landed on or beside the pin).
+pub const MISSED: StatusFlags = StatusFlags(1 << StatusFlags::FIRST_SUBTASK_BIT);
+/// The tip is in the bore but less deep than required (jammed or pushed away).
+pub const SHALLOW: StatusFlags = StatusFlags(1 << (StatusFlags::FIRST_SUBTASK_BIT + 1));
+
+/// Geometry, compliance and motion of the place scene (centimetres, kilograms, seconds).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlaceParams {
+    /// Engine settings.
+    pub sim: SimSettings,
+    /// Part outer radius, cm.
+    pub part_radius_cm: f64,
+    /// Part length, cm.
+    pub part_length_cm: f64,
+    /// Bore radius, cm.
+    pub bore_radius_cm: f64,
+    /// Bore depth, cm.
+    pub bore_depth_cm: f64,
+    /// Number of flat staves approximating the bore wall.
+    pub bore_staves: usize,
+    /// Pin radius, cm.
+    pub pin_radius_cm: f64,
+    /// Pin shaft height (below the cone), cm.
+    pub pin_height_cm: f64,
+    /// Height of the conical tip, cm.
+    pub tip_height_cm: f64,
+    /// Pin mass, kg.
+    pub pin_mass_kg: f64,
+    /// Linear compliance of the fixture, m/N (the paper: 0.0005).
+    pub linear_compliance_m_per_n: f64,
+    /// Rotational compliance of the fixture, 1/(N m) (the paper: 0.1).
+    pub rotational_compliance_per_nm: f64,
+    /// Friction coefficient between part and pin (the paper: 0.4).
+    pub friction: f64,
+    /// Start height above the target, cm (the paper: 15).
+    pub approach_cm: f64,
+    /// Planned insertion depth of the tip at the target, cm.
+    pub target_depth_cm: f64,
+    /// Required insertion depth for success, cm (the paper: 1).
+    pub required_depth_cm: f64,
+    /// Descent and final hold durations, s.
+    pub phases_s: [f64; 2],
+}
+
+impl Default for PlaceParams {
+    fn default() -> Self {
+        PlaceParams {
+            sim: SimSettings::default(),
+            part_radius_cm: 1.5,
+            part_length_cm: 5.0,
+            bore_radius_cm: 0.55,
+            bore_depth_cm: 3.0,
+            bore_staves: 16,
+            pin_radius_cm: 0.4,
+            pin_height_cm: 4.0,
+            tip_height_cm: 0.8,
+            pin_mass_kg: 0.1,
+            linear_compliance_m_per_n: 0.0005,
+            rotational_compliance_per_nm: 0.1,
+            friction: 0.4,
+            approach_cm: 15.0,
+            target_depth_cm: 2.0,
+            required_depth_cm: 1.0,
+            phases_s: [1.5, 0.3],
+        }
+    }
+}
+
+/// The place-in-fixture subtask for one error space.
+#[derive(Debug)]
+pub struct Place {
+    name: String,
+    space: ErrorSpace,
+    params: PlaceParams,
+    axes: Vec<ErrorAxis>,
+    outputs: Vec<OutputAxis>,
+}
+
+impl Place {
+    /// The place subtask with the default scene.
+    pub fn new(space: ErrorSpace) -> Self {
+        Place::with_params(space, PlaceParams::default())
+    }
+
+    /// The place subtask with a given scene.
+    pub fn with_params(space: ErrorSpace, params: PlaceParams) -> Self {
+        Place {
+            name: format!("place-{}", space.suffix()),
+            space,
+            params,
+            axes: space.axes(),
+            outputs: vec![
+                OutputAxis::new("depth", Unit::Metre),
+                OutputAxis::new("lateral_x", Unit::Metre),
+                OutputAxis::new("lateral_y", Unit::Metre),
+                OutputAxis::new("tilt", Unit::Radian),
+                OutputAxis::new("fixture_displacement", Unit::Metre),
+            ],
+        }
+    }
+
+    /// The scene parameters.
+    pub fn params(&self) -> &PlaceParams {
+        &self.params
+    }
+
+    fn run(&self, pose_error: &[f64; 6]) -> Outcome {
+        let p = &self.params;
+        let mut world = p.sim.world();
+        let up = Rotation::from_rotation_x(std::f32::consts::FRAC_PI_2); // y-aligned -> z
+        let tip_z = (p.pin_height_cm + p.tip_height_cm) as f32;
+
+        // Fixture: pin on a critically damped 6-DOF spring to a fixed anchor at its base.
+        let anchor = world.insert_body(RigidBodyBuilder::fixed());
+        let pin_r = p.pin_radius_cm as f32;
+        let shaft_half = 0.5 * p.pin_height_cm as f32;
+        let tip_half = 0.5 * p.tip_height_cm as f32;
+        let pin_volume =
+            std::f32::consts::PI * pin_r * pin_r * (2.0 * shaft_half + tip_half * 2.0 / 3.0);
+        let pin_shapes = vec![
+            (
+                Pose::from_parts(Vector::new(0.0, 0.0, shaft_half), up),
+                SharedShape::cylinder(shaft_half, pin_r),
+            ),
+            (
+                Pose::from_parts(Vector::new(0.0, 0.0, 2.0 * shaft_half + tip_half), up),
+                SharedShape::cone(tip_half, pin_r),
+            ),
+        ];
+        let part_groups =
+            InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, Default::default());
+        let pin_groups = InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, Default::default());
+        let (pin, _pin_collider) = world.insert(
+            RigidBodyBuilder::dynamic()
+                .gravity_scale(0.0)
+                .ccd_enabled(false),
+            ColliderBuilder::compound(pin_shapes)
+                .density(p.pin_mass_kg as f32 / pin_volume)
+                .friction(p.friction as f32)
+                .collision_groups(pin_groups),
+        );
+        let mass = world.bodies[pin].mass() as f64;
+        let inertia_about_base = {
+            // Principal inertia about the centre of mass plus the parallel-axis term to the base.
+            let b = &world.bodies[pin];
+            let com = b.center_of_mass().z as f64;
+            let i = b.mass_properties().local_mprops.principal_inertia().x as f64;
+            i + mass * com * com
+        };
+        let k_lin = 1.0 / p.linear_compliance_m_per_n; // N/m = kg/s^2, unit-free in length
+        let k_ang = CM_PER_M * CM_PER_M / p.rotational_compliance_per_nm; // N m/rad -> kg cm^2/s^2
+        let c_lin = 2.0 * (k_lin * mass).sqrt();
+        let c_ang = 2.0 * (k_ang * inertia_about_base).sqrt();
+        let mut spring = GenericJointBuilder::new(JointAxesMask::empty());
+        for axis in [JointAxis::LinX, JointAxis::LinY, JointAxis::LinZ] {
+            spring = spring
+                .motor_model(axis, MotorModel::ForceBased)
+                .motor_position(axis, 0.0, k_lin as f32, c_lin as f32);
+        }
+        for axis in [JointAxis::AngX, JointAxis::AngY, JointAxis::AngZ] {
+            spring = spring
+                .motor_model(axis, MotorModel::ForceBased)
+                .motor_position(axis, 0.0, k_ang as f32, c_ang as f32);
+        }
+        world.insert_impulse_joint(anchor, pin, spring.contacts_enabled(false));
+
+        // Part: a tube of flat staves around the bore, capped by a solid cylinder; local origin
+        // at the bore's mouth, axis +z.
+        let r_out = p.part_radius_cm as f32;
+        let r_bore = p.bore_radius_cm as f32;
+        let bore_half = 0.5 * p.bore_depth_cm as f32;
+        let n = p.bore_staves.max(6);
+        let half_width = r_out * (std::f32::consts::PI / n as f32).tan();
+        let mut part_shapes = Vec::with_capacity(n + 1);
+        for s in 0..n {
+            let angle = std::f32::consts::TAU * s as f32 / n as f32;
+            let radial = 0.5 * (r_out + r_bore);
+            let centre = Vector::new(radial * angle.cos(), radial * angle.sin(), bore_half);
+            part_shapes.push((
+                Pose::from_parts(centre, Rotation::from_rotation_z(angle)),
+                SharedShape::cuboid(0.5 * (r_out - r_bore), half_width, bore_half),
+            ));
+        }
+        let cap_half = 0.5 * (p.part_length_cm - p.bore_depth_cm) as f32;
+        part_shapes.push((
+            Pose::from_parts(Vector::new(0.0, 0.0, 2.0 * bore_half + cap_half), up),
+            SharedShape::cylinder(cap_half, r_out),
+        ));
+        let target_mouth_z = tip_z - p.target_depth_cm as f32;
+        let target = Pose::from_translation(Vector::new(0.0, 0.0, target_mouth_z));
+        let offset = error_transform(pose_error, target.translation);
+        let planned = offset * target;
+        let approach = p.approach_cm as f32;
+        let lifted = |h: f32| Pose::from_translation(Vector::new(0.0, 0.0, h)) * planned;
+        let (part, _part_collider) = world.insert(
+            RigidBodyBuilder::kinematic_position_based().pose(lifted(approach)),
+            ColliderBuilder::compound(part_shapes)
+                .friction(p.friction as f32)
+                .collision_groups(part_groups),
+        );
+
+        let dt = p.sim.dt_s;
+        let steps = |seconds: f64| (seconds / dt).round().max(1.0) as usize;
+        let n = steps(p.phases_s[0]);
+        for i in 1..=n {
+            let h = approach * (1.0 - i as f32 / n as f32);
+            world.bodies[part].set_next_kinematic_position(lifted(h));
+            world.step();
+        }
+        for _ in 0..steps(p.phases_s[1]) {
+            world.step();
+        }
+        let pin_pose = *world.bodies[pin].position();
+        let part_pose = *world.bodies[part].position();
+        if !world_is_finite(&world) || !pin_pose.is_finite() {
+            return Outcome {
+                flags: StatusFlags::SIMULATION_FAILED,
+                output: vec![0.0; 5],
+            };
+        }
+        let tip = pin_pose.transform_point(Vector::new(0.0, 0.0, tip_z));
+        let q = part_pose.inverse_transform_point(tip);
+        let lateral = (q.x * q.x + q.y * q.y).sqrt();
+        let depth = q.z;
+        let pin_axis = pin_pose.rotation * Vector::Z;
+        let part_axis = part_pose.rotation * Vector::Z;
+        let tilt = pin_axis.dot(part_axis).clamp(-1.0, 1.0).acos();
+        let flags = if lateral >= r_bore {
+            MISSED
+        } else if (depth as f64) < p.required_depth_cm {
+            SHALLOW
+        } else {
+            StatusFlags::SUCCESS
+        };
+        Outcome {
+            flags,
+            output: vec![
+                depth as f64 / CM_PER_M,
+                q.x as f64 / CM_PER_M,
+                q.y as f64 / CM_PER_M,
+                tilt as f64,
+                pin_pose.translation.length() as f64 / CM_PER_M,
+            ],
+        }
+    }
+}
+
+impl Subtask for Place {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn error_axes(&self) -> &[ErrorAxis] {
+        &self.axes
+    }
+    fn output_axes(&self) -> &[OutputAxis] {
+        &self.outputs
+    }
+    fn parameters(&self) -> serde_json::Value {
+        json!({ "kind": "place", "error_space": self.space, "scene": self.params })
+    }
+    fn simulator(&self) -> serde_json::Value {
+        self.params.sim.describe()
+    }
+    fn simulate(&self, error: &[f64]) -> Result<Outcome, SubtaskError> {
+        check_error(&self.axes, error)?;
+        Ok(self.run(&self.space.to_pose(error)))
+    }
+}
