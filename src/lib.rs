@@ -13,7 +13,8 @@
 //! - [`predict`]: interpolated output error and success for any input error;
 //! - [`criterion`]: a user's own success criterion `S_Y` over the stored outcomes;
 //! - [`integrate`]: the success probability for an error density (paper eq. 5);
-//! - [`plan`]: sample points for outcomes measured elsewhere, and their import.
+//! - [`plan`]: sample points for outcomes measured elsewhere, and their import;
+//! - [`validate`] and [`plot`]: the paper's validation against real simulations, with pictures.
 
 #![warn(missing_docs)]
 
@@ -24,5 +25,7 @@ pub mod db;
 pub mod integrate;
 pub mod lattice;
 pub mod plan;
+pub mod plot;
 pub mod predict;
 pub mod subtask;
+pub mod validate;

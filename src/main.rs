@@ -15,9 +15,11 @@ use latticedb::db::{self, Database};
 use latticedb::integrate::{integrate, Density, Estimator, Gaussian, IntegrationParams, Verdict};
 use latticedb::lattice::{self, DirectionSet};
 use latticedb::plan::{OutcomeLine, Plan};
+use latticedb::plot;
 use latticedb::predict::{Predictor, Status};
-use latticedb::subtask::analytic::{Costly, Ellipsoid, Star};
-use latticedb::subtask::{ErrorAxis, OutputAxis, Subtask, Unit};
+use latticedb::subtask::analytic::Costly;
+use latticedb::subtask::{self, ErrorAxis, OutputAxis, Subtask, Unit};
+use latticedb::validate::{validate, ValidateParams};
 use rayon::prelude::*;
 
 #[derive(Parser)]
@@ -51,6 +53,39 @@ enum Command {
     Simulate(SimulateArgs),
     /// Build a database from a plan and a JSON-lines file of outcomes for its samples.
     Import(ImportArgs),
+    /// Validate a database against real simulations of random perturbations (paper section 7):
+    /// confusion matrices, histogram of boundary distances, pictures.
+    Validate(ValidateArgs),
+}
+
+#[derive(clap::Args)]
+struct ValidateArgs {
+    /// The database file (built from a built-in subtask).
+    file: PathBuf,
+    /// Number of perturbations to simulate.
+    #[arg(long, default_value_t = 4000)]
+    perturbations: usize,
+    /// Standard deviation of the zero-mean normal perturbations, in the error coordinates'
+    /// physical units (metres, radians): one value for all or one per coordinate, e.g.
+    /// 0.05,0.05,0.05,1,1,1. Default: half the sampled radius D along every coordinate.
+    #[arg(long, value_delimiter = ',')]
+    sigma: Vec<f64>,
+    /// Seed of the perturbations.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Directory for report.json and the pictures (default: validation-NAME next to FILE).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Another database of the same 2D subtask whose estimated region is drawn too (the
+    /// paper compares 6 and 12 directions in one picture).
+    #[arg(long)]
+    overlay: Option<PathBuf>,
+    /// Do not draw a progress bar.
+    #[arg(long)]
+    quiet: bool,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -188,10 +223,25 @@ struct ImportArgs {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum SubtaskArg {
+    /// Grasping the part from its fixture with a two-finger gripper (Rapier; 2D, 3D or 6D).
+    Grasp,
+    /// Placing the part on a compliant fixture (Rapier; 2D, 3D or 6D).
+    Place,
     /// Analytic non-convex star-shaped region (unitless axes).
     Star,
     /// Analytic convex ellipsoid (unitless axes).
     Ellipsoid,
+}
+
+impl SubtaskArg {
+    fn kind(self) -> &'static str {
+        match self {
+            SubtaskArg::Grasp => "grasp",
+            SubtaskArg::Place => "place",
+            SubtaskArg::Star => "star",
+            SubtaskArg::Ellipsoid => "ellipsoid",
+        }
+    }
 }
 
 #[derive(clap::Args)]
@@ -298,6 +348,7 @@ fn main() -> ExitCode {
         Command::Plan(args) => plan_command(&args),
         Command::Simulate(args) => simulate_command(&args),
         Command::Import(args) => import_command(&args),
+        Command::Validate(args) => validate_command(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -407,9 +458,11 @@ fn build_command(args: &BuildArgs) -> Result<()> {
 }
 
 fn make_subtask(kind: SubtaskArg, dims: usize, cost: Duration) -> Result<Box<dyn Subtask>> {
-    Ok(match kind {
-        SubtaskArg::Star => Box::new(Costly::new(Star::standard(dims)?, cost)),
-        SubtaskArg::Ellipsoid => Box::new(Costly::new(Ellipsoid::standard(dims)?, cost)),
+    let task = subtask::builtin(kind.kind(), dims)?;
+    Ok(if cost.is_zero() {
+        task
+    } else {
+        Box::new(Costly::new(task, cost))
     })
 }
 
@@ -658,6 +711,113 @@ fn import_command(args: &ImportArgs) -> Result<()> {
         args.out.display(),
         contents.metadata.samples
     );
+    Ok(())
+}
+
+fn validate_command(args: &ValidateArgs) -> Result<()> {
+    let database = Database::open(&args.file)?;
+    let meta = database.metadata();
+    let task = subtask::builtin_for(&meta.subtask, &meta.subtask_parameters)?;
+    let k = database.dims();
+    let sigma = match args.sigma.len() {
+        0 => database
+            .scales()
+            .iter()
+            .map(|s| 0.5 * database.max_radius() * s)
+            .collect(),
+        1 => vec![args.sigma[0]; k],
+        n if n == k => args.sigma.clone(),
+        n => bail!("--sigma has {n} values; give one, or one per error coordinate ({k})"),
+    };
+    let params = ValidateParams {
+        perturbations: args.perturbations,
+        sigma,
+        seed: args.seed,
+        progress: !args.quiet,
+    };
+    let name = database_name(&args.file);
+    let validation = validate(&database, task.as_ref(), &params)?;
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.file.with_file_name(format!("validation-{name}")));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let title = format!(
+        "{} on {} directions",
+        meta.subtask,
+        database.direction_count()
+    );
+    let mut pictures = plot::histogram(&dir.join("histogram"), &validation, &title)?;
+    if k == 2 {
+        let overlay = match &args.overlay {
+            Some(path) => {
+                let other = Database::open(path)?;
+                if other.metadata().subtask != meta.subtask {
+                    bail!(
+                        "--overlay {} is a {} database, not {}",
+                        path.display(),
+                        other.metadata().subtask,
+                        meta.subtask
+                    );
+                }
+                Some(other)
+            }
+            None => None,
+        };
+        pictures.extend(plot::regions(
+            &dir.join("regions"),
+            &validation,
+            &database,
+            overlay.as_ref(),
+            &title,
+        )?);
+    }
+    let summary = json!({
+        "name": name,
+        "subtask": meta.subtask,
+        "directions": database.direction_count(),
+        "perturbations": validation.perturbations.len(),
+        "sigma": validation.sigma,
+        "seed": validation.seed,
+        "conservative": validation.conservative.summary(),
+        "interpolated": validation.interpolated.summary(),
+        "beyond_max_radius": validation.beyond,
+        "simulation_seconds": validation.simulation_seconds,
+        "pictures": pictures,
+    });
+    let report = json!({ "summary": summary, "histogram": validation.histogram, "perturbations": validation.perturbations });
+    db::write_bytes_atomic(
+        &dir.join("report.json"),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        let c = &validation.conservative;
+        let i = &validation.interpolated;
+        println!(
+            "{} ({} directions), {} perturbations, sigma {:?}",
+            meta.subtask,
+            database.direction_count(),
+            c.total(),
+            validation.sigma
+        );
+        println!("conservative:  correct {:.2} %  TP {:.2} %  FP {:.2} %  TN {:.2} %  FN {:.2} %  FP among failures {:.2} %",
+            100.0 * c.accuracy(), 100.0 * c.share(c.true_positive), 100.0 * c.share(c.false_positive),
+            100.0 * c.share(c.true_negative), 100.0 * c.share(c.false_negative), 100.0 * c.false_positive_rate());
+        println!(
+            "interpolated:  correct {:.2} %  FP among failures {:.2} %  FN among successes {:.2} %",
+            100.0 * i.accuracy(),
+            100.0 * i.false_positive_rate(),
+            100.0 * i.false_negative_rate()
+        );
+        println!(
+            "beyond D: {}; simulations took {:.1} s; report and pictures in {}",
+            validation.beyond,
+            validation.simulation_seconds,
+            dir.display()
+        );
+    }
     Ok(())
 }
 

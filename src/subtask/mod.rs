@@ -231,3 +231,79 @@ pub fn pose_axes(dims: usize) -> Vec<ErrorAxis> {
         })
         .collect()
 }
+
+impl<T: Subtask + ?Sized> Subtask for Box<T> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn error_axes(&self) -> &[ErrorAxis] {
+        (**self).error_axes()
+    }
+    fn output_axes(&self) -> &[OutputAxis] {
+        (**self).output_axes()
+    }
+    fn parameters(&self) -> serde_json::Value {
+        (**self).parameters()
+    }
+    fn simulator(&self) -> serde_json::Value {
+        (**self).simulator()
+    }
+    fn simulate(&self, error_m_rad: &[f64]) -> Result<Outcome, SubtaskError> {
+        (**self).simulate(error_m_rad)
+    }
+}
+
+/// The built-in subtask kinds, by the name prefix they record (`grasp-2d` is kind `grasp` in 2
+/// dimensions).
+pub const KINDS: [&str; 4] = ["grasp", "place", "star", "ellipsoid"];
+
+/// The built-in subtask of `kind` in `dims` dimensions, with default parameters: what
+/// `latticedb build --subtask KIND --dims K` simulates, and what `validate` re-simulates a
+/// database with.
+pub fn builtin(kind: &str, dims: usize) -> Result<Box<dyn Subtask>, SubtaskError> {
+    use rapier::ErrorSpace;
+    let space = || {
+        ErrorSpace::for_dims(dims).ok_or_else(|| {
+            SubtaskError::InvalidParameters(format!(
+                "{kind} has 2D (table plane), 3D (position) and 6D (pose) error spaces, not {dims}D"
+            ))
+        })
+    };
+    Ok(match kind {
+        "grasp" => Box::new(rapier::grasp::Grasp::new(space()?)),
+        "place" => Box::new(rapier::place::Place::new(space()?)),
+        "star" => Box::new(analytic::Star::standard(dims)?),
+        "ellipsoid" => Box::new(analytic::Ellipsoid::standard(dims)?),
+        other => {
+            return Err(SubtaskError::InvalidParameters(format!(
+                "unknown subtask {other:?} (built in: {})",
+                KINDS.join(", ")
+            )))
+        }
+    })
+}
+
+/// The built-in subtask a database was built with, from its recorded name (`grasp-2d`),
+/// checked against the recorded parameters: a database made by another version of a scene
+/// must not be validated against this one.
+pub fn builtin_for(
+    name: &str,
+    parameters: &serde_json::Value,
+) -> Result<Box<dyn Subtask>, SubtaskError> {
+    let parsed = name
+        .rsplit_once('-')
+        .and_then(|(kind, d)| Some((kind, d.strip_suffix('d')?.parse::<usize>().ok()?)));
+    let Some((kind, dims)) = parsed else {
+        return Err(SubtaskError::InvalidParameters(format!(
+            "{name:?} is not a built-in subtask name (KIND-Kd)"
+        )));
+    };
+    let task = builtin(kind, dims)?;
+    if &task.parameters() != parameters {
+        return Err(SubtaskError::InvalidParameters(format!(
+            "the database's {name} was built with other parameters than this binary's: recorded {parameters}, here {}",
+            task.parameters()
+        )));
+    }
+    Ok(task)
+}

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Reproduces docs/validation.md's figures: builds the databases that are not shipped (3D with
+# 12 directions, 6D with 98) into target/validation, then validates every database against
+# 4000 real simulations and copies the pictures into docs/img. About 25 minutes on 2 cores.
+#   bash docs/validate.sh
+set -euo pipefail
+cd "$(dirname "$0")/.."
+export SOURCE_DATE_EPOCH=1765670400
+cargo build --release --quiet
+B=target/release/latticedb
+W=target/validation
+mkdir -p "$W" docs/img
+build() { # subtask dims family count epsilon D name
+    [ -f "$W/$7.ldb" ] || $B build --quiet --subtask "$1" --dims "$2" --family "$3" --count "$4" \
+        --epsilon "$5" --max-radius "$6" --out "$W/$7.ldb"
+}
+build grasp 3 geodesic 12 0.1 5 grasp-3d-12
+build place 3 geodesic 12 0.05 1.5 place-3d-12
+build grasp 6 lovisolo 98 0.1 5 grasp-6d-98
+build place 6 lovisolo 98 0.05 1.5 place-6d-98
+for f in data/*.ldb; do cp "$f" "$W/"; done
+run() { # name sigma [overlay]
+    local extra=()
+    [ $# -ge 3 ] && extra=(--overlay "$W/$3.ldb")
+    $B validate "$W/$1.ldb" --quiet --perturbations 4000 --seed 1 --sigma "$2" \
+        --out "$W/validation-$1" "${extra[@]}" --json > "$W/validation-$1.json"
+    for p in "$W/validation-$1"/*.png; do cp "$p" "docs/img/$1-$(basename "$p")"; done
+}
+# Sigmas chosen so that both classes are well represented for our scenes (see validation.md).
+run grasp-2d-6 0.02 grasp-2d-12
+run grasp-2d-12 0.02 grasp-2d-6
+run place-2d-6 0.006 place-2d-12
+run place-2d-12 0.006 place-2d-6
+run grasp-3d-12 0.02
+run grasp-3d-42 0.02
+run place-3d-12 0.006
+run place-3d-42 0.006
+run grasp-6d-98 0.015,0.015,0.015,0.3,0.3,0.3
+run place-6d-98 0.004,0.004,0.004,0.1,0.1,0.1

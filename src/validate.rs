@@ -1,0 +1,316 @@
+//! Validation against the real subtask, as in the paper's section 7: draw random perturbations
+//! from a zero-mean normal distribution, simulate each for real, and compare with the database's
+//! predictions: confusion matrices (conservative and interpolated verdicts) and the histogram of
+//! the signed distance to the estimated boundary per class (negative inside, as in the paper).
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::db::Database;
+use crate::predict::{Predictor, Status};
+use crate::subtask::{Subtask, SubtaskError};
+
+/// The knobs of a validation run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidateParams {
+    /// Number of perturbations (the paper: 4000).
+    pub perturbations: usize,
+    /// Standard deviation per error coordinate, physical units (metres, radians).
+    pub sigma: Vec<f64>,
+    /// Seed of the perturbations.
+    pub seed: u64,
+    /// Draw a progress bar on stderr.
+    pub progress: bool,
+}
+
+/// One perturbation, simulated and predicted.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Perturbation {
+    /// The input error, physical units.
+    pub error: Vec<f64>,
+    /// The simulated verdict.
+    pub success: bool,
+    /// The simulated status flags.
+    pub flags: u32,
+    /// The paper's conservative polyhedral verdict.
+    pub predicted_conservative: bool,
+    /// The thresholded interpolated verdict (false beyond D).
+    pub predicted_interpolated: bool,
+    /// Whether the error lies beyond the sampled radius D (prediction "unknown").
+    pub beyond: bool,
+    /// Signed distance to the estimated (conservative) boundary along the error's direction,
+    /// `r - r*(u)`, scaled lattice units: negative inside.
+    pub distance_lattice_units: f64,
+}
+
+/// A confusion matrix.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct Confusion {
+    /// Predicted success, simulated success.
+    pub true_positive: usize,
+    /// Predicted success, simulated failure: the critical error.
+    pub false_positive: usize,
+    /// Predicted failure, simulated failure.
+    pub true_negative: usize,
+    /// Predicted failure, simulated success: a too strict region.
+    pub false_negative: usize,
+}
+
+impl Confusion {
+    fn add(&mut self, predicted: bool, actual: bool) {
+        match (predicted, actual) {
+            (true, true) => self.true_positive += 1,
+            (true, false) => self.false_positive += 1,
+            (false, false) => self.true_negative += 1,
+            (false, true) => self.false_negative += 1,
+        }
+    }
+
+    /// Total count.
+    pub fn total(&self) -> usize {
+        self.true_positive + self.false_positive + self.true_negative + self.false_negative
+    }
+
+    /// Share of correct predictions among all.
+    pub fn accuracy(&self) -> f64 {
+        (self.true_positive + self.true_negative) as f64 / self.total().max(1) as f64
+    }
+
+    /// A count as a share of all perturbations.
+    pub fn share(&self, count: usize) -> f64 {
+        count as f64 / self.total().max(1) as f64
+    }
+
+    /// False positives among the true failures.
+    pub fn false_positive_rate(&self) -> f64 {
+        let failures = self.false_positive + self.true_negative;
+        if failures == 0 {
+            0.0
+        } else {
+            self.false_positive as f64 / failures as f64
+        }
+    }
+
+    /// False negatives among the true successes (the paper's "successful perturbations
+    /// predicted as failures").
+    pub fn false_negative_rate(&self) -> f64 {
+        let successes = self.true_positive + self.false_negative;
+        if successes == 0 {
+            0.0
+        } else {
+            self.false_negative as f64 / successes as f64
+        }
+    }
+
+    /// The figures for a report.
+    pub fn summary(&self) -> serde_json::Value {
+        serde_json::json!({
+            "counts": self,
+            "true_positive_share": self.share(self.true_positive),
+            "false_positive_share": self.share(self.false_positive),
+            "true_negative_share": self.share(self.true_negative),
+            "false_negative_share": self.share(self.false_negative),
+            "accuracy": self.accuracy(),
+            "false_positive_rate_among_failures": self.false_positive_rate(),
+            "false_negative_rate_among_successes": self.false_negative_rate(),
+        })
+    }
+}
+
+/// The classes of the histogram, in the order of [`Histogram::counts`].
+pub const CLASSES: [&str; 4] = [
+    "true positive",
+    "false positive",
+    "true negative",
+    "false negative",
+];
+
+/// Counts of signed boundary distances per class (conservative verdict).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Histogram {
+    /// Bin edges, scaled lattice units (bins + 1 values).
+    pub edges: Vec<f64>,
+    /// Per class (see [`CLASSES`]), the count in each bin.
+    pub counts: [Vec<usize>; 4],
+}
+
+/// A finished validation.
+#[derive(Debug, Clone, Serialize)]
+pub struct Validation {
+    /// The subtask validated.
+    pub subtask: String,
+    /// Directions of the database.
+    pub directions: usize,
+    /// Standard deviations, physical units.
+    pub sigma: Vec<f64>,
+    /// Seed.
+    pub seed: u64,
+    /// Every perturbation.
+    pub perturbations: Vec<Perturbation>,
+    /// Confusion matrix of the conservative verdict (the paper's figures).
+    pub conservative: Confusion,
+    /// Confusion matrix of the interpolated verdict.
+    pub interpolated: Confusion,
+    /// Perturbations beyond the sampled radius (predicted failures).
+    pub beyond: usize,
+    /// Histogram of the signed distance per class (conservative verdict).
+    pub histogram: Histogram,
+    /// Wall time of the simulations, s.
+    pub simulation_seconds: f64,
+}
+
+/// Why a validation could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum ValidateError {
+    /// Bad parameters.
+    #[error("{0}")]
+    BadParams(String),
+    /// The subtask failed.
+    #[error("simulating perturbation {index}: {source}")]
+    Simulation {
+        /// Which perturbation.
+        index: usize,
+        /// The cause.
+        source: SubtaskError,
+    },
+    /// Prediction failed.
+    #[error(transparent)]
+    Predict(#[from] crate::predict::PredictError),
+}
+
+/// Standard normal samples by Box-Muller (the perturbations need nothing more).
+fn normal(rng: &mut impl Rng) -> f64 {
+    let (a, b): (f64, f64) = (rng.gen::<f64>().max(f64::MIN_POSITIVE), rng.gen());
+    (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+}
+
+/// Validates `db` against `subtask` (which must be the one it was built with).
+pub fn validate(
+    db: &Database,
+    subtask: &dyn Subtask,
+    params: &ValidateParams,
+) -> Result<Validation, ValidateError> {
+    let k = db.dims();
+    if subtask.error_dims() != k {
+        return Err(ValidateError::BadParams(format!(
+            "the subtask has {} error coordinates, the database {k}",
+            subtask.error_dims()
+        )));
+    }
+    if params.sigma.len() != k || params.sigma.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
+        return Err(ValidateError::BadParams(format!(
+            "need {k} positive standard deviations (one per error coordinate), got {:?}",
+            params.sigma
+        )));
+    }
+    if params.perturbations == 0 || params.perturbations > 10_000_000 {
+        return Err(ValidateError::BadParams(format!(
+            "{} perturbations requested; 1 to 10 000 000 are supported",
+            params.perturbations
+        )));
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
+    let errors: Vec<Vec<f64>> = (0..params.perturbations)
+        .map(|_| params.sigma.iter().map(|s| s * normal(&mut rng)).collect())
+        .collect();
+    let bar = if params.progress {
+        let bar = ProgressBar::new(errors.len() as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "validate [{elapsed_precise}] {wide_bar} {pos}/{len} simulations ({per_sec}, ETA {eta})",
+            )
+            .expect("valid template"),
+        );
+        bar
+    } else {
+        ProgressBar::hidden()
+    };
+    let started = std::time::Instant::now();
+    let truths: Vec<(bool, u32)> = errors
+        .par_iter()
+        .enumerate()
+        .map(|(index, e)| {
+            let o = subtask
+                .simulate(e)
+                .map_err(|source| ValidateError::Simulation { index, source })?;
+            bar.inc(1);
+            Ok((o.success(), o.flags.0))
+        })
+        .collect::<Result<_, ValidateError>>()?;
+    bar.finish_and_clear();
+    let simulation_seconds = started.elapsed().as_secs_f64();
+    let predictor = Predictor::new(db);
+    let mut perturbations = Vec::with_capacity(errors.len());
+    let (mut conservative, mut interpolated) = (Confusion::default(), Confusion::default());
+    let mut beyond = 0;
+    for (error, (success, flags)) in errors.into_iter().zip(truths) {
+        let (p, _) = predictor.predict(&error)?;
+        let is_beyond = p.status == Status::Unknown;
+        beyond += is_beyond as usize;
+        let predicted_interpolated = !is_beyond && p.success;
+        conservative.add(p.success_conservative, success);
+        interpolated.add(predicted_interpolated, success);
+        perturbations.push(Perturbation {
+            error,
+            success,
+            flags,
+            predicted_conservative: p.success_conservative,
+            predicted_interpolated,
+            beyond: is_beyond,
+            distance_lattice_units: -p.margin_lattice_units,
+        });
+    }
+    let histogram = histogram(&perturbations, 40);
+    Ok(Validation {
+        subtask: subtask.name().to_string(),
+        directions: db.direction_count(),
+        sigma: params.sigma.clone(),
+        seed: params.seed,
+        perturbations,
+        conservative,
+        interpolated,
+        beyond,
+        histogram,
+        simulation_seconds,
+    })
+}
+
+/// The class index of a perturbation under the conservative verdict.
+pub fn class(p: &Perturbation) -> usize {
+    match (p.predicted_conservative, p.success) {
+        (true, true) => 0,
+        (true, false) => 1,
+        (false, false) => 2,
+        (false, true) => 3,
+    }
+}
+
+fn histogram(perturbations: &[Perturbation], bins: usize) -> Histogram {
+    let finite: Vec<f64> = perturbations
+        .iter()
+        .map(|p| p.distance_lattice_units)
+        .filter(|d| d.is_finite())
+        .collect();
+    let lo = finite.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi = finite.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    let (lo, hi) = if lo.is_finite() && hi > lo {
+        (lo, hi)
+    } else {
+        (-1.0, 1.0)
+    };
+    let width = (hi - lo) / bins as f64;
+    let edges = (0..=bins).map(|i| lo + i as f64 * width).collect();
+    let mut counts: [Vec<usize>; 4] = std::array::from_fn(|_| vec![0; bins]);
+    for p in perturbations {
+        let d = p.distance_lattice_units;
+        if !d.is_finite() {
+            continue;
+        }
+        let bin = (((d - lo) / width) as usize).min(bins - 1);
+        counts[class(p)][bin] += 1;
+    }
+    Histogram { edges, counts }
+}
