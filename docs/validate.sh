@@ -37,3 +37,12 @@ run place-3d-12 0.006
 run place-3d-42 0.006
 run grasp-6d-98 0.015,0.015,0.015,0.3,0.3,0.3
 run place-6d-98 0.004,0.004,0.004,0.1,0.1,0.1
+# The 2D grasp at a second sigma, to show how much the figure depends on it.
+for n in 12 6; do
+    other=$([ $n = 12 ] && echo 6 || echo 12)
+    $B validate "$W/grasp-2d-$n.ldb" --quiet --perturbations 4000 --seed 1 --sigma 0.03 \
+        --out "$W/validation-grasp-2d-$n-s3" --overlay "$W/grasp-2d-$other.ldb" --json \
+        > "$W/validation-grasp-2d-$n-s3.json"
+done
+cp "$W/validation-grasp-2d-12-s3/regions.png" docs/img/grasp-2d-12-sigma3-regions.png
+cp "$W/validation-grasp-2d-12-s3/histogram.png" docs/img/grasp-2d-12-sigma3-histogram.png
