@@ -172,6 +172,24 @@ pub struct Cells {
     guide: Vec<u32>,
 }
 
+impl Cells {
+    /// An owned copy of borrowed cells (e.g. of a mapped database, to write a new generation
+    /// of it), with the jitter it was built with.
+    pub fn from_ref(cells: &CellsRef<'_>, jitter: f64) -> Cells {
+        Cells {
+            dims: cells.dims,
+            jitter,
+            directions: cells.directions.to_vec(),
+            corners: cells.corners.to_vec(),
+            inverse: cells.inverse.to_vec(),
+            neighbours: cells.neighbours.to_vec(),
+            start: cells.start.to_vec(),
+            guide_resolution: cells.guide_resolution,
+            guide: cells.guide.to_vec(),
+        }
+    }
+}
+
 /// Borrowed arrays of a triangulation: from a [`Cells`] or straight from a mapped file.
 #[derive(Debug, Clone, Copy)]
 pub struct CellsRef<'a> {

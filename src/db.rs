@@ -269,6 +269,20 @@ pub struct Contents {
     pub radii: Vec<f64>,
 }
 
+impl Contents {
+    /// An owned copy of a mapped database: the starting point of a new generation.
+    pub fn from_database(db: &Database) -> Contents {
+        Contents {
+            metadata: db.metadata().clone(),
+            cells: Cells::from_ref(&db.cells(), db.metadata().hull_jitter),
+            radial_steps: db.radial_steps() as u32,
+            flags: db.flags().to_vec(),
+            outputs: db.outputs().to_vec(),
+            radii: db.radii().to_vec(),
+        }
+    }
+}
+
 fn padding(len: usize) -> usize {
     (SECTION_ALIGN - len % SECTION_ALIGN) % SECTION_ALIGN
 }

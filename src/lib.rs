@@ -21,6 +21,7 @@
 pub mod build;
 pub mod cells;
 pub mod criterion;
+pub mod daemon;
 pub mod db;
 pub mod integrate;
 pub mod lattice;

@@ -11,6 +11,7 @@ use serde_json::json;
 use latticedb::build::{build_file, RadialSchedule};
 use latticedb::cells::Cells;
 use latticedb::criterion::{Criterion, SuccessTable};
+use latticedb::daemon::{self, DaemonConfig, Limits, WaitMode};
 use latticedb::db::{self, Database};
 use latticedb::integrate::{integrate, Density, Estimator, Gaussian, IntegrationParams, Verdict};
 use latticedb::lattice::{self, DirectionSet};
@@ -21,6 +22,8 @@ use latticedb::subtask::analytic::Costly;
 use latticedb::subtask::{self, ErrorAxis, OutputAxis, Subtask, Unit};
 use latticedb::validate::{validate, ValidateParams};
 use rayon::prelude::*;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 
 #[derive(Parser)]
 #[command(
@@ -53,9 +56,52 @@ enum Command {
     Simulate(SimulateArgs),
     /// Build a database from a plan and a JSON-lines file of outcomes for its samples.
     Import(ImportArgs),
+    /// Serve databases to co-located processes over iceoryx2 shared memory (the main job).
+    Serve(ServeArgs),
+    /// Print the wire layout of every IPC type (sizes, alignments, field offsets).
+    IpcLayout(IpcLayoutArgs),
     /// Validate a database against real simulations of random perturbations (paper section 7):
     /// confusion matrices, histogram of boundary distances, pictures.
     Validate(ValidateArgs),
+}
+
+#[derive(clap::Args)]
+struct ServeArgs {
+    /// Database files or directories of them (default: the shipped databases in data/).
+    files: Vec<PathBuf>,
+    /// How to wait for requests.
+    #[arg(long, value_enum, default_value = "events")]
+    wait: WaitArg,
+    /// Clients per service.
+    #[arg(long, default_value_t = Limits::default().max_clients)]
+    max_clients: usize,
+    /// Requests a client may have in flight per service.
+    #[arg(long, default_value_t = Limits::default().max_active_requests)]
+    max_active_requests: usize,
+    /// Errors in one batch request.
+    #[arg(long, default_value_t = Limits::default().max_batch)]
+    max_batch: usize,
+    /// Points or directions in one probability request.
+    #[arg(long, default_value_t = Limits::default().max_samples)]
+    max_samples: usize,
+    /// How often the files are checked for replacement, milliseconds.
+    #[arg(long, default_value_t = 200)]
+    watch_interval_ms: u64,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum WaitArg {
+    /// Sleep until a client rings (near-zero idle CPU).
+    Events,
+    /// Busy polling (lowest latency; keeps two cores busy).
+    Spin,
+}
+
+#[derive(clap::Args)]
+struct IpcLayoutArgs {
+    /// Print JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -281,7 +327,7 @@ struct InfoArgs {
 
 #[derive(clap::Args)]
 struct QueryArgs {
-    /// The database file.
+    /// The database file, or the name of a database served by `latticedb serve` (a file stem).
     file: PathBuf,
     /// The input error, comma-separated, in the database's physical units (one per axis).
     #[arg(
@@ -349,6 +395,8 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate_command(&args),
         Command::Import(args) => import_command(&args),
         Command::Validate(args) => validate_command(&args),
+        Command::Serve(args) => serve_command(&args),
+        Command::IpcLayout(args) => ipc_layout_command(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
@@ -714,6 +762,127 @@ fn import_command(args: &ImportArgs) -> Result<()> {
     Ok(())
 }
 
+fn database_files(args: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let roots: Vec<PathBuf> = if args.is_empty() {
+        let local = PathBuf::from("data");
+        if local.is_dir() {
+            vec![local]
+        } else {
+            vec![Path::new(env!("CARGO_MANIFEST_DIR")).join("data")]
+        }
+    } else {
+        args.to_vec()
+    };
+    let mut files = Vec::new();
+    for root in roots {
+        if root.is_dir() {
+            let mut found: Vec<PathBuf> = std::fs::read_dir(&root)
+                .with_context(|| format!("reading {}", root.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|e| e == "ldb"))
+                .collect();
+            found.sort();
+            if found.is_empty() {
+                bail!("{} holds no .ldb files", root.display());
+            }
+            files.extend(found);
+        } else {
+            files.push(root);
+        }
+    }
+    Ok(files)
+}
+
+fn serve_command(args: &ServeArgs) -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let config = DaemonConfig {
+        files: database_files(&args.files)?,
+        wait: match args.wait {
+            WaitArg::Events => WaitMode::Events,
+            WaitArg::Spin => WaitMode::Spin,
+        },
+        limits: Limits {
+            max_clients: args.max_clients.max(1),
+            max_active_requests: args.max_active_requests.max(1),
+            max_batch: args.max_batch.max(1),
+            max_samples: args.max_samples.max(1),
+            max_nodes: (2 * args.max_clients).max(16),
+        },
+        watch_interval: Duration::from_millis(args.watch_interval_ms.max(10)),
+    };
+    daemon::serve(&config, Arc::new(AtomicBool::new(false)))?;
+    Ok(())
+}
+
+fn ipc_layout_command(args: &IpcLayoutArgs) -> Result<()> {
+    let layouts: Vec<serde_json::Value> = latticedb_ipc_types::layouts()
+        .iter()
+        .map(|l| {
+            json!({
+                "type_name": l.type_name,
+                "size": l.size,
+                "align": l.align,
+                "fields": l.fields.iter().map(|f| json!({"name": f.name, "offset": f.offset, "size": f.size})).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({
+                "layout_version": latticedb_ipc_types::LAYOUT_VERSION,
+                "types": layouts
+            }))?
+        );
+    } else {
+        for l in latticedb_ipc_types::layouts() {
+            println!("{} (size {}, align {})", l.type_name, l.size, l.align);
+            for f in &l.fields {
+                println!(
+                    "  {:<32} offset {:>4}  size {:>4}",
+                    f.name, f.offset, f.size
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A served database name (no path separator, no extension, not an existing file).
+fn is_database_name(file: &Path) -> bool {
+    !file.exists() && file.extension().is_none() && file.components().count() == 1
+}
+
+fn query_served(name: &str, args: &QueryArgs) -> Result<()> {
+    if args.criterion.is_some() {
+        bail!(
+            "--criterion is not supported over IPC for single predictions; give the file instead"
+        );
+    }
+    let client = latticedb_client::Client::connect(name)?;
+    let p = client.predict(&args.error)?;
+    let out = json!({
+        "status": if p.known { "ok" } else { "unknown" },
+        "success_interpolated": if p.known { json!(p.success_interpolated) } else { json!(null) },
+        "success": if p.known { json!(p.success) } else { json!(null) },
+        "success_conservative": p.success_conservative,
+        "radius": p.radius_lattice_units,
+        "boundary_radius": p.boundary_radius_lattice_units,
+        "margin": p.margin_lattice_units,
+        "e_y": if p.known { json!(p.e_y()) } else { json!(null) },
+        "cell": p.cell,
+        "generation": p.generation,
+        "served_by": "daemon",
+    });
+    print_report(&out, args.json)
+}
+
 fn validate_command(args: &ValidateArgs) -> Result<()> {
     let database = Database::open(&args.file)?;
     let meta = database.metadata();
@@ -856,6 +1025,9 @@ fn info_command(args: &InfoArgs) -> Result<()> {
 }
 
 fn query_command(args: &QueryArgs) -> Result<()> {
+    if is_database_name(&args.file) {
+        return query_served(&args.file.to_string_lossy(), args);
+    }
     let database = Database::open(&args.file)?;
     let base = Predictor::new(&database);
     let table;

@@ -106,7 +106,6 @@ pub struct Predictor<'a> {
     steps: usize,
     epsilon: f64,
     max_radius: f64,
-    min_radius: f64,
 }
 
 impl<'a> Predictor<'a> {
@@ -152,7 +151,6 @@ impl<'a> Predictor<'a> {
         epsilon: f64,
         max_radius: f64,
     ) -> Self {
-        let min_radius = radii.iter().copied().fold(f64::INFINITY, f64::min);
         Predictor {
             cells,
             scales,
@@ -163,7 +161,6 @@ impl<'a> Predictor<'a> {
             steps,
             epsilon,
             max_radius,
-            min_radius,
         }
     }
 
@@ -246,15 +243,17 @@ impl<'a> Predictor<'a> {
             e_y.copy_from_slice(&self.outputs[..m]);
             let ok = StatusFlags(self.flags[0]).contains(StatusFlags::SUCCESS);
             let indicator = if ok { 1.0 } else { 0.0 };
-            // No direction: the boundary is the closest one of any direction.
+            // No direction: the boundary is the closest one of any direction (a scan, but only
+            // for the exact origin, so constructing a predictor stays O(1)).
+            let min_radius = self.radii.iter().copied().fold(f64::INFINITY, f64::min);
             return Ok(Prediction {
                 status: Status::Ok,
                 success_interpolated: indicator,
                 success: ok,
-                success_conservative: ok && self.min_radius > 0.0,
+                success_conservative: ok && min_radius > 0.0,
                 radius_lattice_units: 0.0,
-                boundary_radius_lattice_units: self.min_radius,
-                margin_lattice_units: self.min_radius,
+                boundary_radius_lattice_units: min_radius,
+                margin_lattice_units: min_radius,
                 cell: 0,
             });
         }

@@ -1,0 +1,477 @@
+//! The wire types of the latticedb daemon: `#[repr(C)]`, fixed-size, self-contained payloads
+//! that iceoryx2 moves through shared memory without copying or serialising.
+//!
+//! Every type has an explicit `type_name` (`latticedb/<Type>/v<LAYOUT_VERSION>`) so that Rust,
+//! Python and C peers that define the types separately agree on them, and every request carries
+//! [`LAYOUT_VERSION`] so that a stale client gets [`Status::BadLayout`] instead of garbage.
+//! `latticedb ipc-layout --json` prints the size, alignment and field offsets of every type for
+//! other languages to check against.
+//!
+//! Services, one set per database: `latticedb/<name>/info`, `.../predict`, `.../batch` (a slice
+//! of [`PredictRequest`] in, a slice of [`PredictResponse`] out) and `.../probability`.
+//!
+//! Units: errors in the database's physical units (metres, radians), as the Rust and Python
+//! clients take them; the response's lattice-unit fields are marked as such.
+
+#![warn(missing_docs)]
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Version of the layout of every type here; bumped on any change.
+pub const LAYOUT_VERSION: u32 = 1;
+
+/// Largest error dimension K a request can carry.
+pub const MAX_DIMS: usize = 8;
+
+/// Largest output dimension M a response can carry.
+pub const MAX_OUTPUTS: usize = 16;
+
+/// Bytes of the subtask name in [`InfoResponse`] (UTF-8, zero-padded).
+pub const NAME_BYTES: usize = 64;
+
+/// The status of every response.
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Status {
+    /// Answered.
+    Ok = 0,
+    /// The request's `dims` (or a vector length) does not match the database.
+    BadDimension = 1,
+    /// NaN or infinity in the input.
+    NonFinite = 2,
+    /// The covariance is not symmetric positive definite.
+    NotPositiveDefinite = 3,
+    /// The success criterion is malformed (unknown kind, bad bounds, contradictory flags).
+    UnknownCriterion = 4,
+    /// A count is zero or beyond the daemon's limits (samples, batch length).
+    OverLimit = 5,
+    /// Another malformed field (unknown density, estimator or verdict code, flat box, ...).
+    BadRequest = 6,
+    /// The client was built against another layout version.
+    BadLayout = 7,
+    /// The daemon failed internally; the message is in its log.
+    Internal = 8,
+}
+
+impl Status {
+    /// The status of a wire code (unknown codes are [`Status::Internal`]).
+    pub fn from_code(code: u32) -> Status {
+        match code {
+            0 => Status::Ok,
+            1 => Status::BadDimension,
+            2 => Status::NonFinite,
+            3 => Status::NotPositiveDefinite,
+            4 => Status::UnknownCriterion,
+            5 => Status::OverLimit,
+            6 => Status::BadRequest,
+            7 => Status::BadLayout,
+            _ => Status::Internal,
+        }
+    }
+
+    /// A short description for error messages.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Status::Ok => "ok",
+            Status::BadDimension => "wrong dimension",
+            Status::NonFinite => "non-finite input",
+            Status::NotPositiveDefinite => "covariance not positive definite",
+            Status::UnknownCriterion => "invalid success criterion",
+            Status::OverLimit => "count beyond the daemon's limits",
+            Status::BadRequest => "malformed request",
+            Status::BadLayout => "client and daemon disagree on the wire layout version",
+            Status::Internal => "internal daemon error",
+        }
+    }
+}
+
+/// The common head of every response.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("latticedb/ResponseHeader/v1")]
+pub struct ResponseHeader {
+    /// A [`Status`] code.
+    pub status: u32,
+    /// [`LAYOUT_VERSION`] of the daemon.
+    pub layout_version: u32,
+    /// The generation of the database that answered (changes when the file is replaced).
+    pub generation: u64,
+}
+
+impl ResponseHeader {
+    /// A header with `status`.
+    pub fn new(status: Status, generation: u64) -> Self {
+        ResponseHeader {
+            status: status as u32,
+            layout_version: LAYOUT_VERSION,
+            generation,
+        }
+    }
+}
+
+/// Ask for a database's description.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("latticedb/InfoRequest/v1")]
+pub struct InfoRequest {
+    /// [`LAYOUT_VERSION`] of the client.
+    pub layout_version: u32,
+    /// Zero.
+    pub reserved: u32,
+}
+
+/// A database's description.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("latticedb/InfoResponse/v1")]
+pub struct InfoResponse {
+    /// Status and generation.
+    pub header: ResponseHeader,
+    /// Error dimension K.
+    pub dims: u32,
+    /// Output dimension M.
+    pub output_dims: u32,
+    /// Lattice directions.
+    pub directions: u32,
+    /// Radial steps per direction.
+    pub radial_steps: u32,
+    /// Stored samples.
+    pub samples: u64,
+    /// Radial step, lattice units.
+    pub epsilon_lattice_units: f64,
+    /// Maximal sampled radius D, lattice units.
+    pub max_radius_lattice_units: f64,
+    /// Physical amount per lattice unit of each error coordinate (first `dims` used).
+    pub scales: [f64; MAX_DIMS],
+    /// Unit code of each error coordinate: 0 dimensionless, 1 metre, 2 radian, 3 newton.
+    pub units: [u32; MAX_DIMS],
+    /// Subtask name, UTF-8, zero-padded.
+    pub subtask: [u8; NAME_BYTES],
+}
+
+/// A success criterion `S_Y` over the stored outcomes, inline in a request.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("latticedb/Criterion/v1")]
+pub struct Criterion {
+    /// 0: the criterion recorded at build time (everything else ignored); 1: flags only;
+    /// 2: flags and a box on `e_y`; 3: flags and an axis-aligned ellipsoid on `e_y`.
+    pub kind: u32,
+    /// Status bits a success must carry.
+    pub required_flags: u32,
+    /// Status bits a success must not carry.
+    pub forbidden_flags: u32,
+    /// Zero.
+    pub reserved: u32,
+    /// Box: lower bounds; ellipsoid: centre (first M used).
+    pub a: [f64; MAX_OUTPUTS],
+    /// Box: upper bounds; ellipsoid: semi-axes (first M used).
+    pub b: [f64; MAX_OUTPUTS],
+}
+
+impl Criterion {
+    /// The criterion recorded at build time.
+    pub const RECORDED: Criterion = Criterion {
+        kind: 0,
+        required_flags: 0,
+        forbidden_flags: 0,
+        reserved: 0,
+        a: [0.0; MAX_OUTPUTS],
+        b: [0.0; MAX_OUTPUTS],
+    };
+}
+
+/// Predict the outcome of one input error.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("latticedb/PredictRequest/v1")]
+pub struct PredictRequest {
+    /// [`LAYOUT_VERSION`] of the client.
+    pub layout_version: u32,
+    /// Number of error coordinates given (must equal the database's K).
+    pub dims: u32,
+    /// The input error, physical units (first `dims` used).
+    pub error: [f64; MAX_DIMS],
+}
+
+/// The prediction for one input error.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("latticedb/PredictResponse/v1")]
+pub struct PredictResponse {
+    /// Status and generation.
+    pub header: ResponseHeader,
+    /// 1: inside the sampled region; 0: beyond it ("unknown": only the radius, the
+    /// conservative verdict (0) and the boundary are meaningful).
+    pub known: u32,
+    /// 1 if the interpolated indicator is at least 0.5.
+    pub success: u32,
+    /// 1 if the paper's conservative polyhedral verdict holds.
+    pub success_conservative: u32,
+    /// The cell the direction fell in.
+    pub cell: u32,
+    /// Interpolated success indicator in [0, 1] (NaN when unknown).
+    pub success_interpolated: f64,
+    /// Scaled radius of the input error, lattice units.
+    pub radius_lattice_units: f64,
+    /// Conservative boundary radius along the input's direction, lattice units.
+    pub boundary_radius_lattice_units: f64,
+    /// Boundary minus radius, lattice units (positive inside).
+    pub margin_lattice_units: f64,
+    /// Number of output coordinates filled in `e_y`.
+    pub output_dims: u32,
+    /// Zero.
+    pub reserved: u32,
+    /// Interpolated output error, the subtask's physical units (NaN when unknown).
+    pub e_y: [f64; MAX_OUTPUTS],
+}
+
+impl PredictResponse {
+    /// A response carrying only a status.
+    pub fn error(status: Status, generation: u64) -> Self {
+        PredictResponse {
+            header: ResponseHeader::new(status, generation),
+            known: 0,
+            success: 0,
+            success_conservative: 0,
+            cell: 0,
+            success_interpolated: f64::NAN,
+            radius_lattice_units: f64::NAN,
+            boundary_radius_lattice_units: f64::NAN,
+            margin_lattice_units: f64::NAN,
+            output_dims: 0,
+            reserved: 0,
+            e_y: [f64::NAN; MAX_OUTPUTS],
+        }
+    }
+}
+
+/// Density codes of [`ProbabilityRequest::density`].
+pub mod density {
+    /// Gaussian with `mean` and full `covariance`.
+    pub const GAUSSIAN: u32 = 0;
+    /// Uniform box between `lower` and `upper`.
+    pub const UNIFORM_BOX: u32 = 1;
+}
+
+/// Estimator codes of [`ProbabilityRequest::estimator`].
+pub mod estimator {
+    /// Scrambled Sobol quasi-Monte Carlo.
+    pub const QUASI_MONTE_CARLO: u32 = 0;
+    /// Whitened directions with exact radial chi-square mass (Gaussians only).
+    pub const DIRECTIONAL: u32 = 1;
+}
+
+/// Verdict codes of [`ProbabilityRequest::verdict`].
+pub mod verdict {
+    /// The thresholded interpolated indicator.
+    pub const INTERPOLATED: u32 = 0;
+    /// The paper's conservative verdict.
+    pub const CONSERVATIVE: u32 = 1;
+}
+
+/// Success probability (paper eq. 5) for an error density and a success criterion.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("latticedb/ProbabilityRequest/v1")]
+pub struct ProbabilityRequest {
+    /// [`LAYOUT_VERSION`] of the client.
+    pub layout_version: u32,
+    /// Number of error coordinates (must equal the database's K).
+    pub dims: u32,
+    /// A [`density`] code.
+    pub density: u32,
+    /// An [`estimator`] code.
+    pub estimator: u32,
+    /// A [`verdict`] code.
+    pub verdict: u32,
+    /// Seed of the scrambling.
+    pub seed: u32,
+    /// Points (QMC) or directions (directional).
+    pub samples: u64,
+    /// Gaussian mean, physical units.
+    pub mean: [f64; MAX_DIMS],
+    /// Gaussian covariance, `dims x dims` row-major (stride `dims`), physical units squared.
+    pub covariance: [f64; MAX_DIMS * MAX_DIMS],
+    /// Box lower corner.
+    pub lower: [f64; MAX_DIMS],
+    /// Box upper corner.
+    pub upper: [f64; MAX_DIMS],
+    /// The success criterion.
+    pub criterion: Criterion,
+}
+
+/// A success probability.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("latticedb/ProbabilityResponse/v1")]
+pub struct ProbabilityResponse {
+    /// Status and generation.
+    pub header: ResponseHeader,
+    /// Estimated success probability (mass beyond D excluded).
+    pub probability: f64,
+    /// Its standard error.
+    pub standard_error: f64,
+    /// Probability mass beyond the sampled radius D.
+    pub mass_beyond: f64,
+    /// Points or directions evaluated.
+    pub samples: u64,
+    /// Independent scramblings behind the standard error.
+    pub replicates: u32,
+    /// The [`estimator`] code used.
+    pub estimator: u32,
+}
+
+impl ProbabilityResponse {
+    /// A response carrying only a status.
+    pub fn error(status: Status, generation: u64) -> Self {
+        ProbabilityResponse {
+            header: ResponseHeader::new(status, generation),
+            probability: f64::NAN,
+            standard_error: f64::NAN,
+            mass_beyond: f64::NAN,
+            samples: 0,
+            replicates: 0,
+            estimator: 0,
+        }
+    }
+}
+
+/// One field of a type's layout.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Field {
+    /// Field name.
+    pub name: &'static str,
+    /// Byte offset.
+    pub offset: usize,
+    /// Byte size.
+    pub size: usize,
+}
+
+/// The layout of one wire type, for other languages to check against.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Layout {
+    /// The iceoryx2 type name.
+    pub type_name: &'static str,
+    /// Size in bytes.
+    pub size: usize,
+    /// Alignment in bytes.
+    pub align: usize,
+    /// Every field.
+    pub fields: Vec<Field>,
+}
+
+macro_rules! layout {
+    ($t:ty, $name:literal, [$($f:ident),* $(,)?]) => {{
+        fn size_of_field<T, F>(_: fn(&T) -> &F) -> usize {
+            core::mem::size_of::<F>()
+        }
+        Layout {
+            type_name: $name,
+            size: core::mem::size_of::<$t>(),
+            align: core::mem::align_of::<$t>(),
+            fields: vec![$(Field {
+                name: stringify!($f),
+                offset: core::mem::offset_of!($t, $f),
+                size: size_of_field::<$t, _>(|v: &$t| &v.$f),
+            }),*],
+        }
+    }};
+}
+
+/// The layout of every wire type.
+pub fn layouts() -> Vec<Layout> {
+    vec![
+        layout!(
+            ResponseHeader,
+            "latticedb/ResponseHeader/v1",
+            [status, layout_version, generation]
+        ),
+        layout!(
+            InfoRequest,
+            "latticedb/InfoRequest/v1",
+            [layout_version, reserved]
+        ),
+        layout!(
+            InfoResponse,
+            "latticedb/InfoResponse/v1",
+            [
+                header,
+                dims,
+                output_dims,
+                directions,
+                radial_steps,
+                samples,
+                epsilon_lattice_units,
+                max_radius_lattice_units,
+                scales,
+                units,
+                subtask
+            ]
+        ),
+        layout!(
+            Criterion,
+            "latticedb/Criterion/v1",
+            [kind, required_flags, forbidden_flags, reserved, a, b]
+        ),
+        layout!(
+            PredictRequest,
+            "latticedb/PredictRequest/v1",
+            [layout_version, dims, error]
+        ),
+        layout!(
+            PredictResponse,
+            "latticedb/PredictResponse/v1",
+            [
+                header,
+                known,
+                success,
+                success_conservative,
+                cell,
+                success_interpolated,
+                radius_lattice_units,
+                boundary_radius_lattice_units,
+                margin_lattice_units,
+                output_dims,
+                reserved,
+                e_y
+            ]
+        ),
+        layout!(
+            ProbabilityRequest,
+            "latticedb/ProbabilityRequest/v1",
+            [
+                layout_version,
+                dims,
+                density,
+                estimator,
+                verdict,
+                seed,
+                samples,
+                mean,
+                covariance,
+                lower,
+                upper,
+                criterion
+            ]
+        ),
+        layout!(
+            ProbabilityResponse,
+            "latticedb/ProbabilityResponse/v1",
+            [
+                header,
+                probability,
+                standard_error,
+                mass_beyond,
+                samples,
+                replicates,
+                estimator
+            ]
+        ),
+    ]
+}
+
+/// The service name of `kind` (`info`, `predict`, `batch`, `probability`) for database `name`.
+pub fn service_name(name: &str, kind: &str) -> String {
+    format!("latticedb/{name}/{kind}")
+}

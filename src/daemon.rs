@@ -1,0 +1,715 @@
+//! The prediction daemon: memory-maps databases and answers requests over iceoryx2 shared
+//! memory (wire types in the `latticedb-ipc-types` crate).
+//!
+//! Per database `name` (the file stem) it offers the request-response services
+//! `latticedb/<name>/info`, `.../predict`, `.../batch` and `.../probability`, plus two event
+//! services the clients ring after sending (`.../doorbell` for the cheap kinds,
+//! `.../doorbell-probability`), so that in the default wait mode the daemon sleeps until there
+//! is work.
+//!
+//! Threads: one answers info, predict and batch requests of every database; another answers
+//! success-probability requests, each computed on the rayon pool. So a cheap request never waits
+//! behind an expensive one. The main thread watches the files and swaps in a replaced database
+//! (atomic rename by a writer) between requests: each request takes the current database once,
+//! so none is dropped and each is answered by exactly one generation.
+//!
+//! Every request is validated; a malformed one gets an error status and the daemon goes on.
+
+use std::os::unix::fs::MetadataExt;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, RwLock};
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+use latticedb_ipc_types as wire;
+use tracing::{info, warn};
+
+use crate::criterion::{Criterion, CriterionCache, OutputBounds};
+use crate::db::Database;
+use crate::integrate::{
+    self, Density, Estimator, Gaussian, IntegrateError, IntegrationParams, Verdict,
+};
+use crate::predict::{PredictError, Predictor, Status as PredictionStatus};
+use crate::subtask::Unit;
+
+/// How the daemon waits for requests.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WaitMode {
+    /// Busy polling: the lowest latency, one core per serving thread kept busy.
+    Spin,
+    /// Sleep until a client rings the doorbell: near-zero idle CPU (the default).
+    Events,
+}
+
+/// Limits that keep one client from exhausting the daemon; high enough for a robot cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Clients per service.
+    pub max_clients: usize,
+    /// Requests a client may have in flight per service. Kept small: iceoryx2 0.10 walks a list
+    /// sized by clients x active requests whenever a client disconnects (measured: 64 x 16 cost
+    /// about a second of daemon CPU per disconnecting client, 64 x 4 about 10 ms).
+    pub max_active_requests: usize,
+    /// Errors in one batch request.
+    pub max_batch: usize,
+    /// Points or directions in one probability request.
+    pub max_samples: usize,
+    /// Nodes (processes) per service.
+    pub max_nodes: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_clients: 64,
+            max_active_requests: 4,
+            max_batch: 65_536,
+            max_samples: 1 << 24,
+            max_nodes: 128,
+        }
+    }
+}
+
+/// Everything `serve` needs.
+#[derive(Debug, Clone)]
+pub struct DaemonConfig {
+    /// The database files.
+    pub files: Vec<PathBuf>,
+    /// Wait mode.
+    pub wait: WaitMode,
+    /// Limits.
+    pub limits: Limits,
+    /// How often the files are checked for replacement.
+    pub watch_interval: Duration,
+}
+
+/// Why the daemon could not start.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// No database to serve.
+    #[error("no database to serve")]
+    NoDatabases,
+    /// Two files with the same service name.
+    #[error("two databases would both be served as {0:?} (names are file stems)")]
+    DuplicateName(String),
+    /// A database could not be opened.
+    #[error(transparent)]
+    Db(#[from] crate::db::DbError),
+    /// iceoryx2 failed.
+    #[error("iceoryx2: {0}")]
+    Ipc(String),
+}
+
+fn ipc_err<E: std::fmt::Debug>(context: &str) -> impl FnOnce(E) -> DaemonError + '_ {
+    move |e| DaemonError::Ipc(format!("{context}: {e:?}"))
+}
+
+/// A database as currently served, with its criterion cache.
+struct Loaded {
+    db: Database,
+    criteria: CriterionCache,
+}
+
+/// One served file.
+struct Served {
+    name: String,
+    path: PathBuf,
+    current: RwLock<Arc<Loaded>>,
+}
+
+impl Served {
+    fn get(&self) -> Arc<Loaded> {
+        Arc::clone(&self.current.read().unwrap_or_else(|e| e.into_inner()))
+    }
+}
+
+/// The service name of a database file: its stem.
+pub fn database_name(path: &Path) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// What identifies a file version on disk (a rename gives a new inode).
+fn stamp(path: &Path) -> Option<(u64, u64, i64, i64)> {
+    let m = std::fs::metadata(path).ok()?;
+    Some((m.ino(), m.len(), m.mtime(), m.mtime_nsec()))
+}
+
+/// Runs the daemon until SIGINT or SIGTERM (or `stop` is set), then returns after the serving
+/// threads have finished their current requests.
+pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonError> {
+    if config.files.is_empty() {
+        return Err(DaemonError::NoDatabases);
+    }
+    let mut served = Vec::new();
+    for path in &config.files {
+        let name = database_name(path);
+        if served.iter().any(|s: &Arc<Served>| s.name == name) {
+            return Err(DaemonError::DuplicateName(name));
+        }
+        let db = Database::open(path)?;
+        info!(name, path = %path.display(), generation = db.generation(), dims = db.dims(), "serving");
+        served.push(Arc::new(Served {
+            name,
+            path: path.clone(),
+            current: RwLock::new(Arc::new(Loaded {
+                db,
+                criteria: CriterionCache::new(64),
+            })),
+        }));
+    }
+    set_log_level_from_env_or(LogLevel::Error);
+    // Resources of a daemon killed with SIGKILL are stale: remove them before creating ours.
+    // Our own handlers (not iceoryx2's): SIGINT and SIGTERM set `stop`, whatever the nodes do.
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop))
+            .map_err(|e| DaemonError::Ipc(format!("installing a signal handler: {e}")))?;
+    }
+    let main_node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(ipc_err("creating the node"))?;
+    let cleaned = main_node.try_cleanup_dead_nodes();
+    info!("stale iceoryx2 resources: {cleaned:?}");
+
+    let ready = Arc::new(std::sync::Barrier::new(3));
+    let mut threads = Vec::new();
+    for role in [Role::Cheap, Role::Probability] {
+        let (served, stop, ready, config) = (
+            served.clone(),
+            Arc::clone(&stop),
+            Arc::clone(&ready),
+            config.clone(),
+        );
+        threads.push(
+            std::thread::Builder::new()
+                .name(format!("latticedb-{role:?}").to_lowercase())
+                .spawn(move || {
+                    let result = serve_role(role, &served, &config, &stop, &ready);
+                    if let Err(e) = &result {
+                        stop.store(true, Ordering::SeqCst);
+                        // Do not leave the main thread waiting on the barrier.
+                        warn!("{role:?} thread failed: {e}");
+                    }
+                    result
+                })
+                .map_err(|e| DaemonError::Ipc(format!("spawning a thread: {e}")))?,
+        );
+    }
+    // A thread that failed before the barrier sets `stop`; poll instead of blocking forever.
+    let barrier_wait = {
+        let ready = Arc::clone(&ready);
+        std::thread::spawn(move || ready.wait())
+    };
+    while !barrier_wait.is_finished() && !stop.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    if !stop.load(Ordering::SeqCst) {
+        info!(databases = served.len(), "ready");
+    }
+
+    let mut stamps: Vec<_> = served.iter().map(|s| stamp(&s.path)).collect();
+    let mut last_check = Instant::now();
+    while !stop.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(20));
+        if last_check.elapsed() < config.watch_interval {
+            continue;
+        }
+        last_check = Instant::now();
+        for (s, old) in served.iter().zip(stamps.iter_mut()) {
+            let new = stamp(&s.path);
+            if new.is_none() || new == *old {
+                continue;
+            }
+            match Database::open(&s.path) {
+                Ok(db) => {
+                    info!(
+                        name = s.name,
+                        generation = db.generation(),
+                        "database replaced; swapping"
+                    );
+                    *s.current.write().unwrap_or_else(|e| e.into_inner()) = Arc::new(Loaded {
+                        db,
+                        criteria: CriterionCache::new(64),
+                    });
+                    *old = new;
+                }
+                Err(e) => warn!(
+                    name = s.name,
+                    "replacement not usable, still serving the old one: {e}"
+                ),
+            }
+        }
+    }
+    info!("termination requested; stopping");
+    let mut result = Ok(());
+    for t in threads {
+        match t.join() {
+            Ok(Err(e)) => result = Err(e),
+            Ok(Ok(())) => {}
+            Err(_) => result = Err(DaemonError::Ipc("a serving thread panicked".into())),
+        }
+    }
+    info!("stopped");
+    result
+}
+
+#[derive(Debug, Clone, Copy)]
+enum Role {
+    Cheap,
+    Probability,
+}
+
+/// Opens (or creates) a request-response service with the daemon's limits.
+macro_rules! rr_service {
+    ($node:expr, $name:expr, $limits:expr, $req:ty, $resp:ty) => {{
+        let name: &str = &$name;
+        let service_name: ServiceName = name.try_into().map_err(ipc_err("service name"))?;
+        $node
+            .service_builder(&service_name)
+            .request_response::<$req, $resp>()
+            .max_clients($limits.max_clients)
+            .max_servers(2)
+            .max_nodes($limits.max_nodes)
+            .max_active_requests_per_client($limits.max_active_requests)
+            .open_or_create()
+            .map_err(ipc_err(name))?
+    }};
+}
+
+fn doorbell(
+    node: &Node<ipc::Service>,
+    name: &str,
+    limits: &Limits,
+) -> Result<iceoryx2::port::listener::Listener<ipc::Service>, DaemonError> {
+    let service_name: ServiceName = name.try_into().map_err(ipc_err("service name"))?;
+    let service = node
+        .service_builder(&service_name)
+        .event()
+        .max_notifiers(limits.max_clients * 2)
+        .max_listeners(4)
+        .max_nodes(limits.max_nodes)
+        .open_or_create()
+        .map_err(ipc_err(name))?;
+    service.listener_builder().create().map_err(ipc_err(name))
+}
+
+fn serve_role(
+    role: Role,
+    served: &[Arc<Served>],
+    config: &DaemonConfig,
+    stop: &AtomicBool,
+    ready: &std::sync::Barrier,
+) -> Result<(), DaemonError> {
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(ipc_err("creating the node"))?;
+    let limits = &config.limits;
+    let mut listeners = Vec::new();
+    let mut handlers: Vec<Box<dyn FnMut() -> Result<usize, DaemonError>>> = Vec::new();
+    for s in served {
+        let base = |kind: &str| wire::service_name(&s.name, kind);
+        match role {
+            Role::Cheap => {
+                listeners.push(doorbell(&node, &base("doorbell"), limits)?);
+                let info = rr_service!(
+                    node,
+                    base("info"),
+                    limits,
+                    wire::InfoRequest,
+                    wire::InfoResponse
+                )
+                .server_builder()
+                .create()
+                .map_err(ipc_err("info server"))?;
+                let predict = rr_service!(
+                    node,
+                    base("predict"),
+                    limits,
+                    wire::PredictRequest,
+                    wire::PredictResponse
+                )
+                .server_builder()
+                .create()
+                .map_err(ipc_err("predict server"))?;
+                let batch = rr_service!(
+                    node,
+                    base("batch"),
+                    limits,
+                    [wire::PredictRequest],
+                    [wire::PredictResponse]
+                )
+                .server_builder()
+                .initial_max_slice_len(64)
+                .allocation_strategy(AllocationStrategy::PowerOfTwo)
+                .create()
+                .map_err(ipc_err("batch server"))?;
+                let s = Arc::clone(s);
+                let max_batch = limits.max_batch;
+                handlers.push(Box::new(move || {
+                    let mut handled = 0;
+                    while let Some(request) = info.receive().map_err(ipc_err("info receive"))? {
+                        let loaded = s.get();
+                        let response = info_response(&loaded.db, request.payload());
+                        if let Err(e) = request.send_copy(response) {
+                            warn!("info response not delivered: {e:?}");
+                        }
+                        handled += 1;
+                    }
+                    while let Some(request) =
+                        predict.receive().map_err(ipc_err("predict receive"))?
+                    {
+                        let loaded = s.get();
+                        match request.loan_uninit() {
+                            Ok(mut response) => {
+                                predict_into(&loaded.db, request.payload(), response.payload_mut());
+                                // SAFETY: predict_into initialised every field.
+                                let response = unsafe { response.assume_init() };
+                                if let Err(e) = response.send() {
+                                    warn!("predict response not delivered: {e:?}");
+                                }
+                            }
+                            Err(e) => warn!("no memory for a predict response: {e:?}"),
+                        }
+                        handled += 1;
+                    }
+                    while let Some(request) = batch.receive().map_err(ipc_err("batch receive"))? {
+                        let loaded = s.get();
+                        let items = request.payload();
+                        let generation = loaded.db.generation();
+                        let len = items.len();
+                        let result = if len == 0 || len > max_batch {
+                            request.loan_slice_uninit(1).map(|r| {
+                                r.write_from_fn(|_| {
+                                    wire::PredictResponse::error(
+                                        wire::Status::OverLimit,
+                                        generation,
+                                    )
+                                })
+                            })
+                        } else {
+                            request.loan_slice_uninit(len).map(|r| {
+                                r.write_from_fn(|i| {
+                                    let mut out = std::mem::MaybeUninit::uninit();
+                                    predict_into(&loaded.db, &items[i], &mut out);
+                                    // SAFETY: predict_into initialised every field.
+                                    unsafe { out.assume_init() }
+                                })
+                            })
+                        };
+                        match result {
+                            Ok(response) => {
+                                if let Err(e) = response.send() {
+                                    warn!("batch response not delivered: {e:?}");
+                                }
+                            }
+                            Err(e) => warn!("no memory for a batch response of {len}: {e:?}"),
+                        }
+                        handled += 1;
+                    }
+                    Ok(handled)
+                }));
+            }
+            Role::Probability => {
+                listeners.push(doorbell(&node, &base("doorbell-probability"), limits)?);
+                let server = rr_service!(
+                    node,
+                    base("probability"),
+                    limits,
+                    wire::ProbabilityRequest,
+                    wire::ProbabilityResponse
+                )
+                .server_builder()
+                .create()
+                .map_err(ipc_err("probability server"))?;
+                let s = Arc::clone(s);
+                let max_samples = limits.max_samples;
+                handlers.push(Box::new(move || {
+                    let mut handled = 0;
+                    while let Some(request) =
+                        server.receive().map_err(ipc_err("probability receive"))?
+                    {
+                        let loaded = s.get();
+                        let response = probability(&loaded, request.payload(), max_samples);
+                        if let Err(e) = request.send_copy(response) {
+                            warn!("probability response not delivered: {e:?}");
+                        }
+                        handled += 1;
+                    }
+                    Ok(handled)
+                }));
+            }
+        }
+    }
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(ipc_err("creating the waitset"))?;
+    let _guards = listeners
+        .iter()
+        .map(|l| waitset.attach_notification(l))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(ipc_err("attaching doorbells"))?;
+    ready.wait();
+    let mut idle_rounds = 0u32;
+    while !stop.load(Ordering::Relaxed) {
+        let mut handled = 0;
+        for h in handlers.iter_mut() {
+            handled += h()?;
+        }
+        match config.wait {
+            WaitMode::Spin => {
+                if handled == 0 {
+                    std::hint::spin_loop();
+                    idle_rounds = idle_rounds.wrapping_add(1);
+                    if idle_rounds % 1024 == 0 {
+                        // Let the other threads of a 2-core machine run now and then.
+                        std::thread::yield_now();
+                    }
+                }
+            }
+            WaitMode::Events => {
+                if handled == 0 {
+                    // Wake on any doorbell, or after a while to check `stop`; drain the
+                    // listeners so the next wait blocks again.
+                    waitset
+                        .wait_and_process_once_with_timeout(
+                            |_| CallbackProgression::Continue,
+                            Duration::from_millis(50),
+                        )
+                        .map_err(ipc_err("waiting"))?;
+                    for l in &listeners {
+                        let _ = l.try_wait(|_| {});
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn unit_code(unit: Unit) -> u32 {
+    match unit {
+        Unit::Dimensionless => 0,
+        Unit::Metre => 1,
+        Unit::Radian => 2,
+        Unit::Newton => 3,
+    }
+}
+
+fn info_response(db: &Database, request: &wire::InfoRequest) -> wire::InfoResponse {
+    let mut response = wire::InfoResponse {
+        header: wire::ResponseHeader::new(wire::Status::Ok, db.generation()),
+        dims: db.dims() as u32,
+        output_dims: db.output_dims() as u32,
+        directions: db.direction_count() as u32,
+        radial_steps: db.radial_steps() as u32,
+        samples: db.sample_count() as u64,
+        epsilon_lattice_units: db.epsilon(),
+        max_radius_lattice_units: db.max_radius(),
+        scales: [0.0; wire::MAX_DIMS],
+        units: [0; wire::MAX_DIMS],
+        subtask: [0; wire::NAME_BYTES],
+    };
+    if request.layout_version != wire::LAYOUT_VERSION {
+        response.header.status = wire::Status::BadLayout as u32;
+        return response;
+    }
+    for (i, (scale, axis)) in db
+        .scales()
+        .iter()
+        .zip(&db.metadata().error_axes)
+        .enumerate()
+    {
+        response.scales[i] = *scale;
+        response.units[i] = unit_code(axis.unit);
+    }
+    let name = db.metadata().subtask.as_bytes();
+    let n = name.len().min(wire::NAME_BYTES);
+    response.subtask[..n].copy_from_slice(&name[..n]);
+    response
+}
+
+/// Fills `out` with the prediction for `request` (every field written; no allocation).
+fn predict_into(
+    db: &Database,
+    request: &wire::PredictRequest,
+    out: &mut std::mem::MaybeUninit<wire::PredictResponse>,
+) {
+    let generation = db.generation();
+    let error = |status| wire::PredictResponse::error(status, generation);
+    if request.layout_version != wire::LAYOUT_VERSION {
+        out.write(error(wire::Status::BadLayout));
+        return;
+    }
+    let k = db.dims();
+    let m = db.output_dims();
+    if request.dims as usize != k || m > wire::MAX_OUTPUTS {
+        out.write(error(wire::Status::BadDimension));
+        return;
+    }
+    let mut response = error(wire::Status::Ok);
+    let predictor = Predictor::new(db);
+    match predictor.predict_into(&request.error[..k], &mut response.e_y[..m]) {
+        Ok(p) => {
+            response.known = (p.status == PredictionStatus::Ok) as u32;
+            response.success = p.success as u32;
+            response.success_conservative = p.success_conservative as u32;
+            response.cell = p.cell;
+            response.success_interpolated = p.success_interpolated;
+            response.radius_lattice_units = p.radius_lattice_units;
+            response.boundary_radius_lattice_units = p.boundary_radius_lattice_units;
+            response.margin_lattice_units = p.margin_lattice_units;
+            response.output_dims = m as u32;
+        }
+        Err(PredictError::NonFinite { .. }) => response = error(wire::Status::NonFinite),
+        Err(PredictError::WrongDims { .. } | PredictError::WrongOutputDims { .. }) => {
+            response = error(wire::Status::BadDimension)
+        }
+        Err(e) => {
+            warn!("predict failed: {e}");
+            response = error(wire::Status::Internal)
+        }
+    }
+    out.write(response);
+}
+
+/// The library criterion of a wire criterion (`None`: the recorded one).
+pub fn criterion_from_wire(
+    c: &wire::Criterion,
+    output_dims: usize,
+) -> Result<Option<Criterion>, wire::Status> {
+    let m = output_dims.min(wire::MAX_OUTPUTS);
+    let bounds = match c.kind {
+        0 => return Ok(None),
+        1 => OutputBounds::None,
+        2 => OutputBounds::Box {
+            lower: c.a[..m].to_vec(),
+            upper: c.b[..m].to_vec(),
+        },
+        3 => OutputBounds::Ellipsoid {
+            centre: c.a[..m].to_vec(),
+            semi_axes: c.b[..m].to_vec(),
+        },
+        _ => return Err(wire::Status::UnknownCriterion),
+    };
+    let criterion = Criterion {
+        required_flags: c.required_flags,
+        forbidden_flags: c.forbidden_flags,
+        bounds,
+    };
+    criterion
+        .validate(output_dims)
+        .map_err(|_| wire::Status::UnknownCriterion)?;
+    Ok(Some(criterion))
+}
+
+fn probability(
+    loaded: &Loaded,
+    request: &wire::ProbabilityRequest,
+    max_samples: usize,
+) -> wire::ProbabilityResponse {
+    let db = &loaded.db;
+    let generation = db.generation();
+    let fail = |status| wire::ProbabilityResponse::error(status, generation);
+    if request.layout_version != wire::LAYOUT_VERSION {
+        return fail(wire::Status::BadLayout);
+    }
+    let k = db.dims();
+    if request.dims as usize != k {
+        return fail(wire::Status::BadDimension);
+    }
+    if request.samples == 0 || request.samples > max_samples as u64 {
+        return fail(wire::Status::OverLimit);
+    }
+    let density = match request.density {
+        wire::density::GAUSSIAN => {
+            let mean = &request.mean[..k];
+            let cov: Vec<f64> = (0..k * k).map(|ij| request.covariance[ij]).collect();
+            if mean.iter().chain(&cov).any(|v| !v.is_finite()) {
+                return fail(wire::Status::NonFinite);
+            }
+            match Gaussian::new(mean, &cov) {
+                Ok(g) => Density::Gaussian(g),
+                Err(IntegrateError::NotPositiveDefinite { .. }) => {
+                    return fail(wire::Status::NotPositiveDefinite)
+                }
+                // Asymmetric covariance.
+                Err(_) => return fail(wire::Status::NotPositiveDefinite),
+            }
+        }
+        wire::density::UNIFORM_BOX => {
+            let (lower, upper) = (&request.lower[..k], &request.upper[..k]);
+            if lower.iter().chain(upper).any(|v| !v.is_finite()) {
+                return fail(wire::Status::NonFinite);
+            }
+            Density::UniformBox {
+                lower: lower.to_vec(),
+                upper: upper.to_vec(),
+            }
+        }
+        _ => return fail(wire::Status::BadRequest),
+    };
+    let estimator = match request.estimator {
+        wire::estimator::QUASI_MONTE_CARLO => Estimator::QuasiMonteCarlo,
+        wire::estimator::DIRECTIONAL => Estimator::Directional,
+        _ => return fail(wire::Status::BadRequest),
+    };
+    let verdict = match request.verdict {
+        wire::verdict::INTERPOLATED => Verdict::Interpolated,
+        wire::verdict::CONSERVATIVE => Verdict::Conservative,
+        _ => return fail(wire::Status::BadRequest),
+    };
+    let criterion = match criterion_from_wire(&request.criterion, db.output_dims()) {
+        Ok(c) => c,
+        Err(status) => return fail(status),
+    };
+    let base = Predictor::new(db);
+    let table;
+    let predictor = match &criterion {
+        None => base,
+        Some(c) => {
+            table = match loaded.criteria.get(c, db) {
+                Ok(t) => t,
+                Err(_) => return fail(wire::Status::UnknownCriterion),
+            };
+            match base.with_criterion(&table) {
+                Ok(p) => p,
+                Err(_) => return fail(wire::Status::Internal),
+            }
+        }
+    };
+    let params = IntegrationParams {
+        samples: request.samples as usize,
+        estimator,
+        verdict,
+        seed: request.seed,
+    };
+    match integrate::integrate(&predictor, &density, &params) {
+        Ok(r) => wire::ProbabilityResponse {
+            header: wire::ResponseHeader::new(wire::Status::Ok, generation),
+            probability: r.probability,
+            standard_error: r.standard_error,
+            mass_beyond: r.mass_beyond,
+            samples: r.samples as u64,
+            replicates: r.replicates as u32,
+            estimator: request.estimator,
+        },
+        Err(IntegrateError::NotPositiveDefinite { .. }) => fail(wire::Status::NotPositiveDefinite),
+        Err(IntegrateError::TooManySamples { .. }) => fail(wire::Status::OverLimit),
+        Err(IntegrateError::DirectionalNeedsGaussian | IntegrateError::BadDensity(_)) => {
+            fail(wire::Status::BadRequest)
+        }
+        Err(IntegrateError::WrongDims { .. }) => fail(wire::Status::BadDimension),
+        Err(IntegrateError::Predict(PredictError::NonFinite { .. })) => {
+            fail(wire::Status::NonFinite)
+        }
+        Err(e) => {
+            warn!("probability failed: {e}");
+            fail(wire::Status::Internal)
+        }
+    }
+}

@@ -1,0 +1,349 @@
+//! The daemon as a separate process, clients in this process and in further processes:
+//! predictions equal the in-process ones bit for bit, concurrent client processes get their own
+//! answers, malformed requests get their status while the daemon goes on, a replaced file is
+//! swapped in, and a daemon killed with SIGKILL is replaced by a new one cleanly.
+//!
+//! Every test serves its own copy of a shipped database under a unique name, so parallel tests
+//! and leftovers of crashed runs cannot collide in /dev/shm.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use latticedb::db::{self, Database};
+use latticedb::predict::{Predictor, Status as PredictionStatus};
+use latticedb_client::{gaussian, Client, ClientError, Status};
+use latticedb_ipc_types as wire;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+struct Daemon {
+    child: Child,
+    name: String,
+    path: PathBuf,
+    _dir: tempfile::TempDir,
+}
+
+impl Daemon {
+    fn start(source: &str, test: &str, extra: &[&str]) -> Daemon {
+        let dir = tempfile::tempdir().unwrap();
+        let name = format!("t{}-{test}", std::process::id());
+        let path = dir.path().join(format!("{name}.ldb"));
+        let src = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("data")
+            .join(source);
+        std::fs::copy(src, &path).unwrap();
+        let child = Daemon::spawn(&path, extra);
+        Daemon {
+            child,
+            name,
+            path,
+            _dir: dir,
+        }
+    }
+
+    fn spawn(path: &Path, extra: &[&str]) -> Child {
+        Command::new(env!("CARGO_BIN_EXE_latticedb"))
+            .arg("serve")
+            .arg(path)
+            .args(extra)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .unwrap()
+    }
+
+    fn connect(&self) -> Client {
+        Client::connect_with_timeout(&self.name, Duration::from_secs(20)).unwrap()
+    }
+
+    fn terminate(mut self) {
+        let pid = self.child.id().to_string();
+        Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+        let started = Instant::now();
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                assert!(status.success(), "daemon exited with {status} on SIGTERM");
+                return;
+            }
+            assert!(
+                started.elapsed() < Duration::from_secs(20),
+                "daemon ignores SIGTERM"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn random_errors(db: &Database, n: usize, seed: u64) -> Vec<Vec<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| {
+            db.scales()
+                .iter()
+                .map(|s| s * rng.gen_range(-4.0..4.0))
+                .collect()
+        })
+        .collect()
+}
+
+fn assert_same(db: &Database, error: &[f64], got: &latticedb_client::Prediction) {
+    let (p, e_y) = Predictor::new(db).predict(error).unwrap();
+    assert_eq!(got.known, p.status == PredictionStatus::Ok);
+    assert_eq!(got.success_conservative, p.success_conservative);
+    assert_eq!(got.cell, p.cell);
+    assert_eq!(
+        got.margin_lattice_units.to_bits(),
+        p.margin_lattice_units.to_bits()
+    );
+    assert_eq!(
+        got.boundary_radius_lattice_units.to_bits(),
+        p.boundary_radius_lattice_units.to_bits()
+    );
+    if got.known {
+        assert_eq!(got.success, p.success);
+        assert_eq!(
+            got.success_interpolated.to_bits(),
+            p.success_interpolated.to_bits()
+        );
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(got.e_y()), bits(&e_y));
+    }
+    assert_eq!(got.generation, db.generation());
+}
+
+#[test]
+fn predictions_over_ipc_equal_in_process_ones_bit_for_bit() {
+    let daemon = Daemon::start("grasp-3d-42.ldb", "bits", &[]);
+    let db = Database::open(&daemon.path).unwrap();
+    let client = daemon.connect();
+    let info = client.info().unwrap();
+    assert_eq!(info.subtask, "grasp-3d");
+    assert_eq!((info.dims, info.output_dims, info.directions), (3, 6, 42));
+    assert_eq!(info.scales, db.scales());
+    let errors = random_errors(&db, 2000, 1);
+    for e in &errors {
+        assert_same(&db, e, &client.predict(e).unwrap());
+    }
+    let flat: Vec<f64> = errors.iter().flatten().copied().collect();
+    let batch = client.predict_batch(&flat).unwrap();
+    assert_eq!(batch.len(), errors.len());
+    for (e, p) in errors.iter().zip(&batch) {
+        assert_same(&db, e, p);
+    }
+    // Success probability over IPC equals the in-process integration.
+    let cov = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4];
+    let over_ipc = client
+        .success_probability(&gaussian(&[0.0; 3], &cov, 1 << 14).unwrap())
+        .unwrap();
+    let local = latticedb::integrate::integrate(
+        &Predictor::new(&db),
+        &latticedb::integrate::Density::Gaussian(
+            latticedb::integrate::Gaussian::new(&[0.0; 3], &cov).unwrap(),
+        ),
+        &latticedb::integrate::IntegrationParams {
+            samples: 1 << 14,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(over_ipc.probability.to_bits(), local.probability.to_bits());
+    assert_eq!(
+        over_ipc.standard_error.to_bits(),
+        local.standard_error.to_bits()
+    );
+    daemon.terminate();
+}
+
+#[test]
+fn malformed_requests_get_their_status_and_the_daemon_goes_on() {
+    let daemon = Daemon::start("grasp-2d-12.ldb", "bad", &["--max-batch", "100"]);
+    let db = Database::open(&daemon.path).unwrap();
+    let client = daemon.connect();
+    let good = [0.01, 0.005];
+    let refused = |r: Result<latticedb_client::Prediction, ClientError>| match r {
+        Err(ClientError::Refused(s)) => s,
+        other => panic!("expected a refusal, got {other:?}"),
+    };
+    assert_eq!(refused(client.predict(&[0.01])), Status::BadDimension);
+    assert_eq!(
+        refused(client.predict(&[0.01, 0.0, 0.0])),
+        Status::BadDimension
+    );
+    assert_eq!(refused(client.predict(&[f64::NAN, 0.0])), Status::NonFinite);
+    assert_eq!(
+        refused(client.predict(&[0.0, f64::INFINITY])),
+        Status::NonFinite
+    );
+    assert_same(&db, &good, &client.predict(&good).unwrap());
+
+    let probability = |r: wire::ProbabilityRequest| match client.success_probability(&r) {
+        Err(ClientError::Refused(s)) => s,
+        other => panic!("expected a refusal, got {other:?}"),
+    };
+    let ok = gaussian(&[0.0; 2], &[1e-4, 0.0, 0.0, 1e-4], 4096).unwrap();
+    let not_pd = gaussian(&[0.0; 2], &[1e-4, 2e-4, 2e-4, 1e-4], 4096).unwrap();
+    assert_eq!(probability(not_pd), Status::NotPositiveDefinite);
+    assert_eq!(
+        probability(wire::ProbabilityRequest { samples: 0, ..ok }),
+        Status::OverLimit
+    );
+    assert_eq!(
+        probability(wire::ProbabilityRequest {
+            samples: u64::MAX,
+            ..ok
+        }),
+        Status::OverLimit
+    );
+    let mut unknown = ok;
+    unknown.criterion.kind = 9;
+    assert_eq!(probability(unknown), Status::UnknownCriterion);
+    let mut inverted = ok;
+    inverted.criterion.kind = 2;
+    inverted.criterion.a = [1.0; wire::MAX_OUTPUTS];
+    inverted.criterion.b = [-1.0; wire::MAX_OUTPUTS];
+    assert_eq!(probability(inverted), Status::UnknownCriterion);
+    assert_eq!(
+        probability(wire::ProbabilityRequest { dims: 3, ..ok }),
+        Status::BadDimension
+    );
+    assert_eq!(
+        probability(wire::ProbabilityRequest { density: 7, ..ok }),
+        Status::BadRequest
+    );
+    let mut nan = ok;
+    nan.mean[0] = f64::NAN;
+    assert_eq!(probability(nan), Status::NonFinite);
+    // A user criterion that is valid is answered, and cannot raise the probability.
+    let base = client.success_probability(&ok).unwrap();
+    let mut strict = ok;
+    strict.criterion = wire::Criterion {
+        kind: 2,
+        required_flags: 1,
+        forbidden_flags: 2,
+        reserved: 0,
+        a: [-0.005; wire::MAX_OUTPUTS],
+        b: [0.005; wire::MAX_OUTPUTS],
+    };
+    let strict = client.success_probability(&strict).unwrap();
+    assert!(
+        strict.probability <= base.probability,
+        "{strict:?} vs {base:?}"
+    );
+
+    // Batches: over the limit is refused as a whole; at the limit it is answered.
+    let over: Vec<f64> = (0..101).flat_map(|_| good).collect();
+    match client.predict_batch(&over) {
+        Err(ClientError::Refused(Status::OverLimit)) => {}
+        other => panic!("{other:?}"),
+    }
+    let at: Vec<f64> = (0..100).flat_map(|_| good).collect();
+    assert_eq!(client.predict_batch(&at).unwrap().len(), 100);
+    assert_same(&db, &good, &client.predict(&good).unwrap());
+    daemon.terminate();
+}
+
+#[test]
+fn thirty_two_concurrent_client_processes_get_their_own_answers() {
+    let daemon = Daemon::start("place-2d-12.ldb", "many", &[]);
+    let db = Database::open(&daemon.path).unwrap();
+    daemon.connect(); // wait until it serves
+    let errors = random_errors(&db, 32, 7);
+    let children: Vec<(Vec<f64>, Child)> = errors
+        .into_iter()
+        .map(|e| {
+            let arg = format!("{},{}", e[0], e[1]);
+            let child = Command::new(env!("CARGO_BIN_EXE_latticedb"))
+                .args(["query", &daemon.name, "--json", "--error", &arg])
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap();
+            (e, child)
+        })
+        .collect();
+    for (e, child) in children {
+        let out = child.wait_with_output().unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["served_by"], "daemon");
+        let (p, e_y) = Predictor::new(&db).predict(&e).unwrap();
+        assert_eq!(v["success_conservative"], p.success_conservative);
+        assert_eq!(
+            v["margin"].as_f64().unwrap().to_bits(),
+            p.margin_lattice_units.to_bits()
+        );
+        if p.status == PredictionStatus::Ok {
+            let got: Vec<f64> = v["e_y"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
+            assert_eq!(got, e_y);
+        }
+    }
+    daemon.terminate();
+}
+
+#[test]
+fn a_replaced_database_is_swapped_in_between_requests() {
+    let daemon = Daemon::start("grasp-2d-6.ldb", "swap", &["--watch-interval-ms", "50"]);
+    let client = daemon.connect();
+    let e = [0.01, 0.0];
+    assert_eq!(client.predict(&e).unwrap().generation, 1);
+    // A new generation written atomically over the served file, as the sampler will.
+    let db = Database::open(&daemon.path).unwrap();
+    let mut contents = db::Contents::from_database(&db);
+    contents.metadata.generation = 2;
+    drop(db);
+    db::write_atomic(&daemon.path, &contents).unwrap();
+    let started = Instant::now();
+    loop {
+        // Keep asking while the swap happens: every request must be answered.
+        let p = client.predict(&e).unwrap();
+        if p.generation == 2 {
+            break;
+        }
+        assert!(started.elapsed() < Duration::from_secs(20), "no swap");
+    }
+    assert_eq!(client.info().unwrap().generation, 2);
+    daemon.terminate();
+}
+
+#[test]
+fn a_daemon_killed_with_sigkill_is_replaced_cleanly() {
+    let mut daemon = Daemon::start("place-2d-6.ldb", "kill", &[]);
+    let db = Database::open(&daemon.path).unwrap();
+    let e = [0.002, -0.001];
+    assert_same(&db, &e, &daemon.connect().predict(&e).unwrap());
+    daemon.child.kill().unwrap(); // SIGKILL: no cleanup
+    daemon.child.wait().unwrap();
+    daemon.child = Daemon::spawn(&daemon.path, &[]);
+    let client = daemon.connect();
+    assert_same(&db, &e, &client.predict(&e).unwrap());
+    daemon.terminate();
+}
+
+#[test]
+fn connecting_to_an_unserved_database_is_a_clear_error() {
+    let name = format!("t{}-nobody", std::process::id());
+    match Client::connect_with_timeout(&name, Duration::from_millis(200)) {
+        Err(e @ ClientError::NotServed { .. }) => {
+            assert!(e.to_string().contains("latticedb serve"), "{e}")
+        }
+        other => panic!("{other:?}"),
+    }
+}
