@@ -46,3 +46,8 @@ for n in 12 6; do
 done
 cp "$W/validation-grasp-2d-12-s3/regions.png" docs/img/grasp-2d-12-sigma3-regions.png
 cp "$W/validation-grasp-2d-12-s3/histogram.png" docs/img/grasp-2d-12-sigma3-histogram.png
+# The paper's finer 6D lattice (1004 directions): about 25 minutes of grasp simulation.
+build grasp 6 lovisolo 1004 0.1 5 grasp-6d-1004
+build place 6 lovisolo 1004 0.05 1.5 place-6d-1004
+run grasp-6d-1004 0.015,0.015,0.015,0.3,0.3,0.3
+run place-6d-1004 0.004,0.004,0.004,0.1,0.1,0.1

@@ -1,0 +1,145 @@
+"""ctypes mirrors of the daemon's wire types (crate latticedb-ipc-types, layout version 1).
+
+Each class announces the same iceoryx2 type name as the Rust type; `tests/test_layout.py`
+checks every size and field offset against `latticedb ipc-layout --json`.
+"""
+
+import ctypes
+
+LAYOUT_VERSION = 1
+MAX_DIMS = 8
+MAX_OUTPUTS = 16
+NAME_BYTES = 64
+
+STATUS = {
+    0: "ok",
+    1: "wrong dimension",
+    2: "non-finite input",
+    3: "covariance not positive definite",
+    4: "invalid success criterion",
+    5: "count beyond the daemon's limits",
+    6: "malformed request",
+    7: "client and daemon disagree on the wire layout version",
+    8: "internal daemon error",
+}
+
+
+def _named(name):
+    def decorate(cls):
+        cls.type_name = staticmethod(lambda: name)
+        return cls
+
+    return decorate
+
+
+@_named("latticedb/ResponseHeader/v1")
+class ResponseHeader(ctypes.Structure):
+    _fields_ = [
+        ("status", ctypes.c_uint32),
+        ("layout_version", ctypes.c_uint32),
+        ("generation", ctypes.c_uint64),
+    ]
+
+
+@_named("latticedb/InfoRequest/v1")
+class InfoRequest(ctypes.Structure):
+    _fields_ = [("layout_version", ctypes.c_uint32), ("reserved", ctypes.c_uint32)]
+
+
+@_named("latticedb/InfoResponse/v1")
+class InfoResponse(ctypes.Structure):
+    _fields_ = [
+        ("header", ResponseHeader),
+        ("dims", ctypes.c_uint32),
+        ("output_dims", ctypes.c_uint32),
+        ("directions", ctypes.c_uint32),
+        ("radial_steps", ctypes.c_uint32),
+        ("samples", ctypes.c_uint64),
+        ("epsilon_lattice_units", ctypes.c_double),
+        ("max_radius_lattice_units", ctypes.c_double),
+        ("scales", ctypes.c_double * MAX_DIMS),
+        ("units", ctypes.c_uint32 * MAX_DIMS),
+        ("subtask", ctypes.c_uint8 * NAME_BYTES),
+    ]
+
+
+@_named("latticedb/Criterion/v1")
+class Criterion(ctypes.Structure):
+    _fields_ = [
+        ("kind", ctypes.c_uint32),
+        ("required_flags", ctypes.c_uint32),
+        ("forbidden_flags", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("a", ctypes.c_double * MAX_OUTPUTS),
+        ("b", ctypes.c_double * MAX_OUTPUTS),
+    ]
+
+
+@_named("latticedb/PredictRequest/v1")
+class PredictRequest(ctypes.Structure):
+    _fields_ = [
+        ("layout_version", ctypes.c_uint32),
+        ("dims", ctypes.c_uint32),
+        ("error", ctypes.c_double * MAX_DIMS),
+    ]
+
+
+@_named("latticedb/PredictResponse/v1")
+class PredictResponse(ctypes.Structure):
+    _fields_ = [
+        ("header", ResponseHeader),
+        ("known", ctypes.c_uint32),
+        ("success", ctypes.c_uint32),
+        ("success_conservative", ctypes.c_uint32),
+        ("cell", ctypes.c_uint32),
+        ("success_interpolated", ctypes.c_double),
+        ("radius_lattice_units", ctypes.c_double),
+        ("boundary_radius_lattice_units", ctypes.c_double),
+        ("margin_lattice_units", ctypes.c_double),
+        ("output_dims", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("e_y", ctypes.c_double * MAX_OUTPUTS),
+    ]
+
+
+@_named("latticedb/ProbabilityRequest/v1")
+class ProbabilityRequest(ctypes.Structure):
+    _fields_ = [
+        ("layout_version", ctypes.c_uint32),
+        ("dims", ctypes.c_uint32),
+        ("density", ctypes.c_uint32),
+        ("estimator", ctypes.c_uint32),
+        ("verdict", ctypes.c_uint32),
+        ("seed", ctypes.c_uint32),
+        ("samples", ctypes.c_uint64),
+        ("mean", ctypes.c_double * MAX_DIMS),
+        ("covariance", ctypes.c_double * (MAX_DIMS * MAX_DIMS)),
+        ("lower", ctypes.c_double * MAX_DIMS),
+        ("upper", ctypes.c_double * MAX_DIMS),
+        ("criterion", Criterion),
+    ]
+
+
+@_named("latticedb/ProbabilityResponse/v1")
+class ProbabilityResponse(ctypes.Structure):
+    _fields_ = [
+        ("header", ResponseHeader),
+        ("probability", ctypes.c_double),
+        ("standard_error", ctypes.c_double),
+        ("mass_beyond", ctypes.c_double),
+        ("samples", ctypes.c_uint64),
+        ("replicates", ctypes.c_uint32),
+        ("estimator", ctypes.c_uint32),
+    ]
+
+
+ALL = [
+    ResponseHeader,
+    InfoRequest,
+    InfoResponse,
+    Criterion,
+    PredictRequest,
+    PredictResponse,
+    ProbabilityRequest,
+    ProbabilityResponse,
+]

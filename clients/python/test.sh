@@ -1,0 +1,10 @@
+#!/usr/bin/env bash
+# Runs the Python client's tests against a real daemon: builds the binary, installs the package
+# and pytest into a virtual environment under target/ (PyPI: iceoryx2 0.10.0, numpy, pytest).
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+cargo build --quiet --bin latticedb
+venv=target/pyvenv
+[ -x "$venv/bin/python" ] || python3 -m venv "$venv"
+"$venv/bin/pip" install --quiet --disable-pip-version-check "./clients/python[test]"
+LATTICEDB_BIN="$PWD/target/debug/latticedb" "$venv/bin/python" -m pytest -q clients/python/tests

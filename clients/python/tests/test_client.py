@@ -1,0 +1,94 @@
+"""The Python client against a real daemon: layouts match `latticedb ipc-layout`, predictions
+equal the Rust file-based ones bit for bit, and bad requests raise with their status."""
+
+import ctypes
+import json
+import math
+import os
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import latticedb
+from latticedb import wire
+
+ROOT = Path(__file__).resolve().parents[3]
+BIN = os.environ.get("LATTICEDB_BIN", str(ROOT / "target" / "debug" / "latticedb"))
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    name = f"py{os.getpid()}-grasp"
+    path = tmp_path_factory.mktemp("db") / f"{name}.ldb"
+    shutil.copy(ROOT / "data" / "grasp-3d-42.ldb", path)
+    daemon = subprocess.Popen(
+        [BIN, "serve", str(path)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    try:
+        yield name, path, latticedb.Client(name, timeout_s=20.0)
+    finally:
+        daemon.terminate()
+        assert daemon.wait(timeout=20) == 0
+
+
+def test_every_mirrored_type_matches_the_rust_layout():
+    out = subprocess.run([BIN, "ipc-layout", "--json"], check=True, capture_output=True)
+    layout = json.loads(out.stdout)
+    assert layout["layout_version"] == wire.LAYOUT_VERSION
+    rust = {t["type_name"]: t for t in layout["types"]}
+    assert len(rust) == len(wire.ALL)
+    for cls in wire.ALL:
+        t = rust[cls.type_name()]
+        assert ctypes.sizeof(cls) == t["size"], cls
+        assert ctypes.alignment(cls) == t["align"], cls
+        fields = {f["name"]: f for f in t["fields"]}
+        assert [f[0] for f in cls._fields_] == [f["name"] for f in t["fields"]]
+        for fname, ftype in cls._fields_:
+            assert getattr(cls, fname).offset == fields[fname]["offset"], (cls, fname)
+            assert ctypes.sizeof(ftype) == fields[fname]["size"], (cls, fname)
+
+
+def test_predictions_equal_the_rust_ones_bit_for_bit(served):
+    name, path, client = served
+    info = client.info()
+    assert (info.subtask, info.dims, info.output_dims) == ("grasp-3d", 3, 6)
+    rng = np.random.default_rng(1)
+    for error in rng.uniform(-0.04, 0.04, size=(40, 3)):
+        p = client.predict(error)
+        arg = ",".join(repr(float(v)) for v in error)
+        out = subprocess.run(
+            [BIN, "query", str(path), "--json", "--error", arg], check=True, capture_output=True
+        )
+        want = json.loads(out.stdout)
+        assert p.known == (want["status"] == "ok")
+        assert p.success_conservative == want["success_conservative"]
+        assert p.margin_lattice_units == want["margin"]
+        assert p.cell == want["cell"]
+        if p.known:
+            assert p.success == want["success"]
+            assert list(p.e_y) == want["e_y"]
+
+
+def test_bad_requests_raise_with_their_status_and_the_daemon_goes_on(served):
+    _, _, client = served
+    with pytest.raises(latticedb.DaemonError) as e:
+        client.predict([0.01, 0.0])
+    assert e.value.status == 1
+    with pytest.raises(latticedb.DaemonError) as e:
+        client.predict([math.nan, 0.0, 0.0])
+    assert e.value.status == 2
+    with pytest.raises(latticedb.DaemonError) as e:
+        client.success_probability([0, 0, 0], [[1, 2, 0], [2, 1, 0], [0, 0, 1]])
+    assert e.value.status == 3
+    p = client.success_probability([0, 0, 0], np.eye(3) * 1e-4, samples=4096)
+    assert 0.0 < p.probability < 1.0 and p.standard_error > 0
+    assert client.predict([0.0, 0.0, 0.0]).success
+
+
+def test_an_unserved_name_is_a_clear_error():
+    with pytest.raises(latticedb.NotServed, match="latticedb serve"):
+        latticedb.Client(f"py{os.getpid()}-nobody", timeout_s=0.2)
