@@ -212,8 +212,18 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
 
     let mut stamps: Vec<_> = served.iter().map(|s| stamp(&s.path)).collect();
     let mut last_check = Instant::now();
+    let mut last_cleanup = Instant::now();
     while !stop.load(Ordering::SeqCst) {
         std::thread::sleep(Duration::from_millis(20));
+        if last_cleanup.elapsed() >= Duration::from_secs(1) {
+            // Clients killed with SIGKILL leave their ports behind; reclaim them so that their
+            // places (max clients) come back even if no new process starts.
+            last_cleanup = Instant::now();
+            let state = main_node.try_cleanup_dead_nodes();
+            if state.cleanups > 0 || state.failed_cleanups > 0 {
+                info!("reclaimed dead clients: {state:?}");
+            }
+        }
         if last_check.elapsed() < config.watch_interval {
             continue;
         }

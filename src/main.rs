@@ -340,6 +340,10 @@ struct QueryArgs {
     /// Judge by this success criterion (JSON or @FILE; see `probability --help`).
     #[arg(long)]
     criterion: Option<String>,
+    /// For a served database: ask this many times and report round-trip latency percentiles
+    /// (a first look; `bench/` measures systematically).
+    #[arg(long, default_value_t = 1)]
+    repeat: u64,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
@@ -865,8 +869,30 @@ fn query_served(name: &str, args: &QueryArgs) -> Result<()> {
             "--criterion is not supported over IPC for single predictions; give the file instead"
         );
     }
-    let client = latticedb_client::Client::connect(name)?;
-    let p = client.predict(&args.error)?;
+    // Generous: a busy machine (or a daemon still starting) may take seconds to answer first.
+    let client = latticedb_client::Client::connect_with_timeout(name, Duration::from_secs(15))?;
+    let mut p = client.predict(&args.error)?;
+    let mut latency = serde_json::Value::Null;
+    if args.repeat > 1 {
+        let mut round_trips_ns: Vec<u64> = Vec::with_capacity(args.repeat as usize);
+        for _ in 0..args.repeat {
+            let started = Instant::now();
+            p = client.predict(&args.error)?;
+            round_trips_ns.push(started.elapsed().as_nanos() as u64);
+        }
+        round_trips_ns.sort_unstable();
+        let at = |q: f64| {
+            let i = ((round_trips_ns.len() - 1) as f64 * q).round() as usize;
+            round_trips_ns[i] as f64 / 1000.0
+        };
+        latency = json!({
+            "round_trips": round_trips_ns.len(),
+            "p50_us": at(0.5),
+            "p99_us": at(0.99),
+            "p999_us": at(0.999),
+            "max_us": at(1.0),
+        });
+    }
     let out = json!({
         "status": if p.known { "ok" } else { "unknown" },
         "success_interpolated": if p.known { json!(p.success_interpolated) } else { json!(null) },
@@ -879,6 +905,7 @@ fn query_served(name: &str, args: &QueryArgs) -> Result<()> {
         "cell": p.cell,
         "generation": p.generation,
         "served_by": "daemon",
+        "latency": latency,
     });
     print_report(&out, args.json)
 }

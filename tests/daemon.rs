@@ -347,3 +347,46 @@ fn connecting_to_an_unserved_database_is_a_clear_error() {
         other => panic!("{other:?}"),
     }
 }
+
+#[test]
+fn clients_killed_mid_request_do_not_disturb_the_others_and_are_reclaimed() {
+    // The daemon allows 8 clients per service; 12 clients killed with SIGKILL while asking in a
+    // loop must not use up those places, and a client that keeps asking sees correct answers.
+    let daemon = Daemon::start("grasp-2d-12.ldb", "killed", &["--max-clients", "8"]);
+    let db = Database::open(&daemon.path).unwrap();
+    let client = daemon.connect();
+    let e = [0.01, 0.005];
+    for round in 0..12 {
+        let mut victim = Command::new(env!("CARGO_BIN_EXE_latticedb"))
+            .args([
+                "query",
+                &daemon.name,
+                "--error",
+                "0.002,0.001",
+                "--repeat",
+                "100000000",
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        // Let it connect and send requests, answering ours meanwhile.
+        let started = Instant::now();
+        while started.elapsed() < Duration::from_millis(150) {
+            assert_same(&db, &e, &client.predict(&e).unwrap());
+        }
+        assert!(
+            victim.try_wait().unwrap().is_none(),
+            "round {round}: the victim stopped"
+        );
+        victim.kill().unwrap();
+        victim.wait().unwrap();
+        assert_same(&db, &e, &client.predict(&e).unwrap());
+    }
+    // Places were reclaimed: new clients can still connect and be answered.
+    for _ in 0..6 {
+        let other = Client::connect_with_timeout(&daemon.name, Duration::from_secs(20)).unwrap();
+        assert_same(&db, &e, &other.predict(&e).unwrap());
+    }
+    daemon.terminate();
+}

@@ -81,20 +81,32 @@ class Client:
         iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
         self.name = name
         self.timeout_s = timeout_s
-        self._node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
         started = time.monotonic()
+        probe = 0.25
+        # A daemon that is starting (or cleaning up after a killed predecessor) creates and
+        # removes services while we open them; ports on a killed daemon's stale services never
+        # get an answer. So: retry the whole connection, probing with `info`, each probe twice
+        # as patient as the last, until the timeout.
         while True:
             try:
-                predict = self._service("predict", wire.PredictRequest, wire.PredictResponse)
-                break
-            except Exception as e:  # the binding raises its own open errors
+                self._open(min(probe, max(timeout_s - (time.monotonic() - started), 0.001)))
+                return
+            except (Exception, TimeoutError) as e:  # the binding raises its own open errors
                 if time.monotonic() - started > timeout_s:
                     raise NotServed(
                         f"no latticedb daemon serves {name!r} (waited {timeout_s} s); "
                         "start one with `latticedb serve`"
                     ) from e
+                probe *= 2
                 time.sleep(0.01)
-        self._predict = predict.client_builder().create()
+
+    def _open(self, probe_s):
+        self._node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
+        self._predict = (
+            self._service("predict", wire.PredictRequest, wire.PredictResponse)
+            .client_builder()
+            .create()
+        )
         self._info = (
             self._service("info", wire.InfoRequest, wire.InfoResponse).client_builder().create()
         )
@@ -105,7 +117,7 @@ class Client:
         )
         self._doorbell = self._notifier("doorbell")
         self._doorbell_probability = self._notifier("doorbell-probability")
-        self.dims = self.info().dims
+        self.dims = self.info(probe_s).dims
 
     def _service_name(self, kind):
         return iox2.ServiceName.new(f"latticedb/{self.name}/{kind}")
@@ -132,13 +144,13 @@ class Client:
             if time.monotonic() > deadline:
                 raise TimeoutError(f"the daemon did not answer within {timeout_s} s")
 
-    def info(self):
+    def info(self, timeout_s=None):
         """The database's description."""
         r = self._call(
             self._info,
             self._doorbell,
             wire.InfoRequest(layout_version=wire.LAYOUT_VERSION, reserved=0),
-            self.timeout_s,
+            self.timeout_s if timeout_s is None else timeout_s,
         )
         _check(r.header)
         dims = min(r.dims, wire.MAX_DIMS)

@@ -169,9 +169,9 @@ impl std::fmt::Debug for Client {
 }
 
 impl Client {
-    /// Connects to database `name` (the served file's stem), waiting up to 2 s for a daemon.
+    /// Connects to database `name` (the served file's stem), waiting up to 5 s for a daemon.
     pub fn connect(name: &str) -> Result<Client, ClientError> {
-        Client::connect_with_timeout(name, Duration::from_secs(2))
+        Client::connect_with_timeout(name, Duration::from_secs(5))
     }
 
     /// Connects, waiting up to `timeout` for a daemon to serve `name`; calls time out after
@@ -180,36 +180,53 @@ impl Client {
         // iceoryx2 reports a missing config file as a warning; keep a robot's stderr clean
         // unless IOX2_LOG_LEVEL asks for more.
         set_log_level_from_env_or(LogLevel::Error);
+        let started = Instant::now();
+        // A daemon that is starting (or cleaning up after a killed predecessor) creates and
+        // removes services while we open them: retry the whole connection until the timeout.
+        // Ports opened on a killed daemon's stale services never get an answer, so each attempt
+        // probes with `info`, waiting twice as long as the attempt before (a slow but live
+        // daemon is still reached).
+        let mut probe = Duration::from_millis(250);
+        loop {
+            let left = timeout.saturating_sub(started.elapsed());
+            match Client::try_connect(name, timeout, probe.min(left.max(Duration::from_millis(1))))
+            {
+                Ok(client) => return Ok(client),
+                Err(ClientError::BadInput(e)) => return Err(ClientError::BadInput(e)),
+                Err(_) if started.elapsed() < timeout => {
+                    probe *= 2;
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+                Err(ClientError::Ipc(_) | ClientError::Timeout(_)) => {
+                    return Err(ClientError::NotServed {
+                        name: name.to_string(),
+                        waited: started.elapsed(),
+                    })
+                }
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
+    fn try_connect(name: &str, timeout: Duration, probe: Duration) -> Result<Client, ClientError> {
         let node = NodeBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(ipc)?;
-        let started = Instant::now();
         let service_name = |kind: &str| -> Result<ServiceName, ClientError> {
             wire::service_name(name, kind)
                 .as_str()
                 .try_into()
                 .map_err(|e| ClientError::BadInput(format!("database name {name:?}: {e:?}")))
         };
-        // The predict service appears last-ish; wait for it, then open the rest.
-        let predict_service = loop {
-            match node
-                .service_builder(&service_name("predict")?)
-                .request_response::<wire::PredictRequest, wire::PredictResponse>()
-                .open()
-            {
-                Ok(s) => break s,
-                Err(_) if started.elapsed() < timeout => {
-                    std::thread::sleep(Duration::from_millis(10))
-                }
-                Err(_) => {
-                    return Err(ClientError::NotServed {
-                        name: name.to_string(),
-                        waited: started.elapsed(),
-                    })
-                }
-            }
-        };
+        let predict = node
+            .service_builder(&service_name("predict")?)
+            .request_response::<wire::PredictRequest, wire::PredictResponse>()
+            .open()
+            .map_err(ipc)?
+            .client_builder()
+            .create()
+            .map_err(ipc)?;
         let info = node
             .service_builder(&service_name("info")?)
             .request_response::<wire::InfoRequest, wire::InfoResponse>()
@@ -247,7 +264,6 @@ impl Client {
         };
         let doorbell = notifier("doorbell")?;
         let doorbell_probability = notifier("doorbell-probability")?;
-        let predict = predict_service.client_builder().create().map_err(ipc)?;
         let mut client = Client {
             name: name.to_string(),
             timeout,
@@ -260,7 +276,8 @@ impl Client {
             dims: 0,
             _node: node,
         };
-        client.dims = client.info()?.dims;
+        // Answered only by a live daemon: stale services of a killed one time out here.
+        client.dims = client.info_within(probe)?.dims;
         Ok(client)
     }
 
@@ -294,6 +311,10 @@ impl Client {
 
     /// The database's description.
     pub fn info(&self) -> Result<Info, ClientError> {
+        self.info_within(self.timeout)
+    }
+
+    fn info_within(&self, timeout: Duration) -> Result<Info, ClientError> {
         let pending = self
             .info
             .send_copy(wire::InfoRequest {
@@ -302,7 +323,7 @@ impl Client {
             })
             .map_err(ipc)?;
         self.doorbell.notify().map_err(ipc)?;
-        let r = self.wait(self.timeout, || {
+        let r = self.wait(timeout, || {
             Ok(pending.receive().map_err(ipc)?.map(|r| *r.payload()))
         })?;
         let status = Status::from_code(r.header.status);
