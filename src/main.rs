@@ -136,7 +136,7 @@ struct ValidateArgs {
 
 #[derive(clap::Args)]
 struct ProbabilityArgs {
-    /// The database file.
+    /// The database file, or the name of a database served by `latticedb serve`.
     file: PathBuf,
     /// Mean of a Gaussian error density, comma-separated, physical units (default: zero).
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
@@ -586,7 +586,111 @@ fn read_rows(path: &Path, dims: usize) -> Result<Vec<f64>> {
     Ok(values)
 }
 
+/// The wire form of a library criterion (box or ellipsoid bounds, or flags only).
+fn criterion_to_wire(c: &Criterion) -> Result<latticedb_ipc_types::Criterion> {
+    use latticedb::criterion::OutputBounds;
+    use latticedb_ipc_types::MAX_OUTPUTS;
+    let mut w = latticedb_ipc_types::Criterion::RECORDED;
+    w.required_flags = c.required_flags;
+    w.forbidden_flags = c.forbidden_flags;
+    let (kind, a, b) = match &c.bounds {
+        OutputBounds::None => (1, &[][..], &[][..]),
+        OutputBounds::Box { lower, upper } => (2, &lower[..], &upper[..]),
+        OutputBounds::Ellipsoid { centre, semi_axes } => (3, &centre[..], &semi_axes[..]),
+    };
+    if a.len() > MAX_OUTPUTS || b.len() > MAX_OUTPUTS {
+        bail!("at most {MAX_OUTPUTS} output bounds fit a request");
+    }
+    w.kind = kind;
+    w.a[..a.len()].copy_from_slice(a);
+    w.b[..b.len()].copy_from_slice(b);
+    Ok(w)
+}
+
+/// `probability NAME`: the same question asked of a daemon.
+fn probability_served(name: &str, args: &ProbabilityArgs) -> Result<()> {
+    use latticedb_ipc_types as wire;
+    if args.empirical.is_some() {
+        bail!("--empirical is not supported over IPC yet; give the file instead");
+    }
+    let client = latticedb_client::Client::connect_with_timeout(name, Duration::from_secs(15))?;
+    let k = client.info()?.dims;
+    let mean = if args.mean.is_empty() {
+        vec![0.0; k]
+    } else {
+        args.mean.clone()
+    };
+    let mut request = if !args.box_lower.is_empty() {
+        let mut r = latticedb_client::gaussian(&vec![0.0; k], &vec![0.0; k * k], 1)?;
+        r.density = wire::density::UNIFORM_BOX;
+        if args.box_lower.len() != k || args.box_upper.len() != k {
+            bail!("the box needs {k} lower and {k} upper values");
+        }
+        r.lower[..k].copy_from_slice(&args.box_lower);
+        r.upper[..k].copy_from_slice(&args.box_upper);
+        r
+    } else {
+        let cov = match (args.cov.is_empty(), args.sigma.is_empty()) {
+            (false, _) => args.cov.clone(),
+            (true, false) => {
+                if args.sigma.len() != mean.len() {
+                    bail!(
+                        "{} standard deviations for a {}-dimensional mean",
+                        args.sigma.len(),
+                        mean.len()
+                    );
+                }
+                let n = mean.len();
+                (0..n * n)
+                    .map(|ij| {
+                        if ij / n == ij % n {
+                            args.sigma[ij / n].powi(2)
+                        } else {
+                            0.0
+                        }
+                    })
+                    .collect()
+            }
+            (true, true) => bail!(
+                "give an error density: --sigma or --cov (with --mean), or --box-lower/--box-upper"
+            ),
+        };
+        latticedb_client::gaussian(&mean, &cov, 1)?
+    };
+    request.estimator = match args.estimator {
+        EstimatorArg::Qmc => wire::estimator::QUASI_MONTE_CARLO,
+        EstimatorArg::Directional => wire::estimator::DIRECTIONAL,
+    };
+    request.verdict = match args.verdict {
+        VerdictArg::Interpolated => wire::verdict::INTERPOLATED,
+        VerdictArg::Conservative => wire::verdict::CONSERVATIVE,
+    };
+    request.seed = args.seed;
+    request.samples = args.samples.unwrap_or(match args.estimator {
+        EstimatorArg::Qmc => 1 << 18,
+        EstimatorArg::Directional => 1 << 12,
+    }) as u64;
+    if let Some(text) = &args.criterion {
+        request.criterion = criterion_to_wire(&parse_criterion(text)?)?;
+    }
+    let started = Instant::now();
+    let r = client.success_probability(&request)?;
+    let out = json!({
+        "probability": r.probability,
+        "standard_error": r.standard_error,
+        "mass_beyond": r.mass_beyond,
+        "samples": r.samples,
+        "generation": r.generation,
+        "elapsed_s": started.elapsed().as_secs_f64(),
+        "served_by": "daemon",
+    });
+    print_report(&out, args.json)
+}
+
 fn probability_command(args: &ProbabilityArgs) -> Result<()> {
+    if is_database_name(&args.file) {
+        return probability_served(&args.file.to_string_lossy(), args);
+    }
     let database = Database::open(&args.file)?;
     let k = database.dims();
     let base = Predictor::new(&database);

@@ -390,3 +390,28 @@ fn clients_killed_mid_request_do_not_disturb_the_others_and_are_reclaimed() {
     }
     daemon.terminate();
 }
+
+#[test]
+fn the_command_line_asks_a_daemon_when_given_a_name() {
+    let daemon = Daemon::start("place-2d-12.ldb", "cli", &[]);
+    daemon.connect();
+    let run = |file: &str| -> serde_json::Value {
+        let out = Command::new(env!("CARGO_BIN_EXE_latticedb"))
+            .args(["probability", file, "--json", "--sigma", "0.004,0.004", "--samples", "8192"])
+            .args(["--criterion", r#"{"bounds": {"box": {"lower": [-1, -0.001, -1, -1, -1], "upper": [1, 0.001, 1, 1, 1]}}}"#])
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let served = run(&daemon.name);
+    let local = run(daemon.path.to_str().unwrap());
+    assert_eq!(served["served_by"], "daemon");
+    assert_eq!(served["probability"], local["probability"]);
+    assert_eq!(served["standard_error"], local["standard_error"]);
+    daemon.terminate();
+}

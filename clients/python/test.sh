@@ -3,7 +3,8 @@
 # and pytest into a virtual environment under target/ (PyPI: iceoryx2 0.10.0, numpy, pytest).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-cargo build --quiet --bin latticedb
+# The binary as `cargo test` builds it (same features, so nothing is rebuilt after the tests).
+cargo test --workspace --no-run --quiet
 venv=target/pyvenv
 [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
 "$venv/bin/pip" install --quiet --disable-pip-version-check "./clients/python[test]"
