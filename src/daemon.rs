@@ -2,7 +2,8 @@
 //! memory (wire types in the `latticedb-ipc-types` crate).
 //!
 //! Per database `name` (the file stem) it offers the request-response services
-//! `latticedb/<name>/info`, `.../predict`, `.../batch` and `.../probability`, plus two event
+//! `latticedb/<name>/info`, `.../predict`, `.../batch`, `.../probability` and
+//! `.../probability-empirical` (samples in a slice, read in place), plus two event
 //! services the clients ring after sending (`.../doorbell` for the cheap kinds,
 //! `.../doorbell-probability`), so that in the default wait mode the daemon sleeps until there
 //! is work.
@@ -274,12 +275,16 @@ enum Role {
 
 /// Opens (or creates) a request-response service with the daemon's limits.
 macro_rules! rr_service {
-    ($node:expr, $name:expr, $limits:expr, $req:ty, $resp:ty) => {{
+    ($node:expr, $name:expr, $limits:expr, $req:ty, $resp:ty) => {
+        rr_service!($node, $name, $limits, $req, $resp, ())
+    };
+    ($node:expr, $name:expr, $limits:expr, $req:ty, $resp:ty, $header:ty) => {{
         let name: &str = &$name;
         let service_name: ServiceName = name.try_into().map_err(ipc_err("service name"))?;
         $node
             .service_builder(&service_name)
             .request_response::<$req, $resp>()
+            .request_user_header::<$header>()
             .max_clients($limits.max_clients)
             .max_servers(2)
             .max_nodes($limits.max_nodes)
@@ -435,6 +440,17 @@ fn serve_role(
                 .server_builder()
                 .create()
                 .map_err(ipc_err("probability server"))?;
+                let empirical = rr_service!(
+                    node,
+                    base("probability-empirical"),
+                    limits,
+                    [f64],
+                    wire::ProbabilityResponse,
+                    wire::EmpiricalRequest
+                )
+                .server_builder()
+                .create()
+                .map_err(ipc_err("empirical probability server"))?;
                 let s = Arc::clone(s);
                 let max_samples = limits.max_samples;
                 handlers.push(Box::new(move || {
@@ -446,6 +462,23 @@ fn serve_role(
                         let response = probability(&loaded, request.payload(), max_samples);
                         if let Err(e) = request.send_copy(response) {
                             warn!("probability response not delivered: {e:?}");
+                        }
+                        handled += 1;
+                    }
+                    while let Some(request) = empirical
+                        .receive()
+                        .map_err(ipc_err("empirical probability receive"))?
+                    {
+                        let loaded = s.get();
+                        // The samples are read in place from the client's shared memory.
+                        let response = probability_empirical(
+                            &loaded,
+                            request.user_header(),
+                            request.payload(),
+                            max_samples,
+                        );
+                        if let Err(e) = request.send_copy(response) {
+                            warn!("empirical probability response not delivered: {e:?}");
                         }
                         handled += 1;
                     }
@@ -673,32 +706,88 @@ fn probability(
         wire::verdict::CONSERVATIVE => Verdict::Conservative,
         _ => return fail(wire::Status::BadRequest),
     };
-    let criterion = match criterion_from_wire(&request.criterion, db.output_dims()) {
-        Ok(c) => c,
-        Err(status) => return fail(status),
-    };
-    let base = Predictor::new(db);
-    let table;
-    let predictor = match &criterion {
-        None => base,
-        Some(c) => {
-            table = match loaded.criteria.get(c, db) {
-                Ok(t) => t,
-                Err(_) => return fail(wire::Status::UnknownCriterion),
-            };
-            match base.with_criterion(&table) {
-                Ok(p) => p,
-                Err(_) => return fail(wire::Status::Internal),
-            }
-        }
-    };
     let params = IntegrationParams {
         samples: request.samples as usize,
         estimator,
         verdict,
         seed: request.seed,
     };
-    match integrate::integrate(&predictor, &density, &params) {
+    let result = with_predictor(loaded, &request.criterion, |predictor| {
+        integrate::integrate(predictor, &density, &params)
+    });
+    probability_response(result, request.estimator, generation)
+}
+
+/// Runs `f` with a predictor for the wire criterion (the recorded one, or a cached table).
+fn with_predictor<R>(
+    loaded: &Loaded,
+    criterion: &wire::Criterion,
+    f: impl FnOnce(&Predictor<'_>) -> R,
+) -> Result<R, wire::Status> {
+    let db = &loaded.db;
+    let criterion = criterion_from_wire(criterion, db.output_dims())?;
+    let base = Predictor::new(db);
+    match &criterion {
+        None => Ok(f(&base)),
+        Some(c) => {
+            let table = loaded
+                .criteria
+                .get(c, db)
+                .map_err(|_| wire::Status::UnknownCriterion)?;
+            let predictor = base
+                .with_criterion(&table)
+                .map_err(|_| wire::Status::Internal)?;
+            Ok(f(&predictor))
+        }
+    }
+}
+
+/// Answers a `probability-empirical` request: the samples are read where the client wrote them.
+fn probability_empirical(
+    loaded: &Loaded,
+    header: &wire::EmpiricalRequest,
+    samples: &[f64],
+    max_samples: usize,
+) -> wire::ProbabilityResponse {
+    let db = &loaded.db;
+    let generation = db.generation();
+    let fail = |status| wire::ProbabilityResponse::error(status, generation);
+    if header.layout_version != wire::LAYOUT_VERSION {
+        return fail(wire::Status::BadLayout);
+    }
+    let k = db.dims();
+    if header.dims as usize != k || samples.len() % k != 0 {
+        return fail(wire::Status::BadDimension);
+    }
+    if samples.is_empty() || samples.len() / k > max_samples {
+        return fail(wire::Status::OverLimit);
+    }
+    if samples.iter().any(|v| !v.is_finite()) {
+        return fail(wire::Status::NonFinite);
+    }
+    let verdict = match header.verdict {
+        wire::verdict::INTERPOLATED => Verdict::Interpolated,
+        wire::verdict::CONSERVATIVE => Verdict::Conservative,
+        _ => return fail(wire::Status::BadRequest),
+    };
+    let result = with_predictor(loaded, &header.criterion, |predictor| {
+        integrate::integrate_empirical(predictor, k, samples, verdict)
+    });
+    probability_response(result, wire::estimator::QUASI_MONTE_CARLO, generation)
+}
+
+/// The wire response of an integration (or of the refusal before it).
+fn probability_response(
+    result: Result<Result<integrate::Integral, IntegrateError>, wire::Status>,
+    estimator: u32,
+    generation: u64,
+) -> wire::ProbabilityResponse {
+    let fail = |status| wire::ProbabilityResponse::error(status, generation);
+    let result = match result {
+        Ok(r) => r,
+        Err(status) => return fail(status),
+    };
+    match result {
         Ok(r) => wire::ProbabilityResponse {
             header: wire::ResponseHeader::new(wire::Status::Ok, generation),
             probability: r.probability,
@@ -706,7 +795,7 @@ fn probability(
             mass_beyond: r.mass_beyond,
             samples: r.samples as u64,
             replicates: r.replicates as u32,
-            estimator: request.estimator,
+            estimator,
         },
         Err(IntegrateError::NotPositiveDefinite { .. }) => fail(wire::Status::NotPositiveDefinite),
         Err(IntegrateError::TooManySamples { .. }) => fail(wire::Status::OverLimit),

@@ -208,30 +208,33 @@ impl Density {
                 }
                 Ok(())
             }
-            Density::Empirical { dims, samples } => {
-                if *dims == 0 || samples.is_empty() || samples.len() % dims != 0 {
-                    return Err(IntegrateError::BadDensity(format!(
-                        "an empirical set needs a whole, non-zero number of {dims}-coordinate rows, got {} values",
-                        samples.len()
-                    )));
-                }
-                if samples.len() / dims > MAX_SAMPLES {
-                    return Err(IntegrateError::TooManySamples {
-                        requested: samples.len() / dims,
-                        limit: MAX_SAMPLES,
-                    });
-                }
-                if let Some(i) = samples.iter().position(|v| !v.is_finite()) {
-                    return Err(IntegrateError::BadDensity(format!(
-                        "empirical sample {} coordinate {} is not finite",
-                        i / dims,
-                        i % dims
-                    )));
-                }
-                Ok(())
-            }
+            Density::Empirical { dims, samples } => validate_empirical(*dims, samples),
         }
     }
+}
+
+/// The checks of an empirical sample set: a whole number of rows, not too many, all finite.
+fn validate_empirical(dims: usize, samples: &[f64]) -> Result<(), IntegrateError> {
+    if dims == 0 || samples.is_empty() || samples.len() % dims != 0 {
+        return Err(IntegrateError::BadDensity(format!(
+                "an empirical set needs a whole, non-zero number of {dims}-coordinate rows, got {} values",
+                samples.len()
+            )));
+    }
+    if samples.len() / dims > MAX_SAMPLES {
+        return Err(IntegrateError::TooManySamples {
+            requested: samples.len() / dims,
+            limit: MAX_SAMPLES,
+        });
+    }
+    if let Some(i) = samples.iter().position(|v| !v.is_finite()) {
+        return Err(IntegrateError::BadDensity(format!(
+            "empirical sample {} coordinate {} is not finite",
+            i / dims,
+            i % dims
+        )));
+    }
+    Ok(())
 }
 
 /// Which estimator to use.
@@ -334,6 +337,25 @@ pub enum IntegrateError {
     /// A prediction failed (e.g. an error vector overflowed to infinity).
     #[error(transparent)]
     Predict(#[from] PredictError),
+}
+
+/// Success probability of an empirical error set given as a borrowed slice (`dims` coordinates
+/// per row): [`Density::Empirical`] without copying the samples, which is how the daemon
+/// integrates samples lying in a client's shared memory.
+pub fn integrate_empirical(
+    predictor: &Predictor<'_>,
+    dims: usize,
+    samples: &[f64],
+    verdict: Verdict,
+) -> Result<Integral, IntegrateError> {
+    validate_empirical(dims, samples)?;
+    if dims != predictor.dims() {
+        return Err(IntegrateError::WrongDims {
+            database: predictor.dims(),
+            density: dims,
+        });
+    }
+    empirical(predictor, dims, samples, verdict)
 }
 
 /// Success probability of `density` through `predictor` (see the module documentation).

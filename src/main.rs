@@ -610,11 +610,23 @@ fn criterion_to_wire(c: &Criterion) -> Result<latticedb_ipc_types::Criterion> {
 /// `probability NAME`: the same question asked of a daemon.
 fn probability_served(name: &str, args: &ProbabilityArgs) -> Result<()> {
     use latticedb_ipc_types as wire;
-    if args.empirical.is_some() {
-        bail!("--empirical is not supported over IPC yet; give the file instead");
-    }
     let client = latticedb_client::Client::connect_with_timeout(name, Duration::from_secs(15))?;
     let k = client.info()?.dims;
+    let verdict = match args.verdict {
+        VerdictArg::Interpolated => wire::verdict::INTERPOLATED,
+        VerdictArg::Conservative => wire::verdict::CONSERVATIVE,
+    };
+    let criterion = match &args.criterion {
+        Some(text) => criterion_to_wire(&parse_criterion(text)?)?,
+        None => wire::Criterion::RECORDED,
+    };
+    let started = Instant::now();
+    if let Some(path) = &args.empirical {
+        let samples = read_rows(path, k)?;
+        let started = Instant::now();
+        let r = client.success_probability_empirical(&samples, verdict, &criterion)?;
+        return print_probability_served(&r, started, args.json);
+    }
     let mean = if args.mean.is_empty() {
         vec![0.0; k]
     } else {
@@ -661,20 +673,22 @@ fn probability_served(name: &str, args: &ProbabilityArgs) -> Result<()> {
         EstimatorArg::Qmc => wire::estimator::QUASI_MONTE_CARLO,
         EstimatorArg::Directional => wire::estimator::DIRECTIONAL,
     };
-    request.verdict = match args.verdict {
-        VerdictArg::Interpolated => wire::verdict::INTERPOLATED,
-        VerdictArg::Conservative => wire::verdict::CONSERVATIVE,
-    };
+    request.verdict = verdict;
     request.seed = args.seed;
     request.samples = args.samples.unwrap_or(match args.estimator {
         EstimatorArg::Qmc => 1 << 18,
         EstimatorArg::Directional => 1 << 12,
     }) as u64;
-    if let Some(text) = &args.criterion {
-        request.criterion = criterion_to_wire(&parse_criterion(text)?)?;
-    }
-    let started = Instant::now();
+    request.criterion = criterion;
     let r = client.success_probability(&request)?;
+    print_probability_served(&r, started, args.json)
+}
+
+fn print_probability_served(
+    r: &latticedb_client::Probability,
+    started: Instant,
+    as_json: bool,
+) -> Result<()> {
     let out = json!({
         "probability": r.probability,
         "standard_error": r.standard_error,
@@ -684,7 +698,7 @@ fn probability_served(name: &str, args: &ProbabilityArgs) -> Result<()> {
         "elapsed_s": started.elapsed().as_secs_f64(),
         "served_by": "daemon",
     });
-    print_report(&out, args.json)
+    print_report(&out, as_json)
 }
 
 fn probability_command(args: &ProbabilityArgs) -> Result<()> {

@@ -11,6 +11,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use latticedb::db::{self, Database};
+use latticedb::integrate::Verdict;
 use latticedb::predict::{Predictor, Status as PredictionStatus};
 use latticedb_client::{gaussian, Client, ClientError, Status};
 use latticedb_ipc_types as wire;
@@ -160,12 +161,58 @@ fn predictions_over_ipc_equal_in_process_ones_bit_for_bit() {
         over_ipc.standard_error.to_bits(),
         local.standard_error.to_bits()
     );
+    // An empirical set (read by the daemon in the client's shared memory) likewise, under both
+    // verdicts and a user criterion.
+    let criterion = wire::Criterion {
+        kind: 2,
+        required_flags: 0,
+        forbidden_flags: 0,
+        reserved: 0,
+        a: [-0.01; wire::MAX_OUTPUTS],
+        b: [0.01; wire::MAX_OUTPUTS],
+    };
+    let table =
+        latticedb::criterion::SuccessTable::for_database(&latticedb_criterion_of(&criterion), &db)
+            .unwrap();
+    for (verdict, local_verdict) in [
+        (wire::verdict::INTERPOLATED, Verdict::Interpolated),
+        (wire::verdict::CONSERVATIVE, Verdict::Conservative),
+    ] {
+        for (wire_criterion, predictor) in [
+            (wire::Criterion::RECORDED, Predictor::new(&db)),
+            (
+                criterion,
+                Predictor::new(&db).with_criterion(&table).unwrap(),
+            ),
+        ] {
+            let over_ipc = client
+                .success_probability_empirical(&flat, verdict, &wire_criterion)
+                .unwrap();
+            let local =
+                latticedb::integrate::integrate_empirical(&predictor, 3, &flat, local_verdict)
+                    .unwrap();
+            assert_eq!(over_ipc.samples, errors.len() as u64);
+            assert_eq!(over_ipc.probability.to_bits(), local.probability.to_bits());
+            assert_eq!(over_ipc.mass_beyond.to_bits(), local.mass_beyond.to_bits());
+        }
+    }
     daemon.terminate();
+}
+
+/// The in-process criterion the wire criterion of kind 2 stands for (3D grasp: 6 outputs).
+fn latticedb_criterion_of(c: &wire::Criterion) -> latticedb::criterion::Criterion {
+    latticedb::daemon::criterion_from_wire(c, 6)
+        .unwrap()
+        .expect("not the recorded criterion")
 }
 
 #[test]
 fn malformed_requests_get_their_status_and_the_daemon_goes_on() {
-    let daemon = Daemon::start("grasp-2d-12.ldb", "bad", &["--max-batch", "100"]);
+    let daemon = Daemon::start(
+        "grasp-2d-12.ldb",
+        "bad",
+        &["--max-batch", "100", "--max-samples", "4096"],
+    );
     let db = Database::open(&daemon.path).unwrap();
     let client = daemon.connect();
     let good = [0.01, 0.005];
@@ -247,6 +294,41 @@ fn malformed_requests_get_their_status_and_the_daemon_goes_on() {
     }
     let at: Vec<f64> = (0..100).flat_map(|_| good).collect();
     assert_eq!(client.predict_batch(&at).unwrap().len(), 100);
+
+    // Empirical sets: non-finite samples, bad codes and criteria, too many samples.
+    let empirical = |samples: &[f64], verdict: u32, criterion: &wire::Criterion| match client
+        .success_probability_empirical(samples, verdict, criterion)
+    {
+        Err(ClientError::Refused(s)) => s,
+        other => panic!("expected a refusal, got {other:?}"),
+    };
+    let recorded = wire::Criterion::RECORDED;
+    assert_eq!(
+        empirical(&[0.0, f64::NAN], wire::verdict::INTERPOLATED, &recorded),
+        Status::NonFinite
+    );
+    assert_eq!(empirical(&at, 9, &recorded), Status::BadRequest);
+    assert_eq!(
+        empirical(&at, wire::verdict::INTERPOLATED, &unknown.criterion),
+        Status::UnknownCriterion
+    );
+    let too_many: Vec<f64> = (0..5000).flat_map(|_| good).collect();
+    assert_eq!(
+        empirical(&too_many, wire::verdict::INTERPOLATED, &recorded),
+        Status::OverLimit
+    );
+    assert!(matches!(
+        client.success_probability_empirical(&[0.0; 3], wire::verdict::INTERPOLATED, &recorded),
+        Err(ClientError::BadInput(_))
+    ));
+    let p = client
+        .success_probability_empirical(&at, wire::verdict::INTERPOLATED, &recorded)
+        .unwrap();
+    assert_eq!(p.samples, 100);
+    assert_eq!(
+        p.probability, 1.0,
+        "the nominal-ish error {good:?} succeeds"
+    );
     assert_same(&db, &good, &client.predict(&good).unwrap());
     daemon.terminate();
 }
@@ -395,9 +477,23 @@ fn clients_killed_mid_request_do_not_disturb_the_others_and_are_reclaimed() {
 fn the_command_line_asks_a_daemon_when_given_a_name() {
     let daemon = Daemon::start("place-2d-12.ldb", "cli", &[]);
     daemon.connect();
-    let run = |file: &str| -> serde_json::Value {
+    let dir = tempfile::tempdir().unwrap();
+    let rows = dir.path().join("errors.csv");
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let text: Vec<String> = (0..3000)
+        .map(|_| {
+            format!(
+                "{},{}",
+                rng.gen_range(-0.02..0.02),
+                rng.gen_range(-0.02..0.02)
+            )
+        })
+        .collect();
+    std::fs::write(&rows, text.join("\n")).unwrap();
+    let run_with = |file: &str, density: &[&str]| -> serde_json::Value {
         let out = Command::new(env!("CARGO_BIN_EXE_latticedb"))
-            .args(["probability", file, "--json", "--sigma", "0.004,0.004", "--samples", "8192"])
+            .args(["probability", file, "--json", "--samples", "8192"])
+            .args(density)
             .args(["--criterion", r#"{"bounds": {"box": {"lower": [-1, -0.001, -1, -1, -1], "upper": [1, 0.001, 1, 1, 1]}}}"#])
             .output()
             .unwrap();
@@ -408,10 +504,19 @@ fn the_command_line_asks_a_daemon_when_given_a_name() {
         );
         serde_json::from_slice(&out.stdout).unwrap()
     };
-    let served = run(&daemon.name);
-    let local = run(daemon.path.to_str().unwrap());
+    let path = daemon.path.to_str().unwrap();
+    let gaussian = ["--sigma", "0.004,0.004"];
+    let served = run_with(&daemon.name, &gaussian);
+    let local = run_with(path, &gaussian);
     assert_eq!(served["served_by"], "daemon");
     assert_eq!(served["probability"], local["probability"]);
     assert_eq!(served["standard_error"], local["standard_error"]);
+    let empirical = ["--empirical", rows.to_str().unwrap()];
+    let served = run_with(&daemon.name, &empirical);
+    let local = run_with(path, &empirical);
+    assert_eq!(served["served_by"], "daemon");
+    assert_eq!(served["samples"], 3000);
+    assert_eq!(served["probability"], local["probability"]);
+    assert_eq!(served["mass_beyond"], local["mass_beyond"]);
     daemon.terminate();
 }

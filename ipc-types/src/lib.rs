@@ -8,7 +8,9 @@
 //! other languages to check against.
 //!
 //! Services, one set per database: `latticedb/<name>/info`, `.../predict`, `.../batch` (a slice
-//! of [`PredictRequest`] in, a slice of [`PredictResponse`] out) and `.../probability`.
+//! of [`PredictRequest`] in, a slice of [`PredictResponse`] out), `.../probability` (a
+//! parametric density) and `.../probability-empirical` (a slice of `f64`, the error samples
+//! row-major, with an [`EmpiricalRequest`] as the request's user header).
 //!
 //! Units: errors in the database's physical units (metres, radians), as the Rust and Python
 //! clients take them; the response's lattice-unit fields are marked as such.
@@ -301,6 +303,40 @@ pub struct ProbabilityRequest {
     pub criterion: Criterion,
 }
 
+/// The user header of a `probability-empirical` request, whose payload is a slice of `f64`: the
+/// empirical error samples, `dims` coordinates per sample, row-major, physical units. The
+/// probability is the fraction of samples predicted successful (samples beyond the sampled
+/// radius D are reported in `mass_beyond`, never counted as successes).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("latticedb/EmpiricalRequest/v1")]
+pub struct EmpiricalRequest {
+    /// [`LAYOUT_VERSION`] of the client.
+    pub layout_version: u32,
+    /// Coordinates per sample (must equal the database's K).
+    pub dims: u32,
+    /// A [`verdict`] code.
+    pub verdict: u32,
+    /// Zero.
+    pub reserved: u32,
+    /// The success criterion.
+    pub criterion: Criterion,
+}
+
+impl Default for EmpiricalRequest {
+    /// The header iceoryx2 writes into a fresh loan: no dimension, so a request sent without
+    /// filling it in is refused instead of misread.
+    fn default() -> Self {
+        EmpiricalRequest {
+            layout_version: LAYOUT_VERSION,
+            dims: 0,
+            verdict: verdict::INTERPOLATED,
+            reserved: 0,
+            criterion: Criterion::RECORDED,
+        }
+    }
+}
+
 /// A success probability.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -456,6 +492,11 @@ pub fn layouts() -> Vec<Layout> {
             ]
         ),
         layout!(
+            EmpiricalRequest,
+            "latticedb/EmpiricalRequest/v1",
+            [layout_version, dims, verdict, reserved, criterion]
+        ),
+        layout!(
             ProbabilityResponse,
             "latticedb/ProbabilityResponse/v1",
             [
@@ -471,7 +512,8 @@ pub fn layouts() -> Vec<Layout> {
     ]
 }
 
-/// The service name of `kind` (`info`, `predict`, `batch`, `probability`) for database `name`.
+/// The service name of `kind` (`info`, `predict`, `batch`, `probability`,
+/// `probability-empirical`, `doorbell`, `doorbell-probability`) for database `name`.
 pub fn service_name(name: &str, kind: &str) -> String {
     format!("latticedb/{name}/{kind}")
 }

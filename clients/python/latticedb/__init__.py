@@ -18,7 +18,20 @@ import numpy as np
 
 from . import wire
 
-__all__ = ["Client", "DaemonError", "NotServed", "Prediction", "Info", "Probability", "wire"]
+__all__ = [
+    "Client",
+    "DaemonError",
+    "NotServed",
+    "Prediction",
+    "Predictions",
+    "Info",
+    "Probability",
+    "wire",
+]
+
+# numpy views of the wire types, for reading and writing slices in shared memory in place.
+_PREDICT_REQUEST = np.dtype(wire.PredictRequest)
+_PREDICT_RESPONSE = np.dtype(wire.PredictResponse)
 
 
 class DaemonError(RuntimeError):
@@ -58,6 +71,25 @@ class Prediction:
     cell: int
     e_y: np.ndarray
     generation: int
+
+
+@dataclass
+class Predictions:
+    """Predictions for n errors (`predict_batch`), one numpy array per field."""
+
+    known: np.ndarray
+    success: np.ndarray
+    success_conservative: np.ndarray
+    success_interpolated: np.ndarray
+    radius_lattice_units: np.ndarray
+    boundary_radius_lattice_units: np.ndarray
+    margin_lattice_units: np.ndarray
+    cell: np.ndarray
+    e_y: np.ndarray  # (n, M)
+    generation: int
+
+    def __len__(self):
+        return len(self.known)
 
 
 @dataclass
@@ -115,6 +147,25 @@ class Client:
             .client_builder()
             .create()
         )
+        self._batch = (
+            self._service(
+                "batch", iox2.Slice[wire.PredictRequest], iox2.Slice[wire.PredictResponse]
+            )
+            .client_builder()
+            .initial_max_slice_len(64)
+            .allocation_strategy(iox2.AllocationStrategy.PowerOfTwo)
+            .create()
+        )
+        self._empirical = (
+            self._node.service_builder(self._service_name("probability-empirical"))
+            .request_response(iox2.Slice[ctypes.c_double], wire.ProbabilityResponse)
+            .request_header(wire.EmpiricalRequest)
+            .open()
+            .client_builder()
+            .initial_max_slice_len(1024)
+            .allocation_strategy(iox2.AllocationStrategy.PowerOfTwo)
+            .create()
+        )
         self._doorbell = self._notifier("doorbell")
         self._doorbell_probability = self._notifier("doorbell-probability")
         self.dims = self.info(probe_s).dims
@@ -134,13 +185,16 @@ class Client:
         return service.notifier_builder().create()
 
     def _call(self, port, doorbell, request, timeout_s):
-        pending = port.send_copy(request)
+        return self._wait(port.send_copy(request), doorbell, timeout_s).payload().contents
+
+    @staticmethod
+    def _wait(pending, doorbell, timeout_s):
         doorbell.notify()
         deadline = time.monotonic() + timeout_s
         while True:
             response = pending.receive()
             if response is not None:
-                return response.payload().contents
+                return response
             if time.monotonic() > deadline:
                 raise TimeoutError(f"the daemon did not answer within {timeout_s} s")
 
@@ -191,9 +245,75 @@ class Client:
             generation=r.header.generation,
         )
 
-    def predict_many(self, errors):
-        """Predictions for an (n, K) array of errors, one round trip each."""
-        return [self.predict(e) for e in np.atleast_2d(np.asarray(errors, dtype=np.float64))]
+    def predict_batch(self, errors):
+        """Predictions for an (n, K) array of errors in one round trip (physical units).
+
+        The requests are written straight into shared memory and the responses read from it;
+        the result holds one numpy array per field (`Predictions`)."""
+        e = np.atleast_2d(np.asarray(errors, dtype=np.float64))
+        n, k = e.shape
+        if n == 0:
+            raise ValueError("an empty batch")
+        if k > wire.MAX_DIMS:
+            raise ValueError(f"{k} coordinates; at most {wire.MAX_DIMS} fit a request")
+        loan = self._batch.loan_slice_uninit(n)
+        requests = np.frombuffer(
+            (ctypes.c_char * (n * _PREDICT_REQUEST.itemsize)).from_address(
+                loan.payload().as_ptr()
+            ),
+            dtype=_PREDICT_REQUEST,
+        )
+        requests["layout_version"] = wire.LAYOUT_VERSION
+        requests["dims"] = k
+        requests["error"] = 0.0
+        requests["error"][:, :k] = e
+        del requests
+        response = self._wait(loan.assume_init().send(), self._doorbell, self.timeout_s)
+        items = response.payload()
+        # The 0.10 binding's Slice.len() counts bytes, not elements (loans count elements).
+        r = np.frombuffer(
+            (ctypes.c_char * items.len()).from_address(items.as_ptr()), dtype=_PREDICT_RESPONSE
+        ).copy()
+        del response
+        status = r["header"]["status"]
+        if len(r) != n or np.any(status != 0):
+            raise DaemonError(int(status[status != 0][0]) if np.any(status != 0) else 8)
+        m = int(min(r["output_dims"][0], wire.MAX_OUTPUTS))
+        return Predictions(
+            known=r["known"].astype(bool),
+            success=r["success"].astype(bool),
+            success_conservative=r["success_conservative"].astype(bool),
+            success_interpolated=r["success_interpolated"],
+            radius_lattice_units=r["radius_lattice_units"],
+            boundary_radius_lattice_units=r["boundary_radius_lattice_units"],
+            margin_lattice_units=r["margin_lattice_units"],
+            cell=r["cell"],
+            e_y=r["e_y"][:, :m],
+            generation=int(r["header"]["generation"][0]),
+        )
+
+    def success_probability_empirical(self, samples, conservative=False, criterion=None):
+        """Success probability of an empirical error set: an (n, K) array (physical units),
+        e.g. measured pose errors. The fraction predicted successful; samples beyond the
+        sampled radius are reported in `mass_beyond`. `criterion` is a `wire.Criterion`
+        (default: the one recorded at build time)."""
+        x = np.ascontiguousarray(np.atleast_2d(np.asarray(samples, dtype=np.float64)))
+        n, k = x.shape
+        if n == 0:
+            raise ValueError("an empty sample set")
+        loan = self._empirical.loan_slice_uninit(n * k)
+        header = loan.user_header().contents
+        header.layout_version = wire.LAYOUT_VERSION
+        header.dims = k
+        header.verdict = 1 if conservative else 0
+        header.reserved = 0
+        if criterion is not None:
+            header.criterion = criterion
+        ctypes.memmove(loan.payload().as_ptr(), x.ctypes.data, x.nbytes)
+        response = self._wait(
+            loan.assume_init().send(), self._doorbell_probability, max(self.timeout_s, 10.0)
+        )
+        return self._probability_result(response.payload().contents)
 
     def success_probability(self, mean, covariance, samples=1 << 16, directional=False, seed=0):
         """Success probability for a Gaussian error density (physical units)."""
@@ -218,6 +338,10 @@ class Client:
         r = self._call(
             self._probability, self._doorbell_probability, request, max(self.timeout_s, 10.0)
         )
+        return self._probability_result(r)
+
+    @staticmethod
+    def _probability_result(r):
         _check(r.header)
         return Probability(
             probability=r.probability,

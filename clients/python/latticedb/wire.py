@@ -120,6 +120,19 @@ class ProbabilityRequest(ctypes.Structure):
     ]
 
 
+@_named("latticedb/EmpiricalRequest/v1")
+class EmpiricalRequest(ctypes.Structure):
+    """User header of a `probability-empirical` request (payload: the samples as f64, row-major)."""
+
+    _fields_ = [
+        ("layout_version", ctypes.c_uint32),
+        ("dims", ctypes.c_uint32),
+        ("verdict", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("criterion", Criterion),
+    ]
+
+
 @_named("latticedb/ProbabilityResponse/v1")
 class ProbabilityResponse(ctypes.Structure):
     _fields_ = [
@@ -141,5 +154,6 @@ ALL = [
     PredictRequest,
     PredictResponse,
     ProbabilityRequest,
+    EmpiricalRequest,
     ProbabilityResponse,
 ]

@@ -92,3 +92,43 @@ def test_bad_requests_raise_with_their_status_and_the_daemon_goes_on(served):
 def test_an_unserved_name_is_a_clear_error():
     with pytest.raises(latticedb.NotServed, match="latticedb serve"):
         latticedb.Client(f"py{os.getpid()}-nobody", timeout_s=0.2)
+
+
+def test_a_batch_equals_single_predictions_bit_for_bit(served):
+    _, _, client = served
+    rng = np.random.default_rng(2)
+    errors = rng.uniform(-0.04, 0.04, size=(300, 3))
+    batch = client.predict_batch(errors)
+    assert len(batch) == 300
+    for i, error in enumerate(errors):
+        p = client.predict(error)
+        assert batch.known[i] == p.known
+        assert batch.success_conservative[i] == p.success_conservative
+        assert batch.margin_lattice_units[i] == p.margin_lattice_units
+        assert batch.cell[i] == p.cell
+        if p.known:
+            assert batch.success[i] == p.success
+            assert list(batch.e_y[i]) == list(p.e_y)
+    with pytest.raises(latticedb.DaemonError) as e:
+        client.predict_batch(np.zeros((4, 2)))
+    assert e.value.status == 1
+
+
+def test_an_empirical_set_equals_the_file_based_integration(served, tmp_path):
+    name, path, client = served
+    rng = np.random.default_rng(3)
+    samples = rng.normal(0.0, 0.01, size=(5000, 3))
+    rows = tmp_path / "errors.csv"
+    rows.write_text("\n".join(",".join(repr(float(v)) for v in s) for s in samples))
+    for conservative in (False, True):
+        p = client.success_probability_empirical(samples, conservative=conservative)
+        args = [BIN, "probability", str(path), "--json", "--empirical", str(rows)]
+        if conservative:
+            args += ["--verdict", "conservative"]
+        want = json.loads(subprocess.run(args, check=True, capture_output=True).stdout)
+        assert p.samples == 5000
+        assert p.probability == want["probability"]
+        assert p.mass_beyond == want["mass_beyond"]
+    with pytest.raises(latticedb.DaemonError) as e:
+        client.success_probability_empirical([[0.0, math.inf, 0.0]])
+    assert e.value.status == 2

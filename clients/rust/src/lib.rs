@@ -155,6 +155,8 @@ pub struct Client {
     batch: IpcClient<ipc::Service, [wire::PredictRequest], (), [wire::PredictResponse], ()>,
     probability:
         IpcClient<ipc::Service, wire::ProbabilityRequest, (), wire::ProbabilityResponse, ()>,
+    empirical:
+        IpcClient<ipc::Service, [f64], wire::EmpiricalRequest, wire::ProbabilityResponse, ()>,
     doorbell: Notifier<ipc::Service>,
     doorbell_probability: Notifier<ipc::Service>,
     dims: usize,
@@ -253,6 +255,17 @@ impl Client {
             .client_builder()
             .create()
             .map_err(ipc)?;
+        let empirical = node
+            .service_builder(&service_name("probability-empirical")?)
+            .request_response::<[f64], wire::ProbabilityResponse>()
+            .request_user_header::<wire::EmpiricalRequest>()
+            .open()
+            .map_err(ipc)?
+            .client_builder()
+            .initial_max_slice_len(1024)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .create()
+            .map_err(ipc)?;
         let notifier = |kind: &str| -> Result<Notifier<ipc::Service>, ClientError> {
             node.service_builder(&service_name(kind)?)
                 .event()
@@ -271,6 +284,7 @@ impl Client {
             predict,
             batch,
             probability,
+            empirical,
             doorbell,
             doorbell_probability,
             dims: 0,
@@ -424,6 +438,46 @@ impl Client {
         let r = self.wait(timeout, || {
             Ok(pending.receive().map_err(ipc)?.map(|r| *r.payload()))
         })?;
+        Client::probability_from_wire(&r)
+    }
+
+    /// Success probability of an empirical error set: `samples` holds K values per error
+    /// (physical units), e.g. measured pose errors of a real camera. The samples are written once
+    /// into shared memory and read there by the daemon. `verdict` is a [`wire::verdict`] code.
+    pub fn success_probability_empirical(
+        &self,
+        samples: &[f64],
+        verdict: u32,
+        criterion: &wire::Criterion,
+    ) -> Result<Probability, ClientError> {
+        let k = self.dims.max(1);
+        if samples.is_empty() || samples.len() % k != 0 {
+            return Err(ClientError::BadInput(format!(
+                "{} values are not a whole number of {k}-coordinate errors",
+                samples.len()
+            )));
+        }
+        let mut loan = self
+            .empirical
+            .loan_slice_uninit(samples.len())
+            .map_err(ipc)?;
+        *loan.user_header_mut() = wire::EmpiricalRequest {
+            layout_version: wire::LAYOUT_VERSION,
+            dims: k as u32,
+            verdict,
+            reserved: 0,
+            criterion: *criterion,
+        };
+        let pending = loan.write_from_slice(samples).send().map_err(ipc)?;
+        self.doorbell_probability.notify().map_err(ipc)?;
+        let timeout = self.timeout.max(Duration::from_secs(10));
+        let r = self.wait(timeout, || {
+            Ok(pending.receive().map_err(ipc)?.map(|r| *r.payload()))
+        })?;
+        Client::probability_from_wire(&r)
+    }
+
+    fn probability_from_wire(r: &wire::ProbabilityResponse) -> Result<Probability, ClientError> {
         let status = Status::from_code(r.header.status);
         if status != Status::Ok {
             return Err(ClientError::Refused(status));
