@@ -24,6 +24,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 use latticedb_ipc_types as wire;
+use rayon::prelude::*;
 use tracing::{info, warn};
 
 use crate::criterion::{Criterion, CriterionCache, OutputBounds};
@@ -37,7 +38,8 @@ use crate::subtask::Unit;
 /// How the daemon waits for requests.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum WaitMode {
-    /// Busy polling: the lowest latency, one core per serving thread kept busy.
+    /// Busy polling of info, predict and batch requests: the lowest latency, one core kept
+    /// busy. (Probability requests are always event-woken: they take milliseconds.)
     Spin,
     /// Sleep until a client rings the doorbell: near-zero idle CPU (the default).
     Events,
@@ -267,7 +269,7 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
     result
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Role {
     Cheap,
     Probability,
@@ -406,13 +408,10 @@ fn serve_role(
                                 })
                             })
                         } else {
-                            request.loan_slice_uninit(len).map(|r| {
-                                r.write_from_fn(|i| {
-                                    let mut out = std::mem::MaybeUninit::uninit();
-                                    predict_into(&loaded.db, &items[i], &mut out);
-                                    // SAFETY: predict_into initialised every field.
-                                    unsafe { out.assume_init() }
-                                })
+                            request.loan_slice_uninit(len).map(|mut r| {
+                                predict_batch_into(&loaded.db, items, r.payload_mut());
+                                // SAFETY: predict_batch_into initialised every element.
+                                unsafe { r.assume_init() }
                             })
                         };
                         match result {
@@ -497,13 +496,20 @@ fn serve_role(
         .collect::<Result<Vec<_>, _>>()
         .map_err(ipc_err("attaching doorbells"))?;
     ready.wait();
+    // Only the cheap thread spins: a probability request takes milliseconds, so a wake-up's
+    // microseconds do not matter there, while a second spinning thread would take the core
+    // the predict thread (or the client) needs on a small machine.
+    let wait = match role {
+        Role::Cheap => config.wait,
+        Role::Probability => WaitMode::Events,
+    };
     let mut idle_rounds = 0u32;
     while !stop.load(Ordering::Relaxed) {
         let mut handled = 0;
         for h in handlers.iter_mut() {
             handled += h()?;
         }
-        match config.wait {
+        match wait {
             WaitMode::Spin => {
                 if handled == 0 {
                     std::hint::spin_loop();
@@ -532,6 +538,31 @@ fn serve_role(
         }
     }
     Ok(())
+}
+
+/// Batches at least this long are predicted on the rayon pool (in chunks of this size): below
+/// it, handing work to other threads costs more than it saves.
+const PARALLEL_BATCH: usize = 256;
+
+/// Predicts every request of a batch into the loaned response slice, in place.
+fn predict_batch_into(
+    db: &Database,
+    requests: &[wire::PredictRequest],
+    out: &mut [std::mem::MaybeUninit<wire::PredictResponse>],
+) {
+    if requests.len() < PARALLEL_BATCH {
+        for (request, slot) in requests.iter().zip(out.iter_mut()) {
+            predict_into(db, request, slot);
+        }
+        return;
+    }
+    out.par_chunks_mut(PARALLEL_BATCH)
+        .zip(requests.par_chunks(PARALLEL_BATCH))
+        .for_each(|(slots, requests)| {
+            for (request, slot) in requests.iter().zip(slots.iter_mut()) {
+                predict_into(db, request, slot);
+            }
+        });
 }
 
 fn unit_code(unit: Unit) -> u32 {

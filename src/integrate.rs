@@ -297,6 +297,10 @@ pub struct Integral {
     pub samples: usize,
     /// Independent scramblings the standard error was estimated from (1 for empirical sets).
     pub replicates: usize,
+    /// Interpolant evaluations (predictions) spent: the samples for QMC and empirical sets, the
+    /// ray probes and bisection steps for the directional estimator. What a throughput
+    /// figure counts.
+    pub evaluations: usize,
     /// The estimator used.
     pub estimator: Estimator,
 }
@@ -510,6 +514,7 @@ where
         mass_beyond: beyond.iter().sum::<f64>() / replicates as f64,
         samples: replicates * per,
         replicates,
+        evaluations: replicates * per,
         estimator: Estimator::QuasiMonteCarlo,
     })
 }
@@ -546,6 +551,7 @@ fn empirical(
         mass_beyond: beyond as f64 / rows as f64,
         samples: rows,
         replicates: 1,
+        evaluations: rows,
         estimator: Estimator::QuasiMonteCarlo,
     })
 }
@@ -566,7 +572,7 @@ fn directional(
     let (replicates, per) = replicate_layout(params.samples);
     let chunks = per.div_ceil(CHUNK);
     let mass = |t: f64| chi2.cdf(t * t);
-    let sums: Vec<(usize, f64, f64)> = (0..replicates * chunks)
+    let sums: Vec<(usize, f64, f64, usize)> = (0..replicates * chunks)
         .into_par_iter()
         .map(|task| {
             let (r, c) = (task / chunks, task % chunks);
@@ -577,6 +583,7 @@ fn directional(
             let mut x = [0.0; MAX_DIMS];
             let mut e_y = vec![0.0; m];
             let (mut success_sum, mut beyond_sum) = (0.0, 0.0);
+            let mut evaluations = 0usize;
             for i in c * CHUNK..((c + 1) * CHUNK).min(per) {
                 // A uniform direction: a normalised standard normal vector.
                 sobol_point(i, seed, &mut u[..k]);
@@ -601,6 +608,7 @@ fn directional(
                     .sqrt();
                 let h = (0.25 * epsilon / speed).max(t_max / MAX_RAY_STEPS as f64);
                 let mut state_at = |t: f64| {
+                    evaluations += 1;
                     for d in 0..k {
                         x[d] = gaussian.mean[d] + t * step[d];
                     }
@@ -652,14 +660,16 @@ fn directional(
                 success_sum += success;
                 beyond_sum += beyond;
             }
-            Ok((r, success_sum, beyond_sum))
+            Ok((r, success_sum, beyond_sum, evaluations))
         })
         .collect::<Result<_, PredictError>>()?;
     let mut success = vec![0.0; replicates];
     let mut beyond = vec![0.0; replicates];
-    for (r, s, b) in sums {
+    let mut evaluations = 0;
+    for (r, s, b, e) in sums {
         success[r] += s / per as f64;
         beyond[r] += b / per as f64;
+        evaluations += e;
     }
     let (probability, standard_error) = mean_and_error(&success);
     Ok(Integral {
@@ -668,6 +678,7 @@ fn directional(
         mass_beyond: beyond.iter().sum::<f64>() / replicates as f64,
         samples: replicates * per,
         replicates,
+        evaluations,
         estimator: Estimator::Directional,
     })
 }

@@ -93,7 +93,7 @@ struct ServeArgs {
 enum WaitArg {
     /// Sleep until a client rings (near-zero idle CPU).
     Events,
-    /// Busy polling (lowest latency; keeps two cores busy).
+    /// Busy polling of predict requests (lowest latency; keeps one core busy).
     Spin,
 }
 

@@ -26,8 +26,8 @@ pub struct PlotError {
 static FONT: Once = Once::new();
 
 /// Registers the embedded font (Ubuntu Light, from `epaint_default_fonts`) under the family
-/// name plotters uses by default.
-fn register_font() {
+/// name plotters uses by default (public so that other pictures, e.g. the bench harness's, use it).
+pub fn register_font() {
     FONT.call_once(|| {
         // The bytes are a valid TrueType font shipped by the crate; failure would be a build bug.
         let _ = plotters::style::register_font(

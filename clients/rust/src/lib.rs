@@ -50,6 +50,12 @@ pub enum ClientError {
     Ipc(String),
 }
 
+/// How long a waiting call busy-polls before it starts yielding its core.
+pub const SPIN_FOR: Duration = Duration::from_micros(10);
+
+/// How long a waiting call yields its core before it starts sleeping.
+pub const YIELD_FOR: Duration = Duration::from_millis(2);
+
 fn ipc<E: std::fmt::Debug>(e: E) -> ClientError {
     ClientError::Ipc(format!("{e:?}"))
 }
@@ -300,23 +306,46 @@ impl Client {
         &self.name
     }
 
-    /// Waits for the first response of `pending`: spins briefly, then sleeps in short steps.
-    fn wait<T: Copy, F>(&self, timeout: Duration, mut poll: F) -> Result<T, ClientError>
+    /// Waits for the first response of `pending`: spins for up to [`SPIN_FOR`] (a predict is
+    /// answered within that on an idle machine), then yields the core to other threads (the
+    /// daemon itself may be waiting for it when many clients share few cores) up to
+    /// [`YIELD_FOR`], then sleeps in short steps.
+    fn wait<T, F>(&self, timeout: Duration, poll: F) -> Result<T, ClientError>
+    where
+        F: FnMut() -> Result<Option<T>, ClientError>,
+    {
+        Client::wait_with(timeout, YIELD_FOR, poll)
+    }
+
+    /// [`Self::wait`] yielding only until `yield_for`: a long computation (a big batch) is
+    /// better waited for asleep, leaving both cores to the daemon's workers.
+    fn wait_with<T, F>(
+        timeout: Duration,
+        yield_for: Duration,
+        mut poll: F,
+    ) -> Result<T, ClientError>
     where
         F: FnMut() -> Result<Option<T>, ClientError>,
     {
         let started = Instant::now();
-        let mut spins = 0u32;
+        let mut polls = 0u32;
         loop {
             if let Some(v) = poll()? {
                 return Ok(v);
             }
-            if started.elapsed() > timeout {
+            polls = polls.wrapping_add(1);
+            if polls % 16 != 0 {
+                std::hint::spin_loop();
+                continue;
+            }
+            let waited = started.elapsed();
+            if waited > timeout {
                 return Err(ClientError::Timeout(timeout));
             }
-            spins += 1;
-            if spins < 20_000 {
+            if waited < SPIN_FOR {
                 std::hint::spin_loop();
+            } else if waited < yield_for {
+                std::thread::yield_now();
             } else {
                 std::thread::sleep(Duration::from_micros(20));
             }
@@ -409,22 +438,24 @@ impl Client {
         let loan = loan.write_from_fn(|i| requests[i]);
         let pending = loan.send().map_err(ipc)?;
         self.doorbell.notify().map_err(ipc)?;
-        let started = Instant::now();
-        loop {
-            if let Some(response) = pending.receive().map_err(ipc)? {
-                let items = response.payload();
-                if items.len() == 1 && n != 1 {
-                    return Err(ClientError::Refused(Status::from_code(
-                        items[0].header.status,
-                    )));
-                }
-                return items.iter().map(Prediction::from_wire).collect();
+        // Beyond a few dozen errors the daemon computes on all cores for a while: sleep.
+        let yield_for = if n > 64 { SPIN_FOR } else { YIELD_FOR };
+        Client::wait_with(self.timeout, yield_for, || {
+            let Some(response) = pending.receive().map_err(ipc)? else {
+                return Ok(None);
+            };
+            let items = response.payload();
+            if items.len() == 1 && n != 1 {
+                return Err(ClientError::Refused(Status::from_code(
+                    items[0].header.status,
+                )));
             }
-            if started.elapsed() > self.timeout {
-                return Err(ClientError::Timeout(self.timeout));
-            }
-            std::thread::sleep(Duration::from_micros(20));
-        }
+            items
+                .iter()
+                .map(Prediction::from_wire)
+                .collect::<Result<Vec<_>, _>>()
+                .map(Some)
+        })
     }
 
     /// Success probability for a raw wire request (see [`gaussian`] for the common case).
