@@ -212,7 +212,7 @@ pub struct CellsRef<'a> {
 }
 
 /// Deterministic jitter: SplitMix64 on the coordinate index, mapped to [-1, 1].
-fn jitter_value(index: u64) -> f64 {
+pub(crate) fn jitter_value(index: u64) -> f64 {
     let mut z = index
         .wrapping_add(0x9E37_79B9_7F4A_7C15)
         .wrapping_mul(0xBF58_476D_1CE4_E5B9);
@@ -247,6 +247,18 @@ impl Cells {
             }
             Err(_) => Cells::triangulate(set, HULL_JITTER, JITTERED_MAX_CONDITION),
         }
+    }
+
+    /// Triangulates a set whose directions must not move: a refined lattice, whose old
+    /// directions carry simulated samples (jittering them again would drift them away from
+    /// where they were simulated) and whose new ones were jittered when they were made. Accepts
+    /// the conditioning a jittered hull has; fails instead of jittering.
+    pub fn build_in_place(set: &DirectionSet) -> Result<Cells, CellsError> {
+        let (dims, n) = (set.dims(), set.len());
+        if n < dims + 1 {
+            return Err(CellsError::TooFew { count: n, dims });
+        }
+        Cells::triangulate(set, 0.0, JITTERED_MAX_CONDITION)
     }
 
     /// One triangulation attempt with a given jitter; fails on any degenerate or

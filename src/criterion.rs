@@ -236,7 +236,11 @@ impl SuccessTable {
             .enumerate()
             .map(|(i, &f)| {
                 let y = &outputs[i * output_dims..(i + 1) * output_dims];
-                if criterion.accepts(f, y) {
+                if f & StatusFlags::UNSIMULATED.0 != 0 {
+                    // No output to judge: a failure under any criterion of the user's (kept
+                    // marked, so that predictions leave its output out).
+                    StatusFlags::UNSIMULATED.0
+                } else if criterion.accepts(f, y) {
                     StatusFlags::SUCCESS.0
                 } else {
                     0

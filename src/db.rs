@@ -250,6 +250,10 @@ pub struct Metadata {
     pub created_unix_s: u64,
     /// Generation: 1 for a fresh build, incremented by each refinement.
     pub generation: u64,
+    /// The refinement history and state (`latticedb refine`, `serve --refine`); absent in a
+    /// database that was never refined (and then not written, so such files stay unchanged).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub refinement: Option<crate::sampler::Refinement>,
 }
 
 /// Everything a database file holds, owned: what a build produces and [`write_atomic`] writes.
@@ -323,6 +327,21 @@ pub fn encode(contents: &Contents) -> Result<Vec<u8>, DbError> {
         .collect();
     let metadata =
         serde_json::to_vec(&contents.metadata).map_err(|e| DbError::Inconsistent(e.to_string()))?;
+    // Never write a file that would not open again (e.g. a non-finite number JSON turns into
+    // null): the record must read back as the metadata it came from.
+    match serde_json::from_slice::<Metadata>(&metadata) {
+        Ok(back) if back == contents.metadata => {}
+        Ok(_) => {
+            return Err(DbError::Inconsistent(
+                "the metadata does not read back as written (a non-finite number?)".into(),
+            ))
+        }
+        Err(e) => {
+            return Err(DbError::Inconsistent(format!(
+                "the metadata would not read back: {e}"
+            )))
+        }
+    }
 
     let payloads: [&[u8]; 11] = [
         bytemuck::cast_slice(view.directions),

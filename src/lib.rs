@@ -28,5 +28,6 @@ pub mod lattice;
 pub mod plan;
 pub mod plot;
 pub mod predict;
+pub mod sampler;
 pub mod subtask;
 pub mod validate;

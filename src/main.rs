@@ -63,6 +63,40 @@ enum Command {
     /// Validate a database against real simulations of random perturbations (paper section 7):
     /// confusion matrices, histogram of boundary distances, pictures.
     Validate(ValidateArgs),
+    /// Refine a database with more simulations where they change answers most (boundary
+    /// bisection, cell splitting, filling), writing each round as a new generation atomically.
+    Refine(RefineArgs),
+}
+
+#[derive(clap::Args)]
+struct RefineArgs {
+    /// The database file (built from a built-in subtask); replaced after every round.
+    file: PathBuf,
+    /// Refinement simulations the file may record in total (reruns continue towards it).
+    #[arg(long, default_value_t = 10_000)]
+    max_simulations: usize,
+    /// Target tolerance on success radii, scaled lattice units (default: epsilon / 2).
+    #[arg(long)]
+    tolerance: Option<f64>,
+    /// New directions per round as a fraction of the current count.
+    #[arg(long, default_value_t = 0.25)]
+    growth: f64,
+    /// At most this many rounds.
+    #[arg(long, default_value_t = 1000)]
+    max_rounds: usize,
+    /// Simulation threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Make every simulation take at least this long (emulates a physics engine's cost with
+    /// an analytic subtask, for demonstrations and tests).
+    #[arg(long, default_value_t = 0)]
+    emulated_cost_ms: u64,
+    /// Do not draw a progress bar.
+    #[arg(long)]
+    quiet: bool,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(clap::Args)]
@@ -122,6 +156,10 @@ struct ValidateArgs {
     /// Directory for report.json and the pictures (default: validation-NAME next to FILE).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Reuse (or write) the simulated ground truth of these perturbations in this file, to
+    /// compare several databases of one subtask without simulating again.
+    #[arg(long)]
+    truth: Option<PathBuf>,
     /// Another database of the same 2D subtask whose estimated region is drawn too (the
     /// paper compares 6 and 12 directions in one picture).
     #[arg(long)]
@@ -399,6 +437,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate_command(&args),
         Command::Import(args) => import_command(&args),
         Command::Validate(args) => validate_command(&args),
+        Command::Refine(args) => refine_command(&args),
         Command::Serve(args) => serve_command(&args),
         Command::IpcLayout(args) => ipc_layout_command(&args),
     };
@@ -1028,6 +1067,85 @@ fn query_served(name: &str, args: &QueryArgs) -> Result<()> {
     print_report(&out, args.json)
 }
 
+fn refine_command(args: &RefineArgs) -> Result<()> {
+    use indicatif::{ProgressBar, ProgressStyle};
+    use latticedb::sampler::{refine_file, RefineParams};
+    let database = Database::open(&args.file)?;
+    let meta = database.metadata().clone();
+    drop(database);
+    let task = subtask::builtin_for(&meta.subtask, &meta.subtask_parameters)?;
+    let task: Box<dyn Subtask> = if args.emulated_cost_ms == 0 {
+        task
+    } else {
+        Box::new(Costly::new(
+            task,
+            Duration::from_millis(args.emulated_cost_ms),
+        ))
+    };
+    if !(args.growth.is_finite() && args.growth > 0.0) {
+        bail!("--growth must be a positive fraction");
+    }
+    if let Some(t) = args.tolerance {
+        if !(t.is_finite() && t > 0.0) {
+            bail!("--tolerance must be a positive radius in lattice units");
+        }
+    }
+    let params = RefineParams {
+        max_simulations: args.max_simulations,
+        tolerance: args.tolerance,
+        growth: args.growth,
+        max_rounds: args.max_rounds,
+    };
+    let already = meta.refinement.as_ref().map(|r| r.simulations).unwrap_or(0);
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        let bar = ProgressBar::new(args.max_simulations as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "refine [{elapsed_precise}] {wide_bar} {pos}/{len} simulations ({per_sec}, ETA {eta}) {msg}",
+            )
+            .expect("valid template"),
+        );
+        bar.set_position(already.min(args.max_simulations as u64));
+        bar.reset_eta();
+        bar
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads.unwrap_or(0))
+        .build()?;
+    let started = Instant::now();
+    let mut on_round = |round: &latticedb::sampler::RefinementRound,
+                        next: &latticedb::db::Contents| {
+        bar.set_message(format!(
+            "round {}: {} directions, generation {}",
+            round.round,
+            next.cells.as_ref().direction_count(),
+            next.metadata.generation
+        ));
+    };
+    let on_simulation = || bar.inc(1);
+    let summary = pool.install(|| {
+        refine_file(
+            &args.file,
+            task.as_ref(),
+            &params,
+            &mut on_round,
+            &on_simulation,
+        )
+    })?;
+    bar.finish_and_clear();
+    let out = json!({
+        "file": args.file.display().to_string(),
+        "rounds": summary.rounds,
+        "stopped": summary.stopped,
+        "refinement_simulations": summary.total_refinement_simulations,
+        "directions": summary.directions,
+        "elapsed_s": started.elapsed().as_secs_f64(),
+    });
+    print_report(&out, args.json)
+}
+
 fn validate_command(args: &ValidateArgs) -> Result<()> {
     let database = Database::open(&args.file)?;
     let meta = database.metadata();
@@ -1048,6 +1166,7 @@ fn validate_command(args: &ValidateArgs) -> Result<()> {
         sigma,
         seed: args.seed,
         progress: !args.quiet,
+        truth: args.truth.clone(),
     };
     let name = database_name(&args.file);
     let validation = validate(&database, task.as_ref(), &params)?;

@@ -362,6 +362,7 @@ impl Plan {
             samples: samples as u64,
             created_unix_s: creation_time(),
             generation: 1,
+            refinement: None,
         };
         Ok(Contents {
             metadata,

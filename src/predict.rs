@@ -124,7 +124,8 @@ impl<'a> Predictor<'a> {
         )
     }
 
-    /// A predictor over contents not yet written.
+    /// A predictor over contents not yet written (a build's result, a refinement's previous
+    /// generation, whose interpolation estimates the outputs of unsimulated samples).
     pub fn from_contents(contents: &'a Contents, scales: &'a [f64]) -> Self {
         Predictor::from_parts(
             contents.cells.as_ref(),

@@ -24,6 +24,22 @@ pub struct ValidateParams {
     pub seed: u64,
     /// Draw a progress bar on stderr.
     pub progress: bool,
+    /// A file of simulated ground truth to reuse (read when it holds these perturbations of
+    /// this subtask, else simulated and written): the outcome of a perturbation does not depend
+    /// on the database, so databases of one subtask (e.g. the rounds of a refinement) can be
+    /// compared on the same held-out perturbations without simulating them again.
+    pub truth: Option<std::path::PathBuf>,
+}
+
+/// The ground truth of a validation run, as cached by [`ValidateParams::truth`].
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+struct Truth {
+    subtask: String,
+    subtask_parameters: serde_json::Value,
+    sigma: Vec<f64>,
+    seed: u64,
+    /// (subtask success, flags) per perturbation.
+    outcomes: Vec<(bool, u32)>,
 }
 
 /// One perturbation, simulated and predicted.
@@ -229,17 +245,37 @@ pub fn validate(
         ProgressBar::hidden()
     };
     let started = std::time::Instant::now();
-    let truths: Vec<(bool, u32)> = errors
-        .par_iter()
-        .enumerate()
-        .map(|(index, e)| {
-            let o = subtask
-                .simulate(e)
-                .map_err(|source| ValidateError::Simulation { index, source })?;
-            bar.inc(1);
-            Ok((o.success(), o.flags.0))
-        })
-        .collect::<Result<_, ValidateError>>()?;
+    let cached = params.truth.as_ref().and_then(|path| {
+        let text = std::fs::read_to_string(path).ok()?;
+        let t: Truth = serde_json::from_str(&text).ok()?;
+        (t.subtask == subtask.name()
+            && t.subtask_parameters == subtask.parameters()
+            && t.sigma == params.sigma
+            && t.seed == params.seed
+            && t.outcomes.len() == params.perturbations)
+            .then_some(t.outcomes)
+    });
+    let truths: Vec<(bool, u32)> = match cached {
+        Some(outcomes) => outcomes,
+        None => {
+            let truths = simulate_all(subtask, &errors, &bar)?;
+            if let Some(path) = &params.truth {
+                let t = Truth {
+                    subtask: subtask.name().to_string(),
+                    subtask_parameters: subtask.parameters(),
+                    sigma: params.sigma.clone(),
+                    seed: params.seed,
+                    outcomes: truths.clone(),
+                };
+                let bytes =
+                    serde_json::to_vec(&t).map_err(|e| ValidateError::BadParams(e.to_string()))?;
+                crate::db::write_bytes_atomic(path, &bytes).map_err(|e| {
+                    ValidateError::BadParams(format!("writing the ground truth: {e}"))
+                })?;
+            }
+            truths
+        }
+    };
     bar.finish_and_clear();
     let simulation_seconds = started.elapsed().as_secs_f64();
     let predictor = Predictor::new(db);
@@ -276,6 +312,25 @@ pub fn validate(
         histogram,
         simulation_seconds,
     })
+}
+
+/// Simulates every perturbation on the rayon pool.
+fn simulate_all(
+    subtask: &dyn Subtask,
+    errors: &[Vec<f64>],
+    bar: &ProgressBar,
+) -> Result<Vec<(bool, u32)>, ValidateError> {
+    errors
+        .par_iter()
+        .enumerate()
+        .map(|(index, e)| {
+            let o = subtask
+                .simulate(e)
+                .map_err(|source| ValidateError::Simulation { index, source })?;
+            bar.inc(1);
+            Ok((o.success(), o.flags.0))
+        })
+        .collect()
 }
 
 /// The class index of a perturbation under the conservative verdict.

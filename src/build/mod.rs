@@ -327,6 +327,7 @@ pub fn build_with(
         samples: samples as u64,
         created_unix_s: header.created_unix_s,
         generation: 1,
+        refinement: None,
     };
     Ok(Contents {
         metadata,

@@ -109,6 +109,12 @@ impl StatusFlags {
     pub const SUCCESS: StatusFlags = StatusFlags(1);
     /// The simulation itself failed (diverged, non-finite state); the outcome is meaningless.
     pub const SIMULATION_FAILED: StatusFlags = StatusFlags(1 << 1);
+    /// The sample has not been simulated: refinement added its direction by a boundary search
+    /// alone. Its `SUCCESS` bit is implied by the direction's success radius (set up to it) and
+    /// its output is the previous generation's interpolation there (an estimate, so `e_y`
+    /// predictions never get worse than before the refinement); filling simulates it later.
+    /// User criteria count it as a failure (there is no simulated output to judge).
+    pub const UNSIMULATED: StatusFlags = StatusFlags(1 << 2);
     /// First bit free for subtask-specific reasons.
     pub const FIRST_SUBTASK_BIT: u32 = 8;
 

@@ -1,0 +1,308 @@
+//! The background sampler against the analytic star, whose exact boundary is known: bisected
+//! radii are conservative and within the tolerance, splitting adds directions where the lattice
+//! is coarse and sharpens the predicted boundary, every round is a valid new generation with its
+//! history, the budget is honoured across reruns, filling simulates what splitting skipped, and
+//! a refinement killed with SIGKILL leaves the last generation intact (and served) and is
+//! continued by a rerun.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use latticedb::build::{build, RadialSchedule};
+use latticedb::db::{self, Contents, Database};
+use latticedb::lattice;
+use latticedb::predict::Predictor;
+use latticedb::sampler::{refine_file, refine_round, RefineParams, RoundOutcome};
+use latticedb::subtask::analytic::{GroundTruth, Star};
+use latticedb::subtask::{StatusFlags, Subtask};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const EPSILON: f64 = 0.2;
+const MAX_RADIUS: f64 = 2.0;
+
+fn star_db(dir: &Path, name: &str, set: &lattice::DirectionSet) -> std::path::PathBuf {
+    let star = Star::standard(set.dims()).unwrap();
+    let contents = build(
+        &star,
+        set,
+        RadialSchedule {
+            epsilon: EPSILON,
+            max_radius: MAX_RADIUS,
+        },
+    )
+    .unwrap();
+    let path = dir.join(name);
+    db::write_atomic(&path, &contents).unwrap();
+    path
+}
+
+/// Mean |predicted conservative boundary - true boundary| over random directions.
+fn boundary_error(db: &Database, star: &Star) -> f64 {
+    let p = Predictor::new(db);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let n = 4000;
+    let mut sum = 0.0;
+    for _ in 0..n {
+        let mut u: Vec<f64> = (0..db.dims()).map(|_| rng.gen_range(-1.0..1.0)).collect();
+        let norm = u.iter().map(|x| x * x).sum::<f64>().sqrt();
+        u.iter_mut().for_each(|x| *x /= norm);
+        let e: Vec<f64> = u.iter().map(|x| 0.5 * x).collect();
+        let (pr, _) = p.predict(&e).unwrap();
+        sum += (pr.boundary_radius_lattice_units.min(MAX_RADIUS)
+            - star.boundary_radius(&u).min(MAX_RADIUS))
+        .abs();
+    }
+    sum / n as f64
+}
+
+#[test]
+fn refinement_sharpens_the_boundary_and_keeps_every_invariant() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = star_db(dir.path(), "star.ldb", &lattice::geodesic(0).unwrap());
+    let star = Star::standard(3).unwrap();
+    let before = Database::open(&path).unwrap();
+    let error_before = boundary_error(&before, &star);
+    let n0 = before.direction_count();
+    drop(before);
+
+    let tolerance = EPSILON / 4.0;
+    let params = RefineParams {
+        max_simulations: 600,
+        tolerance: Some(tolerance),
+        ..Default::default()
+    };
+    let mut generations = Vec::new();
+    let summary = refine_file(
+        &path,
+        &star,
+        &params,
+        &mut |round, next| generations.push((round.clone(), next.metadata.generation)),
+        &|| {},
+    )
+    .unwrap();
+    assert_eq!(summary.stopped, "budget spent");
+    assert_eq!(summary.total_refinement_simulations, 600);
+    assert!(!generations.is_empty());
+    for (i, (round, generation)) in generations.iter().enumerate() {
+        assert_eq!(round.round, i as u64 + 1);
+        assert_eq!(*generation, i as u64 + 2, "one generation per round");
+    }
+
+    let db = Database::open(&path).unwrap();
+    let refinement = db.metadata().refinement.clone().unwrap();
+    assert_eq!(refinement.rounds.len(), generations.len());
+    assert_eq!(
+        refinement.rounds.iter().map(|r| r.simulations).sum::<u64>(),
+        600
+    );
+    assert_eq!(refinement.initial_simulations, 1 + 12 * 10);
+    let n = db.direction_count();
+    assert!(n > n0, "splitting added directions ({n0} -> {n})");
+    assert_eq!(db.sample_count(), 1 + n * db.radial_steps());
+    assert_eq!(refinement.failure_radii.len(), n);
+    // Every radius is a verified success (conservative); searched ones are within tolerance,
+    // but for those the last round's budget cut short.
+    let last = refinement.rounds.last().unwrap();
+    let mut wide = 0;
+    for j in 0..n {
+        let truth = star
+            .boundary_radius(db.cells().direction(j))
+            .min(MAX_RADIUS);
+        let d = db.radii()[j];
+        assert!(
+            d <= truth + 1e-12,
+            "direction {j}: radius {d} beyond the truth {truth}"
+        );
+        if let Some(fail) = refinement.failure_radii[j] {
+            assert!(
+                fail >= truth - 1e-12,
+                "direction {j}: failure {fail} inside {truth}"
+            );
+            if fail - d > tolerance + 1e-12 {
+                wide += 1;
+            }
+        }
+    }
+    assert!(
+        wide as u64 <= last.directions_added + last.directions_bisected,
+        "{wide} brackets wider than the tolerance"
+    );
+    // Added directions' samples are unsimulated, their success implied by the radius.
+    let steps = db.radial_steps();
+    for j in n0..n {
+        for s in 1..=steps {
+            let f = StatusFlags(db.flags()[1 + j * steps + s - 1]);
+            assert!(f.contains(StatusFlags::UNSIMULATED));
+            assert_eq!(
+                f.contains(StatusFlags::SUCCESS),
+                s as f64 * EPSILON <= db.radii()[j]
+            );
+        }
+    }
+    let error_after = boundary_error(&db, &star);
+    assert!(
+        error_after < 0.7 * error_before,
+        "mean boundary error {error_before} -> {error_after}"
+    );
+    // Predictions stay defined everywhere: unsimulated samples carry the previous
+    // generation's interpolated outputs.
+    let p = Predictor::new(&db);
+    let mut rng = ChaCha8Rng::seed_from_u64(6);
+    for _ in 0..500 {
+        let e: Vec<f64> = (0..3).map(|_| rng.gen_range(-0.8..0.8)).collect();
+        let (pr, e_y) = p.predict(&e).unwrap();
+        assert!((0.0..=1.0).contains(&pr.success_interpolated), "{pr:?}");
+        assert!(e_y.iter().all(|v| v.is_finite()), "{e:?}: {e_y:?}");
+    }
+    let generation = db.metadata().generation;
+    drop(db);
+
+    // The budget is the file's: a rerun with it does nothing, a larger one continues.
+    let again = refine_file(&path, &star, &params, &mut |_, _| {}, &|| {}).unwrap();
+    assert_eq!(again.stopped, "budget spent");
+    assert!(again.rounds.is_empty());
+    let more = RefineParams {
+        max_simulations: 700,
+        ..params
+    };
+    let more = refine_file(&path, &star, &more, &mut |_, _| {}, &|| {}).unwrap();
+    assert_eq!(more.total_refinement_simulations, 700);
+    assert!(Database::open(&path).unwrap().metadata().generation > generation);
+}
+
+#[test]
+fn filling_simulates_what_splitting_skipped() {
+    // 2D with a coarse tolerance: splitting converges, then the unsimulated samples are filled.
+    let dir = tempfile::tempdir().unwrap();
+    let set = lattice::build(2, lattice::Family::Circle { n: 6 }).unwrap();
+    let path = star_db(dir.path(), "star2.ldb", &set);
+    let star = Star::standard(2).unwrap();
+    let params = RefineParams {
+        max_simulations: 100_000,
+        tolerance: Some(0.5),
+        ..Default::default()
+    };
+    let summary = refine_file(&path, &star, &params, &mut |_, _| {}, &|| {}).unwrap();
+    assert_eq!(summary.stopped, "converged");
+    let db = Database::open(&path).unwrap();
+    let refinement = db.metadata().refinement.clone().unwrap();
+    assert!(refinement.rounds.iter().any(|r| r.directions_added > 0));
+    assert!(refinement.rounds.iter().any(|r| r.samples_filled > 0));
+    let steps = db.radial_steps();
+    let m = db.output_dims();
+    for j in 0..db.direction_count() {
+        for s in 1..=steps {
+            let i = 1 + j * steps + s - 1;
+            let f = StatusFlags(db.flags()[i]);
+            assert!(
+                !f.contains(StatusFlags::UNSIMULATED),
+                "sample {i} left unfilled"
+            );
+            if j >= 6 {
+                // A filled sample is exactly what simulating its point gives.
+                let r = s as f64 * EPSILON;
+                let e: Vec<f64> = db.cells().direction(j).iter().map(|u| r * u).collect();
+                let o = star.simulate(&e).unwrap();
+                assert_eq!(f.0, o.flags.0);
+                assert_eq!(&db.outputs()[i * m..(i + 1) * m], &o.output[..]);
+            }
+        }
+    }
+}
+
+#[test]
+fn a_round_on_the_wrong_subtask_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = star_db(dir.path(), "star.ldb", &lattice::geodesic(0).unwrap());
+    let db = Database::open(&path).unwrap();
+    let contents = Contents::from_database(&db);
+    let other = Star::standard(2).unwrap();
+    let err = refine_round(&contents, &other, &RefineParams::default(), 10, &|| {}).unwrap_err();
+    assert!(err.to_string().contains("star-3d"), "{err}");
+    assert!(matches!(
+        refine_round(
+            &contents,
+            &Star::standard(3).unwrap(),
+            &RefineParams::default(),
+            0,
+            &|| {}
+        ),
+        Ok(RoundOutcome::BudgetSpent)
+    ));
+}
+
+fn generation_on_disk(path: &Path) -> u64 {
+    Database::open(path).unwrap().metadata().generation
+}
+
+#[test]
+fn a_refinement_killed_with_sigkill_leaves_the_last_generation_intact_and_a_rerun_goes_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let name = format!("sampler-kill-{}", std::process::id());
+    let path = star_db(
+        dir.path(),
+        &format!("{name}.ldb"),
+        &lattice::geodesic(1).unwrap(),
+    );
+    let bin = env!("CARGO_BIN_EXE_latticedb");
+    let mut daemon = Command::new(bin)
+        .args(["serve", path.to_str().unwrap(), "--watch-interval-ms", "50"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let refine = |budget: &str| {
+        let mut c = Command::new(bin);
+        c.args([
+            "refine",
+            path.to_str().unwrap(),
+            "--quiet",
+            "--emulated-cost-ms",
+            "4",
+        ])
+        .args(["--max-simulations", budget, "--growth", "0.1"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null());
+        c
+    };
+    let mut child = refine("3000").spawn().unwrap();
+    // Wait for two rounds to land, then kill in the middle of the next one.
+    let started = Instant::now();
+    while generation_on_disk(&path) < 3 {
+        assert!(
+            started.elapsed() < Duration::from_secs(120),
+            "no rounds landed"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    std::thread::sleep(Duration::from_millis(150));
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let db = Database::open(&path).expect("the last generation on disk is intact");
+    let killed_at = db.metadata().generation;
+    let recorded = db.metadata().refinement.as_ref().unwrap().simulations;
+    assert!(recorded < 3000, "killed before the end ({recorded})");
+    drop(db);
+    // The daemon serves that generation.
+    let client =
+        latticedb_client::Client::connect_with_timeout(&name, Duration::from_secs(20)).unwrap();
+    let started = Instant::now();
+    while client.info().unwrap().generation != killed_at {
+        assert!(
+            started.elapsed() < Duration::from_secs(20),
+            "never swapped in"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(client.predict(&[0.3, 0.2, -0.1]).is_ok());
+    // A rerun continues from it to the same total.
+    let status = refine("3000").status().unwrap();
+    assert!(status.success());
+    let db = Database::open(&path).unwrap();
+    assert!(db.metadata().generation > killed_at);
+    assert_eq!(db.metadata().refinement.as_ref().unwrap().simulations, 3000);
+    let _ = daemon.kill();
+    let _ = daemon.wait();
+}
