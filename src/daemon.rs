@@ -85,6 +85,19 @@ pub struct DaemonConfig {
     pub limits: Limits,
     /// How often the files are checked for replacement.
     pub watch_interval: Duration,
+    /// Refine the served databases in the background (`serve --refine`), if set.
+    pub refine: Option<RefineConfig>,
+}
+
+/// Background refinement in the daemon's process: the served files are refined round by round
+/// (round-robin) on low-priority threads, each round written atomically and swapped in by the
+/// watcher like any replaced file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RefineConfig {
+    /// Simulation threads (niced to the lowest priority, so serving keeps its cores).
+    pub threads: usize,
+    /// Budget, tolerance and growth, per file.
+    pub params: crate::sampler::RefineParams,
 }
 
 /// Why the daemon could not start.
@@ -213,6 +226,14 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
         info!(databases = served.len(), "ready");
     }
 
+    if let Some(refine) = &config.refine {
+        let (files, stop, refine) = (config.files.clone(), Arc::clone(&stop), refine.clone());
+        std::thread::Builder::new()
+            .name("latticedb-refine".into())
+            .spawn(move || refine_in_background(&files, &refine, &stop))
+            .map_err(|e| DaemonError::Ipc(format!("spawning the refiner: {e}")))?;
+    }
+
     let mut stamps: Vec<_> = served.iter().map(|s| stamp(&s.path)).collect();
     let mut last_check = Instant::now();
     let mut last_cleanup = Instant::now();
@@ -267,6 +288,93 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
     }
     info!("stopped");
     result
+}
+
+extern "C" {
+    /// POSIX `nice(2)`; on Linux it sets the calling thread's priority only.
+    fn nice(inc: i32) -> i32;
+}
+
+/// Lowers the calling thread to the lowest scheduling priority.
+fn lowest_priority() {
+    // SAFETY: nice(2) has no memory effects; a failure leaves the priority as it was.
+    unsafe {
+        nice(19);
+    }
+}
+
+/// The refiner thread: one round per file in turn until every file is converged or out of
+/// budget, or the daemon stops. A process that exits mid-round loses only that round.
+fn refine_in_background(files: &[PathBuf], config: &RefineConfig, stop: &AtomicBool) {
+    lowest_priority();
+    let pool = match rayon::ThreadPoolBuilder::new()
+        .num_threads(config.threads.max(1))
+        .thread_name(|i| format!("latticedb-refine-{i}"))
+        .start_handler(|_| lowest_priority())
+        .build()
+    {
+        Ok(p) => p,
+        Err(e) => {
+            warn!("refinement not started: {e}");
+            return;
+        }
+    };
+    let mut active: Vec<(PathBuf, Box<dyn crate::subtask::Subtask>)> = Vec::new();
+    for path in files {
+        let subtask = Database::open(path)
+            .map_err(|e| e.to_string())
+            .and_then(|db| {
+                let meta = db.metadata();
+                crate::subtask::builtin_for(&meta.subtask, &meta.subtask_parameters)
+                    .map_err(|e| e.to_string())
+            });
+        match subtask {
+            Ok(t) => active.push((path.clone(), t)),
+            Err(e) => warn!(path = %path.display(), "not refined: {e}"),
+        }
+    }
+    let params = crate::sampler::RefineParams {
+        max_rounds: 1,
+        ..config.params.clone()
+    };
+    while !active.is_empty() && !stop.load(Ordering::SeqCst) {
+        let mut still = Vec::new();
+        for (path, subtask) in active {
+            if stop.load(Ordering::SeqCst) {
+                return;
+            }
+            let result = pool.install(|| {
+                crate::sampler::refine_file(
+                    &path,
+                    subtask.as_ref(),
+                    &params,
+                    &mut |_, _| {},
+                    &|| {},
+                )
+            });
+            match result {
+                Ok(summary) => match summary.rounds.last() {
+                    Some(round) => {
+                        info!(
+                            path = %path.display(),
+                            round = round.round,
+                            simulations = round.simulations,
+                            added = round.directions_added,
+                            directions = summary.directions,
+                            total = summary.total_refinement_simulations,
+                            "refinement round written"
+                        );
+                        still.push((path, subtask));
+                    }
+                    None => {
+                        info!(path = %path.display(), stopped = summary.stopped, "refinement finished")
+                    }
+                },
+                Err(e) => warn!(path = %path.display(), "refinement stopped: {e}"),
+            }
+        }
+        active = still;
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -582,6 +690,7 @@ fn info_response(db: &Database, request: &wire::InfoRequest) -> wire::InfoRespon
         directions: db.direction_count() as u32,
         radial_steps: db.radial_steps() as u32,
         samples: db.sample_count() as u64,
+        simulations: crate::sampler::simulations_of(db.flags(), db.metadata().refinement.as_ref()),
         epsilon_lattice_units: db.epsilon(),
         max_radius_lattice_units: db.max_radius(),
         scales: [0.0; wire::MAX_DIMS],

@@ -66,6 +66,27 @@ enum Command {
     /// Refine a database with more simulations where they change answers most (boundary
     /// bisection, cell splitting, filling), writing each round as a new generation atomically.
     Refine(RefineArgs),
+    /// Draw line charts (PNG and SVG) from a CSV of `series,x,y` rows, e.g. accuracy against
+    /// simulations spent (docs/refine.sh uses it).
+    PlotCurves(PlotCurvesArgs),
+}
+
+#[derive(clap::Args)]
+struct PlotCurvesArgs {
+    /// CSV rows `series,x,y` (a header line and `#` comments are skipped).
+    csv: PathBuf,
+    /// Output stem: STEM.png and STEM.svg.
+    #[arg(long)]
+    out: PathBuf,
+    /// Chart title.
+    #[arg(long, default_value = "")]
+    title: String,
+    /// X axis label.
+    #[arg(long, default_value = "x")]
+    x_label: String,
+    /// Y axis label.
+    #[arg(long, default_value = "y")]
+    y_label: String,
 }
 
 #[derive(clap::Args)]
@@ -121,6 +142,20 @@ struct ServeArgs {
     /// How often the files are checked for replacement, milliseconds.
     #[arg(long, default_value_t = 200)]
     watch_interval_ms: u64,
+    /// Refine the served databases in the background with more simulations (low-priority
+    /// threads; each round is written to the file and swapped in). Only databases of built-in
+    /// subtasks are refined.
+    #[arg(long)]
+    refine: bool,
+    /// Refinement budget per file (simulations recorded in the file in total).
+    #[arg(long, default_value_t = 10_000)]
+    refine_max_simulations: usize,
+    /// Refinement threads.
+    #[arg(long, default_value_t = 1)]
+    refine_threads: usize,
+    /// Refinement tolerance on success radii, lattice units (default: epsilon / 2).
+    #[arg(long)]
+    refine_tolerance: Option<f64>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -438,6 +473,7 @@ fn main() -> ExitCode {
         Command::Import(args) => import_command(&args),
         Command::Validate(args) => validate_command(&args),
         Command::Refine(args) => refine_command(&args),
+        Command::PlotCurves(args) => plot_curves_command(&args),
         Command::Serve(args) => serve_command(&args),
         Command::IpcLayout(args) => ipc_layout_command(&args),
     };
@@ -976,6 +1012,14 @@ fn serve_command(args: &ServeArgs) -> Result<()> {
             max_nodes: (2 * args.max_clients).max(16),
         },
         watch_interval: Duration::from_millis(args.watch_interval_ms.max(10)),
+        refine: args.refine.then(|| daemon::RefineConfig {
+            threads: args.refine_threads.max(1),
+            params: latticedb::sampler::RefineParams {
+                max_simulations: args.refine_max_simulations,
+                tolerance: args.refine_tolerance,
+                ..Default::default()
+            },
+        }),
     };
     daemon::serve(&config, Arc::new(AtomicBool::new(false)))?;
     Ok(())
@@ -1065,6 +1109,50 @@ fn query_served(name: &str, args: &QueryArgs) -> Result<()> {
         "latency": latency,
     });
     print_report(&out, args.json)
+}
+
+fn plot_curves_command(args: &PlotCurvesArgs) -> Result<()> {
+    let text = std::fs::read_to_string(&args.csv)
+        .with_context(|| format!("reading {}", args.csv.display()))?;
+    let mut series: Vec<latticedb::plot::Series> = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let parts: Vec<&str> = line.split(',').map(str::trim).collect();
+        let [name, x, y] = parts[..] else {
+            bail!("{} line {}: not `series,x,y`", args.csv.display(), n + 1);
+        };
+        let (Ok(x), Ok(y)) = (x.parse::<f64>(), y.parse::<f64>()) else {
+            if n == 0 {
+                continue; // a header
+            }
+            bail!(
+                "{} line {}: x and y must be numbers",
+                args.csv.display(),
+                n + 1
+            );
+        };
+        match series.iter_mut().find(|s| s.0 == name) {
+            Some(s) => s.1.push((x, y)),
+            None => series.push((name.to_string(), vec![(x, y)])),
+        }
+    }
+    if series.is_empty() {
+        bail!("{} has no data rows", args.csv.display());
+    }
+    let files = latticedb::plot::curves(
+        &args.out,
+        &args.title,
+        &args.x_label,
+        &args.y_label,
+        &series,
+    )?;
+    for f in files {
+        println!("{}", f.display());
+    }
+    Ok(())
 }
 
 fn refine_command(args: &RefineArgs) -> Result<()> {
@@ -1281,6 +1369,8 @@ fn info_command(args: &InfoArgs) -> Result<()> {
         "epsilon": database.epsilon(),
         "max_radius": database.max_radius(),
         "samples": database.sample_count(),
+        "simulations": latticedb::sampler::simulations_of(database.flags(), database.metadata().refinement.as_ref()),
+        "refinement_rounds": database.metadata().refinement.as_ref().map(|r| r.rounds.len()).unwrap_or(0),
         "generation": database.generation(),
         "created_unix_s": meta.created_unix_s,
         "format_version": db::FORMAT_VERSION,

@@ -300,3 +300,80 @@ pub fn regions(
     };
     both_dyn(stem, (700, 700), |a| d.run(a), |a| d.run(a))
 }
+
+/// One series of [`curves`]: a label and its (x, y) points, with a marker at every point.
+pub type Series = (String, Vec<(f64, f64)>);
+
+/// Line charts of `series` against a shared x axis, `stem.png` and `stem.svg`: e.g. the false
+/// negatives of refinement rounds against the simulations spent, beside fixed lattices.
+pub fn curves(
+    stem: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: &[Series],
+) -> Result<Vec<PathBuf>, PlotError> {
+    let points = || series.iter().flat_map(|s| s.1.iter().copied());
+    let x_max = points().map(|p| p.0).fold(0.0, f64::max).max(1.0) * 1.05;
+    let y_max = points().map(|p| p.1).fold(0.0, f64::max).max(1e-9) * 1.1;
+    fn run<DB: DrawingBackend>(
+        root: &DrawingArea<DB, Shift>,
+        title: &str,
+        labels: (&str, &str),
+        range: (f64, f64),
+        series: &[Series],
+    ) -> Result<(), String> {
+        let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+        root.fill(&WHITE).map_err(e)?;
+        let mut chart = ChartBuilder::on(root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..range.0, 0.0..range.1)
+            .map_err(e)?;
+        chart
+            .configure_mesh()
+            .x_desc(labels.0)
+            .y_desc(labels.1)
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(e)?;
+        let colours = [
+            RGBColor(220, 20, 60),
+            RGBColor(70, 130, 180),
+            RGBColor(46, 139, 87),
+            RGBColor(255, 140, 0),
+            BLACK,
+        ];
+        for (i, (label, pts)) in series.iter().enumerate() {
+            let c = colours[i % colours.len()];
+            chart
+                .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(2)))
+                .map_err(e)?
+                .label(label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(2))
+                });
+            chart
+                .draw_series(pts.iter().map(|&p| Circle::new(p, 4, c.filled())))
+                .map_err(e)?;
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .draw()
+            .map_err(e)?;
+        Ok(())
+    }
+    let range = (x_max, y_max);
+    both_dyn(
+        stem,
+        (800, 480),
+        |a| run(a, title, (x_label, y_label), range, series),
+        |a| run(a, title, (x_label, y_label), range, series),
+    )
+}

@@ -130,6 +130,7 @@ fn predictions_over_ipc_equal_in_process_ones_bit_for_bit() {
     assert_eq!(info.subtask, "grasp-3d");
     assert_eq!((info.dims, info.output_dims, info.directions), (3, 6, 42));
     assert_eq!(info.scales, db.scales());
+    assert_eq!(info.simulations, db.sample_count() as u64, "never refined");
     let errors = random_errors(&db, 2000, 1);
     for e in &errors {
         assert_same(&db, e, &client.predict(e).unwrap());

@@ -306,3 +306,66 @@ fn a_refinement_killed_with_sigkill_leaves_the_last_generation_intact_and_a_reru
     let _ = daemon.kill();
     let _ = daemon.wait();
 }
+
+#[test]
+fn a_daemon_refining_in_the_background_serves_each_new_generation() {
+    let dir = tempfile::tempdir().unwrap();
+    let name = format!("sampler-serve-{}", std::process::id());
+    let path = star_db(
+        dir.path(),
+        &format!("{name}.ldb"),
+        &lattice::geodesic(0).unwrap(),
+    );
+    let initial = Database::open(&path).unwrap().sample_count() as u64;
+    let bin = env!("CARGO_BIN_EXE_latticedb");
+    let mut daemon = Command::new(bin)
+        .args([
+            "serve",
+            path.to_str().unwrap(),
+            "--watch-interval-ms",
+            "50",
+            "--refine",
+        ])
+        .args(["--refine-max-simulations", "300"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let client =
+        latticedb_client::Client::connect_with_timeout(&name, Duration::from_secs(20)).unwrap();
+    let started = Instant::now();
+    let mut generations = Vec::new();
+    loop {
+        let info = client.info().unwrap();
+        // Answers keep coming, from the current generation (never an older one).
+        let p = client.predict(&[0.2, -0.1, 0.3]).unwrap();
+        assert!(p.generation >= info.generation, "{p:?} after {info:?}");
+        if generations.last() != Some(&info.generation) {
+            generations.push(info.generation);
+        }
+        if info.simulations == initial + 300 {
+            assert!(info.directions > 12, "{info:?}");
+            break;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(60),
+            "refinement did not finish: {info:?}"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(
+        generations.len() >= 2 && generations[0] == 1,
+        "{generations:?}"
+    );
+    assert!(
+        generations.windows(2).all(|w| w[0] < w[1]),
+        "{generations:?}"
+    );
+    let on_disk = Database::open(&path).unwrap();
+    assert_eq!(
+        on_disk.metadata().refinement.as_ref().unwrap().simulations,
+        300
+    );
+    let _ = daemon.kill();
+    let _ = daemon.wait();
+}

@@ -12,6 +12,7 @@
 
 mod floor;
 mod latency;
+mod refining;
 mod report;
 mod setup;
 mod throughput;
@@ -55,11 +56,16 @@ enum Command {
     Latency(latency::LatencyArgs),
     /// Batch predict, success probability, concurrent clients and database build rates.
     Throughput(throughput::ThroughputArgs),
+    /// Predict latency while the daemon refines its database (serve --refine) vs idle.
+    Refining(refining::RefiningArgs),
     /// (internal) The daemon, pinned, serving FILES.
     #[command(hide = true)]
     ServeDaemon {
         #[arg(long, value_enum)]
         wait: Wait,
+        /// Refine the files in the background (one low-priority thread).
+        #[arg(long)]
+        refine: bool,
         #[arg(long)]
         pin: Option<usize>,
         files: Vec<PathBuf>,
@@ -105,8 +111,10 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Latency(args) => latency::run(&args),
         Command::Throughput(args) => throughput::run(&args),
+        Command::Refining(args) => refining::run(&args),
         Command::ServeDaemon {
             wait,
+            refine,
             pin: core,
             files,
         } => {
@@ -119,6 +127,13 @@ fn run(cli: Cli) -> Result<()> {
                 },
                 limits: latticedb::daemon::Limits::default(),
                 watch_interval: Duration::from_secs(1),
+                refine: refine.then(|| latticedb::daemon::RefineConfig {
+                    threads: 1,
+                    params: latticedb::sampler::RefineParams {
+                        max_simulations: 1_000_000,
+                        ..Default::default()
+                    },
+                }),
             };
             latticedb::daemon::serve(&config, setup::stop_flag()?)?;
             Ok(())

@@ -13,7 +13,7 @@ pub fn histogram() -> Histogram<u64> {
 }
 
 /// The percentiles we publish, in microseconds.
-#[derive(Debug, Clone, Copy, Serialize)]
+#[derive(Debug, Clone, Copy, Serialize, serde::Deserialize)]
 pub struct Summary {
     pub count: u64,
     pub min_us: f64,

@@ -139,6 +139,9 @@ pub struct InfoResponse {
     pub radial_steps: u32,
     /// Stored samples.
     pub samples: u64,
+    /// Simulations behind the database (the build's plus a refinement's); grows while
+    /// `latticedb serve --refine` works on it.
+    pub simulations: u64,
     /// Radial step, lattice units.
     pub epsilon_lattice_units: f64,
     /// Maximal sampled radius D, lattice units.
@@ -438,6 +441,7 @@ pub fn layouts() -> Vec<Layout> {
                 directions,
                 radial_steps,
                 samples,
+                simulations,
                 epsilon_lattice_units,
                 max_radius_lattice_units,
                 scales,

@@ -53,6 +53,7 @@ class Info:
     output_dims: int
     directions: int
     samples: int
+    simulations: int
     scales: np.ndarray
     epsilon_lattice_units: float
     max_radius_lattice_units: float
@@ -215,6 +216,7 @@ class Client:
             output_dims=r.output_dims,
             directions=r.directions,
             samples=r.samples,
+            simulations=r.simulations,
             scales=np.array(r.scales[:dims]),
             epsilon_lattice_units=r.epsilon_lattice_units,
             max_radius_lattice_units=r.max_radius_lattice_units,

@@ -55,6 +55,7 @@ class InfoResponse(ctypes.Structure):
         ("directions", ctypes.c_uint32),
         ("radial_steps", ctypes.c_uint32),
         ("samples", ctypes.c_uint64),
+        ("simulations", ctypes.c_uint64),
         ("epsilon_lattice_units", ctypes.c_double),
         ("max_radius_lattice_units", ctypes.c_double),
         ("scales", ctypes.c_double * MAX_DIMS),

@@ -56,6 +56,7 @@ def test_predictions_equal_the_rust_ones_bit_for_bit(served):
     name, path, client = served
     info = client.info()
     assert (info.subtask, info.dims, info.output_dims) == ("grasp-3d", 3, 6)
+    assert info.simulations == info.samples == 2101  # never refined: one simulation per sample
     rng = np.random.default_rng(1)
     for error in rng.uniform(-0.04, 0.04, size=(40, 3)):
         p = client.predict(error)

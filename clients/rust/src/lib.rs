@@ -73,6 +73,8 @@ pub struct Info {
     pub directions: usize,
     /// Stored samples.
     pub samples: u64,
+    /// Simulations behind the database (grows while the daemon refines it).
+    pub simulations: u64,
     /// Physical amount per lattice unit of each error coordinate.
     pub scales: Vec<f64>,
     /// Radial step, lattice units.
@@ -385,6 +387,7 @@ impl Client {
             output_dims: r.output_dims as usize,
             directions: r.directions as usize,
             samples: r.samples,
+            simulations: r.simulations,
             scales: r.scales[..dims].to_vec(),
             epsilon_lattice_units: r.epsilon_lattice_units,
             max_radius_lattice_units: r.max_radius_lattice_units,
