@@ -9,12 +9,14 @@
 //!    success and its first failure) is bisected between its last known success and first
 //!    known failure, one simulation per halving. The conservative verdict depends on the
 //!    directions' `d_k` alone, and a grid `d_k` is always up to `epsilon` short.
-//! 2. **Splitting.** Each cell is scored by how much its corners disagree about the boundary
-//!    times how wide it is: `(max d - min d) * (largest angle between two corners)`, the size
-//!    of the band of error space whose verdict the cell's interpolation has to guess. The best
-//!    scoring cells get a new direction at their normalised corner centroid; its `d_k` is found
-//!    by bracketing from the corners' radii and bisecting, with no radial walk. The lattice is
-//!    then triangulated again (qhull), the new directions appended after the old ones.
+//! 2. **Splitting.** Each cell is scored by how wide it is, with a bonus where its corners
+//!    disagree about the boundary: `(largest angle between two corners) * (D + 2 (max d - min
+//!    d))`. Width comes first because a bump or dent of the boundary between corners is
+//!    invisible to them. The best scoring cells (a `growth` fraction of the directions) get a
+//!    new direction at their (jittered) corner centroid; its `d_k` is found by probing at the
+//!    current prediction, stepping out until a success and a failure bracket it, and
+//!    bisecting: about three simulations, no radial walk. The lattice is then triangulated
+//!    again (qhull) in place, the new directions appended after the old ones.
 //! 3. **Filling.** Once no cell is worth splitting, the radial samples of added directions
 //!    (marked [`StatusFlags::UNSIMULATED`]: their success implied by `d_k`, their output
 //!    unknown) are simulated, nearest the origin first, so that `e_y` and user criteria see
@@ -309,7 +311,7 @@ pub fn refine_round(
         failures[j] = hi;
     }
 
-    // 2. Split the cells whose corners disagree most, if budget is left.
+    // 2. Split the widest cells (a bonus where their corners disagree), if budget is left.
     let mut added: Vec<(Vec<f64>, f64, f64)> = Vec::new();
     if budget.left.load(Ordering::Relaxed) > 0 {
         let mut scored: Vec<(f64, usize)> = (0..view.len())
