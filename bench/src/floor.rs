@@ -18,22 +18,22 @@ fn err<E: std::fmt::Debug>(context: &'static str) -> impl FnOnce(E) -> anyhow::E
     move |e| anyhow!("{context}: {e:?}")
 }
 
-fn names(name: &str) -> (String, String) {
-    (
-        format!("latticedb-bench/{name}/floor"),
-        format!("latticedb-bench/{name}/floor-doorbell"),
-    )
-}
-
-/// The floor's server loop (run in its own process by `serve-floor`).
-pub fn serve(name: &str, wait: Wait, stop: &AtomicBool) -> Result<()> {
+/// A node of its own and the floor's two service names (request-response, doorbell).
+fn node_and_names(name: &str) -> Result<(Node<ipc::Service>, ServiceName, ServiceName)> {
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(err("node"))?;
-    let (rr, bell) = names(name);
+    let rr = format!("latticedb-bench/{name}/floor");
+    let bell = format!("latticedb-bench/{name}/floor-doorbell");
     let rr: ServiceName = rr.as_str().try_into().map_err(err("name"))?;
     let bell: ServiceName = bell.as_str().try_into().map_err(err("name"))?;
+    Ok((node, rr, bell))
+}
+
+/// The floor's server loop (run in its own process by `serve-floor`).
+pub fn serve(name: &str, wait: Wait, stop: &AtomicBool) -> Result<()> {
+    let (node, rr, bell) = node_and_names(name)?;
     let server = node
         .service_builder(&rr)
         .request_response::<wire::PredictRequest, wire::PredictResponse>()
@@ -107,13 +107,7 @@ impl FloorClient {
     }
 
     fn try_connect(name: &str, wait: Wait) -> Result<FloorClient> {
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(err("node"))?;
-        let (rr, bell) = names(name);
-        let rr: ServiceName = rr.as_str().try_into().map_err(err("name"))?;
-        let bell: ServiceName = bell.as_str().try_into().map_err(err("name"))?;
+        let (node, rr, bell) = node_and_names(name)?;
         let client = node
             .service_builder(&rr)
             .request_response::<wire::PredictRequest, wire::PredictResponse>()

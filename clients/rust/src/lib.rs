@@ -229,51 +229,49 @@ impl Client {
                 .try_into()
                 .map_err(|e| ClientError::BadInput(format!("database name {name:?}: {e:?}")))
         };
-        let predict = node
-            .service_builder(&service_name("predict")?)
-            .request_response::<wire::PredictRequest, wire::PredictResponse>()
-            .open()
-            .map_err(ipc)?
-            .client_builder()
+        // Opens the request-response service `kind` and returns its client builder (slice
+        // services add their allocation options before `create`).
+        macro_rules! client_of {
+            ($kind:literal, $req:ty, $resp:ty) => {
+                client_of!($kind, $req, $resp, ())
+            };
+            ($kind:literal, $req:ty, $resp:ty, $header:ty) => {
+                node.service_builder(&service_name($kind)?)
+                    .request_response::<$req, $resp>()
+                    .request_user_header::<$header>()
+                    .open()
+                    .map_err(ipc)?
+                    .client_builder()
+            };
+        }
+        let predict = client_of!("predict", wire::PredictRequest, wire::PredictResponse)
             .create()
             .map_err(ipc)?;
-        let info = node
-            .service_builder(&service_name("info")?)
-            .request_response::<wire::InfoRequest, wire::InfoResponse>()
-            .open()
-            .map_err(ipc)?
-            .client_builder()
+        let info = client_of!("info", wire::InfoRequest, wire::InfoResponse)
             .create()
             .map_err(ipc)?;
-        let batch = node
-            .service_builder(&service_name("batch")?)
-            .request_response::<[wire::PredictRequest], [wire::PredictResponse]>()
-            .open()
-            .map_err(ipc)?
-            .client_builder()
+        let batch = client_of!("batch", [wire::PredictRequest], [wire::PredictResponse])
             .initial_max_slice_len(64)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .create()
             .map_err(ipc)?;
-        let probability = node
-            .service_builder(&service_name("probability")?)
-            .request_response::<wire::ProbabilityRequest, wire::ProbabilityResponse>()
-            .open()
-            .map_err(ipc)?
-            .client_builder()
-            .create()
-            .map_err(ipc)?;
-        let empirical = node
-            .service_builder(&service_name("probability-empirical")?)
-            .request_response::<[f64], wire::ProbabilityResponse>()
-            .request_user_header::<wire::EmpiricalRequest>()
-            .open()
-            .map_err(ipc)?
-            .client_builder()
-            .initial_max_slice_len(1024)
-            .allocation_strategy(AllocationStrategy::PowerOfTwo)
-            .create()
-            .map_err(ipc)?;
+        let probability = client_of!(
+            "probability",
+            wire::ProbabilityRequest,
+            wire::ProbabilityResponse
+        )
+        .create()
+        .map_err(ipc)?;
+        let empirical = client_of!(
+            "probability-empirical",
+            [f64],
+            wire::ProbabilityResponse,
+            wire::EmpiricalRequest
+        )
+        .initial_max_slice_len(1024)
+        .allocation_strategy(AllocationStrategy::PowerOfTwo)
+        .create()
+        .map_err(ipc)?;
         let notifier = |kind: &str| -> Result<Notifier<ipc::Service>, ClientError> {
             node.service_builder(&service_name(kind)?)
                 .event()
