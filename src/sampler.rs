@@ -39,7 +39,7 @@ use serde::{Deserialize, Serialize};
 use crate::cells::{Cells, CellsError};
 use crate::db::{Contents, Database, DbError};
 use crate::lattice::{DirectionSet, LatticeError};
-use crate::subtask::{StatusFlags, Subtask, SubtaskError};
+use crate::subtask::{Outcome, StatusFlags, Subtask, SubtaskError};
 
 /// How a refinement runs.
 #[derive(Debug, Clone, PartialEq)]
@@ -191,19 +191,20 @@ fn succeeds(
     if !budget.take() {
         return Ok(None);
     }
+    Ok(Some(simulate_at(subtask, u, radius)?.success()))
+}
+
+/// Simulates the scaled error `radius * u` (converted to the subtask's physical units).
+fn simulate_at(subtask: &dyn Subtask, u: &[f64], radius: f64) -> Result<Outcome, RefineError> {
     let error: Vec<f64> = subtask
         .error_axes()
         .iter()
         .zip(u)
         .map(|(a, x)| a.to_physical(radius * x))
         .collect();
-    let outcome = subtask
+    subtask
         .simulate(&error)
-        .map_err(|source| RefineError::Simulation {
-            error: error.clone(),
-            source,
-        })?;
-    Ok(Some(outcome.success()))
+        .map_err(|source| RefineError::Simulation { error, source })
 }
 
 /// Bisects `[lo, hi]` (success at `lo`, failure at `hi`) until it is narrower than
@@ -469,20 +470,7 @@ pub fn refine_round(
             .par_iter()
             .map(|&(j, s)| {
                 budget.take();
-                let r = s as f64 * eps;
-                let error: Vec<f64> = subtask
-                    .error_axes()
-                    .iter()
-                    .zip(view.direction(j))
-                    .map(|(a, x)| a.to_physical(r * x))
-                    .collect();
-                let outcome =
-                    subtask
-                        .simulate(&error)
-                        .map_err(|source| RefineError::Simulation {
-                            error: error.clone(),
-                            source,
-                        })?;
+                let outcome = simulate_at(subtask, view.direction(j), s as f64 * eps)?;
                 Ok((1 + j * steps + s - 1, outcome.flags.0, outcome.output))
             })
             .collect::<Result<_, RefineError>>()?;

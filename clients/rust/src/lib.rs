@@ -465,12 +465,7 @@ impl Client {
         request: &wire::ProbabilityRequest,
     ) -> Result<Probability, ClientError> {
         let pending = self.probability.send_copy(*request).map_err(ipc)?;
-        self.doorbell_probability.notify().map_err(ipc)?;
-        let timeout = self.timeout.max(Duration::from_secs(10));
-        let r = self.wait(timeout, || {
-            Ok(pending.receive().map_err(ipc)?.map(|r| *r.payload()))
-        })?;
-        Client::probability_from_wire(&r)
+        self.await_probability(|| Ok(pending.receive().map_err(ipc)?.map(|r| *r.payload())))
     }
 
     /// Success probability of an empirical error set: `samples` holds K values per error
@@ -501,11 +496,16 @@ impl Client {
             criterion: *criterion,
         };
         let pending = loan.write_from_slice(samples).send().map_err(ipc)?;
+        self.await_probability(|| Ok(pending.receive().map_err(ipc)?.map(|r| *r.payload())))
+    }
+
+    /// Rings the probability doorbell and waits (10 s at least) for the response `poll` yields.
+    fn await_probability<F>(&self, poll: F) -> Result<Probability, ClientError>
+    where
+        F: FnMut() -> Result<Option<wire::ProbabilityResponse>, ClientError>,
+    {
         self.doorbell_probability.notify().map_err(ipc)?;
-        let timeout = self.timeout.max(Duration::from_secs(10));
-        let r = self.wait(timeout, || {
-            Ok(pending.receive().map_err(ipc)?.map(|r| *r.payload()))
-        })?;
+        let r = self.wait(self.timeout.max(Duration::from_secs(10)), poll)?;
         Client::probability_from_wire(&r)
     }
 
