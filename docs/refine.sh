@@ -2,9 +2,14 @@
 # The refinement experiments of docs/validation.md ("Adaptive refinement"): from the paper's
 # 98-direction 6D lattice, refine with at most the simulations the dense 1004-direction lattice
 # needs, and compare the conservative verdict on the same held-out perturbations.
-#   bash docs/refine.sh star     # analytic 6D star: about 5 minutes
-#   bash docs/refine.sh grasp    # Rapier 6D grasp: about 25 minutes (needs docs/validate.sh's
-#                                # grasp-6d-98 and grasp-6d-1004 in target/validation)
+#   bash docs/refine.sh star [SERIES]   # analytic 6D star: about 5 minutes
+#   bash docs/refine.sh grasp [SERIES]  # Rapier 6D grasp: about 30 minutes per refined series
+#                                       # (needs docs/validate.sh's grasp-6d-98 and
+#                                       # grasp-6d-1004 in target/validation)
+# SERIES: plain (split by width and corner disagreement), density (`refine --sigma` with the
+# validation's own error density: split where misclassified probability mass is largest) or
+# both (the default). Each series keeps its own CSV, so one can be rerun alone; the picture
+# shows every series found.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q
@@ -18,70 +23,92 @@ rates() {
 print(d['false_negative_rate_among_successes'], d['false_positive_rate_among_failures'], d['accuracy'])" "$1"
 }
 
-# staged NAME BASE BUDGETS... : copy BASE, refine it in stages, snapshot after each.
+# staged NAME BASE "REFINE_ARGS" BUDGETS... : copy BASE, refine it in stages, snapshot after each.
 staged() {
-    local name=$1 base=$2; shift 2
+    local name=$1 base=$2 args=$3; shift 3
     cp "$base" "$W/$name.ldb"
     for budget in "$@"; do
-        $B refine "$W/$name.ldb" --max-simulations "$budget" --quiet --json > "$W/$name-stage-$budget.json"
+        # shellcheck disable=SC2086 # the refine arguments are split on purpose
+        $B refine "$W/$name.ldb" --max-simulations "$budget" --quiet --json $args > "$W/$name-stage-$budget.json"
         cp "$W/$name.ldb" "$W/$name-$budget.ldb"
     done
 }
 
-# curve OUT NAME DB_INITIAL_SIMULATIONS VALIDATE_ARGS... : validate every snapshot of NAME,
-# append CSV rows (for plot-curves) to OUT.csv and a summary line to OUT.txt.
+# curve CSV LABEL NAME DB_INITIAL_SIMULATIONS VALIDATE_ARGS... : validate every snapshot of
+# NAME, write CSV rows (for plot-curves) to CSV and a summary line per snapshot to stdout.
 curve() {
-    local out=$1 name=$2 initial=$3; shift 3
+    local csv=$1 label=$2 name=$3 initial=$4; shift 4
+    : > "$csv"
     for f in $(ls "$W/$name"-[0-9]*.ldb | sort -t- -k4 -n); do
         local budget=${f##*-}; budget=${budget%.ldb}
         $B validate "$f" --quiet --json "$@" --out "$W/validation-$(basename "$f" .ldb)" > "$W/v.json"
         read -r fn fp acc < <(rates "$W/v.json")
-        echo "refined from 98: FN among successes,$((initial + budget)),$fn" >> "$W/$out.csv"
-        echo "refined from 98: FP among failures,$((initial + budget)),$fp" >> "$W/$out.csv"
-        echo "refined-$budget $fn $fp $acc" >> "$W/$out.txt"
+        echo "$label: FN among successes,$((initial + budget)),$fn" >> "$csv"
+        echo "$label: FP among failures,$((initial + budget)),$fp" >> "$csv"
+        echo "$label $((initial + budget)) simulations: FN $fn FP $fp accuracy $acc"
     done
 }
 
-case "${1:-star}" in
+# uniform CSV NAME SIMULATIONS_PER_DIRECTION FILES... : validate uniform lattices.
+uniform() {
+    local csv=$1 per=$2; shift 2
+    local V=("${VALIDATE[@]}")
+    : > "$csv"
+    for f in "$@"; do
+        local c; c=$($B info "$f" | awk '$1 == "directions" {print $2}')
+        $B validate "$f" --quiet --json "${V[@]}" --out "$W/validation-$(basename "$f" .ldb)" > "$W/v.json"
+        read -r fn fp acc < <(rates "$W/v.json")
+        echo "uniform lattice: FN among successes,$((1 + c * per)),$fn" >> "$csv"
+        echo "uniform lattice: FP among failures,$((1 + c * per)),$fp" >> "$csv"
+        echo "uniform $c directions: FN $fn FP $fp accuracy $acc"
+    done
+}
+
+picture() {
+    local task=$1 title=$2
+    cat "$W/$task"-uniform.csv $(ls "$W/$task"-plain.csv "$W/$task"-density.csv 2>/dev/null) > "$W/$task.csv"
+    $B plot-curves "$W/$task.csv" --out "docs/img/refine-$task-6d" --title "$title" \
+        --x-label "simulations" --y-label "rate"
+}
+
+task=${1:-star}
+series=${2:-both}
+case "$task" in
 star)
     for c in 98 1004; do
-        $B build --subtask star --dims 6 --count $c --epsilon 0.1 --max-radius 2 \
-            --out "$W/star-6d-$c.ldb" --quiet
+        [ -f "$W/star-6d-$c.ldb" ] || $B build --subtask star --dims 6 --count $c --epsilon 0.1 \
+            --max-radius 2 --out "$W/star-6d-$c.ldb" --quiet
     done
-    V=(--perturbations 20000 --sigma 0.4 --seed 1)
-    : > "$W/star.csv"; : > "$W/star.txt"
-    for c in 98 1004; do
-        $B validate "$W/star-6d-$c.ldb" --quiet --json "${V[@]}" --out "$W/validation-star-6d-$c" > "$W/v.json"
-        read -r fn fp acc < <(rates "$W/v.json")
-        echo "uniform lattice: FN among successes,$((1 + c * 20)),$fn" >> "$W/star.csv"
-        echo "uniform lattice: FP among failures,$((1 + c * 20)),$fp" >> "$W/star.csv"
-        echo "uniform-$c $fn $fp $acc" >> "$W/star.txt"
-    done
+    SIGMA=0.4
+    VALIDATE=(--perturbations 20000 --sigma "$SIGMA" --seed 1)
+    uniform "$W/star-uniform.csv" 20 "$W/star-6d-98.ldb" "$W/star-6d-1004.ldb"
     # Budget: 1004 x 20 + 1 = 20 081 simulations in all; the 98-lattice build spent 1 961.
-    staged star-6d-98r "$W/star-6d-98.ldb" 1000 2500 5000 10000 18120
-    curve star star-6d-98r 1961 "${V[@]}"
-    $B plot-curves "$W/star.csv" --out docs/img/refine-star-6d \
-        --title "6D star: conservative verdict against simulations spent" \
-        --x-label "simulations" --y-label "rate"
-    cat "$W/star.txt"
+    STAGES=(1000 2500 5000 10000 18120)
+    INITIAL=1961
+    BASE="$W/star-6d-98.ldb"
+    TITLE="6D star: conservative verdict against simulations spent"
     ;;
 grasp)
-    V=(--sigma 0.015,0.015,0.015,0.3,0.3,0.3 --perturbations 4000 --seed 1 --truth "$W/truth-grasp-6d.json")
-    : > "$W/grasp.csv"; : > "$W/grasp.txt"
-    for c in 98 1004; do
-        $B validate "target/validation/grasp-6d-$c.ldb" --quiet --json "${V[@]}" \
-            --out "$W/validation-grasp-6d-$c" > "$W/v.json"
-        read -r fn fp acc < <(rates "$W/v.json")
-        echo "uniform lattice: FN among successes,$((1 + c * 50)),$fn" >> "$W/grasp.csv"
-        echo "uniform lattice: FP among failures,$((1 + c * 50)),$fp" >> "$W/grasp.csv"
-        echo "uniform-$c $fn $fp $acc" >> "$W/grasp.txt"
-    done
+    SIGMA=0.015,0.015,0.015,0.3,0.3,0.3
+    VALIDATE=(--sigma "$SIGMA" --perturbations 4000 --seed 1 --truth "$W/truth-grasp-6d.json")
+    uniform "$W/grasp-uniform.csv" 50 target/validation/grasp-6d-98.ldb target/validation/grasp-6d-1004.ldb
     # Budget: 1004 x 50 + 1 = 50 201 episodes in all; the 98-lattice build spent 4 901.
-    staged grasp-6d-98r target/validation/grasp-6d-98.ldb 2500 6000 12000 24000 45300
-    curve grasp grasp-6d-98r 4901 "${V[@]}"
-    $B plot-curves "$W/grasp.csv" --out docs/img/refine-grasp-6d \
-        --title "6D Rapier grasp: conservative verdict against simulations spent" \
-        --x-label "simulations" --y-label "rate"
-    cat "$W/grasp.txt"
+    STAGES=(2500 6000 12000 24000 45300)
+    INITIAL=4901
+    BASE=target/validation/grasp-6d-98.ldb
+    TITLE="6D Rapier grasp: conservative verdict against simulations spent"
+    ;;
+*)
+    echo "usage: bash docs/refine.sh star|grasp [plain|density|both]" >&2
+    exit 2
     ;;
 esac
+if [ "$series" = plain ] || [ "$series" = both ]; then
+    staged "$task-6d-98r" "$BASE" "" "${STAGES[@]}"
+    curve "$W/$task-plain.csv" "refined from 98" "$task-6d-98r" "$INITIAL" "${VALIDATE[@]}"
+fi
+if [ "$series" = density ] || [ "$series" = both ]; then
+    staged "$task-6d-98d" "$BASE" "--sigma $SIGMA" "${STAGES[@]}"
+    curve "$W/$task-density.csv" "refined from 98 for the density" "$task-6d-98d" "$INITIAL" "${VALIDATE[@]}"
+fi
+picture "$task" "$TITLE"

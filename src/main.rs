@@ -112,6 +112,11 @@ struct RefineArgs {
     /// an analytic subtask, for demonstrations and tests).
     #[arg(long, default_value_t = 0)]
     emulated_cost_ms: u64,
+    /// The error density the database will serve, if known: standard deviations of a
+    /// zero-mean Gaussian, physical units (metres, radians), one value or one per error
+    /// coordinate. Cells are then split where misclassified probability mass is largest.
+    #[arg(long, value_delimiter = ',')]
+    sigma: Vec<f64>,
     /// Do not draw a progress bar.
     #[arg(long)]
     quiet: bool,
@@ -156,6 +161,10 @@ struct ServeArgs {
     /// Refinement tolerance on success radii, lattice units (default: epsilon / 2).
     #[arg(long)]
     refine_tolerance: Option<f64>,
+    /// The error density to refine for (as `refine --sigma`: one value for every coordinate,
+    /// or one per coordinate; a database of another dimension is then not refined).
+    #[arg(long, value_delimiter = ',')]
+    refine_sigma: Vec<f64>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -1017,6 +1026,7 @@ fn serve_command(args: &ServeArgs) -> Result<()> {
             params: latticedb::sampler::RefineParams {
                 max_simulations: args.refine_max_simulations,
                 tolerance: args.refine_tolerance,
+                sigma: (!args.refine_sigma.is_empty()).then(|| args.refine_sigma.clone()),
                 ..Default::default()
             },
         }),
@@ -1155,6 +1165,16 @@ fn plot_curves_command(args: &PlotCurvesArgs) -> Result<()> {
     Ok(())
 }
 
+/// `--sigma`-style values: none, one for every coordinate, or one per coordinate.
+fn per_coordinate(values: &[f64], k: usize) -> Result<Option<Vec<f64>>> {
+    Ok(match values.len() {
+        0 => None,
+        1 => Some(vec![values[0]; k]),
+        n if n == k => Some(values.to_vec()),
+        n => bail!("--sigma has {n} values; give one, or one per error coordinate ({k})"),
+    })
+}
+
 fn refine_command(args: &RefineArgs) -> Result<()> {
     use indicatif::{ProgressBar, ProgressStyle};
     use latticedb::sampler::{refine_file, RefineParams};
@@ -1183,6 +1203,7 @@ fn refine_command(args: &RefineArgs) -> Result<()> {
         tolerance: args.tolerance,
         growth: args.growth,
         max_rounds: args.max_rounds,
+        sigma: per_coordinate(&args.sigma, meta.error_axes.len())?,
     };
     let already = meta.refinement.as_ref().map(|r| r.simulations).unwrap_or(0);
     let bar = if args.quiet {
@@ -1239,15 +1260,13 @@ fn validate_command(args: &ValidateArgs) -> Result<()> {
     let meta = database.metadata();
     let task = subtask::builtin_for(&meta.subtask, &meta.subtask_parameters)?;
     let k = database.dims();
-    let sigma = match args.sigma.len() {
-        0 => database
+    let sigma = match per_coordinate(&args.sigma, k)? {
+        None => database
             .scales()
             .iter()
             .map(|s| 0.5 * database.max_radius() * s)
             .collect(),
-        1 => vec![args.sigma[0]; k],
-        n if n == k => args.sigma.clone(),
-        n => bail!("--sigma has {n} values; give one, or one per error coordinate ({k})"),
+        Some(sigma) => sigma,
     };
     let params = ValidateParams {
         perturbations: args.perturbations,

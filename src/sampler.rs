@@ -17,6 +17,14 @@
 //!    current prediction, stepping out until a success and a failure bracket it, and
 //!    bisecting: about three simulations, no radial walk. The lattice is then triangulated
 //!    again (qhull) in place, the new directions appended after the old ones.
+//!
+//!    Given the error density the database will serve ([`RefineParams::sigma`]), the score is
+//!    instead the cell's expected misclassified probability: its solid angle times the
+//!    density's radial mass over the band of radii where its verdict is uncertain (from the
+//!    conservative facet's deepest point to the farthest corner). Refinement then goes where
+//!    the robot's errors meet the boundary, not into the density's tails; measured on the 6D
+//!    star and the 6D Rapier grasp, this is what halves the false negatives of the uniform
+//!    lattice within its budget (docs/validation.md).
 //! 3. **Filling.** Once no cell is worth splitting, the radial samples of added directions
 //!    (marked [`StatusFlags::UNSIMULATED`]: their success implied by `d_k`, their output
 //!    unknown) are simulated, nearest the origin first, so that `e_y` and user criteria see
@@ -56,6 +64,12 @@ pub struct RefineParams {
     pub growth: f64,
     /// At most this many rounds per call.
     pub max_rounds: usize,
+    /// The error density the database will be used with, if known: standard deviations of a
+    /// zero-mean Gaussian, one for all or one per error coordinate, physical units (as
+    /// `validate --sigma`). With
+    /// it, cells are split by the probability mass of their band of uncertain verdicts (where
+    /// a misclassification costs most); without it, by width and corner disagreement alone.
+    pub sigma: Option<Vec<f64>>,
 }
 
 impl Default for RefineParams {
@@ -65,6 +79,7 @@ impl Default for RefineParams {
             tolerance: None,
             growth: 0.25,
             max_rounds: 1000,
+            sigma: None,
         }
     }
 }
@@ -86,6 +101,10 @@ pub struct RefinementRound {
     pub samples_filled: u64,
     /// The tolerance, scaled lattice units.
     pub tolerance: f64,
+    /// The error density the splitting targeted (Gaussian standard deviations per error
+    /// coordinate, physical units), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma: Option<Vec<f64>>,
 }
 
 /// The refinement history and state of a database (in its metadata).
@@ -145,6 +164,9 @@ pub enum RefineError {
     /// The subtask does not match the database.
     #[error("{0}")]
     Mismatch(String),
+    /// The refinement parameters are unusable (e.g. a density of the wrong dimension).
+    #[error("{0}")]
+    BadParams(String),
 }
 
 /// The outcome of one call of [`refine_round`].
@@ -248,6 +270,91 @@ fn grid_failure_radii(contents: &Contents) -> Vec<f64> {
         .collect()
 }
 
+/// Per scaled error coordinate, the precision `1 / sigma^2` of the zero-mean Gaussian with
+/// standard deviations `sigma` (physical units).
+fn density_precision(meta: &crate::db::Metadata, sigma: &[f64]) -> Result<Vec<f64>, RefineError> {
+    let k = meta.error_axes.len();
+    if !(sigma.len() == k || sigma.len() == 1) || sigma.iter().any(|s| !s.is_finite() || *s <= 0.0)
+    {
+        return Err(RefineError::BadParams(format!(
+            "the refinement density needs positive, finite standard deviations, one for all \
+             or one per error coordinate ({k}), got {sigma:?}"
+        )));
+    }
+    Ok(meta
+        .error_axes
+        .iter()
+        .enumerate()
+        .map(|(i, a)| (a.physical_per_lattice_unit / sigma[i.min(sigma.len() - 1)]).powi(2))
+        .collect())
+}
+
+/// The probability mass, up to the density's constant factor, of the band of cell `c` where
+/// the verdict is uncertain: the cell's solid angle (`|det|` of its corner matrix, which is
+/// proportional to it for small cells) times the radial mass `int r^(K-1) p(r u) dr` along
+/// its centroid `u` between the lower of the conservative facet (at the centroid, where it
+/// sags most) and the nearest corner radius, and the farthest corner radius, each widened by
+/// the tolerance. This is the expected misclassified probability the split can remove: a
+/// wide band far out in the density's tail costs less than a thin one where the errors are.
+fn uncertain_mass(
+    view: &crate::cells::CellsRef<'_>,
+    c: usize,
+    radii: &[f64],
+    precision: &[f64],
+    tolerance: f64,
+    max_radius: f64,
+) -> f64 {
+    let k = view.dims;
+    let corners = view.cell_corners(c);
+    let inverse = &view.inverse[c * k * k..(c + 1) * k * k];
+    let mut u = [0.0f64; crate::lattice::MAX_DIMS];
+    for &i in corners {
+        for (x, y) in u[..k].iter_mut().zip(view.direction(i as usize)) {
+            *x += y;
+        }
+    }
+    let norm = u[..k].iter().map(|x| x * x).sum::<f64>().sqrt();
+    if norm < 1e-12 {
+        return 0.0;
+    }
+    u[..k].iter_mut().for_each(|x| *x /= norm);
+    let (mut nearest, mut farthest, mut inverse_boundary) = (f64::INFINITY, 0.0f64, 0.0);
+    for (row, &i) in corners.iter().enumerate() {
+        let w = crate::lattice::dot(&inverse[row * k..(row + 1) * k], &u[..k]);
+        let d = radii[i as usize];
+        nearest = nearest.min(d);
+        farthest = farthest.max(d);
+        if w > 0.0 {
+            inverse_boundary += if d > 0.0 { w / d } else { f64::INFINITY };
+        }
+    }
+    let facet = if inverse_boundary > 0.0 {
+        1.0 / inverse_boundary
+    } else {
+        max_radius
+    };
+    let lo = (facet.min(nearest) - tolerance).max(0.0);
+    let hi = (farthest + tolerance).min(max_radius);
+    if hi <= lo {
+        return 0.0;
+    }
+    let q: f64 = u[..k].iter().zip(precision).map(|(x, p)| x * x * p).sum();
+    let radial = |r: f64| r.powi(k as i32 - 1) * (-0.5 * q * r * r).exp();
+    // Simpson's rule: the integrand is smooth and the band narrow.
+    const INTERVALS: usize = 16;
+    let h = (hi - lo) / INTERVALS as f64;
+    let mut sum = radial(lo) + radial(hi);
+    for i in 1..INTERVALS {
+        sum += radial(lo + i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
+    }
+    let mass = sum * h / 3.0;
+    let determinant = nalgebra::DMatrix::from_row_slice(k, k, inverse).determinant();
+    if determinant == 0.0 || !determinant.is_finite() {
+        return 0.0;
+    }
+    mass / determinant.abs()
+}
+
 /// One refinement round of `contents` with `subtask` (the one it was built with), spending at
 /// most `budget` simulations; `on_simulation` is called after each (progress bars).
 pub fn refine_round(
@@ -288,6 +395,10 @@ pub fn refine_round(
             .map(|f| f.unwrap_or(f64::INFINITY))
             .collect(),
         _ => grid_failure_radii(contents),
+    };
+    let precision = match &params.sigma {
+        None => None,
+        Some(sigma) => Some(density_precision(meta, sigma)?),
     };
     let budget = Budget {
         left: AtomicUsize::new(budget),
@@ -343,7 +454,10 @@ pub fn refine_round(
                 // wider. (Weighting by the corners' mean radius instead refines the bulges
                 // and leaves the dents coarse: measured on the 6D star, twice the false
                 // positives.)
-                let score = angle * (max_radius + 2.0 * spread);
+                let score = match &precision {
+                    None => angle * (max_radius + 2.0 * spread),
+                    Some(p) => uncertain_mass(&view, c, &radii, p, tolerance, max_radius),
+                };
                 if angle * (mean + spread) <= tolerance {
                     // Smaller than the tolerance at the boundary: nothing to gain.
                     return None;
@@ -563,6 +677,7 @@ pub fn refine_round(
         directions_bisected: bisected.len() as u64,
         samples_filled: filled,
         tolerance,
+        sigma: params.sigma.clone(),
     };
     refinement.rounds.push(round.clone());
     refinement.simulations += spent;

@@ -1,8 +1,8 @@
 //! The background sampler against the analytic star, whose exact boundary is known: bisected
 //! radii are conservative and within the tolerance, splitting adds directions where the lattice
 //! is coarse and sharpens the predicted boundary, every round is a valid new generation with its
-//! history, the budget is honoured across reruns, filling simulates what splitting skipped, and
-//! a refinement killed with SIGKILL leaves the last generation intact (and served) and is
+//! history, the budget is honoured across reruns, filling simulates what splitting skipped, an
+//! error density steers splitting to where its mass meets the boundary, and a refinement killed with SIGKILL leaves the last generation intact (and served) and is
 //! continued by a rerun.
 
 use std::path::Path;
@@ -368,4 +368,135 @@ fn a_daemon_refining_in_the_background_serves_each_new_generation() {
     );
     let _ = daemon.kill();
     let _ = daemon.wait();
+}
+
+/// Probability, under the zero-mean Gaussian `sigma`, that the conservative verdict of `db`
+/// disagrees with the star (Monte Carlo with a fixed seed).
+fn misclassified(db: &Database, star: &Star, sigma: &[f64]) -> f64 {
+    let p = Predictor::new(db);
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    let n = 40_000;
+    let mut wrong = 0usize;
+    for _ in 0..n {
+        let e: Vec<f64> = sigma
+            .iter()
+            .map(|s| {
+                // Box-Muller.
+                let (a, b): (f64, f64) = (rng.gen_range(1e-12..1.0), rng.gen_range(0.0..1.0));
+                s * (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
+            })
+            .collect();
+        let r = e.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let u: Vec<f64> = e.iter().map(|x| x / r).collect();
+        let truth = r <= star.boundary_radius(&u);
+        let (prediction, _) = p.predict(&e).unwrap();
+        if prediction.success_conservative != truth {
+            wrong += 1;
+        }
+    }
+    wrong as f64 / n as f64
+}
+
+#[test]
+fn a_density_steers_splitting_to_where_its_mass_meets_the_boundary() {
+    // Wide along x, narrow across: the density's mass meets the boundary only near -x (the
+    // star's dent there is at 0.9; along +x the region reaches beyond D).
+    let sigma = [0.6, 0.12, 0.12];
+    let star = Star::standard(3).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut rates = Vec::new();
+    let mut alignment = Vec::new();
+    for (name, density) in [("plain.ldb", None), ("density.ldb", Some(sigma.to_vec()))] {
+        let path = star_db(dir.path(), name, &lattice::geodesic(0).unwrap());
+        let n0 = Database::open(&path).unwrap().direction_count();
+        let params = RefineParams {
+            max_simulations: 300,
+            tolerance: Some(EPSILON / 4.0),
+            sigma: density.clone(),
+            ..Default::default()
+        };
+        refine_file(&path, &star, &params, &mut |_, _| {}, &|| {}).unwrap();
+        let db = Database::open(&path).unwrap();
+        let rounds = &db.metadata().refinement.as_ref().unwrap().rounds;
+        assert!(
+            rounds.iter().all(|r| r.sigma == density),
+            "the history names the density"
+        );
+        let added = db.direction_count() - n0;
+        assert!(added > 10, "{name}: only {added} directions added");
+        let x: f64 = (n0..db.direction_count())
+            .map(|j| db.cells().direction(j)[0].abs())
+            .sum::<f64>()
+            / added as f64;
+        alignment.push(x);
+        rates.push(misclassified(&db, &star, &sigma));
+    }
+    assert!(
+        alignment[1] > alignment[0] + 0.2,
+        "mean |u_x| of the added directions: plain {:.3}, for the density {:.3}",
+        alignment[0],
+        alignment[1]
+    );
+    assert!(
+        rates[1] < 0.5 * rates[0],
+        "misclassified under the density: plain {:.4}, for the density {:.4}",
+        rates[0],
+        rates[1]
+    );
+}
+
+#[test]
+fn a_density_of_the_wrong_dimension_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = star_db(dir.path(), "star.ldb", &lattice::geodesic(0).unwrap());
+    let db = Database::open(&path).unwrap();
+    let contents = Contents::from_database(&db);
+    for sigma in [vec![0.1, 0.2], vec![0.1, f64::NAN, 0.1], vec![0.0]] {
+        let params = RefineParams {
+            sigma: Some(sigma.clone()),
+            ..Default::default()
+        };
+        let err =
+            refine_round(&contents, &Star::standard(3).unwrap(), &params, 10, &|| {}).unwrap_err();
+        assert!(
+            err.to_string().contains("standard deviations"),
+            "{sigma:?}: {err}"
+        );
+    }
+    drop(db);
+    // The command line: a wrong count is refused before anything is simulated, one value is
+    // every coordinate's and lands in the history.
+    let bin = env!("CARGO_BIN_EXE_latticedb");
+    let refine = |sigma: &str| {
+        Command::new(bin)
+            .args([
+                "refine",
+                path.to_str().unwrap(),
+                "--quiet",
+                "--sigma",
+                sigma,
+            ])
+            .args(["--max-simulations", "40"])
+            .output()
+            .unwrap()
+    };
+    let out = refine("0.5,0.5");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("--sigma has 2 values"), "{stderr}");
+    assert!(Database::open(&path)
+        .unwrap()
+        .metadata()
+        .refinement
+        .is_none());
+    let out = refine("0.5");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let db = Database::open(&path).unwrap();
+    let rounds = &db.metadata().refinement.as_ref().unwrap().rounds;
+    assert!(!rounds.is_empty());
+    assert!(rounds.iter().all(|r| r.sigma == Some(vec![0.5; 3])));
 }
