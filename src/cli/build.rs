@@ -1,0 +1,94 @@
+//! The `build` command: simulate a built-in subtask on a lattice and write the database.
+
+use anyhow::Result;
+use clap::ValueEnum;
+use latticedb::build::{build_file, RadialSchedule};
+use latticedb::subtask::analytic::Costly;
+use latticedb::subtask::{self, Subtask};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use super::lattice::{make_directions, LatticeChoice};
+
+#[derive(Clone, Copy, ValueEnum)]
+pub(crate) enum SubtaskArg {
+    /// Grasping the part from its fixture with a two-finger gripper (Rapier; 2D, 3D or 6D).
+    Grasp,
+    /// Placing the part on a compliant fixture (Rapier; 2D, 3D or 6D).
+    Place,
+    /// Analytic non-convex star-shaped region (unitless axes).
+    Star,
+    /// Analytic convex ellipsoid (unitless axes).
+    Ellipsoid,
+}
+
+impl SubtaskArg {
+    fn kind(self) -> &'static str {
+        match self {
+            SubtaskArg::Grasp => "grasp",
+            SubtaskArg::Place => "place",
+            SubtaskArg::Star => "star",
+            SubtaskArg::Ellipsoid => "ellipsoid",
+        }
+    }
+}
+
+#[derive(clap::Args)]
+pub(crate) struct BuildArgs {
+    /// The subtask to simulate.
+    #[arg(long, value_enum)]
+    pub(crate) subtask: SubtaskArg,
+    #[command(flatten)]
+    pub(crate) lattice: LatticeChoice,
+    /// Radial step between samples, in scaled lattice units.
+    #[arg(long)]
+    pub(crate) epsilon: f64,
+    /// Maximal sampled radius D, in scaled lattice units.
+    #[arg(long)]
+    pub(crate) max_radius: f64,
+    /// Output file (written atomically). Finished samples go to OUT.ckpt as they complete; if
+    /// the build is interrupted, rerunning the same command continues from there.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
+    /// Spend this many milliseconds per simulation (analytic subtasks answer instantly; this
+    /// emulates a physics engine's pace to try out progress, resume and refinement).
+    #[arg(long, value_name = "MS", default_value_t = 0)]
+    pub(crate) emulated_cost_ms: u64,
+    /// Do not draw a progress bar.
+    #[arg(long)]
+    pub(crate) quiet: bool,
+}
+
+pub(crate) fn build_command(args: &BuildArgs) -> Result<()> {
+    let set = make_directions(&args.lattice)?;
+    let dims = args.lattice.dims;
+    let cost = Duration::from_millis(args.emulated_cost_ms);
+    let subtask = make_subtask(args.subtask, dims, cost)?;
+    let schedule = RadialSchedule {
+        epsilon: args.epsilon,
+        max_radius: args.max_radius,
+    };
+    let started = Instant::now();
+    let contents = build_file(subtask.as_ref(), &set, schedule, &args.out, !args.quiet)?;
+    eprintln!(
+        "wrote {}: {} samples on {} directions in {:.2} s",
+        args.out.display(),
+        contents.metadata.samples,
+        set.len(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+pub(crate) fn make_subtask(
+    kind: SubtaskArg,
+    dims: usize,
+    cost: Duration,
+) -> Result<Box<dyn Subtask>> {
+    let task = subtask::builtin(kind.kind(), dims)?;
+    Ok(if cost.is_zero() {
+        task
+    } else {
+        Box::new(Costly::new(task, cost))
+    })
+}

@@ -1,0 +1,46 @@
+//! The command line's commands, one module per command family; each parses its clap
+//! arguments and calls the library (a thin layer: everything that is not argument handling or
+//! printing lives in `latticedb`).
+
+use std::path::Path;
+
+use anyhow::{bail, Result};
+
+pub(crate) mod build;
+pub(crate) mod lattice;
+pub(crate) mod plan;
+pub(crate) mod probability;
+pub(crate) mod query;
+pub(crate) mod refine;
+pub(crate) mod serve;
+pub(crate) mod validate;
+
+/// `--sigma`-style values: none, one for every coordinate, or one per coordinate.
+pub(crate) fn per_coordinate(values: &[f64], k: usize) -> Result<Option<Vec<f64>>> {
+    Ok(match values.len() {
+        0 => None,
+        1 => Some(vec![values[0]; k]),
+        n if n == k => Some(values.to_vec()),
+        n => bail!("--sigma has {n} values; give one, or one per error coordinate ({k})"),
+    })
+}
+
+/// The database's service name: the file stem (data/grasp-2d-12.ldb is `grasp-2d-12`).
+pub(crate) fn database_name(path: &Path) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// Prints a flat JSON report: pretty JSON with `--json`, otherwise one `key  value` line each.
+pub(crate) fn print_report(out: &serde_json::Value, as_json: bool) -> Result<()> {
+    if as_json {
+        println!("{}", serde_json::to_string_pretty(out)?);
+    } else if let Some(fields) = out.as_object() {
+        let width = fields.keys().map(String::len).max().unwrap_or(0);
+        for (key, value) in fields {
+            println!("{key:<width$}  {value}");
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,153 @@
+//! The `info` and `query` commands: describe a database, predict one error (from a file or a daemon).
+
+use anyhow::{bail, Result};
+use latticedb::criterion::SuccessTable;
+use latticedb::db::{self, Database};
+use latticedb::predict::{Predictor, Status};
+use serde_json::json;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use super::probability::parse_criterion;
+use super::serve::is_database_name;
+use super::{database_name, print_report};
+
+#[derive(clap::Args)]
+pub(crate) struct InfoArgs {
+    /// The database file.
+    pub(crate) file: PathBuf,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+#[derive(clap::Args)]
+pub(crate) struct QueryArgs {
+    /// The database file, or the name of a database served by `latticedb serve` (a file stem).
+    pub(crate) file: PathBuf,
+    /// The input error, comma-separated, in the database's physical units (one per axis).
+    #[arg(
+        long,
+        value_delimiter = ',',
+        allow_hyphen_values = true,
+        required = true
+    )]
+    pub(crate) error: Vec<f64>,
+    /// Judge by this success criterion (JSON or @FILE; see `probability --help`).
+    #[arg(long)]
+    pub(crate) criterion: Option<String>,
+    /// For a served database: ask this many times and report round-trip latency percentiles
+    /// (a first look; `bench/` measures systematically).
+    #[arg(long, default_value_t = 1)]
+    pub(crate) repeat: u64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+pub(crate) fn info_command(args: &InfoArgs) -> Result<()> {
+    let database = Database::open(&args.file)?;
+    let meta = database.metadata();
+    let cells = database.cells();
+    let out = json!({
+        "name": database_name(&args.file),
+        "subtask": meta.subtask,
+        "subtask_parameters": meta.subtask_parameters,
+        "dims": database.dims(),
+        "outputs": database.output_dims(),
+        "error_axes": meta.error_axes,
+        "output_axes": meta.output_axes,
+        "lattice": meta.lattice,
+        "directions": database.direction_count(),
+        "cells": cells.len(),
+        "covering_radius": cells.covering_radius_rad(),
+        "radial_steps": database.radial_steps(),
+        "epsilon": database.epsilon(),
+        "max_radius": database.max_radius(),
+        "samples": database.sample_count(),
+        "simulations": latticedb::sampler::simulations_of(database.flags(), database.metadata().refinement.as_ref()),
+        "refinement_rounds": database.metadata().refinement.as_ref().map(|r| r.rounds.len()).unwrap_or(0),
+        "generation": database.generation(),
+        "created_unix_s": meta.created_unix_s,
+        "format_version": db::FORMAT_VERSION,
+    });
+    print_report(&out, args.json)
+}
+
+pub(crate) fn query_command(args: &QueryArgs) -> Result<()> {
+    if is_database_name(&args.file) {
+        return query_served(&args.file.to_string_lossy(), args);
+    }
+    let database = Database::open(&args.file)?;
+    let base = Predictor::new(&database);
+    let table;
+    let predictor = match &args.criterion {
+        Some(text) => {
+            table = SuccessTable::for_database(&parse_criterion(text)?, &database)?;
+            base.with_criterion(&table)?
+        }
+        None => base,
+    };
+    let (p, e_y) = predictor.predict(&args.error)?;
+    let known = p.status == Status::Ok;
+    let out = json!({
+        "status": if known { "ok" } else { "unknown" },
+        "success_interpolated": if known { json!(p.success_interpolated) } else { json!(null) },
+        "success": if known { json!(p.success) } else { json!(null) },
+        "success_conservative": p.success_conservative,
+        "radius": p.radius_lattice_units,
+        "boundary_radius": p.boundary_radius_lattice_units,
+        "margin": p.margin_lattice_units,
+        "e_y": if known { json!(e_y) } else { json!(null) },
+        "cell": p.cell,
+        "generation": database.generation(),
+    });
+    print_report(&out, args.json)
+}
+
+pub(crate) fn query_served(name: &str, args: &QueryArgs) -> Result<()> {
+    if args.criterion.is_some() {
+        bail!(
+            "--criterion is not supported over IPC for single predictions; give the file instead"
+        );
+    }
+    // Generous: a busy machine (or a daemon still starting) may take seconds to answer first.
+    let client = latticedb_client::Client::connect_with_timeout(name, Duration::from_secs(15))?;
+    let mut p = client.predict(&args.error)?;
+    let mut latency = serde_json::Value::Null;
+    if args.repeat > 1 {
+        let mut round_trips_ns: Vec<u64> = Vec::with_capacity(args.repeat as usize);
+        for _ in 0..args.repeat {
+            let started = Instant::now();
+            p = client.predict(&args.error)?;
+            round_trips_ns.push(started.elapsed().as_nanos() as u64);
+        }
+        round_trips_ns.sort_unstable();
+        let at = |q: f64| {
+            let i = ((round_trips_ns.len() - 1) as f64 * q).round() as usize;
+            round_trips_ns[i] as f64 / 1000.0
+        };
+        latency = json!({
+            "round_trips": round_trips_ns.len(),
+            "p50_us": at(0.5),
+            "p99_us": at(0.99),
+            "p999_us": at(0.999),
+            "max_us": at(1.0),
+        });
+    }
+    let out = json!({
+        "status": if p.known { "ok" } else { "unknown" },
+        "success_interpolated": if p.known { json!(p.success_interpolated) } else { json!(null) },
+        "success": if p.known { json!(p.success) } else { json!(null) },
+        "success_conservative": p.success_conservative,
+        "radius": p.radius_lattice_units,
+        "boundary_radius": p.boundary_radius_lattice_units,
+        "margin": p.margin_lattice_units,
+        "e_y": if p.known { json!(p.e_y()) } else { json!(null) },
+        "cell": p.cell,
+        "generation": p.generation,
+        "served_by": "daemon",
+        "latency": latency,
+    });
+    print_report(&out, args.json)
+}

@@ -1,0 +1,127 @@
+//! The `refine` command: the background sampler, standalone, with a progress bar.
+
+use anyhow::{bail, Result};
+use latticedb::db::Database;
+use latticedb::subtask::analytic::Costly;
+use latticedb::subtask::{self, Subtask};
+use serde_json::json;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use super::{per_coordinate, print_report};
+
+#[derive(clap::Args)]
+pub(crate) struct RefineArgs {
+    /// The database file (built from a built-in subtask); replaced after every round.
+    pub(crate) file: PathBuf,
+    /// Refinement simulations the file may record in total (reruns continue towards it).
+    #[arg(long, default_value_t = 10_000)]
+    pub(crate) max_simulations: usize,
+    /// Target tolerance on success radii, scaled lattice units (default: epsilon / 2).
+    #[arg(long)]
+    pub(crate) tolerance: Option<f64>,
+    /// New directions per round as a fraction of the current count.
+    #[arg(long, default_value_t = 0.25)]
+    pub(crate) growth: f64,
+    /// At most this many rounds.
+    #[arg(long, default_value_t = 1000)]
+    pub(crate) max_rounds: usize,
+    /// Simulation threads (default: all cores).
+    #[arg(long)]
+    pub(crate) threads: Option<usize>,
+    /// Make every simulation take at least this long (emulates a physics engine's cost with
+    /// an analytic subtask, for demonstrations and tests).
+    #[arg(long, default_value_t = 0)]
+    pub(crate) emulated_cost_ms: u64,
+    /// The error density the database will serve, if known: standard deviations of a
+    /// zero-mean Gaussian, physical units (metres, radians), one value or one per error
+    /// coordinate. Cells are then split where misclassified probability mass is largest.
+    #[arg(long, value_delimiter = ',')]
+    pub(crate) sigma: Vec<f64>,
+    /// Do not draw a progress bar.
+    #[arg(long)]
+    pub(crate) quiet: bool,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+pub(crate) fn refine_command(args: &RefineArgs) -> Result<()> {
+    use indicatif::{ProgressBar, ProgressStyle};
+    use latticedb::sampler::{refine_file, RefineParams};
+    let database = Database::open(&args.file)?;
+    let meta = database.metadata().clone();
+    drop(database);
+    let task = subtask::builtin_for(&meta.subtask, &meta.subtask_parameters)?;
+    let task: Box<dyn Subtask> = if args.emulated_cost_ms == 0 {
+        task
+    } else {
+        Box::new(Costly::new(
+            task,
+            Duration::from_millis(args.emulated_cost_ms),
+        ))
+    };
+    if !(args.growth.is_finite() && args.growth > 0.0) {
+        bail!("--growth must be a positive fraction");
+    }
+    if let Some(t) = args.tolerance {
+        if !(t.is_finite() && t > 0.0) {
+            bail!("--tolerance must be a positive radius in lattice units");
+        }
+    }
+    let params = RefineParams {
+        max_simulations: args.max_simulations,
+        tolerance: args.tolerance,
+        growth: args.growth,
+        max_rounds: args.max_rounds,
+        sigma: per_coordinate(&args.sigma, meta.error_axes.len())?,
+    };
+    let already = meta.refinement.as_ref().map(|r| r.simulations).unwrap_or(0);
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        let bar = ProgressBar::new(args.max_simulations as u64);
+        bar.set_style(
+            ProgressStyle::with_template(
+                "refine [{elapsed_precise}] {wide_bar} {pos}/{len} simulations ({per_sec}, ETA {eta}) {msg}",
+            )
+            .expect("valid template"),
+        );
+        bar.set_position(already.min(args.max_simulations as u64));
+        bar.reset_eta();
+        bar
+    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads.unwrap_or(0))
+        .build()?;
+    let started = Instant::now();
+    let mut on_round = |round: &latticedb::sampler::RefinementRound,
+                        next: &latticedb::db::Contents| {
+        bar.set_message(format!(
+            "round {}: {} directions, generation {}",
+            round.round,
+            next.cells.as_ref().direction_count(),
+            next.metadata.generation
+        ));
+    };
+    let on_simulation = || bar.inc(1);
+    let summary = pool.install(|| {
+        refine_file(
+            &args.file,
+            task.as_ref(),
+            &params,
+            &mut on_round,
+            &on_simulation,
+        )
+    })?;
+    bar.finish_and_clear();
+    let out = json!({
+        "file": args.file.display().to_string(),
+        "rounds": summary.rounds,
+        "stopped": summary.stopped,
+        "refinement_simulations": summary.total_refinement_simulations,
+        "directions": summary.directions,
+        "elapsed_s": started.elapsed().as_secs_f64(),
+    });
+    print_report(&out, args.json)
+}

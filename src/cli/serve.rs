@@ -1,0 +1,173 @@
+//! The `serve` command (the main job) and `ipc-layout`.
+
+use anyhow::{bail, Context, Result};
+use clap::ValueEnum;
+use latticedb::daemon::{self, DaemonConfig, Limits, WaitMode};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+
+#[derive(clap::Args)]
+pub(crate) struct ServeArgs {
+    /// Database files or directories of them (default: the shipped databases in data/).
+    pub(crate) files: Vec<PathBuf>,
+    /// How to wait for requests.
+    #[arg(long, value_enum, default_value = "events")]
+    pub(crate) wait: WaitArg,
+    /// Clients per service.
+    #[arg(long, default_value_t = Limits::default().max_clients)]
+    pub(crate) max_clients: usize,
+    /// Requests a client may have in flight per service.
+    #[arg(long, default_value_t = Limits::default().max_active_requests)]
+    pub(crate) max_active_requests: usize,
+    /// Errors in one batch request.
+    #[arg(long, default_value_t = Limits::default().max_batch)]
+    pub(crate) max_batch: usize,
+    /// Points or directions in one probability request.
+    #[arg(long, default_value_t = Limits::default().max_samples)]
+    pub(crate) max_samples: usize,
+    /// How often the files are checked for replacement, milliseconds.
+    #[arg(long, default_value_t = 200)]
+    pub(crate) watch_interval_ms: u64,
+    /// Refine the served databases in the background with more simulations (low-priority
+    /// threads; each round is written to the file and swapped in). Only databases of built-in
+    /// subtasks are refined.
+    #[arg(long)]
+    pub(crate) refine: bool,
+    /// Refinement budget per file (simulations recorded in the file in total).
+    #[arg(long, default_value_t = 10_000)]
+    pub(crate) refine_max_simulations: usize,
+    /// Refinement threads.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) refine_threads: usize,
+    /// Refinement tolerance on success radii, lattice units (default: epsilon / 2).
+    #[arg(long)]
+    pub(crate) refine_tolerance: Option<f64>,
+    /// The error density to refine for (as `refine --sigma`: one value for every coordinate,
+    /// or one per coordinate; a database of another dimension is then not refined).
+    #[arg(long, value_delimiter = ',')]
+    pub(crate) refine_sigma: Vec<f64>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub(crate) enum WaitArg {
+    /// Sleep until a client rings (near-zero idle CPU).
+    Events,
+    /// Busy polling of predict requests (lowest latency; keeps one core busy).
+    Spin,
+}
+
+#[derive(clap::Args)]
+pub(crate) struct IpcLayoutArgs {
+    /// Print JSON.
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+pub(crate) fn database_files(args: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let roots: Vec<PathBuf> = if args.is_empty() {
+        let local = PathBuf::from("data");
+        if local.is_dir() {
+            vec![local]
+        } else {
+            vec![Path::new(env!("CARGO_MANIFEST_DIR")).join("data")]
+        }
+    } else {
+        args.to_vec()
+    };
+    let mut files = Vec::new();
+    for root in roots {
+        if root.is_dir() {
+            let mut found: Vec<PathBuf> = std::fs::read_dir(&root)
+                .with_context(|| format!("reading {}", root.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|e| e == "ldb"))
+                .collect();
+            found.sort();
+            if found.is_empty() {
+                bail!("{} holds no .ldb files", root.display());
+            }
+            files.extend(found);
+        } else {
+            files.push(root);
+        }
+    }
+    Ok(files)
+}
+
+pub(crate) fn serve_command(args: &ServeArgs) -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let config = DaemonConfig {
+        files: database_files(&args.files)?,
+        wait: match args.wait {
+            WaitArg::Events => WaitMode::Events,
+            WaitArg::Spin => WaitMode::Spin,
+        },
+        limits: Limits {
+            max_clients: args.max_clients.max(1),
+            max_active_requests: args.max_active_requests.max(1),
+            max_batch: args.max_batch.max(1),
+            max_samples: args.max_samples.max(1),
+            max_nodes: (2 * args.max_clients).max(16),
+        },
+        watch_interval: Duration::from_millis(args.watch_interval_ms.max(10)),
+        refine: args.refine.then(|| daemon::RefineConfig {
+            threads: args.refine_threads.max(1),
+            params: latticedb::sampler::RefineParams {
+                max_simulations: args.refine_max_simulations,
+                tolerance: args.refine_tolerance,
+                sigma: (!args.refine_sigma.is_empty()).then(|| args.refine_sigma.clone()),
+                ..Default::default()
+            },
+        }),
+    };
+    daemon::serve(&config, Arc::new(AtomicBool::new(false)))?;
+    Ok(())
+}
+
+pub(crate) fn ipc_layout_command(args: &IpcLayoutArgs) -> Result<()> {
+    let layouts: Vec<serde_json::Value> = latticedb_ipc_types::layouts()
+        .iter()
+        .map(|l| {
+            json!({
+                "type_name": l.type_name,
+                "size": l.size,
+                "align": l.align,
+                "fields": l.fields.iter().map(|f| json!({"name": f.name, "offset": f.offset, "size": f.size})).collect::<Vec<_>>(),
+            })
+        })
+        .collect();
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&json!({
+                "layout_version": latticedb_ipc_types::LAYOUT_VERSION,
+                "types": layouts
+            }))?
+        );
+    } else {
+        for l in latticedb_ipc_types::layouts() {
+            println!("{} (size {}, align {})", l.type_name, l.size, l.align);
+            for f in &l.fields {
+                println!(
+                    "  {:<32} offset {:>4}  size {:>4}",
+                    f.name, f.offset, f.size
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A served database name (no path separator, no extension, not an existing file).
+pub(crate) fn is_database_name(file: &Path) -> bool {
+    !file.exists() && file.extension().is_none() && file.components().count() == 1
+}

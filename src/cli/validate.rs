@@ -1,0 +1,213 @@
+//! The `validate` command (paper section 7) and `plot-curves`.
+
+use anyhow::{bail, Context, Result};
+use latticedb::db::{self, Database};
+use latticedb::plot;
+use latticedb::subtask::{self};
+use latticedb::validate::{validate, ValidateParams};
+use serde_json::json;
+use std::path::PathBuf;
+
+use super::{database_name, per_coordinate};
+
+#[derive(clap::Args)]
+pub(crate) struct ValidateArgs {
+    /// The database file (built from a built-in subtask).
+    pub(crate) file: PathBuf,
+    /// Number of perturbations to simulate.
+    #[arg(long, default_value_t = 4000)]
+    pub(crate) perturbations: usize,
+    /// Standard deviation of the zero-mean normal perturbations, in the error coordinates'
+    /// physical units (metres, radians): one value for all or one per coordinate, e.g.
+    /// 0.05,0.05,0.05,1,1,1. Default: half the sampled radius D along every coordinate.
+    #[arg(long, value_delimiter = ',')]
+    pub(crate) sigma: Vec<f64>,
+    /// Seed of the perturbations.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) seed: u64,
+    /// Directory for report.json and the pictures (default: validation-NAME next to FILE).
+    #[arg(long)]
+    pub(crate) out: Option<PathBuf>,
+    /// Reuse (or write) the simulated ground truth of these perturbations in this file, to
+    /// compare several databases of one subtask without simulating again.
+    #[arg(long)]
+    pub(crate) truth: Option<PathBuf>,
+    /// Another database of the same 2D subtask whose estimated region is drawn too (the
+    /// paper compares 6 and 12 directions in one picture).
+    #[arg(long)]
+    pub(crate) overlay: Option<PathBuf>,
+    /// Do not draw a progress bar.
+    #[arg(long)]
+    pub(crate) quiet: bool,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
+    let database = Database::open(&args.file)?;
+    let meta = database.metadata();
+    let task = subtask::builtin_for(&meta.subtask, &meta.subtask_parameters)?;
+    let k = database.dims();
+    let sigma = match per_coordinate(&args.sigma, k)? {
+        None => database
+            .scales()
+            .iter()
+            .map(|s| 0.5 * database.max_radius() * s)
+            .collect(),
+        Some(sigma) => sigma,
+    };
+    let params = ValidateParams {
+        perturbations: args.perturbations,
+        sigma,
+        seed: args.seed,
+        progress: !args.quiet,
+        truth: args.truth.clone(),
+    };
+    let name = database_name(&args.file);
+    let validation = validate(&database, task.as_ref(), &params)?;
+    let dir = args
+        .out
+        .clone()
+        .unwrap_or_else(|| args.file.with_file_name(format!("validation-{name}")));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let title = format!(
+        "{} on {} directions",
+        meta.subtask,
+        database.direction_count()
+    );
+    let mut pictures = plot::histogram(&dir.join("histogram"), &validation, &title)?;
+    if k == 2 {
+        let overlay = match &args.overlay {
+            Some(path) => {
+                let other = Database::open(path)?;
+                if other.metadata().subtask != meta.subtask {
+                    bail!(
+                        "--overlay {} is a {} database, not {}",
+                        path.display(),
+                        other.metadata().subtask,
+                        meta.subtask
+                    );
+                }
+                Some(other)
+            }
+            None => None,
+        };
+        pictures.extend(plot::regions(
+            &dir.join("regions"),
+            &validation,
+            &database,
+            overlay.as_ref(),
+            &title,
+        )?);
+    }
+    let summary = json!({
+        "name": name,
+        "subtask": meta.subtask,
+        "directions": database.direction_count(),
+        "perturbations": validation.perturbations.len(),
+        "sigma": validation.sigma,
+        "seed": validation.seed,
+        "conservative": validation.conservative.summary(),
+        "interpolated": validation.interpolated.summary(),
+        "beyond_max_radius": validation.beyond,
+        "simulation_seconds": validation.simulation_seconds,
+        "pictures": pictures,
+    });
+    let report = json!({ "summary": summary, "histogram": validation.histogram, "perturbations": validation.perturbations });
+    db::write_bytes_atomic(
+        &dir.join("report.json"),
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        let c = &validation.conservative;
+        let i = &validation.interpolated;
+        println!(
+            "{} ({} directions), {} perturbations, sigma {:?}",
+            meta.subtask,
+            database.direction_count(),
+            c.total(),
+            validation.sigma
+        );
+        println!("conservative:  correct {:.2} %  TP {:.2} %  FP {:.2} %  TN {:.2} %  FN {:.2} %  FP among failures {:.2} %",
+            100.0 * c.accuracy(), 100.0 * c.share(c.true_positive), 100.0 * c.share(c.false_positive),
+            100.0 * c.share(c.true_negative), 100.0 * c.share(c.false_negative), 100.0 * c.false_positive_rate());
+        println!(
+            "interpolated:  correct {:.2} %  FP among failures {:.2} %  FN among successes {:.2} %",
+            100.0 * i.accuracy(),
+            100.0 * i.false_positive_rate(),
+            100.0 * i.false_negative_rate()
+        );
+        println!(
+            "beyond D: {}; simulations took {:.1} s; report and pictures in {}",
+            validation.beyond,
+            validation.simulation_seconds,
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
+#[derive(clap::Args)]
+pub(crate) struct PlotCurvesArgs {
+    /// CSV rows `series,x,y` (a header line and `#` comments are skipped).
+    pub(crate) csv: PathBuf,
+    /// Output stem: STEM.png and STEM.svg.
+    #[arg(long)]
+    pub(crate) out: PathBuf,
+    /// Chart title.
+    #[arg(long, default_value = "")]
+    pub(crate) title: String,
+    /// X axis label.
+    #[arg(long, default_value = "x")]
+    pub(crate) x_label: String,
+    /// Y axis label.
+    #[arg(long, default_value = "y")]
+    pub(crate) y_label: String,
+}
+
+pub(crate) fn plot_curves_command(args: &PlotCurvesArgs) -> Result<()> {
+    let text = std::fs::read_to_string(&args.csv)
+        .with_context(|| format!("reading {}", args.csv.display()))?;
+    let mut series: Vec<latticedb::plot::Series> = Vec::new();
+    for (n, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let parts: Vec<&str> = line.split(',').map(str::trim).collect();
+        let [name, x, y] = parts[..] else {
+            bail!("{} line {}: not `series,x,y`", args.csv.display(), n + 1);
+        };
+        let (Ok(x), Ok(y)) = (x.parse::<f64>(), y.parse::<f64>()) else {
+            if n == 0 {
+                continue; // a header
+            }
+            bail!(
+                "{} line {}: x and y must be numbers",
+                args.csv.display(),
+                n + 1
+            );
+        };
+        match series.iter_mut().find(|s| s.0 == name) {
+            Some(s) => s.1.push((x, y)),
+            None => series.push((name.to_string(), vec![(x, y)])),
+        }
+    }
+    if series.is_empty() {
+        bail!("{} has no data rows", args.csv.display());
+    }
+    let files = latticedb::plot::curves(
+        &args.out,
+        &args.title,
+        &args.x_label,
+        &args.y_label,
+        &series,
+    )?;
+    for f in files {
+        println!("{}", f.display());
+    }
+    Ok(())
+}
