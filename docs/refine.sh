@@ -8,8 +8,8 @@
 #                                       # grasp-6d-1004 in target/validation)
 # SERIES: plain (split by width and corner disagreement), density (`refine --sigma` with the
 # validation's own error density: split where misclassified probability mass is largest) or
-# both (the default). Each series keeps its own CSV, so one can be rerun alone; the picture
-# shows every series found.
+# both (the default), or none (only validate the uniform lattices and redraw). Each series
+# keeps its own CSV, so one can be rerun alone; the pictures show every series found.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q
@@ -64,11 +64,26 @@ uniform() {
     done
 }
 
+# picture TASK TITLE: one chart of the false negatives and one of the false positives (their
+# scales differ tenfold), each with the issue's target as a line: half the uniform 1004
+# lattice's false negatives, 2 % false positives.
 picture() {
     local task=$1 title=$2
     cat "$W/$task"-uniform.csv $(ls "$W/$task"-plain.csv "$W/$task"-density.csv 2>/dev/null) > "$W/$task.csv"
-    $B plot-curves "$W/$task.csv" --out "docs/img/refine-$task-6d" --title "$title" \
-        --x-label "simulations" --y-label "rate"
+    local last fn
+    last=$(grep "uniform lattice: FN" "$W/$task-uniform.csv" | tail -1)
+    fn=$(echo "$last" | cut -d, -f3)
+    local x=${last#*,}; x=${x%%,*}
+    grep "FN among" "$W/$task.csv" > "$W/$task-fn.csv"
+    echo "target: half the uniform 1004 lattice's,0,$(python3 -c "print($fn / 2)")" >> "$W/$task-fn.csv"
+    echo "target: half the uniform 1004 lattice's,$x,$(python3 -c "print($fn / 2)")" >> "$W/$task-fn.csv"
+    grep "FP among" "$W/$task.csv" > "$W/$task-fp.csv"
+    echo "target: 2 % of the failures,0,0.02" >> "$W/$task-fp.csv"
+    echo "target: 2 % of the failures,$x,0.02" >> "$W/$task-fp.csv"
+    $B plot-curves "$W/$task-fn.csv" --out "docs/img/refine-$task-6d-fn" --title "$title: false negatives" \
+        --x-label "simulations" --y-label "FN among true successes"
+    $B plot-curves "$W/$task-fp.csv" --out "docs/img/refine-$task-6d-fp" --title "$title: false positives" \
+        --x-label "simulations" --y-label "FP among true failures"
 }
 
 task=${1:-star}
@@ -86,7 +101,7 @@ star)
     STAGES=(1000 2500 5000 10000 18120)
     INITIAL=1961
     BASE="$W/star-6d-98.ldb"
-    TITLE="6D star: conservative verdict against simulations spent"
+    TITLE="6D star"
     ;;
 grasp)
     SIGMA=0.015,0.015,0.015,0.3,0.3,0.3
@@ -96,10 +111,10 @@ grasp)
     STAGES=(2500 6000 12000 24000 45300)
     INITIAL=4901
     BASE=target/validation/grasp-6d-98.ldb
-    TITLE="6D Rapier grasp: conservative verdict against simulations spent"
+    TITLE="6D Rapier grasp"
     ;;
 *)
-    echo "usage: bash docs/refine.sh star|grasp [plain|density|both]" >&2
+    echo "usage: bash docs/refine.sh star|grasp [plain|density|both|none]" >&2
     exit 2
     ;;
 esac

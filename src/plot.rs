@@ -339,12 +339,16 @@ pub fn curves(
             .label_style(("sans-serif", 14))
             .draw()
             .map_err(e)?;
+        // Distinct colours for up to eight series before any repeats.
         let colours = [
             RGBColor(220, 20, 60),
             RGBColor(70, 130, 180),
             RGBColor(46, 139, 87),
             RGBColor(255, 140, 0),
             BLACK,
+            RGBColor(128, 0, 128),
+            RGBColor(139, 69, 19),
+            RGBColor(128, 128, 128),
         ];
         for (i, (label, pts)) in series.iter().enumerate() {
             let c = colours[i % colours.len()];
