@@ -160,11 +160,17 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
         return Err(DaemonError::NoDatabases);
     }
     let mut served = Vec::new();
+    // Each file's version is taken before it is opened, not after serving starts: a file
+    // replaced between the two (a client can be answered, and a writer can rename a new
+    // generation over the file, before the watcher's first look) is then seen as replaced at
+    // the first check, never missed. At worst the same version is opened twice.
+    let mut stamps = Vec::new();
     for path in &config.files {
         let name = database_name(path);
         if served.iter().any(|s: &Arc<Served>| s.name == name) {
             return Err(DaemonError::DuplicateName(name));
         }
+        stamps.push(stamp(path));
         let db = Database::open(path)?;
         info!(name, path = %path.display(), generation = db.generation(), dims = db.dims(), "serving");
         served.push(Arc::new(Served {
@@ -234,7 +240,6 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
             .map_err(|e| DaemonError::Ipc(format!("spawning the refiner: {e}")))?;
     }
 
-    let mut stamps: Vec<_> = served.iter().map(|s| stamp(&s.path)).collect();
     let mut last_check = Instant::now();
     let mut last_cleanup = Instant::now();
     while !stop.load(Ordering::SeqCst) {
