@@ -499,4 +499,10 @@ fn a_density_of_the_wrong_dimension_is_refused() {
     let rounds = &db.metadata().refinement.as_ref().unwrap().rounds;
     assert!(!rounds.is_empty());
     assert!(rounds.iter().all(|r| r.sigma == Some(vec![0.5; 3])));
+    let info = Command::new(bin)
+        .args(["info", path.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert_eq!(info["refinement_sigma"], serde_json::json!([0.5, 0.5, 0.5]));
 }

@@ -67,6 +67,8 @@ pub(crate) fn info_command(args: &InfoArgs) -> Result<()> {
         "samples": database.sample_count(),
         "simulations": latticedb::sampler::simulations_of(database.flags(), database.metadata().refinement.as_ref()),
         "refinement_rounds": database.metadata().refinement.as_ref().map(|r| r.rounds.len()).unwrap_or(0),
+        // The density the last round refined for (null: plain splitting, or never refined).
+        "refinement_sigma": database.metadata().refinement.as_ref().and_then(|r| r.rounds.last()).and_then(|r| r.sigma.clone()),
         "generation": database.generation(),
         "created_unix_s": meta.created_unix_s,
         "format_version": db::FORMAT_VERSION,
