@@ -8,8 +8,9 @@
 #                                       # grasp-6d-1004 in target/validation)
 # SERIES: plain (split by width and corner disagreement), density (`refine --sigma` with the
 # validation's own error density: split where misclassified probability mass is largest) or
-# both (the default), or none (only validate the uniform lattices and redraw). Each series
-# keeps its own CSV, so one can be rerun alone; the pictures show every series found.
+# both (the default); redraw validates the snapshots already there without refining, none only
+# the uniform lattices. Each series keeps its own CSV, so one can be rerun alone; the pictures
+# show every series found.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release -q
@@ -45,6 +46,7 @@ curve() {
         read -r fn fp acc < <(rates "$W/v.json")
         echo "$label: FN among successes,$((initial + budget)),$fn" >> "$csv"
         echo "$label: FP among failures,$((initial + budget)),$fp" >> "$csv"
+        echo "$label: correct,$((initial + budget)),$acc" >> "$csv"
         echo "$label $((initial + budget)) simulations: FN $fn FP $fp accuracy $acc"
     done
 }
@@ -60,6 +62,7 @@ uniform() {
         read -r fn fp acc < <(rates "$W/v.json")
         echo "uniform lattice: FN among successes,$((1 + c * per)),$fn" >> "$csv"
         echo "uniform lattice: FP among failures,$((1 + c * per)),$fp" >> "$csv"
+        echo "uniform lattice: correct,$((1 + c * per)),$acc" >> "$csv"
         echo "uniform $c directions: FN $fn FP $fp accuracy $acc"
     done
 }
@@ -84,6 +87,9 @@ picture() {
         --x-label "simulations" --y-label "FN among true successes"
     $B plot-curves "$W/$task-fp.csv" --out "docs/img/refine-$task-6d-fp" --title "$title: false positives" \
         --x-label "simulations" --y-label "FP among true failures"
+    grep ": correct" "$W/$task.csv" > "$W/$task-correct.csv"
+    $B plot-curves "$W/$task-correct.csv" --out "docs/img/refine-$task-6d-correct" \
+        --title "$title: verdicts correct" --x-label "simulations" --y-label "share correct"
 }
 
 task=${1:-star}
@@ -114,16 +120,20 @@ grasp)
     TITLE="6D Rapier grasp"
     ;;
 *)
-    echo "usage: bash docs/refine.sh star|grasp [plain|density|both|none]" >&2
+    echo "usage: bash docs/refine.sh star|grasp [plain|density|both|redraw|none]" >&2
     exit 2
     ;;
 esac
 if [ "$series" = plain ] || [ "$series" = both ]; then
     staged "$task-6d-98r" "$BASE" "" "${STAGES[@]}"
-    curve "$W/$task-plain.csv" "refined from 98" "$task-6d-98r" "$INITIAL" "${VALIDATE[@]}"
 fi
 if [ "$series" = density ] || [ "$series" = both ]; then
     staged "$task-6d-98d" "$BASE" "--sigma $SIGMA" "${STAGES[@]}"
+fi
+if [ "$series" != none ] && ls "$W/$task-6d-98r"-[0-9]*.ldb > /dev/null 2>&1; then
+    curve "$W/$task-plain.csv" "plain refinement from 98" "$task-6d-98r" "$INITIAL" "${VALIDATE[@]}"
+fi
+if [ "$series" != none ] && ls "$W/$task-6d-98d"-[0-9]*.ldb > /dev/null 2>&1; then
     curve "$W/$task-density.csv" "refined from 98 for the density" "$task-6d-98d" "$INITIAL" "${VALIDATE[@]}"
 fi
 picture "$task" "$TITLE"

@@ -321,6 +321,7 @@ pub fn curves(
         title: &str,
         labels: (&str, &str),
         range: (f64, f64),
+        legend: SeriesLabelPosition,
         series: &[Series],
     ) -> Result<(), String> {
         let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
@@ -365,7 +366,7 @@ pub fn curves(
         }
         chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperRight)
+            .position(legend)
             .background_style(WHITE.mix(0.85))
             .border_style(BLACK)
             .label_font(("sans-serif", 14))
@@ -373,11 +374,23 @@ pub fn curves(
             .map_err(e)?;
         Ok(())
     }
+    // The legend goes in the right-hand corner the curves leave free: upper right unless the
+    // points on the right-hand side of the chart lie mostly in its upper half.
+    let right: Vec<f64> = points()
+        .filter(|p| p.0 >= 0.6 * x_max)
+        .map(|p| p.1)
+        .collect();
+    let upper = right.iter().filter(|&&y| y > 0.5 * y_max).count();
+    let legend = if 2 * upper > right.len() {
+        SeriesLabelPosition::LowerRight
+    } else {
+        SeriesLabelPosition::UpperRight
+    };
     let range = (x_max, y_max);
     both_dyn(
         stem,
         (800, 480),
-        |a| run(a, title, (x_label, y_label), range, series),
-        |a| run(a, title, (x_label, y_label), range, series),
+        |a| run(a, title, (x_label, y_label), range, legend.clone(), series),
+        |a| run(a, title, (x_label, y_label), range, legend.clone(), series),
     )
 }
