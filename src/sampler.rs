@@ -677,7 +677,11 @@ pub fn refine_round(
         directions_bisected: bisected.len() as u64,
         samples_filled: filled,
         tolerance,
-        sigma: params.sigma.clone(),
+        // Recorded per coordinate, as `validate --sigma` takes it back.
+        sigma: params
+            .sigma
+            .as_ref()
+            .map(|s| (0..k).map(|i| s[i.min(s.len() - 1)]).collect()),
     };
     refinement.rounds.push(round.clone());
     refinement.simulations += spent;

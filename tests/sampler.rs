@@ -463,6 +463,15 @@ fn a_density_of_the_wrong_dimension_is_refused() {
             "{sigma:?}: {err}"
         );
     }
+    // One value is every coordinate's, and the history records it per coordinate.
+    let params = RefineParams {
+        sigma: Some(vec![0.5]),
+        ..Default::default()
+    };
+    match refine_round(&contents, &Star::standard(3).unwrap(), &params, 10, &|| {}).unwrap() {
+        RoundOutcome::Refined(_, round) => assert_eq!(round.sigma, Some(vec![0.5; 3])),
+        other => panic!("no round: {other:?}"),
+    }
     drop(db);
     // The command line: a wrong count is refused before anything is simulated, one value is
     // every coordinate's and lands in the history.
