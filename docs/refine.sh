@@ -35,35 +35,35 @@ staged() {
     done
 }
 
-# curve CSV LABEL NAME DB_INITIAL_SIMULATIONS VALIDATE_ARGS... : validate every snapshot of
-# NAME, write CSV rows (for plot-curves) to CSV and a summary line per snapshot to stdout.
+# point CSV LABEL SIMULATIONS FILE: validate FILE with the task's VALIDATE arguments, append
+# its rates to CSV (rows for plot-curves) and print a summary line.
+point() {
+    local csv=$1 label=$2 simulations=$3 f=$4
+    $B validate "$f" --quiet --json "${VALIDATE[@]}" --out "$W/validation-$(basename "$f" .ldb)" > "$W/v.json"
+    read -r fn fp acc < <(rates "$W/v.json")
+    echo "$label: FN among successes,$simulations,$fn" >> "$csv"
+    echo "$label: FP among failures,$simulations,$fp" >> "$csv"
+    echo "$label: correct,$simulations,$acc" >> "$csv"
+    echo "$label, $simulations simulations: FN $fn FP $fp accuracy $acc"
+}
+
+# curve CSV LABEL NAME DB_INITIAL_SIMULATIONS: every snapshot of NAME, into CSV.
 curve() {
-    local csv=$1 label=$2 name=$3 initial=$4; shift 4
+    local csv=$1 label=$2 name=$3 initial=$4
     : > "$csv"
     for f in $(ls "$W/$name"-[0-9]*.ldb | sort -t- -k4 -n); do
         local budget=${f##*-}; budget=${budget%.ldb}
-        $B validate "$f" --quiet --json "$@" --out "$W/validation-$(basename "$f" .ldb)" > "$W/v.json"
-        read -r fn fp acc < <(rates "$W/v.json")
-        echo "$label: FN among successes,$((initial + budget)),$fn" >> "$csv"
-        echo "$label: FP among failures,$((initial + budget)),$fp" >> "$csv"
-        echo "$label: correct,$((initial + budget)),$acc" >> "$csv"
-        echo "$label $((initial + budget)) simulations: FN $fn FP $fp accuracy $acc"
+        point "$csv" "$label" $((initial + budget)) "$f"
     done
 }
 
-# uniform CSV NAME SIMULATIONS_PER_DIRECTION FILES... : validate uniform lattices.
+# uniform CSV SIMULATIONS_PER_DIRECTION FILES...: uniform lattices, into CSV.
 uniform() {
     local csv=$1 per=$2; shift 2
-    local V=("${VALIDATE[@]}")
     : > "$csv"
     for f in "$@"; do
         local c; c=$($B info "$f" | awk '$1 == "directions" {print $2}')
-        $B validate "$f" --quiet --json "${V[@]}" --out "$W/validation-$(basename "$f" .ldb)" > "$W/v.json"
-        read -r fn fp acc < <(rates "$W/v.json")
-        echo "uniform lattice: FN among successes,$((1 + c * per)),$fn" >> "$csv"
-        echo "uniform lattice: FP among failures,$((1 + c * per)),$fp" >> "$csv"
-        echo "uniform lattice: correct,$((1 + c * per)),$acc" >> "$csv"
-        echo "uniform $c directions: FN $fn FP $fp accuracy $acc"
+        point "$csv" "uniform lattice" $((1 + c * per)) "$f"
     done
 }
 
@@ -131,9 +131,9 @@ if [ "$series" = density ] || [ "$series" = both ]; then
     staged "$task-6d-98d" "$BASE" "--sigma $SIGMA" "${STAGES[@]}"
 fi
 if [ "$series" != none ] && ls "$W/$task-6d-98r"-[0-9]*.ldb > /dev/null 2>&1; then
-    curve "$W/$task-plain.csv" "plain refinement from 98" "$task-6d-98r" "$INITIAL" "${VALIDATE[@]}"
+    curve "$W/$task-plain.csv" "plain refinement from 98" "$task-6d-98r" "$INITIAL"
 fi
 if [ "$series" != none ] && ls "$W/$task-6d-98d"-[0-9]*.ldb > /dev/null 2>&1; then
-    curve "$W/$task-density.csv" "refined from 98 for the density" "$task-6d-98d" "$INITIAL" "${VALIDATE[@]}"
+    curve "$W/$task-density.csv" "refined from 98 for the density" "$task-6d-98d" "$INITIAL"
 fi
 picture "$task" "$TITLE"
