@@ -40,12 +40,8 @@ pub(crate) struct BuildArgs {
     pub(crate) subtask: SubtaskArg,
     #[command(flatten)]
     pub(crate) lattice: LatticeChoice,
-    /// Radial step between samples, in scaled lattice units.
-    #[arg(long)]
-    pub(crate) epsilon: f64,
-    /// Maximal sampled radius D, in scaled lattice units.
-    #[arg(long)]
-    pub(crate) max_radius: f64,
+    #[command(flatten)]
+    pub(crate) radial: RadialChoice,
     /// Output file (written atomically). Finished samples go to OUT.ckpt as they complete; if
     /// the build is interrupted, rerunning the same command continues from there.
     #[arg(long)]
@@ -59,15 +55,33 @@ pub(crate) struct BuildArgs {
     pub(crate) quiet: bool,
 }
 
+/// Where along each direction the samples lie (`build` and `plan` take the same flags).
+#[derive(clap::Args)]
+pub(crate) struct RadialChoice {
+    /// Radial step between samples, in scaled lattice units.
+    #[arg(long)]
+    pub(crate) epsilon: f64,
+    /// Maximal sampled radius D, in scaled lattice units.
+    #[arg(long)]
+    pub(crate) max_radius: f64,
+}
+
+impl RadialChoice {
+    /// The library's schedule for these flags.
+    pub(crate) fn schedule(&self) -> RadialSchedule {
+        RadialSchedule {
+            epsilon: self.epsilon,
+            max_radius: self.max_radius,
+        }
+    }
+}
+
 pub(crate) fn build_command(args: &BuildArgs) -> Result<()> {
     let set = make_directions(&args.lattice)?;
     let dims = args.lattice.dims;
     let cost = Duration::from_millis(args.emulated_cost_ms);
     let subtask = make_subtask(args.subtask, dims, cost)?;
-    let schedule = RadialSchedule {
-        epsilon: args.epsilon,
-        max_radius: args.max_radius,
-    };
+    let schedule = args.radial.schedule();
     let started = Instant::now();
     let contents = build_file(subtask.as_ref(), &set, schedule, &args.out, !args.quiet)?;
     eprintln!(

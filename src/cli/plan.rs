@@ -1,7 +1,6 @@
 //! The `plan`, `simulate` and `import` commands: databases from outcomes measured elsewhere.
 
 use anyhow::{bail, Context, Result};
-use latticedb::build::RadialSchedule;
 use latticedb::db::{self};
 use latticedb::plan::{OutcomeLine, Plan};
 use latticedb::subtask::{ErrorAxis, OutputAxis, Subtask, Unit};
@@ -9,19 +8,15 @@ use rayon::prelude::*;
 use std::path::PathBuf;
 use std::time::Duration;
 
-use super::build::{make_subtask, SubtaskArg};
+use super::build::{make_subtask, RadialChoice, SubtaskArg};
 use super::lattice::{make_directions, LatticeChoice};
 
 #[derive(clap::Args)]
 pub(crate) struct PlanArgs {
     #[command(flatten)]
     pub(crate) lattice: LatticeChoice,
-    /// Radial step between samples, in scaled lattice units.
-    #[arg(long)]
-    pub(crate) epsilon: f64,
-    /// Maximal sampled radius D, in scaled lattice units.
-    #[arg(long)]
-    pub(crate) max_radius: f64,
+    #[command(flatten)]
+    pub(crate) radial: RadialChoice,
     /// Take name and error axes from a built-in subtask (then `simulate` can run the plan).
     #[arg(long, value_enum, conflicts_with = "axes")]
     pub(crate) subtask: Option<SubtaskArg>,
@@ -102,10 +97,7 @@ pub(crate) fn parse_output_axis(text: &str) -> Result<OutputAxis> {
 
 pub(crate) fn plan_command(args: &PlanArgs) -> Result<()> {
     let set = make_directions(&args.lattice)?;
-    let schedule = RadialSchedule {
-        epsilon: args.epsilon,
-        max_radius: args.max_radius,
-    };
+    let schedule = args.radial.schedule();
     let (name, parameters, axes) = match args.subtask {
         Some(kind) => {
             let task = make_subtask(kind, args.lattice.dims, Duration::ZERO)?;
