@@ -15,7 +15,7 @@
 //!    invisible to them. The best scoring cells (a `growth` fraction of the directions) get a
 //!    new direction at their (jittered) corner centroid; its `d_k` is found by probing at the
 //!    current prediction, stepping out until a success and a failure bracket it, and
-//!    bisecting: about three simulations, no radial walk. The lattice is then triangulated
+//!    bisecting: 4.5-6.4 simulations per direction measured on the 6D subtasks, no radial walk. The lattice is then triangulated
 //!    again (qhull) in place, the new directions appended after the old ones.
 //!
 //!    Given the error density the database will serve ([`RefineParams::sigma`]), the score is
@@ -66,9 +66,9 @@ pub struct RefineParams {
     pub max_rounds: usize,
     /// The error density the database will be used with, if known: standard deviations of a
     /// zero-mean Gaussian, one for all or one per error coordinate, physical units (as
-    /// `validate --sigma`). With
-    /// it, cells are split by the probability mass of their band of uncertain verdicts (where
-    /// a misclassification costs most); without it, by width and corner disagreement alone.
+    /// `validate --sigma`). With it, cells are split by the probability mass of their band of
+    /// uncertain verdicts (where a misclassification costs most); without it, by width and
+    /// corner disagreement alone.
     pub sigma: Option<Vec<f64>>,
 }
 
@@ -289,6 +289,22 @@ fn density_precision(meta: &crate::db::Metadata, sigma: &[f64]) -> Result<Vec<f6
         .collect())
 }
 
+/// The unit centroid of cell `c`'s corner directions, where a split puts its new direction and
+/// where the cell's facet sags most (`None` if the corners cancel out).
+fn corner_centroid(
+    view: &crate::cells::CellsRef<'_>,
+    c: usize,
+) -> Option<[f64; crate::lattice::MAX_DIMS]> {
+    let k = view.dims;
+    let mut u = [0.0f64; crate::lattice::MAX_DIMS];
+    for &i in view.cell_corners(c) {
+        for (x, y) in u[..k].iter_mut().zip(view.direction(i as usize)) {
+            *x += y;
+        }
+    }
+    (crate::lattice::normalise(&mut u[..k]) >= 1e-9).then_some(u)
+}
+
 /// The probability mass, up to the density's constant factor, of the band of cell `c` where
 /// the verdict is uncertain: the cell's solid angle (`|det|` of its corner matrix, which is
 /// proportional to it for small cells) times the radial mass `int r^(K-1) p(r u) dr` along
@@ -307,17 +323,9 @@ fn uncertain_mass(
     let k = view.dims;
     let corners = view.cell_corners(c);
     let inverse = &view.inverse[c * k * k..(c + 1) * k * k];
-    let mut u = [0.0f64; crate::lattice::MAX_DIMS];
-    for &i in corners {
-        for (x, y) in u[..k].iter_mut().zip(view.direction(i as usize)) {
-            *x += y;
-        }
-    }
-    let norm = u[..k].iter().map(|x| x * x).sum::<f64>().sqrt();
-    if norm < 1e-12 {
+    let Some(u) = corner_centroid(view, c) else {
         return 0.0;
-    }
-    u[..k].iter_mut().for_each(|x| *x /= norm);
+    };
     let (mut nearest, mut farthest, mut inverse_boundary) = (f64::INFINITY, 0.0f64, 0.0);
     for (row, &i) in corners.iter().enumerate() {
         let w = crate::lattice::dot(&inverse[row * k..(row + 1) * k], &u[..k]);
@@ -471,30 +479,21 @@ pub fn refine_round(
         let found: Vec<Option<(Vec<f64>, f64, f64)>> = chosen
             .par_iter()
             .map(|&c| {
-                let corners = view.cell_corners(c);
-                let mut u = vec![0.0; k];
-                for &i in corners {
-                    for (x, y) in u.iter_mut().zip(view.direction(i as usize)) {
-                        *x += y;
-                    }
-                }
-                let norm = u.iter().map(|x| x * x).sum::<f64>().sqrt();
-                if norm < 1e-9 {
+                let Some(centroid) = corner_centroid(&view, c) else {
                     return Ok(None);
-                }
+                };
+                let mut u = centroid[..k].to_vec();
                 // A centroid can be co-spherical with its neighbours' (symmetric lattices):
                 // jitter it like the lattice's own hull jitter, before anything is simulated
                 // on it, so the refined hull is simplicial without moving old directions.
                 for (i, x) in u.iter_mut().enumerate() {
-                    *x = *x / norm
-                        + crate::cells::HULL_JITTER
-                            * crate::cells::jitter_value((n + c) as u64 * 8 + i as u64);
+                    *x += crate::cells::HULL_JITTER
+                        * crate::cells::jitter_value((n + c) as u64 * 8 + i as u64);
                 }
-                let norm = u.iter().map(|x| x * x).sum::<f64>().sqrt();
-                u.iter_mut().for_each(|x| *x /= norm);
+                crate::lattice::normalise(&mut u);
                 // Start from the current conservative prediction along `u` (the harmonic
                 // interpolation of the cell's corner radii), then step outwards by doubling
-                // steps until a success and a failure bracket the boundary: ~3 simulations
+                // steps until a success and a failure bracket the boundary: a few simulations
                 // when the prediction is good, never more than a bisection from scratch.
                 let location = view.locate(&u)?;
                 let inverse: f64 = location
