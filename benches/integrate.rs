@@ -8,11 +8,12 @@ use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use latticedb::build::{build, RadialSchedule};
+use latticedb::build::build;
 use latticedb::db::{self, Database};
 use latticedb::integrate::{integrate, Density, Estimator, Gaussian, IntegrationParams};
 use latticedb::lattice;
 use latticedb::predict::Predictor;
+use latticedb::radial::RadialSchedule;
 use latticedb::subtask::analytic::Star;
 
 fn bench_integrate(c: &mut Criterion) {

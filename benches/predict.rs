@@ -6,10 +6,11 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use latticedb::build::{build, RadialSchedule};
+use latticedb::build::build;
 use latticedb::db::{self, Database};
 use latticedb::lattice;
 use latticedb::predict::Predictor;
+use latticedb::radial::RadialSchedule;
 use latticedb::subtask::analytic::Star;
 use latticedb::subtask::Subtask;
 

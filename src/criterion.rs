@@ -4,8 +4,8 @@
 //! user can judge them by their own criterion without simulating again: the downstream subtask may
 //! tolerate 2 mm of output error where the original build asked for 1 mm. A [`Criterion`] is
 //! evaluated once over every stored sample (status flags plus bounds on `e_y`), which yields a
-//! [`SuccessTable`]: one success bit per sample and the per-direction success radii `d_k`
-//! recomputed for it. A [`Predictor`](crate::predict::Predictor) then uses the table in place of
+//! [`SuccessTable`]: one success bit per sample and every ray's success boundaries recomputed
+//! for it. A [`Predictor`](crate::predict::Predictor) then uses the table in place of
 //! the recorded verdicts (see `Predictor::with_criterion`), so prediction and integration work
 //! unchanged. Tables are cached per criterion in a [`CriterionCache`] because a daemon sees the
 //! same few criteria over and over.
@@ -15,7 +15,7 @@ use std::sync::{Arc, Mutex};
 
 use serde::{Deserialize, Serialize};
 
-use crate::build::{success_radii, RadialSchedule};
+use crate::radial::{RadialSchedule, Rays, SampleLayout};
 use crate::subtask::StatusFlags;
 
 /// A user's success criterion over stored outcomes.
@@ -213,21 +213,22 @@ impl Criterion {
 pub struct SuccessTable {
     /// Per sample, [`StatusFlags::SUCCESS`] or 0 (same indexing as the database's flags).
     pub flags: Vec<u32>,
-    /// Per direction, the success radius `d_k` under this criterion (scaled lattice units).
-    pub radii: Vec<f64>,
+    /// Every ray's success boundaries under this criterion (from the grid samples; a sample
+    /// without a simulated output counts as a failure).
+    pub rays: Rays,
     /// Number of samples that succeed.
     pub successes: usize,
 }
 
 impl SuccessTable {
     /// Evaluates `criterion` over stored samples (`flags` per sample, `outputs` S x M row-major)
-    /// of a database with `directions` rays on `schedule`.
+    /// laid out as `layout` on `schedule`.
     pub fn evaluate(
         criterion: &Criterion,
         flags: &[u32],
         outputs: &[f64],
         output_dims: usize,
-        directions: usize,
+        layout: &SampleLayout,
         schedule: &RadialSchedule,
     ) -> Result<SuccessTable, CriterionError> {
         criterion.validate(output_dims)?;
@@ -237,9 +238,8 @@ impl SuccessTable {
             .map(|(i, &f)| {
                 let y = &outputs[i * output_dims..(i + 1) * output_dims];
                 if f & StatusFlags::UNSIMULATED.0 != 0 {
-                    // No output to judge: a failure under any criterion of the user's (kept
-                    // marked, so that predictions leave its output out).
-                    StatusFlags::UNSIMULATED.0
+                    // No output to judge: a failure under any criterion of the user's.
+                    0
                 } else if criterion.accepts(f, y) {
                     StatusFlags::SUCCESS.0
                 } else {
@@ -248,12 +248,18 @@ impl SuccessTable {
             })
             .collect();
         let successes = table.iter().filter(|&&f| f != 0).count();
-        let radii = success_radii(&table, directions, schedule);
+        let rays = Rays::from_grid(&table, layout, schedule);
         Ok(SuccessTable {
             flags: table,
-            radii,
+            rays,
             successes,
         })
+    }
+
+    /// Per ray, the paper's success radius `d_k` under this criterion.
+    pub fn success_radii(&self, max_radius: f64) -> Vec<f64> {
+        let origin = self.flags.first().is_some_and(|&f| f != 0);
+        crate::radial::success_radii(origin, &self.rays.view(), max_radius)
     }
 
     /// Evaluates `criterion` over a mapped database.
@@ -266,11 +272,8 @@ impl SuccessTable {
             db.flags(),
             db.outputs(),
             db.output_dims(),
-            db.direction_count(),
-            &RadialSchedule {
-                epsilon: db.epsilon(),
-                max_radius: db.max_radius(),
-            },
+            &db.layout(),
+            &db.schedule(),
         )
     }
 }

@@ -27,13 +27,10 @@ use latticedb_ipc_types as wire;
 use rayon::prelude::*;
 use tracing::{info, warn};
 
-use crate::criterion::{Criterion, CriterionCache, OutputBounds};
+use crate::criterion::{Criterion, CriterionCache};
 use crate::db::Database;
-use crate::integrate::{
-    self, Density, Estimator, Gaussian, IntegrateError, IntegrationParams, Verdict,
-};
-use crate::predict::{PredictError, Predictor, Status as PredictionStatus};
-use crate::subtask::Unit;
+use crate::integrate;
+use crate::predict::{PredictError, Predictor};
 
 /// How the daemon waits for requests.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -678,46 +675,11 @@ fn predict_batch_into(
         });
 }
 
-fn unit_code(unit: Unit) -> u32 {
-    match unit {
-        Unit::Dimensionless => 0,
-        Unit::Metre => 1,
-        Unit::Radian => 2,
-        Unit::Newton => 3,
-    }
-}
-
 fn info_response(db: &Database, request: &wire::InfoRequest) -> wire::InfoResponse {
-    let mut response = wire::InfoResponse {
-        header: wire::ResponseHeader::new(wire::Status::Ok, db.generation()),
-        dims: db.dims() as u32,
-        output_dims: db.output_dims() as u32,
-        directions: db.direction_count() as u32,
-        radial_steps: db.radial_steps() as u32,
-        samples: db.sample_count() as u64,
-        simulations: crate::sampler::simulations_of(db.flags(), db.metadata().refinement.as_ref()),
-        epsilon_lattice_units: db.epsilon(),
-        max_radius_lattice_units: db.max_radius(),
-        scales: [0.0; wire::MAX_DIMS],
-        units: [0; wire::MAX_DIMS],
-        subtask: [0; wire::NAME_BYTES],
-    };
+    let mut response = crate::wire::info_response(db);
     if request.layout_version != wire::LAYOUT_VERSION {
         response.header.status = wire::Status::BadLayout as u32;
-        return response;
     }
-    for (i, (scale, axis)) in db
-        .scales()
-        .iter()
-        .zip(&db.metadata().error_axes)
-        .enumerate()
-    {
-        response.scales[i] = *scale;
-        response.units[i] = unit_code(axis.unit);
-    }
-    let name = db.metadata().subtask.as_bytes();
-    let n = name.len().min(wire::NAME_BYTES);
-    response.subtask[..n].copy_from_slice(&name[..n]);
     response
 }
 
@@ -739,60 +701,20 @@ fn predict_into(
         out.write(error(wire::Status::BadDimension));
         return;
     }
-    let mut response = error(wire::Status::Ok);
     let predictor = Predictor::new(db);
-    match predictor.predict_into(&request.error[..k], &mut response.e_y[..m]) {
-        Ok(p) => {
-            response.known = (p.status == PredictionStatus::Ok) as u32;
-            response.success = p.success as u32;
-            response.success_conservative = p.success_conservative as u32;
-            response.cell = p.cell;
-            response.success_interpolated = p.success_interpolated;
-            response.radius_lattice_units = p.radius_lattice_units;
-            response.boundary_radius_lattice_units = p.boundary_radius_lattice_units;
-            response.margin_lattice_units = p.margin_lattice_units;
-            response.output_dims = m as u32;
-        }
-        Err(PredictError::NonFinite { .. }) => response = error(wire::Status::NonFinite),
+    let mut e_y = [0.0; wire::MAX_OUTPUTS];
+    let response = match predictor.predict_into(&request.error[..k], &mut e_y[..m]) {
+        Ok(p) => crate::wire::predict_response(&p, &e_y[..m], generation),
+        Err(PredictError::NonFinite { .. }) => error(wire::Status::NonFinite),
         Err(PredictError::WrongDims { .. } | PredictError::WrongOutputDims { .. }) => {
-            response = error(wire::Status::BadDimension)
+            error(wire::Status::BadDimension)
         }
         Err(e) => {
             warn!("predict failed: {e}");
-            response = error(wire::Status::Internal)
+            error(wire::Status::Internal)
         }
-    }
+    };
     out.write(response);
-}
-
-/// The library criterion of a wire criterion (`None`: the recorded one).
-pub fn criterion_from_wire(
-    c: &wire::Criterion,
-    output_dims: usize,
-) -> Result<Option<Criterion>, wire::Status> {
-    let m = output_dims.min(wire::MAX_OUTPUTS);
-    let bounds = match c.kind {
-        0 => return Ok(None),
-        1 => OutputBounds::None,
-        2 => OutputBounds::Box {
-            lower: c.a[..m].to_vec(),
-            upper: c.b[..m].to_vec(),
-        },
-        3 => OutputBounds::Ellipsoid {
-            centre: c.a[..m].to_vec(),
-            semi_axes: c.b[..m].to_vec(),
-        },
-        _ => return Err(wire::Status::UnknownCriterion),
-    };
-    let criterion = Criterion {
-        required_flags: c.required_flags,
-        forbidden_flags: c.forbidden_flags,
-        bounds,
-    };
-    criterion
-        .validate(output_dims)
-        .map_err(|_| wire::Status::UnknownCriterion)?;
-    Ok(Some(criterion))
 }
 
 fn probability(
@@ -801,78 +723,24 @@ fn probability(
     max_samples: usize,
 ) -> wire::ProbabilityResponse {
     let db = &loaded.db;
-    let generation = db.generation();
-    let fail = |status| wire::ProbabilityResponse::error(status, generation);
-    if request.layout_version != wire::LAYOUT_VERSION {
-        return fail(wire::Status::BadLayout);
-    }
-    let k = db.dims();
-    if request.dims as usize != k {
-        return fail(wire::Status::BadDimension);
-    }
-    if request.samples == 0 || request.samples > max_samples as u64 {
-        return fail(wire::Status::OverLimit);
-    }
-    let density = match request.density {
-        wire::density::GAUSSIAN => {
-            let mean = &request.mean[..k];
-            let cov: Vec<f64> = (0..k * k).map(|ij| request.covariance[ij]).collect();
-            if mean.iter().chain(&cov).any(|v| !v.is_finite()) {
-                return fail(wire::Status::NonFinite);
-            }
-            match Gaussian::new(mean, &cov) {
-                Ok(g) => Density::Gaussian(g),
-                Err(IntegrateError::NotPositiveDefinite { .. }) => {
-                    return fail(wire::Status::NotPositiveDefinite)
-                }
-                // Asymmetric covariance.
-                Err(_) => return fail(wire::Status::NotPositiveDefinite),
-            }
-        }
-        wire::density::UNIFORM_BOX => {
-            let (lower, upper) = (&request.lower[..k], &request.upper[..k]);
-            if lower.iter().chain(upper).any(|v| !v.is_finite()) {
-                return fail(wire::Status::NonFinite);
-            }
-            Density::UniformBox {
-                lower: lower.to_vec(),
-                upper: upper.to_vec(),
-            }
-        }
-        _ => return fail(wire::Status::BadRequest),
-    };
-    let estimator = match request.estimator {
-        wire::estimator::QUASI_MONTE_CARLO => Estimator::QuasiMonteCarlo,
-        wire::estimator::DIRECTIONAL => Estimator::Directional,
-        _ => return fail(wire::Status::BadRequest),
-    };
-    let verdict = match request.verdict {
-        wire::verdict::INTERPOLATED => Verdict::Interpolated,
-        wire::verdict::CONSERVATIVE => Verdict::Conservative,
-        _ => return fail(wire::Status::BadRequest),
-    };
-    let params = IntegrationParams {
-        samples: request.samples as usize,
-        estimator,
-        verdict,
-        seed: request.seed,
-    };
-    let result = with_predictor(loaded, &request.criterion, |predictor| {
-        integrate::integrate(predictor, &density, &params)
-    });
-    probability_response(result, request.estimator, generation)
+    let result = crate::wire::probability_query(request, db.dims(), db.output_dims(), max_samples)
+        .and_then(|query| {
+            with_predictor(loaded, query.criterion.as_ref(), |predictor| {
+                integrate::integrate(predictor, &query.density, &query.params)
+            })
+        });
+    crate::wire::probability_response(result, db.generation())
 }
 
-/// Runs `f` with a predictor for the wire criterion (the recorded one, or a cached table).
+/// Runs `f` with a predictor for the criterion (the recorded one, or a cached table).
 fn with_predictor<R>(
     loaded: &Loaded,
-    criterion: &wire::Criterion,
+    criterion: Option<&Criterion>,
     f: impl FnOnce(&Predictor<'_>) -> R,
 ) -> Result<R, wire::Status> {
     let db = &loaded.db;
-    let criterion = criterion_from_wire(criterion, db.output_dims())?;
     let base = Predictor::new(db);
-    match &criterion {
+    match criterion {
         None => Ok(f(&base)),
         Some(c) => {
             let table = loaded
@@ -910,50 +778,15 @@ fn probability_empirical(
     if samples.iter().any(|v| !v.is_finite()) {
         return fail(wire::Status::NonFinite);
     }
-    let verdict = match header.verdict {
-        wire::verdict::INTERPOLATED => Verdict::Interpolated,
-        wire::verdict::CONSERVATIVE => Verdict::Conservative,
-        _ => return fail(wire::Status::BadRequest),
+    let Some(verdict) = crate::wire::verdict_from_code(header.verdict) else {
+        return fail(wire::Status::BadRequest);
     };
-    let result = with_predictor(loaded, &header.criterion, |predictor| {
-        integrate::integrate_empirical(predictor, k, samples, verdict)
-    });
-    probability_response(result, wire::estimator::QUASI_MONTE_CARLO, generation)
-}
-
-/// The wire response of an integration (or of the refusal before it).
-fn probability_response(
-    result: Result<Result<integrate::Integral, IntegrateError>, wire::Status>,
-    estimator: u32,
-    generation: u64,
-) -> wire::ProbabilityResponse {
-    let fail = |status| wire::ProbabilityResponse::error(status, generation);
-    let result = match result {
-        Ok(r) => r,
-        Err(status) => return fail(status),
-    };
-    match result {
-        Ok(r) => wire::ProbabilityResponse {
-            header: wire::ResponseHeader::new(wire::Status::Ok, generation),
-            probability: r.probability,
-            standard_error: r.standard_error,
-            mass_beyond: r.mass_beyond,
-            samples: r.samples as u64,
-            replicates: r.replicates as u32,
-            estimator,
+    let result = crate::wire::criterion_from_wire(&header.criterion, db.output_dims()).and_then(
+        |criterion| {
+            with_predictor(loaded, criterion.as_ref(), |predictor| {
+                integrate::integrate_empirical(predictor, k, samples, verdict)
+            })
         },
-        Err(IntegrateError::NotPositiveDefinite { .. }) => fail(wire::Status::NotPositiveDefinite),
-        Err(IntegrateError::TooManySamples { .. }) => fail(wire::Status::OverLimit),
-        Err(IntegrateError::DirectionalNeedsGaussian | IntegrateError::BadDensity(_)) => {
-            fail(wire::Status::BadRequest)
-        }
-        Err(IntegrateError::WrongDims { .. }) => fail(wire::Status::BadDimension),
-        Err(IntegrateError::Predict(PredictError::NonFinite { .. })) => {
-            fail(wire::Status::NonFinite)
-        }
-        Err(e) => {
-            warn!("probability failed: {e}");
-            fail(wire::Status::Internal)
-        }
-    }
+    );
+    crate::wire::probability_response(result, generation)
 }

@@ -4,8 +4,11 @@
 //! Densities ([`Density`]), all in physical units: a Gaussian (mean and full covariance), a
 //! uniform box, or an empirical set of error samples (e.g. measured pose errors of a vision
 //! system). Success is judged by a [`Predictor`] (optionally built with a user's criterion, see
-//! [`crate::criterion`]) with either the interpolated verdict or the paper's conservative one
-//! ([`Verdict`]).
+//! [`crate::criterion`]) with any of its verdicts ([`Verdict`]; the default is
+//! [`crate::predict::DEFAULT_VERDICT`]). Every estimate also reports the probability under the
+//! conservative and the optimistic verdicts, the bracket the representation allows: the
+//! estimator's standard error says how precisely the interpolant was integrated, the bracket
+//! how far the interpolant itself can be from the truth.
 //!
 //! Estimators ([`Estimator`]):
 //! - Quasi-Monte Carlo: Owen-scrambled Sobol points (the `sobol_burley` crate) mapped through the
@@ -14,8 +17,9 @@
 //! - Directional (Gaussians only): in whitened coordinates `e_x = mean + L z`, `|z|^2` is
 //!   chi-square with K degrees of freedom independently of the direction `z / |z|`. For each
 //!   (scrambled Sobol) direction the ray is marched in steps of a quarter radial step `epsilon`
-//!   and every change of verdict is bisected; the chi-square mass of the successful stretches is
-//!   that direction's probability. This integrates the radial part exactly, so its standard error
+//!   and every change of any verdict is bisected; the chi-square mass of the successful
+//!   stretches is that direction's probability. Consecutive evaluations along a ray start their
+//!   cell search at the previous one's cell, so most cost one solve. This integrates the radial part exactly, so its standard error
 //!   is far smaller per evaluation than QMC's when the boundary is smooth.
 //!
 //! Inputs beyond the sampled radius D are never counted as successes: their probability mass is
@@ -23,10 +27,11 @@
 //! density.
 
 use rayon::prelude::*;
-use statrs::distribution::{ChiSquared, ContinuousCDF, Normal};
+use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use crate::lattice::MAX_DIMS;
-use crate::predict::{PredictError, Predictor, Status};
+pub use crate::predict::Verdict;
+use crate::predict::{PredictError, Predictor, Verdicts};
 
 /// Every randomised-QMC estimate uses at least this many independent scramblings, so that its
 /// standard error is itself estimated from a reasonable number of replicates.
@@ -119,13 +124,20 @@ impl Gaussian {
         })
     }
 
-    /// An axis-aligned Gaussian with standard deviations `sigma` (physical units).
+    /// An axis-aligned Gaussian with standard deviations `sigma` (physical units), each
+    /// finite and positive.
     pub fn diagonal(mean: &[f64], sigma: &[f64]) -> Result<Gaussian, IntegrateError> {
         if sigma.len() != mean.len() {
             return Err(IntegrateError::BadDensity(format!(
                 "{} standard deviations for a {}-dimensional mean",
                 sigma.len(),
                 mean.len()
+            )));
+        }
+        if let Some(i) = sigma.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
+            return Err(IntegrateError::BadDensity(format!(
+                "standard deviation {i} is {}; standard deviations must be positive",
+                sigma[i]
             )));
         }
         let k = mean.len();
@@ -144,6 +156,20 @@ impl Gaussian {
     /// The mean.
     pub fn mean(&self) -> &[f64] {
         &self.mean
+    }
+
+    /// The covariance `L L^T`, K x K row-major.
+    pub fn covariance(&self) -> Vec<f64> {
+        let k = self.mean.len();
+        let mut c = vec![0.0; k * k];
+        for i in 0..k {
+            for j in 0..k {
+                c[i * k + j] = (0..=i.min(j))
+                    .map(|m| self.cholesky[i * k + m] * self.cholesky[j * k + m])
+                    .sum();
+            }
+        }
+        c
     }
 
     /// `x = mean + L z`.
@@ -248,17 +274,6 @@ pub enum Estimator {
     Directional,
 }
 
-/// Which verdict counts as success.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Verdict {
-    /// The thresholded interpolated success indicator: the best estimate.
-    #[default]
-    Interpolated,
-    /// The paper's conservative polyhedral verdict: a lower bound for convex success regions.
-    Conservative,
-}
-
 /// The knobs of one integration, in one place.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IntegrationParams {
@@ -278,7 +293,7 @@ impl Default for IntegrationParams {
         IntegrationParams {
             samples: 1 << 18,
             estimator: Estimator::QuasiMonteCarlo,
-            verdict: Verdict::Interpolated,
+            verdict: crate::predict::DEFAULT_VERDICT,
             seed: 0,
         }
     }
@@ -287,10 +302,17 @@ impl Default for IntegrationParams {
 /// The result of an integration.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Integral {
-    /// Estimated success probability (mass beyond D excluded).
+    /// Estimated success probability (mass beyond D excluded) under the requested verdict.
     pub probability: f64,
-    /// Its standard error.
+    /// Its standard error (of the estimator, not of the representation: see the bracket).
     pub standard_error: f64,
+    /// The probability under the conservative verdict: the low end of what the database's
+    /// representation allows (for success regions that are convex between corners).
+    pub probability_conservative: f64,
+    /// The probability under the optimistic verdict (every boundary at the far end of its
+    /// bracket, success wherever a corner succeeds): the high end. A probability far from both
+    /// ends says the interpolation decides much of it.
+    pub probability_optimistic: f64,
     /// Estimated probability mass beyond the sampled radius D ("unknown", not success).
     pub mass_beyond: f64,
     /// Points, directions or rows evaluated.
@@ -385,16 +407,13 @@ pub fn integrate(
         });
     }
     match (params.estimator, density) {
-        (Estimator::QuasiMonteCarlo, Density::Gaussian(g)) => {
-            let normal = standard_normal();
-            qmc(predictor, params, |u, x| {
-                let mut z = [0.0; MAX_DIMS];
-                for (zi, ui) in z.iter_mut().zip(u) {
-                    *zi = normal.inverse_cdf(*ui);
-                }
-                g.transform(&z[..u.len()], x);
-            })
-        }
+        (Estimator::QuasiMonteCarlo, Density::Gaussian(g)) => qmc(predictor, params, |u, x| {
+            let mut z = [0.0; MAX_DIMS];
+            for (zi, ui) in z.iter_mut().zip(u) {
+                *zi = normal_quantile(*ui);
+            }
+            g.transform(&z[..u.len()], x);
+        }),
         (Estimator::QuasiMonteCarlo, Density::UniformBox { lower, upper }) => {
             qmc(predictor, params, |u, x| {
                 for i in 0..u.len() {
@@ -408,32 +427,196 @@ pub fn integrate(
     }
 }
 
-fn standard_normal() -> Normal {
-    Normal::new(0.0, 1.0).expect("unit normal")
+/// Coefficients of Wichura's AS 241 (PPND16), highest power first: numerator and denominator
+/// of the central region (|p - 1/2| <= 0.425), the near tail (r <= 5) and the far tail.
+#[allow(clippy::excessive_precision)]
+const AS241: [[f64; 8]; 6] = [
+    [
+        2509.0809287301226727,
+        33430.575583588128105,
+        67265.770927008700853,
+        45921.953931549871457,
+        13731.693765509461125,
+        1971.5909503065514427,
+        133.14166789178437745,
+        3.387132872796366608,
+    ],
+    [
+        5226.495278852545925,
+        28729.085735721942674,
+        39307.89580009271061,
+        21213.794301586595867,
+        5394.1960214247511077,
+        687.1870074920579083,
+        42.313330701600911252,
+        1.0,
+    ],
+    [
+        7.7454501427834140764e-4,
+        0.0227238449892691845833,
+        0.24178072517745061177,
+        1.27045825245236838258,
+        3.64784832476320460504,
+        5.7694972214606914055,
+        4.6303378461565452959,
+        1.42343711074968357734,
+    ],
+    [
+        1.05075007164441684324e-9,
+        5.475938084995344946e-4,
+        0.0151986665636164571966,
+        0.14810397642748007459,
+        0.68976733498510000455,
+        1.6763848301838038494,
+        2.05319162663775882187,
+        1.0,
+    ],
+    [
+        2.01033439929228813265e-7,
+        2.71155556874348757815e-5,
+        0.0012426609473880784386,
+        0.026532189526576123093,
+        0.29656057182850489123,
+        1.7848265399172913358,
+        5.4637849111641143699,
+        6.6579046435011037772,
+    ],
+    [
+        2.04426310338993978564e-15,
+        1.4215117583164458887e-7,
+        1.8463183175100546818e-5,
+        7.868691311456132591e-4,
+        0.0148753612908506148525,
+        0.13692988092273580531,
+        0.59983220655588793769,
+        1.0,
+    ],
+];
+
+/// `sum c_i x^(7-i)` by Horner's rule.
+#[inline]
+fn horner(c: &[f64; 8], x: f64) -> f64 {
+    c.iter().fold(0.0, |acc, &ci| acc * x + ci)
 }
 
-/// What one evaluation found.
+/// The standard normal quantile (inverse CDF) of `p` in (0, 1): Wichura's algorithm AS 241
+/// (PPND16, Applied Statistics 37, 1988), accurate to about 1e-16 relative. A few dozen
+/// flops, where a general-purpose inverse by root finding costs far more per QMC point.
+pub fn normal_quantile(p: f64) -> f64 {
+    let q = p - 0.5;
+    if q.abs() <= 0.425 {
+        let r = 0.180625 - q * q;
+        return q * horner(&AS241[0], r) / horner(&AS241[1], r);
+    }
+    let tail = if q < 0.0 { p } else { 1.0 - p };
+    if tail <= 0.0 {
+        return if q < 0.0 {
+            f64::NEG_INFINITY
+        } else {
+            f64::INFINITY
+        };
+    }
+    let r = (-tail.ln()).sqrt();
+    let value = if r <= 5.0 {
+        horner(&AS241[2], r - 1.6) / horner(&AS241[3], r - 1.6)
+    } else {
+        horner(&AS241[4], r - 5.0) / horner(&AS241[5], r - 5.0)
+    };
+    if q < 0.0 {
+        -value
+    } else {
+        value
+    }
+}
+
+/// What one evaluation found, as bits: beyond D, then success under the requested verdict,
+/// the conservative and the optimistic verdict.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum State {
-    Fail,
-    Success,
-    Beyond,
+struct State(u8);
+
+impl State {
+    const BEYOND: u8 = 1;
+    const SUCCESS: u8 = 2;
+    const CONSERVATIVE: u8 = 4;
+    const OPTIMISTIC: u8 = 8;
+
+    fn of(v: &Verdicts, verdict: Verdict) -> State {
+        let mut bits = 0;
+        if v.beyond {
+            bits |= State::BEYOND;
+        }
+        if v.get(verdict) {
+            bits |= State::SUCCESS;
+        }
+        if v.conservative {
+            bits |= State::CONSERVATIVE;
+        }
+        if v.optimistic {
+            bits |= State::OPTIMISTIC;
+        }
+        State(bits)
+    }
+
+    fn has(self, bit: u8) -> bool {
+        self.0 & bit != 0
+    }
 }
 
+/// Probability mass (or counts) per outcome: requested verdict, conservative, optimistic,
+/// beyond D.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Tally {
+    success: f64,
+    conservative: f64,
+    optimistic: f64,
+    beyond: f64,
+}
+
+impl Tally {
+    fn add(&mut self, state: State, mass: f64) {
+        if state.has(State::SUCCESS) {
+            self.success += mass;
+        }
+        if state.has(State::CONSERVATIVE) {
+            self.conservative += mass;
+        }
+        if state.has(State::OPTIMISTIC) {
+            self.optimistic += mass;
+        }
+        if state.has(State::BEYOND) {
+            self.beyond += mass;
+        }
+    }
+
+    fn plus(self, o: Tally) -> Tally {
+        Tally {
+            success: self.success + o.success,
+            conservative: self.conservative + o.conservative,
+            optimistic: self.optimistic + o.optimistic,
+            beyond: self.beyond + o.beyond,
+        }
+    }
+
+    fn scaled(self, f: f64) -> Tally {
+        Tally {
+            success: self.success * f,
+            conservative: self.conservative * f,
+            optimistic: self.optimistic * f,
+            beyond: self.beyond * f,
+        }
+    }
+}
+
+/// The verdicts of `x`, starting the cell search at `hint`; returns the state and the cell.
 #[inline]
 fn judge(
     predictor: &Predictor<'_>,
     x: &[f64],
-    e_y: &mut [f64],
     verdict: Verdict,
-) -> Result<State, PredictError> {
-    let p = predictor.predict_into(x, e_y)?;
-    Ok(match (p.status, verdict) {
-        (Status::Unknown, _) => State::Beyond,
-        (Status::Ok, Verdict::Interpolated) if p.success => State::Success,
-        (Status::Ok, Verdict::Conservative) if p.success_conservative => State::Success,
-        _ => State::Fail,
-    })
+    hint: Option<u32>,
+) -> Result<(State, u32), PredictError> {
+    let (v, cell) = predictor.verdicts(x, hint)?;
+    Ok((State::of(&v, verdict), cell))
 }
 
 /// Scrambled Sobol point `index` of replicate `seed`, each coordinate strictly inside (0, 1).
@@ -468,6 +651,31 @@ fn mean_and_error(values: &[f64]) -> (f64, f64) {
     (mean, (var / n).sqrt())
 }
 
+/// A spatial key for ordering points so that consecutive ones tend to share a cell: the
+/// octant of the scaled error and its largest coordinate's index and sign, then its rounded
+/// coordinates.
+#[inline]
+fn locality_key(x: &[f64], scales: &[f64]) -> u64 {
+    let mut major = 0;
+    let mut best = 0.0f64;
+    let mut signs = 0u64;
+    for (i, (v, s)) in x.iter().zip(scales).enumerate() {
+        let y = v / s;
+        if y.abs() > best {
+            best = y.abs();
+            major = i;
+        }
+        signs = (signs << 1) | u64::from(y < 0.0);
+    }
+    let mut key = (major as u64) << 60 | signs << 48;
+    // 4 bits per coordinate of the direction, for the first 12 coordinates at most.
+    for (i, (v, s)) in x.iter().zip(scales).enumerate().take(12) {
+        let q = ((v / s / best.max(1e-300) + 1.0) * 7.99) as u64 & 0xF;
+        key |= q << (44 - 4 * i as u32).min(44);
+    }
+    key
+}
+
 fn qmc<F>(
     predictor: &Predictor<'_>,
     params: &IntegrationParams,
@@ -477,46 +685,71 @@ where
     F: Fn(&[f64], &mut [f64]) + Sync,
 {
     let k = predictor.dims();
-    let m = predictor.output_dims();
+    let scales = predictor.scales();
     let (replicates, per) = replicate_layout(params.samples);
     let chunks = per.div_ceil(CHUNK);
-    let counts: Vec<(usize, usize, usize)> = (0..replicates * chunks)
+    let counts: Vec<(usize, Tally)> = (0..replicates * chunks)
         .into_par_iter()
         .map(|task| {
             let (r, c) = (task / chunks, task % chunks);
             let seed = replicate_seed(params.seed, r);
             let mut u = [0.0; MAX_DIMS];
-            let mut x = [0.0; MAX_DIMS];
-            let mut e_y = vec![0.0; m];
-            let (mut success, mut beyond) = (0, 0);
-            for i in c * CHUNK..((c + 1) * CHUNK).min(per) {
+            // The chunk's points, sorted by direction so that each cell search starts next to
+            // the previous point's cell (the order does not change a count).
+            let range = c * CHUNK..((c + 1) * CHUNK).min(per);
+            let mut points = [[0.0f64; MAX_DIMS]; CHUNK];
+            let mut order = [(0u64, 0u16); CHUNK];
+            let len = range.len();
+            for (slot, i) in range.enumerate() {
                 sobol_point(i, seed, &mut u[..k]);
-                map(&u[..k], &mut x[..k]);
-                match judge(predictor, &x[..k], &mut e_y, params.verdict)? {
-                    State::Success => success += 1,
-                    State::Beyond => beyond += 1,
-                    State::Fail => {}
-                }
+                map(&u[..k], &mut points[slot][..k]);
+                order[slot] = (locality_key(&points[slot][..k], scales), slot as u16);
             }
-            Ok((r, success, beyond))
+            order[..len].sort_unstable();
+            let mut tally = Tally::default();
+            let mut hint = None;
+            for &(_, slot) in &order[..len] {
+                let (state, cell) =
+                    judge(predictor, &points[slot as usize][..k], params.verdict, hint)?;
+                hint = Some(cell);
+                tally.add(state, 1.0);
+            }
+            Ok((r, tally))
         })
         .collect::<Result<_, PredictError>>()?;
-    let mut success = vec![0.0; replicates];
-    let mut beyond = vec![0.0; replicates];
-    for (r, s, b) in counts {
-        success[r] += s as f64 / per as f64;
-        beyond[r] += b as f64 / per as f64;
+    let mut tallies = vec![Tally::default(); replicates];
+    for (r, t) in counts {
+        tallies[r] = tallies[r].plus(t.scaled(1.0 / per as f64));
     }
+    Ok(summarise(
+        &tallies,
+        replicates * per,
+        replicates * per,
+        Estimator::QuasiMonteCarlo,
+    ))
+}
+
+/// The integral of per-replicate tallies.
+fn summarise(
+    tallies: &[Tally],
+    samples: usize,
+    evaluations: usize,
+    estimator: Estimator,
+) -> Integral {
+    let mean = |f: fn(&Tally) -> f64| tallies.iter().map(f).sum::<f64>() / tallies.len() as f64;
+    let success: Vec<f64> = tallies.iter().map(|t| t.success).collect();
     let (probability, standard_error) = mean_and_error(&success);
-    Ok(Integral {
+    Integral {
         probability,
         standard_error,
-        mass_beyond: beyond.iter().sum::<f64>() / replicates as f64,
-        samples: replicates * per,
-        replicates,
-        evaluations: replicates * per,
-        estimator: Estimator::QuasiMonteCarlo,
-    })
+        probability_conservative: mean(|t| t.conservative),
+        probability_optimistic: mean(|t| t.optimistic),
+        mass_beyond: mean(|t| t.beyond),
+        samples,
+        replicates: tallies.len(),
+        evaluations,
+        estimator,
+    }
 }
 
 fn empirical(
@@ -525,35 +758,24 @@ fn empirical(
     samples: &[f64],
     verdict: Verdict,
 ) -> Result<Integral, IntegrateError> {
-    let m = predictor.output_dims();
     let rows = samples.len() / dims;
-    let (success, beyond) = samples
+    let tally = samples
         .par_chunks(dims * CHUNK)
         .map(|chunk| {
-            let mut e_y = vec![0.0; m];
-            let (mut s, mut b) = (0usize, 0usize);
+            let mut t = Tally::default();
             for x in chunk.chunks_exact(dims) {
-                match judge(predictor, x, &mut e_y, verdict)? {
-                    State::Success => s += 1,
-                    State::Beyond => b += 1,
-                    State::Fail => {}
-                }
+                t.add(judge(predictor, x, verdict, None)?.0, 1.0);
             }
-            Ok((s, b))
+            Ok(t)
         })
-        .try_reduce(|| (0, 0), |a, b| Ok((a.0 + b.0, a.1 + b.1)))
-        .map_err(IntegrateError::Predict)?;
-    let p = success as f64 / rows as f64;
-    Ok(Integral {
-        probability: p,
-        // The binomial standard error of the set as a sample of the true density.
-        standard_error: (p * (1.0 - p) / rows as f64).sqrt(),
-        mass_beyond: beyond as f64 / rows as f64,
-        samples: rows,
-        replicates: 1,
-        evaluations: rows,
-        estimator: Estimator::QuasiMonteCarlo,
-    })
+        .try_reduce(Tally::default, |a, b| Ok(a.plus(b)))
+        .map_err(IntegrateError::Predict)?
+        .scaled(1.0 / rows as f64);
+    let p = tally.success;
+    let mut integral = summarise(&[tally], rows, rows, Estimator::QuasiMonteCarlo);
+    // The binomial standard error of the set as a sample of the true density.
+    integral.standard_error = (p * (1.0 - p) / rows as f64).sqrt();
+    Ok(integral)
 }
 
 fn directional(
@@ -562,17 +784,15 @@ fn directional(
     params: &IntegrationParams,
 ) -> Result<Integral, IntegrateError> {
     let k = predictor.dims();
-    let m = predictor.output_dims();
     let chi2 = ChiSquared::new(k as f64).expect("k >= 1");
     // Beyond this whitened radius the remaining mass (1e-12) is negligible.
     let t_max = chi2.inverse_cdf(1.0 - 1e-12).sqrt();
-    let normal = standard_normal();
     let scales = predictor.scales();
     let epsilon = predictor.epsilon();
     let (replicates, per) = replicate_layout(params.samples);
     let chunks = per.div_ceil(CHUNK);
     let mass = |t: f64| chi2.cdf(t * t);
-    let sums: Vec<(usize, f64, f64, usize)> = (0..replicates * chunks)
+    let sums: Vec<(usize, Tally, usize)> = (0..replicates * chunks)
         .into_par_iter()
         .map(|task| {
             let (r, c) = (task / chunks, task % chunks);
@@ -581,15 +801,14 @@ fn directional(
             let mut v = [0.0; MAX_DIMS];
             let mut step = [0.0; MAX_DIMS];
             let mut x = [0.0; MAX_DIMS];
-            let mut e_y = vec![0.0; m];
-            let (mut success_sum, mut beyond_sum) = (0.0, 0.0);
+            let mut tally = Tally::default();
             let mut evaluations = 0usize;
             for i in c * CHUNK..((c + 1) * CHUNK).min(per) {
                 // A uniform direction: a normalised standard normal vector.
                 sobol_point(i, seed, &mut u[..k]);
                 let mut norm = 0.0;
                 for d in 0..k {
-                    v[d] = normal.inverse_cdf(u[d]);
+                    v[d] = normal_quantile(u[d]);
                     norm += v[d] * v[d];
                 }
                 let norm = norm.sqrt();
@@ -607,78 +826,72 @@ fn directional(
                     .sum::<f64>()
                     .sqrt();
                 let h = (0.25 * epsilon / speed).max(t_max / MAX_RAY_STEPS as f64);
-                let mut state_at = |t: f64| {
+                let mut hint = None;
+                let mut state_at = |t: f64| -> Result<State, PredictError> {
                     evaluations += 1;
                     for d in 0..k {
                         x[d] = gaussian.mean[d] + t * step[d];
                     }
-                    judge(predictor, &x[..k], &mut e_y, params.verdict)
+                    let (state, cell) = judge(predictor, &x[..k], params.verdict, hint)?;
+                    hint = Some(cell);
+                    Ok(state)
                 };
-                let (mut success, mut beyond) = (0.0, 0.0);
-                let mut add = |state: State, from: f64, to: f64| {
-                    let upper = if to.is_finite() { mass(to) } else { 1.0 };
-                    let p = upper - mass(from);
-                    match state {
-                        State::Success => success += p,
-                        State::Beyond => beyond += p,
-                        State::Fail => {}
-                    }
-                };
+                let mut ray = Tally::default();
                 let mut t0 = 0.0;
                 let mut s0 = state_at(0.0)?;
                 let mut from = 0.0;
-                let mut seen_inside = s0 != State::Beyond;
+                let mut seen_inside = !s0.has(State::BEYOND);
+                let mut changes = 0usize;
                 while t0 < t_max {
                     let t1 = (t0 + h).min(t_max);
                     let s1 = state_at(t1)?;
-                    if s1 != s0 {
-                        // Bisect the change of verdict to 1e-10 of the whitened radius.
+                    if s1 != s0 && changes < MAX_RAY_STEPS {
+                        // Bisect the first change of any verdict to 1e-10 of the whitened
+                        // radius, then go on from it (another may follow within the step).
+                        changes += 1;
                         let (mut lo, mut hi) = (t0, t1);
+                        let mut s_hi = s1;
                         while hi - lo > 1e-10 * t_max {
                             let mid = 0.5 * (lo + hi);
-                            if state_at(mid)? == s0 {
+                            let s_mid = state_at(mid)?;
+                            if s_mid == s0 {
                                 lo = mid;
                             } else {
                                 hi = mid;
+                                s_hi = s_mid;
                             }
                         }
-                        let boundary = 0.5 * (lo + hi);
-                        add(s0, from, boundary);
-                        from = boundary;
-                        s0 = s1;
+                        ray.add(s0, mass(hi) - mass(from));
+                        from = hi;
+                        s0 = s_hi;
+                        t0 = hi;
+                    } else {
+                        t0 = t1;
                     }
-                    t0 = t1;
-                    if s0 != State::Beyond {
+                    if !s0.has(State::BEYOND) {
                         seen_inside = true;
                     } else if seen_inside {
-                        // The sampled region is convex (the gauge of the lattice's hull): once
-                        // a ray has left it, it never comes back.
+                        // The sampled region is a ball: once a line has left it, it never
+                        // comes back.
                         break;
                     }
                 }
-                add(s0, from, f64::INFINITY);
-                success_sum += success;
-                beyond_sum += beyond;
+                ray.add(s0, 1.0 - mass(from));
+                tally = tally.plus(ray);
             }
-            Ok((r, success_sum, beyond_sum, evaluations))
+            Ok((r, tally, evaluations))
         })
         .collect::<Result<_, PredictError>>()?;
-    let mut success = vec![0.0; replicates];
-    let mut beyond = vec![0.0; replicates];
+    let mut tallies = vec![Tally::default(); replicates];
     let mut evaluations = 0;
-    for (r, s, b, e) in sums {
-        success[r] += s / per as f64;
-        beyond[r] += b / per as f64;
+    for (r, t, e) in sums {
+        tallies[r] = tallies[r].plus(t.scaled(1.0 / per as f64));
         evaluations += e;
     }
-    let (probability, standard_error) = mean_and_error(&success);
-    Ok(Integral {
-        probability,
-        standard_error,
-        mass_beyond: beyond.iter().sum::<f64>() / replicates as f64,
-        samples: replicates * per,
-        replicates,
+    Ok(summarise(
+        &tallies,
+        replicates * per,
         evaluations,
-        estimator: Estimator::Directional,
-    })
+        Estimator::Directional,
+    ))
 }

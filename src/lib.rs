@@ -28,6 +28,8 @@ pub mod lattice;
 pub mod plan;
 pub mod plot;
 pub mod predict;
+pub mod radial;
 pub mod sampler;
 pub mod subtask;
 pub mod validate;
+pub mod wire;

@@ -14,6 +14,7 @@ use cli::probability::{probability_command, ProbabilityArgs};
 use cli::query::{info_command, query_command, InfoArgs, QueryArgs};
 use cli::refine::{refine_command, RefineArgs};
 use cli::serve::{ipc_layout_command, serve_command, IpcLayoutArgs, ServeArgs};
+use cli::upgrade::{upgrade_command, UpgradeArgs};
 use cli::validate::{plot_curves_command, validate_command, PlotCurvesArgs, ValidateArgs};
 
 #[derive(Parser)]
@@ -35,6 +36,8 @@ enum Command {
     Build(BuildArgs),
     /// Describe a database file.
     Info(InfoArgs),
+    /// Convert database files of an older format version to the current one, in place.
+    Upgrade(UpgradeArgs),
     /// Predict the outcome of one input error from a database file.
     Query(QueryArgs),
     /// Success probability for an error density (paper eq. 5).
@@ -68,6 +71,7 @@ fn main() -> ExitCode {
         Command::Lattice(args) => lattice_command(&args),
         Command::Build(args) => build_command(&args),
         Command::Info(args) => info_command(&args),
+        Command::Upgrade(args) => upgrade_command(&args),
         Command::Query(args) => query_command(&args),
         Command::Probability(args) => probability_command(&args),
         Command::Plan(args) => plan_command(&args),

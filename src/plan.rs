@@ -19,10 +19,10 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::build::{creation_time, sample_point, success_radii, RadialSchedule};
 use crate::cells::Cells;
-use crate::db::{Contents, Metadata};
+use crate::db::{metadata::creation_time, Contents, Metadata};
 use crate::lattice::{self, DirectionSet, Family};
+use crate::radial::{RadialSchedule, Rays, SampleLayout};
 use crate::subtask::{ErrorAxis, OutputAxis, StatusFlags, Unit};
 
 /// The format tag of a plan's first line.
@@ -150,7 +150,8 @@ impl Plan {
                 set.dims()
             )));
         }
-        crate::build::check_schedule(&schedule).map_err(|e| PlanError::Lattice(e.to_string()))?;
+        let schedule = RadialSchedule::new(schedule.epsilon, schedule.max_radius)
+            .map_err(|e| PlanError::Lattice(e.to_string()))?;
         let cells = Cells::build(set).map_err(|e| PlanError::Lattice(e.to_string()))?;
         let samples = 1 + set.len() as u64 * schedule.steps() as u64;
         Ok(Plan {
@@ -226,10 +227,18 @@ impl Plan {
         }
     }
 
+    /// The sample layout.
+    pub fn layout(&self) -> SampleLayout {
+        SampleLayout::new(self.header.directions, self.schedule().steps())
+    }
+
     /// Sample `id` in physical units.
     pub fn sample(&self, id: u64) -> PlanSample {
         let schedule = self.schedule();
-        let scaled = sample_point(&self.cells.as_ref(), &schedule, id as usize);
+        let view = self.cells.as_ref();
+        let scaled = self
+            .layout()
+            .point(view.directions, view.dims, &schedule, id as usize);
         let e_x = self
             .header
             .error_axes
@@ -237,11 +246,9 @@ impl Plan {
             .zip(&scaled)
             .map(|(a, s)| a.to_physical(*s))
             .collect();
-        let steps = schedule.steps() as u64;
-        let (direction, step) = if id == 0 {
-            (None, 0)
-        } else {
-            (Some((id - 1) / steps), (id - 1) % steps + 1)
+        let (direction, step) = match self.layout().position(id as usize) {
+            None => (None, 0),
+            Some((d, s)) => (Some(d as u64), s as u64),
         };
         PlanSample {
             id,
@@ -348,7 +355,7 @@ impl Plan {
                 .collect()
         });
         let schedule = self.schedule();
-        let radii = success_radii(&flags, self.header.directions, &schedule);
+        let rays = Rays::from_grid(&flags, &self.layout(), &schedule);
         let metadata = Metadata {
             subtask: self.header.subtask.clone(),
             subtask_parameters: self.header.subtask_parameters.clone(),
@@ -370,7 +377,7 @@ impl Plan {
             radial_steps: schedule.steps() as u32,
             flags,
             outputs,
-            radii,
+            rays,
         })
     }
 }

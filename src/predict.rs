@@ -1,37 +1,96 @@
-//! Prediction: the interpolated output error and success of any input error, the paper's
-//! conservative polyhedral verdict, and the signed margin to the estimated boundary.
+//! Prediction: the output error and the success verdicts of any input error, with the signed
+//! margin to the estimated boundary.
 //!
-//! For `e_x` with scaled radius `r` and direction `u`, located in the cell with corners `c_k`
-//! and unnormalised weights `w = A^-1 u`:
-//! - The point `x = r u = sum_k lambda_k (R c_k)` with `lambda = w / sum(w)` and
-//!   `R = r sum(w)`: `x` is the barycentric combination of the corner rays' points at radius
-//!   `R` (not `r`: the facet through the unit corners passes inside the sphere). Each ray is
-//!   interpolated linearly between the radial samples bracketing `R` (the origin sample is shared
-//!   by every ray) and the K corner values are combined with `lambda`. This reproduces `e_y`
-//!   exactly wherever it is linear within the cell and along the rays.
-//! - The sampled region is the polytope with corners `D c_k`; a point beyond it (`R > D`, which
-//!   includes every `r > D`) is [`Status::Unknown`], never a guess.
-//! - Conservative verdict (paper section 6): with `d_k` the success radius of ray k, `e_x` is
-//!   inside iff `r sum_k (w_k / d_k) <= 1`; the boundary radius along `u` is
-//!   `r*(u) = 1 / sum_k (w_k / d_k)` and `r*(u) - r` is the signed margin (positive inside).
+//! For `e_x` with scaled radius `r` and direction `u`, located in the cell with corners `c_k`,
+//! unnormalised weights `w = A^-1 u` (for the unit `u`) and barycentric weights
+//! `lambda = w / sum(w)`, four verdicts are computed from the corner rays' boundaries (see
+//! [`crate::radial`]; `b_k` is a boundary's bracket midpoint, `d_k` the paper's success radius):
+//!
+//! - [`Verdict::Boundary`] (the default, [`DEFAULT_VERDICT`]): the boundary radius along `u`
+//!   interpolated over the corners at the error's own size, `r <= 1 / sum_k (lambda_k / b_k)`
+//!   (the harmonic interpolation of the corners' boundary radii, exact for a ball around the
+//!   origin). On rays with several boundaries (holes), each corner contributes the signed
+//!   distance `+-|1/r - 1/b|` to its nearest boundary, positive where the ray succeeds, and
+//!   the verdict is the sign of their `lambda`-weighted sum: the same rule where a ray has one
+//!   boundary, and holes shrink smoothly between a corner that has one and one that has none.
+//! - [`Verdict::Conservative`], the paper's polyhedral test: inside iff
+//!   `r sum_k (w_k / d_k) <= 1`, with `d_k` the last simulated success before the first
+//!   failure: a lower bound for convex regions.
+//! - [`Verdict::Optimistic`]: success if any corner's ray succeeds at `r` with every boundary at
+//!   the far end of its bracket: the upper end of the bracket a probability is reported with.
+//! - [`Verdict::Interpolated`] (the default before format 2, kept for comparison): the corners'
+//!   success indicators read at `R = r sum(w)` and interpolated, thresholded at 1/2. At `R` the
+//!   interpolation is exact for linear outputs, but for success it pulls the boundary in to
+//!   about the hull's facets: in 6D `sum(w)` reaches 1.2 (1004 directions) to 2 (98), so a point
+//!   at radius `r` is judged by the corners' outcomes at up to twice `r`.
+//!
+//! The output error `e_y` is interpolated at `R`, where it is exact for outputs linear in the
+//! error: each corner ray linearly between the radial samples bracketing `R` (the origin sample
+//! is shared by every ray), the K values combined with `lambda`. Where `R` exceeds D (the edge of
+//! the sampled ball between corners) the outermost samples stand in, and the prediction says so
+//! ([`Prediction::e_y_extrapolated`]): for an output linear in the error that reads it at
+//! `D / R` of its value, closer than reading the rays at `r` (`1 / sum(w)`).
+//!
+//! The sampled region is the ball of radius D: every ray is sampled to D, and every verdict reads
+//! the rays at `r`. An error beyond D is [`Status::Unknown`], never a guess.
 //!
 //! The prediction path does not allocate: the output error is written into a caller's buffer.
 
-use crate::cells::{CellsError, CellsRef};
+use crate::cells::{CellsError, CellsRef, Location};
 use crate::criterion::SuccessTable;
 use crate::db::{Contents, Database};
 use crate::lattice::MAX_DIMS;
+use crate::radial::{success_radius, Boundary, RadialSchedule, RaysRef, SampleLayout};
 use crate::subtask::StatusFlags;
 
 /// Whether a prediction could be made.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Status {
-    /// Inside the sampled region: every field is meaningful.
+    /// Inside the sampled ball: every field is meaningful.
     Ok,
-    /// Beyond the sampled region (radius beyond D along this direction's cell): only
-    /// `radius_lattice_units`, the conservative verdict (false) and the boundary are filled in.
+    /// Beyond the sampled radius D: only `radius_lattice_units` and the boundaries are filled
+    /// in, every verdict is false.
     Unknown,
 }
+
+/// A way to judge success from the database; see the module documentation for each.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Verdict {
+    /// The boundary radius interpolated over the corners at the error's own size.
+    #[default]
+    Boundary,
+    /// The paper's conservative polyhedral test.
+    Conservative,
+    /// The corners' success indicators interpolated at `R = r sum(w)`, thresholded at 1/2.
+    Interpolated,
+    /// Success if any corner succeeds at `r` (the far end of every bracket).
+    Optimistic,
+}
+
+impl Verdict {
+    /// Every verdict, in the order reports list them.
+    pub const ALL: [Verdict; 4] = [
+        Verdict::Boundary,
+        Verdict::Conservative,
+        Verdict::Interpolated,
+        Verdict::Optimistic,
+    ];
+
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Verdict::Boundary => "boundary",
+            Verdict::Conservative => "conservative",
+            Verdict::Interpolated => "interpolated",
+            Verdict::Optimistic => "optimistic",
+        }
+    }
+}
+
+/// The verdict every answer uses unless told otherwise: the most accurate one whose false
+/// positives stay within 2 % of the true failures on every validation of docs/validation.md.
+pub const DEFAULT_VERDICT: Verdict = Verdict::Boundary;
 
 /// The answer for one input error. Lengths in scaled lattice units (the database's unit scales
 /// convert them); the output error itself is in the subtask's physical units.
@@ -39,20 +98,78 @@ pub enum Status {
 pub struct Prediction {
     /// Ok or unknown.
     pub status: Status,
-    /// Interpolated success indicator in [0, 1].
-    pub success_interpolated: f64,
-    /// `success_interpolated >= 0.5`.
+    /// The default verdict ([`DEFAULT_VERDICT`]).
     pub success: bool,
     /// The paper's conservative polyhedral verdict.
     pub success_conservative: bool,
+    /// The optimistic verdict.
+    pub success_optimistic: bool,
+    /// The success indicator interpolated at `R = r sum(w)`, in [0, 1] (NaN where `R > D`); its
+    /// threshold at 1/2 is [`Verdict::Interpolated`].
+    pub success_interpolated: f64,
     /// Scaled radius `r` of the input error.
     pub radius_lattice_units: f64,
-    /// Estimated (conservative) boundary radius `r*(u)` along the input's direction.
+    /// The radius along the input's direction where the default verdict changes nearest to
+    /// `r` (D where it never does inside the sampled ball).
     pub boundary_radius_lattice_units: f64,
-    /// `r*(u) - r`: positive inside the conservative region, negative outside.
+    /// Signed distance to that boundary: positive where the default verdict is success.
     pub margin_lattice_units: f64,
+    /// The conservative boundary radius `r*(u) = 1 / sum_k (w_k / d_k)` along the direction.
+    pub conservative_boundary_radius_lattice_units: f64,
     /// The cell the direction fell in.
     pub cell: u32,
+    /// Whether `e_y` is extrapolated: the corner radius `R = r sum(w)` lies beyond D (between
+    /// the hull's facets scaled to D and the ball of radius D), so the rays' outermost samples
+    /// stand in for the samples at `R`.
+    pub e_y_extrapolated: bool,
+}
+
+impl Prediction {
+    /// The verdict of `verdict` (false when the status is unknown).
+    pub fn verdict(&self, verdict: Verdict) -> bool {
+        if self.status != Status::Ok {
+            return false;
+        }
+        match verdict {
+            Verdict::Boundary => self.success,
+            Verdict::Conservative => self.success_conservative,
+            Verdict::Interpolated => self.success_interpolated >= 0.5,
+            Verdict::Optimistic => self.success_optimistic,
+        }
+    }
+
+    /// The conservative margin `r*(u) - r` (the paper's histograms).
+    pub fn conservative_margin_lattice_units(&self) -> f64 {
+        self.conservative_boundary_radius_lattice_units - self.radius_lattice_units
+    }
+}
+
+/// The verdicts of one error without its output error: what integration needs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Verdicts {
+    /// Beyond the sampled radius D (every verdict false).
+    pub beyond: bool,
+    /// [`Verdict::Boundary`].
+    pub boundary: bool,
+    /// [`Verdict::Conservative`].
+    pub conservative: bool,
+    /// [`Verdict::Interpolated`].
+    pub interpolated: bool,
+    /// [`Verdict::Optimistic`].
+    pub optimistic: bool,
+}
+
+impl Verdicts {
+    /// The verdict of `verdict`.
+    #[inline]
+    pub fn get(&self, verdict: Verdict) -> bool {
+        match verdict {
+            Verdict::Boundary => self.boundary,
+            Verdict::Conservative => self.conservative,
+            Verdict::Interpolated => self.interpolated,
+            Verdict::Optimistic => self.optimistic,
+        }
+    }
 }
 
 /// Why no prediction could be made.
@@ -101,12 +218,17 @@ pub struct Predictor<'a> {
     scales: &'a [f64],
     flags: &'a [u32],
     outputs: &'a [f64],
-    radii: &'a [f64],
+    rays: RaysRef<'a>,
+    origin_success: bool,
     output_dims: usize,
-    steps: usize,
-    epsilon: f64,
-    max_radius: f64,
+    layout: SampleLayout,
+    schedule: RadialSchedule,
+    corner_exponent: f64,
 }
+
+/// Stand-in for an infinite distance in the signed-distance sum (finite, so a zero weight
+/// times it is zero, not NaN).
+const FAR: f64 = 1e300;
 
 impl<'a> Predictor<'a> {
     /// A predictor over a mapped database.
@@ -116,11 +238,10 @@ impl<'a> Predictor<'a> {
             db.scales(),
             db.flags(),
             db.outputs(),
-            db.radii(),
+            db.rays(),
             db.output_dims(),
-            db.radial_steps(),
-            db.epsilon(),
-            db.max_radius(),
+            db.layout(),
+            db.schedule(),
         )
     }
 
@@ -132,11 +253,10 @@ impl<'a> Predictor<'a> {
             scales,
             &contents.flags,
             &contents.outputs,
-            &contents.radii,
+            contents.rays.view(),
             contents.metadata.output_axes.len(),
-            contents.radial_steps as usize,
-            contents.metadata.epsilon,
-            contents.metadata.max_radius,
+            contents.layout(),
+            contents.schedule(),
         )
     }
 
@@ -146,46 +266,57 @@ impl<'a> Predictor<'a> {
         scales: &'a [f64],
         flags: &'a [u32],
         outputs: &'a [f64],
-        radii: &'a [f64],
+        rays: RaysRef<'a>,
         output_dims: usize,
-        steps: usize,
-        epsilon: f64,
-        max_radius: f64,
+        layout: SampleLayout,
+        schedule: RadialSchedule,
     ) -> Self {
         Predictor {
             cells,
             scales,
             flags,
             outputs,
-            radii,
+            rays,
+            origin_success: flags
+                .first()
+                .is_some_and(|&f| StatusFlags(f).contains(StatusFlags::SUCCESS)),
             output_dims,
-            steps,
-            epsilon,
-            max_radius,
+            layout,
+            schedule,
+            corner_exponent: 0.0,
         }
     }
 
     /// The same database judged by a user's success criterion instead of the recorded one:
-    /// the success indicator, the conservative verdict and the margins all use `table`
-    /// (built by [`SuccessTable::evaluate`] for this database).
+    /// every verdict and margin uses `table` (built by [`SuccessTable::evaluate`] for this
+    /// database).
     pub fn with_criterion(&self, table: &'a SuccessTable) -> Result<Predictor<'a>, PredictError> {
-        if table.flags.len() != self.flags.len() || table.radii.len() != self.radii.len() {
+        if table.flags.len() != self.flags.len() || table.rays.view().len() != self.rays.len() {
             return Err(PredictError::TableMismatch {
                 samples: self.flags.len(),
-                directions: self.radii.len(),
+                directions: self.rays.len(),
             });
         }
-        Ok(Predictor::from_parts(
+        let mut p = Predictor::from_parts(
             self.cells,
             self.scales,
             &table.flags,
             self.outputs,
-            &table.radii,
+            table.rays.view(),
             self.output_dims,
-            self.steps,
-            self.epsilon,
-            self.max_radius,
-        ))
+            self.layout,
+            self.schedule,
+        );
+        p.corner_exponent = self.corner_exponent;
+        Ok(p)
+    }
+
+    /// The boundary verdict reading the corners at `r sum(w)^exponent` instead of `r`
+    /// (exponent 0, the default; 1 reads them at the hull's facets like the interpolated
+    /// verdict). For measuring the rule, not for production use.
+    pub fn with_corner_exponent(mut self, exponent: f64) -> Self {
+        self.corner_exponent = exponent;
+        self
     }
 
     /// Unit scales (physical per lattice unit), one per error coordinate.
@@ -195,12 +326,12 @@ impl<'a> Predictor<'a> {
 
     /// Radial step epsilon (scaled lattice units).
     pub fn epsilon(&self) -> f64 {
-        self.epsilon
+        self.schedule.epsilon
     }
 
     /// Maximal sampled radius D (scaled lattice units).
     pub fn max_radius(&self) -> f64 {
-        self.max_radius
+        self.schedule.max_radius
     }
 
     /// Error dimension K.
@@ -213,21 +344,19 @@ impl<'a> Predictor<'a> {
         self.output_dims
     }
 
-    /// Predicts for `error` (physical units), writing the interpolated `e_y` into `e_y` (length
-    /// M; NaN when the status is unknown). Does not allocate.
-    pub fn predict_into(&self, error: &[f64], e_y: &mut [f64]) -> Result<Prediction, PredictError> {
+    /// The triangulation.
+    pub fn cells(&self) -> CellsRef<'a> {
+        self.cells
+    }
+
+    /// Checks `error` and returns it in scaled units with its radius.
+    #[inline]
+    fn scale(&self, error: &[f64]) -> Result<([f64; MAX_DIMS], f64), PredictError> {
         let k = self.cells.dims;
-        let m = self.output_dims;
         if error.len() != k {
             return Err(PredictError::WrongDims {
                 expected: k,
                 got: error.len(),
-            });
-        }
-        if e_y.len() != m {
-            return Err(PredictError::WrongOutputDims {
-                expected: m,
-                got: e_y.len(),
             });
         }
         let mut s = [0.0f64; MAX_DIMS];
@@ -240,90 +369,88 @@ impl<'a> Predictor<'a> {
             r2 += s[i] * s[i];
         }
         let r = r2.sqrt();
-        if r == 0.0 {
-            e_y.copy_from_slice(&self.outputs[..m]);
-            let ok = StatusFlags(self.flags[0]).contains(StatusFlags::SUCCESS);
-            let indicator = if ok { 1.0 } else { 0.0 };
-            // No direction: the boundary is the closest one of any direction (a scan, but only
-            // for the exact origin, so constructing a predictor stays O(1)).
-            let min_radius = self.radii.iter().copied().fold(f64::INFINITY, f64::min);
-            return Ok(Prediction {
-                status: Status::Ok,
-                success_interpolated: indicator,
-                success: ok,
-                success_conservative: ok && min_radius > 0.0,
-                radius_lattice_units: 0.0,
-                boundary_radius_lattice_units: min_radius,
-                margin_lattice_units: min_radius,
-                cell: 0,
+        if !r.is_finite() {
+            // Finite coordinates whose squares overflow: beyond any database.
+            return Err(PredictError::NonFinite { index: 0 });
+        }
+        Ok((s, r))
+    }
+
+    /// Locates the scaled error `s` (non-zero), starting the walk at `hint` if given.
+    #[inline]
+    fn locate(&self, s: &[f64], hint: Option<u32>) -> Result<Location, PredictError> {
+        Ok(match hint {
+            Some(h) => self.cells.locate_near(s, h)?,
+            None => self.cells.locate(s)?,
+        })
+    }
+
+    /// Predicts for `error` (physical units), writing the interpolated `e_y` into `e_y` (length
+    /// M; NaN when the status is unknown). Does not allocate.
+    pub fn predict_into(&self, error: &[f64], e_y: &mut [f64]) -> Result<Prediction, PredictError> {
+        self.predict_near(error, e_y, None)
+    }
+
+    /// [`Self::predict_into`] with the walk starting at cell `hint` (a neighbouring query's
+    /// cell, from [`Prediction::cell`]): the same answer, cheaper when the errors are close.
+    pub fn predict_near(
+        &self,
+        error: &[f64],
+        e_y: &mut [f64],
+        hint: Option<u32>,
+    ) -> Result<Prediction, PredictError> {
+        if e_y.len() != self.output_dims {
+            return Err(PredictError::WrongOutputDims {
+                expected: self.output_dims,
+                got: e_y.len(),
             });
         }
-        let location = self.cells.locate(&s[..k])?;
-        // `s` is not normalised: its raw weights are r times those of the unit direction.
-        let mut weight_sum = 0.0;
-        let mut inverse_boundary = 0.0;
-        for j in 0..k {
-            let w = location.raw_weights[j] / r;
-            weight_sum += w;
-            if w > 0.0 {
-                // A corner with d_k = 0 makes the boundary 0 (inverse infinite), as it should.
-                inverse_boundary += w / self.radii[location.corners[j] as usize];
-            }
+        let (s, r) = self.scale(error)?;
+        if r == 0.0 {
+            return Ok(self.at_origin(e_y));
         }
-        let boundary = 1.0 / inverse_boundary;
-        let conservative = r * inverse_boundary <= 1.0;
-        let corner_radius = r * weight_sum;
-        let mut prediction = Prediction {
-            status: Status::Ok,
-            success_interpolated: f64::NAN,
-            success: false,
-            success_conservative: conservative,
-            radius_lattice_units: r,
-            boundary_radius_lattice_units: boundary,
-            margin_lattice_units: boundary - r,
-            cell: location.cell,
-        };
-        if corner_radius > self.max_radius * (1.0 + 1e-12) {
-            prediction.status = Status::Unknown;
-            prediction.success_conservative = false;
+        let location = self.locate(&s[..self.cells.dims], hint)?;
+        let (prediction, corner_radius) = self.judge(&location, r);
+        if prediction.status == Status::Ok {
+            self.interpolate_outputs(&location, corner_radius, e_y);
+        } else {
             e_y.fill(f64::NAN);
-            return Ok(prediction);
         }
-        // Bracketing radial steps at radius R on every corner ray.
-        let position = corner_radius / self.epsilon;
-        let mut lower = position.floor() as usize;
-        let mut t = position - lower as f64;
-        if lower >= self.steps {
-            lower = self.steps - 1;
-            t = 1.0;
-        }
-        e_y.fill(0.0);
-        let mut indicator = 0.0;
-        for j in 0..k {
-            let lambda = location.weights[j];
-            let direction = location.corners[j] as usize;
-            for (step, factor) in [(lower, 1.0 - t), (lower + 1, t)] {
-                let weight = lambda * factor;
-                if weight == 0.0 {
-                    continue;
-                }
-                let sample = if step == 0 {
-                    0
-                } else {
-                    1 + direction * self.steps + step - 1
-                };
-                if StatusFlags(self.flags[sample]).contains(StatusFlags::SUCCESS) {
-                    indicator += weight;
-                }
-                let y = &self.outputs[sample * m..(sample + 1) * m];
-                for (out, v) in e_y.iter_mut().zip(y) {
-                    *out += weight * v;
-                }
-            }
-        }
-        prediction.success_interpolated = indicator.clamp(0.0, 1.0);
-        prediction.success = prediction.success_interpolated >= 0.5;
         Ok(prediction)
+    }
+
+    /// The verdicts of `error` (physical units) without its output error, and its cell.
+    pub fn verdicts(
+        &self,
+        error: &[f64],
+        hint: Option<u32>,
+    ) -> Result<(Verdicts, u32), PredictError> {
+        let (s, r) = self.scale(error)?;
+        if r == 0.0 {
+            let ok = self.origin_success;
+            return Ok((
+                Verdicts {
+                    beyond: false,
+                    boundary: ok,
+                    conservative: ok && self.min_success_radius() > 0.0,
+                    interpolated: ok,
+                    optimistic: ok,
+                },
+                0,
+            ));
+        }
+        let location = self.locate(&s[..self.cells.dims], hint)?;
+        let (p, _) = self.judge(&location, r);
+        Ok((
+            Verdicts {
+                beyond: p.status == Status::Unknown,
+                boundary: p.verdict(Verdict::Boundary),
+                conservative: p.verdict(Verdict::Conservative),
+                interpolated: p.verdict(Verdict::Interpolated),
+                optimistic: p.verdict(Verdict::Optimistic),
+            },
+            location.cell,
+        ))
     }
 
     /// [`Self::predict_into`] with a freshly allocated output vector, for convenience.
@@ -331,5 +458,288 @@ impl<'a> Predictor<'a> {
         let mut e_y = vec![0.0; self.output_dims];
         let p = self.predict_into(error, &mut e_y)?;
         Ok((p, e_y))
+    }
+
+    fn min_success_radius(&self) -> f64 {
+        (0..self.rays.len())
+            .map(|k| success_radius(self.origin_success, self.rays.ray(k), self.max_radius()))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    fn at_origin(&self, e_y: &mut [f64]) -> Prediction {
+        let m = self.output_dims;
+        e_y.copy_from_slice(&self.outputs[..m]);
+        let ok = self.origin_success;
+        // No direction: the boundary is the closest one of any direction (a scan, but only for
+        // the exact origin, so constructing a predictor stays O(1)).
+        let min_radius = self.min_success_radius();
+        Prediction {
+            status: Status::Ok,
+            success: ok,
+            success_conservative: ok && min_radius > 0.0,
+            success_optimistic: ok,
+            success_interpolated: if ok { 1.0 } else { 0.0 },
+            radius_lattice_units: 0.0,
+            boundary_radius_lattice_units: min_radius,
+            margin_lattice_units: if ok { min_radius } else { 0.0 },
+            conservative_boundary_radius_lattice_units: min_radius,
+            cell: 0,
+            e_y_extrapolated: false,
+        }
+    }
+
+    /// Every verdict and margin at radius `r` in the located cell; also returns the corner
+    /// radius `R = r sum(w)` at which the outputs are read.
+    #[inline]
+    fn judge(&self, location: &Location, r: f64) -> (Prediction, f64) {
+        let k = self.cells.dims;
+        let d = self.max_radius();
+        // `location` is of the scaled error, whose raw weights are r times those of `u`.
+        let mut weight_sum = 0.0;
+        for j in 0..k {
+            weight_sum += location.raw_weights[j] / r;
+        }
+        let corner_radius = r * weight_sum;
+        let rho = if self.corner_exponent == 0.0 {
+            r
+        } else {
+            r * weight_sum.powf(self.corner_exponent)
+        };
+        let mut inverse_conservative = 0.0;
+        let mut inverse_boundary = 0.0;
+        let mut simple = true;
+        let mut optimistic = false;
+        for j in 0..k {
+            let corner = location.corners[j] as usize;
+            let ray = self.rays.ray(corner);
+            let w = location.raw_weights[j] / r;
+            let lambda = location.weights[j];
+            let d_k = success_radius(self.origin_success, ray, d);
+            if w > 0.0 {
+                // A corner with d_k = 0 makes the boundary 0 (inverse infinite), as it should.
+                inverse_conservative += w / d_k;
+                optimistic |= optimistic_at(self.origin_success, ray, r);
+            }
+            if self.origin_success && ray.len() <= 1 {
+                let b = ray.first().map_or(d, Boundary::estimate);
+                inverse_boundary += lambda / b;
+            } else {
+                simple = false;
+            }
+        }
+        let conservative_boundary = 1.0 / inverse_conservative;
+        let stretch = rho / r;
+        let (success, boundary) = if simple {
+            let b = 1.0 / inverse_boundary;
+            (rho <= b, (b / stretch).min(d))
+        } else {
+            self.boundary_slow(location, r, stretch)
+        };
+        let mut p = Prediction {
+            status: Status::Ok,
+            success,
+            success_conservative: r * inverse_conservative <= 1.0,
+            success_optimistic: optimistic,
+            success_interpolated: f64::NAN,
+            radius_lattice_units: r,
+            boundary_radius_lattice_units: boundary,
+            margin_lattice_units: if success {
+                (boundary - r).abs()
+            } else {
+                -(boundary - r).abs()
+            },
+            conservative_boundary_radius_lattice_units: conservative_boundary,
+            cell: location.cell,
+            e_y_extrapolated: corner_radius > self.schedule.outermost(),
+        };
+        if r > self.schedule.outermost() {
+            p.status = Status::Unknown;
+            p.success = false;
+            p.success_conservative = false;
+            p.success_optimistic = false;
+            return (p, corner_radius);
+        }
+        if corner_radius <= self.schedule.outermost() {
+            p.success_interpolated = self.indicator_at(location, corner_radius);
+        }
+        (p, corner_radius)
+    }
+
+    /// The boundary verdict on cells with a corner of several boundaries (or a failing origin):
+    /// the sign of the weighted signed distances, and the nearest radius where it changes.
+    fn boundary_slow(&self, location: &Location, r: f64, stretch: f64) -> (bool, f64) {
+        let d = self.max_radius();
+        let field = |rho: f64| -> f64 {
+            let mut sum = 0.0;
+            for j in 0..self.cells.dims {
+                let lambda = location.weights[j];
+                if lambda > 0.0 {
+                    let ray = self.rays.ray(location.corners[j] as usize);
+                    sum += lambda * signed_distance(self.origin_success, ray, d, rho);
+                }
+            }
+            sum
+        };
+        let rho = r * stretch;
+        let here = field(rho);
+        let success = here >= 0.0;
+        // The field is piecewise linear in 1/rho between the corners' breakpoints (their
+        // boundaries and the points halfway between two, in 1/rho): look for the nearest
+        // breakpoint on either side where its sign differs, and interpolate linearly in 1/rho.
+        const MAX_BREAKPOINTS: usize = 64;
+        let mut nearest = if success { d } else { 0.0 };
+        let mut best = (nearest - rho).abs();
+        for outward in [true, false] {
+            let mut previous = (rho, here);
+            for _ in 0..MAX_BREAKPOINTS {
+                let Some(next) = self.next_breakpoint(location, previous.0, outward) else {
+                    break;
+                };
+                let value = field(next);
+                if (value >= 0.0) != success {
+                    let (t0, t1) = (1.0 / previous.0, 1.0 / next);
+                    let t = t0 + (t1 - t0) * previous.1 / (previous.1 - value);
+                    let crossing = 1.0 / t;
+                    if (crossing - rho).abs() < best {
+                        best = (crossing - rho).abs();
+                        nearest = crossing;
+                    }
+                    break;
+                }
+                previous = (next, value);
+            }
+        }
+        (success, (nearest / stretch).min(d))
+    }
+
+    /// The corners' next breakpoint beyond `rho` (outward) or before it (inward).
+    fn next_breakpoint(&self, location: &Location, rho: f64, outward: bool) -> Option<f64> {
+        let d = self.max_radius();
+        let mut best: Option<f64> = None;
+        let mut consider = |x: f64| {
+            let ok = if outward {
+                x > rho * (1.0 + 1e-12) && x <= d
+            } else {
+                x < rho * (1.0 - 1e-12) && x > 0.0
+            };
+            if ok && best.is_none_or(|b| if outward { x < b } else { x > b }) {
+                best = Some(x);
+            }
+        };
+        for j in 0..self.cells.dims {
+            if location.weights[j] <= 0.0 {
+                continue;
+            }
+            let ray = self.rays.ray(location.corners[j] as usize);
+            let mut previous: Option<f64> = None;
+            for b in ray.iter().map(Boundary::estimate) {
+                consider(b);
+                if let Some(a) = previous {
+                    consider(2.0 / (1.0 / a + 1.0 / b));
+                }
+                previous = Some(b);
+            }
+        }
+        best
+    }
+
+    /// The corners' success indicators interpolated at the corner radius `radius`.
+    #[inline]
+    fn indicator_at(&self, location: &Location, radius: f64) -> f64 {
+        let (lower, t) = self.bracket(radius);
+        let mut indicator = 0.0;
+        for j in 0..self.cells.dims {
+            let direction = location.corners[j] as usize;
+            for (step, factor) in [(lower, 1.0 - t), (lower + 1, t)] {
+                let weight = location.weights[j] * factor;
+                if weight != 0.0
+                    && StatusFlags(self.flags[self.layout.index(direction, step)])
+                        .contains(StatusFlags::SUCCESS)
+                {
+                    indicator += weight;
+                }
+            }
+        }
+        indicator.clamp(0.0, 1.0)
+    }
+
+    /// The radial steps bracketing `radius` and the fraction of the way to the upper one (the
+    /// last two steps, fraction 1, beyond the last sample).
+    #[inline]
+    fn bracket(&self, radius: f64) -> (usize, f64) {
+        let steps = self.layout.steps;
+        let position = radius / self.schedule.epsilon;
+        let lower = position.floor() as usize;
+        if lower >= steps {
+            (steps - 1, 1.0)
+        } else {
+            (lower, position - lower as f64)
+        }
+    }
+
+    /// `e_y` interpolated at the corner radius `radius` (see the module documentation).
+    #[inline]
+    fn interpolate_outputs(&self, location: &Location, radius: f64, e_y: &mut [f64]) {
+        let m = self.output_dims;
+        let (lower, t) = self.bracket(radius);
+        e_y.fill(0.0);
+        for j in 0..self.cells.dims {
+            let direction = location.corners[j] as usize;
+            for (step, factor) in [(lower, 1.0 - t), (lower + 1, t)] {
+                let weight = location.weights[j] * factor;
+                if weight == 0.0 {
+                    continue;
+                }
+                let sample = self.layout.index(direction, step);
+                let y = &self.outputs[sample * m..(sample + 1) * m];
+                for (out, v) in e_y.iter_mut().zip(y) {
+                    *out += weight * v;
+                }
+            }
+        }
+    }
+}
+
+/// Whether a ray succeeds at `r` with every boundary at the far end of its bracket (success
+/// stretches as long as the observations allow).
+#[inline]
+fn optimistic_at(origin_success: bool, ray: &[Boundary], r: f64) -> bool {
+    let mut state = origin_success;
+    for b in ray {
+        // Between `inner` and `outer` either state is possible: success is.
+        if r < b.inner {
+            return state;
+        }
+        if r <= b.outer {
+            return true;
+        }
+        state = !state;
+    }
+    state
+}
+
+/// A ray's signed distance at `rho` to its nearest boundary, in inverse radius: positive where
+/// it succeeds. The end of the sampled ray, D, counts as a boundary when the ray succeeds there
+/// (success is not known beyond it).
+#[inline]
+fn signed_distance(origin_success: bool, ray: &[Boundary], max_radius: f64, rho: f64) -> f64 {
+    let t = 1.0 / rho;
+    let mut state = origin_success;
+    let mut distance = FAR;
+    for b in ray {
+        let e = b.estimate();
+        distance = distance.min((t - 1.0 / e).abs());
+        if e <= rho {
+            state = !state;
+        }
+    }
+    let last_state = origin_success ^ (ray.len() % 2 == 1);
+    if last_state {
+        distance = distance.min((t - 1.0 / max_radius).abs());
+    }
+    if state {
+        distance
+    } else {
+        -distance
     }
 }

@@ -2,51 +2,53 @@
 //! change answers most (the paper's own proposed fix for the curse of dimension: a lattice that
 //! adapts its resolution where accuracy requires it).
 //!
-//! A round does, within its simulation budget:
+//! A *round* goes through phases:
 //!
-//! 1. **Boundary search.** Every direction whose success radius `d_k` is known only to within
-//!    more than the tolerance (a grid direction knows it to one radial step `epsilon`: its last
-//!    success and its first failure) is bisected between its last known success and first
-//!    known failure, one simulation per halving. The conservative verdict depends on the
-//!    directions' `d_k` alone, and a grid `d_k` is always up to `epsilon` short.
-//! 2. **Splitting.** Each cell is scored by how wide it is, with a bonus where its corners
+//! 1. **Bisection.** Every ray boundary whose bracket is wider than the tolerance (a grid
+//!    boundary is known to one radial step `epsilon`: the last sample on one side and the
+//!    first on the other) is halved, one simulation per boundary per step, until every bracket
+//!    is within the tolerance. Every boundary of a ray is refined, the holes' too.
+//! 2. **Search.** Each cell is scored by how wide it is, with a bonus where its corners
 //!    disagree about the boundary: `(largest angle between two corners) * (D + 2 (max d - min
 //!    d))`. Width comes first because a bump or dent of the boundary between corners is
 //!    invisible to them. The best scoring cells (a `growth` fraction of the directions) get a
-//!    new direction at their (jittered) corner centroid; its `d_k` is found by probing at the
-//!    current prediction, stepping out until a success and a failure bracket it, and
-//!    bisecting: 4.5-6.4 simulations per direction measured on the 6D subtasks, no radial walk. The lattice is then triangulated
-//!    again (qhull) in place, the new directions appended after the old ones.
+//!    new direction at their (jittered) corner centroid, whose boundary is searched for: a
+//!    probe at the current prediction, steps out (doubling) until a success and a failure
+//!    bracket it, then bisection (4.5-6.4 simulations per direction measured on the 6D
+//!    subtasks, no radial walk). When every search is done, the lattice is triangulated again
+//!    (qhull) in place, the new directions appended after the old ones.
 //!
 //!    Given the error density the database will serve ([`RefineParams::sigma`]), the score is
 //!    instead the cell's expected misclassified probability: its solid angle times the
 //!    density's radial mass over the band of radii where its verdict is uncertain (from the
 //!    conservative facet's deepest point to the farthest corner). Refinement then goes where
-//!    the robot's errors meet the boundary, not into the density's tails; measured on the 6D
-//!    star and the 6D Rapier grasp, this is what halves the false negatives of the uniform
-//!    lattice within its budget (docs/validation.md).
-//! 3. **Filling.** Once no cell is worth splitting, the radial samples of added directions
-//!    (marked [`StatusFlags::UNSIMULATED`]: their success implied by `d_k`, their output
-//!    unknown) are simulated, nearest the origin first, so that `e_y` and user criteria see
-//!    them.
+//!    the robot's errors meet the boundary, not into the density's tails.
+//! 3. **Filling.** In a round where no cell is worth splitting, the radial samples of added
+//!    directions (marked [`StatusFlags::UNSIMULATED`]: their success implied by the search,
+//!    their output the previous generation's interpolation) are simulated, nearest the origin
+//!    first, so that `e_y` and user criteria see them; the ray's boundaries are then recomputed
+//!    from every observation.
 //!
-//! Each round's result is a complete new generation of the database, written atomically by
-//! [`refine_file`]; a process killed mid-round loses only that round, and the next run goes on
-//! from the last generation on disk. The budget (`max_simulations`) counts the simulations
-//! recorded in the file's refinement history, so a rerun continues towards the same total.
-//!
-//! Success along a ray is assumed to be an interval `[0, d_k)` (the paper's star-shaped
-//! region): bisection finds one transition, not holes inside the region.
+//! Each phase advances in *steps*: a batch of independent probes ([`plan_step`]), simulated in
+//! any order and in parallel, whose outcomes are applied at once ([`apply_step`]) as one new
+//! generation of the file. A step is a pure function of the file (and the parameters), so the
+//! same steps can be computed by anyone: `latticedb refine` simulates them itself, `refine
+//! --ask`/`--tell` hands them to another simulator or a cluster, with byte-identical
+//! generations. The round in progress (its phase, its searches) is kept in the file's metadata,
+//! so a process killed mid-round loses only the step in flight. The budget
+//! (`max_simulations`) counts the simulations recorded in the file, so a rerun continues
+//! towards the same total, and a step's probes are cut to what is left, in a fixed order.
 
 use std::path::Path;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::cells::{Cells, CellsError};
-use crate::db::{Contents, Database, DbError};
-use crate::lattice::{DirectionSet, LatticeError};
+use crate::cells::{Cells, CellsError, CellsRef};
+use crate::db::metadata::{Phase, RoundState, Search, SearchStage, StepRecord};
+use crate::db::{Contents, Database, DbError, Refinement, RefinementRound};
+use crate::lattice::{DirectionSet, LatticeError, MAX_DIMS};
+use crate::radial::{boundaries_from_observations, success_radius, Boundary, Rays};
 use crate::subtask::{Outcome, StatusFlags, Subtask, SubtaskError};
 
 /// How a refinement runs.
@@ -54,10 +56,8 @@ use crate::subtask::{Outcome, StatusFlags, Subtask, SubtaskError};
 pub struct RefineParams {
     /// Total refinement simulations the file may record (the initial build not counted).
     pub max_simulations: usize,
-    /// Target tolerance on success radii, scaled lattice units: bisection stops below it, and a
-    /// cell narrower than it at the boundary is not split. `None`: `epsilon / 2` (finer than
-    /// the grid; finer still trades false negatives for false positives, because the grid's
-    /// own shortfall of up to `epsilon` is what kept the verdict conservative between corners).
+    /// Target tolerance on boundary brackets, scaled lattice units: bisection stops below it,
+    /// and a cell narrower than it at the boundary is not split. `None`: `epsilon / 2`.
     pub tolerance: Option<f64>,
     /// New directions per round, as a fraction of the current count (rounds grow the lattice
     /// geometrically, so the number of re-triangulations stays logarithmic).
@@ -67,8 +67,7 @@ pub struct RefineParams {
     /// The error density the database will be used with, if known: standard deviations of a
     /// zero-mean Gaussian, one for all or one per error coordinate, physical units (as
     /// `validate --sigma`). With it, cells are split by the probability mass of their band of
-    /// uncertain verdicts (where a misclassification costs most); without it, by width and
-    /// corner disagreement alone.
+    /// uncertain verdicts; without it, by width and corner disagreement alone.
     pub sigma: Option<Vec<f64>>,
 }
 
@@ -84,61 +83,77 @@ impl Default for RefineParams {
     }
 }
 
-/// What one round did (kept in the file's metadata).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RefinementRound {
-    /// 1, 2, ...
-    pub round: u64,
-    /// Simulations spent in this round.
-    pub simulations: u64,
-    /// Directions before the round.
-    pub directions_before: u64,
-    /// Directions added by splitting.
-    pub directions_added: u64,
-    /// Directions whose success radius was bisected.
-    pub directions_bisected: u64,
-    /// Unsimulated samples filled.
-    pub samples_filled: u64,
-    /// The tolerance, scaled lattice units.
-    pub tolerance: f64,
-    /// The error density the splitting targeted (Gaussian standard deviations per error
-    /// coordinate, physical units), if any.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub sigma: Option<Vec<f64>>,
+/// What a probe is for: the key its outcome is applied by.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ProbeKey {
+    /// Halving boundary `index` of ray `ray`.
+    Boundary {
+        /// The ray.
+        ray: u32,
+        /// The boundary along it.
+        index: u32,
+    },
+    /// The next probe of search `index`.
+    Search {
+        /// The search.
+        index: u32,
+    },
+    /// Simulating sample `index`.
+    Sample {
+        /// The sample index.
+        index: u64,
+    },
 }
 
-/// The refinement history and state of a database (in its metadata).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Refinement {
-    /// Every round so far.
-    pub rounds: Vec<RefinementRound>,
-    /// Simulations of all rounds.
-    pub simulations: u64,
-    /// Simulations of the initial build (its simulated samples).
-    pub initial_simulations: u64,
-    /// The success criterion the radii refer to (the subtask's recorded one).
-    pub criterion: String,
-    /// Per direction, the smallest radius known to fail (scaled units; `None` when no failure
-    /// is known up to D). Together with the success radius it brackets the boundary.
-    pub failure_radii: Vec<Option<f64>>,
+/// One simulation a step asks for.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Probe {
+    /// What it is for.
+    pub key: ProbeKey,
+    /// The scaled error to simulate.
+    pub point: Vec<f64>,
 }
 
-impl Refinement {
-    /// Simulations behind the database: the initial build's plus every round's.
-    pub fn total_simulations(&self) -> u64 {
-        self.initial_simulations + self.simulations
+/// The next step of a refinement: the probes of one batch and the state they belong to.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Step {
+    /// The generation the step was planned from (and applies to).
+    pub generation: u64,
+    /// The round and phase after the transitions planning made (a new round, the next
+    /// phase, the chosen searches).
+    pub round: RoundState,
+    /// The probes, in a fixed order.
+    pub probes: Vec<Probe>,
+}
+
+impl Step {
+    /// A digest of the step (generation, phase, every probe's key and point), identifying
+    /// what outcomes were computed for.
+    pub fn digest(&self) -> u32 {
+        let mut h = crc32fast::Hasher::new();
+        h.update(&self.generation.to_le_bytes());
+        h.update(&[self.round.phase as u8]);
+        h.update(&self.round.number.to_le_bytes());
+        for p in &self.probes {
+            h.update(serde_json::to_string(&p.key).unwrap_or_default().as_bytes());
+            for x in &p.point {
+                h.update(&x.to_le_bytes());
+            }
+        }
+        h.finalize()
     }
 }
 
-/// Simulations behind a database's contents (its simulated samples plus refinement searches).
-pub fn simulations_of(contents_flags: &[u32], refinement: Option<&Refinement>) -> u64 {
-    match refinement {
-        Some(r) => r.total_simulations(),
-        None => contents_flags
-            .iter()
-            .filter(|&&f| f & StatusFlags::UNSIMULATED.0 == 0)
-            .count() as u64,
-    }
+/// What planning found.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Planned {
+    /// A step to simulate.
+    Step(Box<Step>),
+    /// Nothing left worth simulating at this tolerance.
+    Converged,
+    /// The budget is spent.
+    BudgetSpent,
 }
 
 /// Why a refinement failed.
@@ -169,107 +184,6 @@ pub enum RefineError {
     BadParams(String),
 }
 
-/// The outcome of one call of [`refine_round`].
-#[derive(Debug)]
-pub enum RoundOutcome {
-    /// A new generation.
-    Refined(Box<Contents>, RefinementRound),
-    /// Nothing left worth simulating at this tolerance.
-    Converged,
-    /// The budget is spent.
-    BudgetSpent,
-}
-
-/// Counts simulations and stops at the budget (shared by the round's worker threads).
-struct Budget<'a> {
-    left: AtomicUsize,
-    spent: AtomicUsize,
-    on_simulation: &'a (dyn Fn() + Sync),
-}
-
-impl Budget<'_> {
-    /// Takes one simulation from the budget; false when none is left.
-    fn take(&self) -> bool {
-        let ok = self
-            .left
-            .fetch_update(Ordering::Relaxed, Ordering::Relaxed, |l| l.checked_sub(1))
-            .is_ok();
-        if ok {
-            self.spent.fetch_add(1, Ordering::Relaxed);
-            (self.on_simulation)();
-        }
-        ok
-    }
-}
-
-/// Simulates `radius * u` (scaled) and returns the subtask's verdict; `None` when the budget
-/// is spent.
-fn succeeds(
-    subtask: &dyn Subtask,
-    u: &[f64],
-    radius: f64,
-    budget: &Budget<'_>,
-) -> Result<Option<bool>, RefineError> {
-    if !budget.take() {
-        return Ok(None);
-    }
-    Ok(Some(simulate_at(subtask, u, radius)?.success()))
-}
-
-/// Simulates the scaled error `radius * u` (converted to the subtask's physical units).
-fn simulate_at(subtask: &dyn Subtask, u: &[f64], radius: f64) -> Result<Outcome, RefineError> {
-    let error: Vec<f64> = subtask
-        .error_axes()
-        .iter()
-        .zip(u)
-        .map(|(a, x)| a.to_physical(radius * x))
-        .collect();
-    subtask
-        .simulate(&error)
-        .map_err(|source| RefineError::Simulation { error, source })
-}
-
-/// Bisects `[lo, hi]` (success at `lo`, failure at `hi`) until it is narrower than
-/// `tolerance` or the budget is spent.
-fn bisect(
-    subtask: &dyn Subtask,
-    u: &[f64],
-    mut lo: f64,
-    mut hi: f64,
-    tolerance: f64,
-    budget: &Budget<'_>,
-) -> Result<(f64, f64), RefineError> {
-    while hi - lo > tolerance {
-        let mid = 0.5 * (lo + hi);
-        match succeeds(subtask, u, mid, budget)? {
-            Some(true) => lo = mid,
-            Some(false) => hi = mid,
-            None => break,
-        }
-    }
-    Ok((lo, hi))
-}
-
-/// Per direction, the smallest grid radius whose sample failed (infinite if none up to D).
-fn grid_failure_radii(contents: &Contents) -> Vec<f64> {
-    let n = contents.cells.as_ref().direction_count();
-    let steps = contents.radial_steps as usize;
-    let eps = contents.metadata.epsilon;
-    let ok = |f: u32| StatusFlags(f).contains(StatusFlags::SUCCESS);
-    (0..n)
-        .map(|k| {
-            if !ok(contents.flags[0]) {
-                return 0.0;
-            }
-            let ray = &contents.flags[1 + k * steps..1 + (k + 1) * steps];
-            match ray.iter().position(|&f| !ok(f)) {
-                None => f64::INFINITY,
-                Some(i) => (i + 1) as f64 * eps,
-            }
-        })
-        .collect()
-}
-
 /// Per scaled error coordinate, the precision `1 / sigma^2` of the zero-mean Gaussian with
 /// standard deviations `sigma` (physical units).
 fn density_precision(meta: &crate::db::Metadata, sigma: &[f64]) -> Result<Vec<f64>, RefineError> {
@@ -291,12 +205,9 @@ fn density_precision(meta: &crate::db::Metadata, sigma: &[f64]) -> Result<Vec<f6
 
 /// The unit centroid of cell `c`'s corner directions, where a split puts its new direction and
 /// where the cell's facet sags most (`None` if the corners cancel out).
-fn corner_centroid(
-    view: &crate::cells::CellsRef<'_>,
-    c: usize,
-) -> Option<[f64; crate::lattice::MAX_DIMS]> {
+fn corner_centroid(view: &CellsRef<'_>, c: usize) -> Option<[f64; MAX_DIMS]> {
     let k = view.dims;
-    let mut u = [0.0f64; crate::lattice::MAX_DIMS];
+    let mut u = [0.0f64; MAX_DIMS];
     for &i in view.cell_corners(c) {
         for (x, y) in u[..k].iter_mut().zip(view.direction(i as usize)) {
             *x += y;
@@ -313,7 +224,7 @@ fn corner_centroid(
 /// the tolerance. This is the expected misclassified probability the split can remove: a
 /// wide band far out in the density's tail costs less than a thin one where the errors are.
 fn uncertain_mass(
-    view: &crate::cells::CellsRef<'_>,
+    view: &CellsRef<'_>,
     c: usize,
     radii: &[f64],
     precision: &[f64],
@@ -322,18 +233,19 @@ fn uncertain_mass(
 ) -> f64 {
     let k = view.dims;
     let corners = view.cell_corners(c);
-    let inverse = &view.inverse[c * k * k..(c + 1) * k * k];
     let Some(u) = corner_centroid(view, c) else {
+        return 0.0;
+    };
+    let Some(w) = view.cell_weights(c, &u[..k]) else {
         return 0.0;
     };
     let (mut nearest, mut farthest, mut inverse_boundary) = (f64::INFINITY, 0.0f64, 0.0);
     for (row, &i) in corners.iter().enumerate() {
-        let w = crate::lattice::dot(&inverse[row * k..(row + 1) * k], &u[..k]);
         let d = radii[i as usize];
         nearest = nearest.min(d);
         farthest = farthest.max(d);
-        if w > 0.0 {
-            inverse_boundary += if d > 0.0 { w / d } else { f64::INFINITY };
+        if w[row] > 0.0 {
+            inverse_boundary += if d > 0.0 { w[row] / d } else { f64::INFINITY };
         }
     }
     let facet = if inverse_boundary > 0.0 {
@@ -355,26 +267,602 @@ fn uncertain_mass(
     for i in 1..INTERVALS {
         sum += radial(lo + i as f64 * h) * if i % 2 == 1 { 4.0 } else { 2.0 };
     }
-    let mass = sum * h / 3.0;
-    let determinant = nalgebra::DMatrix::from_row_slice(k, k, inverse).determinant();
-    if determinant == 0.0 || !determinant.is_finite() {
-        return 0.0;
-    }
-    mass / determinant.abs()
+    mass_times_angle(sum * h / 3.0, view.corner_determinant(c))
 }
 
-/// One refinement round of `contents` with `subtask` (the one it was built with), spending at
-/// most `budget` simulations; `on_simulation` is called after each (progress bars).
-pub fn refine_round(
+fn mass_times_angle(mass: f64, determinant: f64) -> f64 {
+    if determinant == 0.0 || !determinant.is_finite() {
+        0.0
+    } else {
+        mass * determinant
+    }
+}
+
+/// The cells worth splitting, best first, at most `count`: scored by width and corner
+/// disagreement, or (given a density's precision) by [`uncertain_mass`].
+fn choose_cells(
+    view: &CellsRef<'_>,
+    radii: &[f64],
+    precision: Option<&[f64]>,
+    tolerance: f64,
+    max_radius: f64,
+    count: usize,
+) -> Vec<usize> {
+    let mut scored: Vec<(f64, usize)> = (0..view.len())
+        .into_par_iter()
+        .filter_map(|c| {
+            let corners = view.cell_corners(c);
+            let (lo, hi) = corners.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &i| {
+                (a.min(radii[i as usize]), b.max(radii[i as usize]))
+            });
+            let spread = hi - lo;
+            let mean =
+                corners.iter().map(|&i| radii[i as usize]).sum::<f64>() / corners.len() as f64;
+            let mut min_dot = 1.0f64;
+            for (a, &i) in corners.iter().enumerate() {
+                for &j in &corners[a + 1..] {
+                    let dot =
+                        crate::lattice::dot(view.direction(i as usize), view.direction(j as usize));
+                    min_dot = min_dot.min(dot);
+                }
+            }
+            let angle = min_dot.clamp(-1.0, 1.0).acos();
+            if angle * (mean + spread) <= tolerance {
+                // Smaller than the tolerance at the boundary: nothing to gain.
+                return None;
+            }
+            // The width of the cell times how much of the sampled radius its boundary may
+            // cover: cells are split by size first (an undetected bump or dent can be
+            // anywhere), and where the corners disagree the band of guessed verdicts is wider.
+            // (Weighting by the corners' mean radius instead refines the bulges and leaves the
+            // dents coarse: measured on the 6D star, twice the false positives.)
+            let score = match precision {
+                None => angle * (max_radius + 2.0 * spread),
+                Some(p) => uncertain_mass(view, c, radii, p, tolerance, max_radius),
+            };
+            Some((score, c))
+        })
+        .collect();
+    scored.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    scored.into_iter().take(count).map(|(_, c)| c).collect()
+}
+
+/// The new direction splitting cell `c`: its corner centroid, jittered like the lattice's own
+/// hull jitter (a centroid can be co-spherical with its neighbours' on symmetric lattices),
+/// so the refined hull is simplicial without moving old directions.
+fn split_direction(view: &CellsRef<'_>, c: usize, n: usize) -> Option<Vec<f64>> {
+    let centroid = corner_centroid(view, c)?;
+    let mut u = centroid[..view.dims].to_vec();
+    for (i, x) in u.iter_mut().enumerate() {
+        *x += crate::cells::HULL_JITTER * crate::cells::jitter_value((n + c) as u64 * 8 + i as u64);
+    }
+    crate::lattice::normalise(&mut u);
+    Some(u)
+}
+
+/// The boundary verdict's radius along `u` (the harmonic interpolation of the corners' first
+/// boundary estimates): where a new direction's search starts.
+fn predicted_boundary(view: &CellsRef<'_>, contents: &Contents, origin: bool, u: &[f64]) -> f64 {
+    let d = contents.metadata.max_radius;
+    let Ok(location) = view.locate(u) else {
+        return d;
+    };
+    let rays = contents.rays.view();
+    let mut inverse = 0.0;
+    for j in 0..view.dims {
+        let ray = rays.ray(location.corners[j] as usize);
+        let b = match (origin, ray.first()) {
+            (false, _) => 0.0,
+            (true, None) => d,
+            (true, Some(b)) => b.estimate(),
+        };
+        let w = location.weights[j];
+        inverse += if b > 0.0 {
+            w / b
+        } else if w > 0.0 {
+            f64::INFINITY
+        } else {
+            0.0
+        };
+    }
+    if inverse > 0.0 {
+        (1.0 / inverse).min(d)
+    } else {
+        d
+    }
+}
+
+/// Plans the next step of refining `contents` with at most `budget` simulations left: the phase
+/// transitions that need no simulation (a new round, the next phase, the cells to split) are
+/// made here, so the step is what must be simulated next.
+pub fn plan_step(
     contents: &Contents,
-    subtask: &dyn Subtask,
     params: &RefineParams,
     budget: usize,
-    on_simulation: &(dyn Fn() + Sync),
-) -> Result<RoundOutcome, RefineError> {
+) -> Result<Planned, RefineError> {
+    let meta = &contents.metadata;
+    let view = contents.cells.as_ref();
+    let n = view.direction_count();
+    let origin = StatusFlags(contents.flags[0]).contains(StatusFlags::SUCCESS);
+    if !origin {
+        // The nominal execution fails: every boundary is at the origin and stays there.
+        return Ok(Planned::Converged);
+    }
+    if budget == 0 {
+        return Ok(Planned::BudgetSpent);
+    }
+    let precision = match &params.sigma {
+        None => None,
+        Some(sigma) => Some(density_precision(meta, sigma)?),
+    };
+    let history = meta.refinement.as_ref();
+    let mut round = match history.and_then(|h| h.round.clone()) {
+        Some(round) => round,
+        None => {
+            let tolerance = params.tolerance.unwrap_or(meta.epsilon / 2.0).max(1e-12);
+            RoundState {
+                number: history.map_or(0, |h| h.rounds.len() as u64) + 1,
+                phase: Phase::Bisect,
+                tolerance,
+                sigma: params.sigma.as_ref().map(|s| {
+                    (0..meta.error_axes.len())
+                        .map(|i| s[i.min(s.len() - 1)])
+                        .collect()
+                }),
+                record: RefinementRound {
+                    round: history.map_or(0, |h| h.rounds.len() as u64) + 1,
+                    simulations: 0,
+                    directions_before: n as u64,
+                    directions_added: 0,
+                    directions_bisected: 0,
+                    samples_filled: 0,
+                    tolerance,
+                    sigma: None,
+                },
+                searches: Vec::new(),
+            }
+        }
+    };
+    round.record.sigma = round.sigma.clone();
+    let tolerance = round.tolerance;
+    let step = |round: RoundState, mut probes: Vec<Probe>| {
+        probes.truncate(budget);
+        Ok(Planned::Step(Box::new(Step {
+            generation: meta.generation,
+            round,
+            probes,
+        })))
+    };
+    let rays = contents.rays.view();
+    if round.phase == Phase::Bisect {
+        let mut probes = Vec::new();
+        for k in 0..n {
+            for (j, b) in rays.ray(k).iter().enumerate() {
+                if b.outer - b.inner > tolerance {
+                    probes.push(Probe {
+                        key: ProbeKey::Boundary {
+                            ray: k as u32,
+                            index: j as u32,
+                        },
+                        point: scaled_point(view.direction(k), 0.5 * (b.inner + b.outer)),
+                    });
+                }
+            }
+        }
+        if !probes.is_empty() {
+            return step(round, probes);
+        }
+        // Every bracket is tight: choose the cells to split.
+        let radii: Vec<f64> = (0..n)
+            .map(|k| success_radius(origin, rays.ray(k), meta.max_radius))
+            .collect();
+        let count = ((n as f64 * params.growth).ceil() as usize).max(1);
+        let chosen = choose_cells(
+            &view,
+            &radii,
+            precision.as_deref(),
+            tolerance,
+            meta.max_radius,
+            count,
+        );
+        round.searches = chosen
+            .iter()
+            .filter_map(|&c| split_direction(&view, c, n))
+            .map(|u| {
+                let guess = predicted_boundary(&view, contents, origin, &u);
+                Search {
+                    direction: u,
+                    stage: SearchStage::Probe,
+                    guess,
+                    lo: 0.0,
+                    hi: None,
+                    step: 2.0 * tolerance,
+                }
+            })
+            .collect();
+        round.phase = if round.searches.is_empty() {
+            Phase::Fill
+        } else {
+            Phase::Search
+        };
+    }
+    if round.phase == Phase::Search {
+        let probes: Vec<Probe> = round
+            .searches
+            .iter()
+            .enumerate()
+            .filter_map(|(i, s)| {
+                search_radius(s, meta.max_radius, tolerance).map(|r| Probe {
+                    key: ProbeKey::Search { index: i as u32 },
+                    point: scaled_point(&s.direction, r),
+                })
+            })
+            .collect();
+        // Every search done is applied by `apply_step` (which lands the new directions), so
+        // a search phase always has probes.
+        return step(round, probes);
+    }
+    // Phase::Fill: the unsimulated samples, nearest the origin first.
+    let layout = contents.layout();
+    let schedule = contents.schedule();
+    let mut todo: Vec<(usize, usize)> = (0..n)
+        .flat_map(|j| (1..=layout.steps).map(move |s| (j, s)))
+        .filter(|&(j, s)| contents.flags[layout.index(j, s)] & StatusFlags::UNSIMULATED.0 != 0)
+        .collect();
+    todo.sort_by_key(|&(j, s)| (s, j));
+    if todo.is_empty() {
+        return Ok(if round.record.simulations == 0 {
+            Planned::Converged
+        } else {
+            // Nothing to fill: the round ends with a step of no probes (it lands the record).
+            Planned::Step(Box::new(Step {
+                generation: meta.generation,
+                round,
+                probes: Vec::new(),
+            }))
+        });
+    }
+    let probes = todo
+        .into_iter()
+        .map(|(j, s)| Probe {
+            key: ProbeKey::Sample {
+                index: layout.index(j, s) as u64,
+            },
+            point: scaled_point(view.direction(j), schedule.radius(s)),
+        })
+        .collect();
+    step(round, probes)
+}
+
+/// `radius * u`.
+fn scaled_point(u: &[f64], radius: f64) -> Vec<f64> {
+    u.iter().map(|x| radius * x).collect()
+}
+
+/// The radius search `s` probes next (`None` when it is done).
+fn search_radius(s: &Search, max_radius: f64, tolerance: f64) -> Option<f64> {
+    match s.stage {
+        SearchStage::Probe => Some(s.guess),
+        SearchStage::Out => Some((s.lo + s.step).min(max_radius)),
+        SearchStage::In => Some((s.hi? - s.step).max(0.0)),
+        SearchStage::Bisect => {
+            let hi = s.hi?;
+            (hi - s.lo > tolerance).then_some(0.5 * (s.lo + hi))
+        }
+        SearchStage::Done => None,
+    }
+}
+
+/// Advances search `s` by the outcome `success` of its probe at `radius`.
+fn advance_search(s: &mut Search, radius: f64, success: bool, max_radius: f64, tolerance: f64) {
+    let done_or_bisect = |s: &mut Search| {
+        s.stage = match s.hi {
+            Some(hi) if hi - s.lo > tolerance => SearchStage::Bisect,
+            _ => SearchStage::Done,
+        };
+    };
+    match (s.stage, success) {
+        (SearchStage::Probe, true) | (SearchStage::Out, true) => {
+            if s.stage == SearchStage::Out {
+                s.step *= 2.0;
+            }
+            s.lo = radius;
+            s.stage = if radius >= max_radius {
+                SearchStage::Done
+            } else {
+                SearchStage::Out
+            };
+        }
+        (SearchStage::Probe, false) | (SearchStage::In, false) => {
+            if s.stage == SearchStage::In {
+                s.step *= 2.0;
+            }
+            s.hi = Some(radius);
+            if radius <= 0.0 {
+                s.lo = 0.0;
+                done_or_bisect(s);
+            } else {
+                s.stage = SearchStage::In;
+            }
+        }
+        (SearchStage::Out, false) => {
+            s.hi = Some(radius);
+            done_or_bisect(s);
+        }
+        (SearchStage::In, true) => {
+            s.lo = radius;
+            done_or_bisect(s);
+        }
+        (SearchStage::Bisect, true) => {
+            s.lo = radius;
+            done_or_bisect(s);
+        }
+        (SearchStage::Bisect, false) => {
+            s.hi = Some(radius);
+            done_or_bisect(s);
+        }
+        (SearchStage::Done, _) => {}
+    }
+    // Inward steps that reach the origin: the origin is known to succeed.
+    if s.stage == SearchStage::In && s.hi.is_some_and(|hi| hi - s.step <= 0.0) {
+        s.lo = 0.0;
+        done_or_bisect(s);
+    }
+}
+
+/// Applies the outcomes of `step` (one per probe, in order; `None` for a probe not simulated)
+/// to `contents` and returns the next generation, and the round's record if the step ended it.
+pub fn apply_step(
+    contents: &Contents,
+    step: &Step,
+    outcomes: &[Option<Outcome>],
+) -> Result<(Contents, Option<RefinementRound>), RefineError> {
+    let meta = &contents.metadata;
+    if step.generation != meta.generation {
+        return Err(RefineError::Mismatch(format!(
+            "the step was planned for generation {}, the database is at generation {}",
+            step.generation, meta.generation
+        )));
+    }
+    if outcomes.len() != step.probes.len() {
+        return Err(RefineError::Mismatch(format!(
+            "{} outcomes for {} probes",
+            outcomes.len(),
+            step.probes.len()
+        )));
+    }
+    let m = meta.output_axes.len();
+    for o in outcomes.iter().flatten() {
+        if o.output.len() != m || o.output.iter().any(|v| !v.is_finite()) {
+            return Err(RefineError::Mismatch(format!(
+                "an outcome has {} outputs (or non-finite ones); the database has {m}",
+                o.output.len()
+            )));
+        }
+    }
+    let mut next = contents.clone();
+    let mut round = step.round.clone();
+    let spent = outcomes.iter().filter(|o| o.is_some()).count() as u64;
+    round.record.simulations += spent;
+    let origin = StatusFlags(contents.flags[0]).contains(StatusFlags::SUCCESS);
+    let max_radius = meta.max_radius;
+    let tolerance = round.tolerance;
+    let mut finished = false;
+    match round.phase {
+        Phase::Bisect => {
+            let mut lists: Vec<Vec<Boundary>> = (0..contents.rays.offsets.len() - 1)
+                .map(|k| contents.rays.ray(k).to_vec())
+                .collect();
+            for (probe, outcome) in step.probes.iter().zip(outcomes) {
+                let (ProbeKey::Boundary { ray, index }, Some(o)) = (probe.key, outcome) else {
+                    continue;
+                };
+                let b = &mut lists[ray as usize][index as usize];
+                let near = origin ^ (index % 2 == 1);
+                let mid = 0.5 * (b.inner + b.outer);
+                if o.success() == near {
+                    b.inner = mid;
+                } else {
+                    b.outer = mid;
+                }
+                round.record.directions_bisected += 1;
+            }
+            next.rays = Rays::from_lists(lists);
+        }
+        Phase::Search => {
+            for (probe, outcome) in step.probes.iter().zip(outcomes) {
+                let (ProbeKey::Search { index }, Some(o)) = (probe.key, outcome) else {
+                    continue;
+                };
+                let s = &mut round.searches[index as usize];
+                if let Some(r) = search_radius(s, max_radius, tolerance) {
+                    advance_search(s, r, o.success(), max_radius, tolerance);
+                }
+            }
+            if round.searches.iter().all(|s| s.stage == SearchStage::Done) {
+                land_searches(contents, &round.searches, &mut next)?;
+                round.record.directions_added = round.searches.len() as u64;
+                round.searches.clear();
+                finished = true;
+            }
+        }
+        Phase::Fill => {
+            let layout = contents.layout();
+            let schedule = contents.schedule();
+            let mut touched = vec![false; layout.directions];
+            for (probe, outcome) in step.probes.iter().zip(outcomes) {
+                let (ProbeKey::Sample { index }, Some(o)) = (probe.key, outcome) else {
+                    continue;
+                };
+                let i = index as usize;
+                next.flags[i] = o.flags.0 & !StatusFlags::UNSIMULATED.0;
+                next.outputs[i * m..(i + 1) * m].copy_from_slice(&o.output);
+                if let Some((j, _)) = layout.position(i) {
+                    touched[j] = true;
+                }
+                round.record.samples_filled += 1;
+            }
+            // Every ray that got new samples: its boundaries from every observation (the
+            // searched brackets' ends and every simulated sample).
+            let lists = (0..layout.directions).map(|j| {
+                let ray = contents.rays.ray(j);
+                if !touched[j] {
+                    return ray.to_vec();
+                }
+                let ok = |f: u32| StatusFlags(f).contains(StatusFlags::SUCCESS);
+                let mut observations: Vec<(f64, bool)> = Vec::new();
+                for (index, b) in ray.iter().enumerate() {
+                    let near = origin ^ (index % 2 == 1);
+                    observations.push((b.inner, near));
+                    observations.push((b.outer, !near));
+                }
+                for (s, i) in layout.ray(j).enumerate() {
+                    if next.flags[i] & StatusFlags::UNSIMULATED.0 == 0 {
+                        observations.push((schedule.radius(s + 1), ok(next.flags[i])));
+                    }
+                }
+                // Where a simulated sample and a bracket end share a radius, the sample wins.
+                observations.sort_by(|a, b| a.0.total_cmp(&b.0));
+                observations.dedup_by(|later, earlier| {
+                    if later.0 == earlier.0 {
+                        earlier.1 = later.1;
+                        true
+                    } else {
+                        false
+                    }
+                });
+                observations.retain(|o| o.0 > 0.0);
+                boundaries_from_observations(origin, observations)
+            });
+            next.rays = Rays::from_lists(lists.collect::<Vec<_>>());
+            finished = true;
+        }
+    }
+    let mut history = meta.refinement.clone().unwrap_or_else(|| Refinement {
+        rounds: Vec::new(),
+        simulations: 0,
+        initial_simulations: contents.simulations(),
+        criterion: "recorded".to_string(),
+        round: None,
+        last_step: None,
+    });
+    history.simulations += spent;
+    history.last_step = Some(StepRecord {
+        generation: step.generation,
+        digest: step.digest(),
+    });
+    let record = if finished {
+        history.rounds.push(round.record.clone());
+        history.round = None;
+        Some(round.record.clone())
+    } else {
+        history.round = Some(round);
+        None
+    };
+    next.metadata.refinement = Some(history);
+    next.metadata.generation += 1;
+    next.metadata.samples = next.flags.len() as u64;
+    next.metadata.hull_jitter = next.cells.jitter();
+    Ok((next, record))
+}
+
+/// Appends the searched directions to `next`: the refined triangulation (old directions
+/// first, unmoved), each new ray's boundary, its samples (success implied by the search,
+/// outputs estimated by the previous generation's interpolation, the last known value beyond
+/// its reach).
+fn land_searches(
+    contents: &Contents,
+    searches: &[Search],
+    next: &mut Contents,
+) -> Result<(), RefineError> {
     let meta = &contents.metadata;
     let view = contents.cells.as_ref();
     let k = view.dims;
+    let m = meta.output_axes.len();
+    let mut coords = view.directions.to_vec();
+    for s in searches {
+        coords.extend_from_slice(&s.direction);
+    }
+    let set = DirectionSet::from_rows(k, meta.lattice, coords)?;
+    next.cells = Cells::build_in_place(&set)?;
+    let scales: Vec<f64> = meta
+        .error_axes
+        .iter()
+        .map(|a| a.physical_per_lattice_unit)
+        .collect();
+    let previous = crate::predict::Predictor::from_contents(contents, &scales);
+    let layout = contents.layout();
+    let schedule = contents.schedule();
+    let mut lists: Vec<Vec<Boundary>> = (0..layout.directions)
+        .map(|j| contents.rays.ray(j).to_vec())
+        .collect();
+    let mut y = vec![0.0; m];
+    for s in searches {
+        lists.push(match s.hi {
+            Some(hi) => vec![Boundary {
+                inner: s.lo,
+                outer: hi,
+            }],
+            None => Vec::new(),
+        });
+        let mut last = contents.outputs[..m].to_vec();
+        for step in 1..=layout.steps {
+            let r = schedule.radius(step);
+            let mut f = StatusFlags::UNSIMULATED.0;
+            if r <= s.lo {
+                f |= StatusFlags::SUCCESS.0;
+            }
+            next.flags.push(f);
+            let e: Vec<f64> = s
+                .direction
+                .iter()
+                .zip(&scales)
+                .map(|(x, sc)| r * x * sc)
+                .collect();
+            if previous.predict_into(&e, &mut y).is_ok() && y.iter().all(|v| v.is_finite()) {
+                last.copy_from_slice(&y);
+            }
+            next.outputs.extend_from_slice(&last);
+        }
+    }
+    next.rays = Rays::from_lists(lists);
+    Ok(())
+}
+
+/// Simulates the scaled error `point` (converted to the subtask's physical units).
+fn simulate_at(subtask: &dyn Subtask, point: &[f64]) -> Result<Outcome, RefineError> {
+    let error: Vec<f64> = subtask
+        .error_axes()
+        .iter()
+        .zip(point)
+        .map(|(a, x)| a.to_physical(*x))
+        .collect();
+    subtask
+        .simulate(&error)
+        .map_err(|source| RefineError::Simulation { error, source })
+}
+
+/// Simulates every probe of `step` with `subtask`, in parallel; `on_simulation` is called
+/// after each (progress bars).
+pub fn simulate_step(
+    subtask: &dyn Subtask,
+    step: &Step,
+    on_simulation: &(dyn Fn() + Sync),
+) -> Result<Vec<Option<Outcome>>, RefineError> {
+    step.probes
+        .par_iter()
+        .map(|p| {
+            let o = simulate_at(subtask, &p.point)?;
+            on_simulation();
+            Ok(Some(o))
+        })
+        .collect()
+}
+
+/// Checks that `subtask` is the one `contents` was built with.
+pub fn check_subtask(contents: &Contents, subtask: &dyn Subtask) -> Result<(), RefineError> {
+    let meta = &contents.metadata;
+    let k = meta.error_axes.len();
     if subtask.error_dims() != k || subtask.name() != meta.subtask {
         return Err(RefineError::Mismatch(format!(
             "the database holds {} ({k}D); refining it needs that subtask, not {} ({}D)",
@@ -383,333 +871,26 @@ pub fn refine_round(
             subtask.error_dims()
         )));
     }
-    if budget == 0 {
-        return Ok(RoundOutcome::BudgetSpent);
-    }
-    let eps = meta.epsilon;
-    let max_radius = meta.max_radius;
-    let tolerance = params.tolerance.unwrap_or(eps / 2.0).max(1e-12);
-    let n = view.direction_count();
-    let steps = contents.radial_steps as usize;
-    if !StatusFlags(contents.flags[0]).contains(StatusFlags::SUCCESS) {
-        // The nominal execution fails: every radius is 0 and stays 0.
-        return Ok(RoundOutcome::Converged);
-    }
-    let mut radii = contents.radii.clone();
-    let mut failures = match &meta.refinement {
-        Some(r) if r.failure_radii.len() == n => r
-            .failure_radii
-            .iter()
-            .map(|f| f.unwrap_or(f64::INFINITY))
-            .collect(),
-        _ => grid_failure_radii(contents),
-    };
-    let precision = match &params.sigma {
-        None => None,
-        Some(sigma) => Some(density_precision(meta, sigma)?),
-    };
-    let budget = Budget {
-        left: AtomicUsize::new(budget),
-        spent: AtomicUsize::new(0),
-        on_simulation,
-    };
+    Ok(())
+}
 
-    // 1. Boundary search on every direction known too loosely.
-    let loose: Vec<usize> = (0..n)
-        .filter(|&j| radii[j] < max_radius && failures[j].min(max_radius) - radii[j] > tolerance)
-        .collect();
-    let bisected: Vec<(usize, f64, f64)> = loose
-        .par_iter()
-        .map(|&j| {
-            let hi = failures[j].min(max_radius);
-            let (lo, hi) = bisect(subtask, view.direction(j), radii[j], hi, tolerance, &budget)?;
-            Ok((j, lo, hi))
-        })
-        .collect::<Result<_, RefineError>>()?;
-    for &(j, lo, hi) in &bisected {
-        radii[j] = lo;
-        failures[j] = hi;
-    }
-
-    // 2. Split the widest cells (a bonus where their corners disagree), if budget is left.
-    let mut added: Vec<(Vec<f64>, f64, f64)> = Vec::new();
-    if budget.left.load(Ordering::Relaxed) > 0 {
-        let mut scored: Vec<(f64, usize)> = (0..view.len())
-            .filter_map(|c| {
-                let corners = view.cell_corners(c);
-                let (lo, hi) = corners.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &i| {
-                    (a.min(radii[i as usize]), b.max(radii[i as usize]))
-                });
-                let spread = hi - lo;
-                let mean =
-                    corners.iter().map(|&i| radii[i as usize]).sum::<f64>() / corners.len() as f64;
-                let mut min_dot = 1.0f64;
-                for (a, &i) in corners.iter().enumerate() {
-                    for &j in &corners[a + 1..] {
-                        let dot: f64 = view
-                            .direction(i as usize)
-                            .iter()
-                            .zip(view.direction(j as usize))
-                            .map(|(x, y)| x * y)
-                            .sum();
-                        min_dot = min_dot.min(dot);
-                    }
-                }
-                let angle = min_dot.clamp(-1.0, 1.0).acos();
-                // The width of the cell times how much of the sampled radius its boundary
-                // may cover: cells are split by size first (an undetected bump or dent can be
-                // anywhere), and where the corners disagree the band of guessed verdicts is
-                // wider. (Weighting by the corners' mean radius instead refines the bulges
-                // and leaves the dents coarse: measured on the 6D star, twice the false
-                // positives.)
-                let score = match &precision {
-                    None => angle * (max_radius + 2.0 * spread),
-                    Some(p) => uncertain_mass(&view, c, &radii, p, tolerance, max_radius),
-                };
-                if angle * (mean + spread) <= tolerance {
-                    // Smaller than the tolerance at the boundary: nothing to gain.
-                    return None;
-                }
-                Some((score, c))
-            })
-            .collect();
-        scored.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-        let count = ((n as f64 * params.growth).ceil() as usize).max(1);
-        let chosen: Vec<usize> = scored.iter().take(count).map(|&(_, c)| c).collect();
-        let found: Vec<Option<(Vec<f64>, f64, f64)>> = chosen
-            .par_iter()
-            .map(|&c| {
-                let Some(centroid) = corner_centroid(&view, c) else {
-                    return Ok(None);
-                };
-                let mut u = centroid[..k].to_vec();
-                // A centroid can be co-spherical with its neighbours' (symmetric lattices):
-                // jitter it like the lattice's own hull jitter, before anything is simulated
-                // on it, so the refined hull is simplicial without moving old directions.
-                for (i, x) in u.iter_mut().enumerate() {
-                    *x += crate::cells::HULL_JITTER
-                        * crate::cells::jitter_value((n + c) as u64 * 8 + i as u64);
-                }
-                crate::lattice::normalise(&mut u);
-                // Start from the current conservative prediction along `u` (the harmonic
-                // interpolation of the cell's corner radii), then step outwards by doubling
-                // steps until a success and a failure bracket the boundary: a few simulations
-                // when the prediction is good, never more than a bisection from scratch.
-                let location = view.locate(&u)?;
-                let inverse: f64 = location
-                    .weights
-                    .iter()
-                    .zip(location.corners.iter())
-                    .map(|(w, &c)| {
-                        let d = radii[c as usize];
-                        if d > 0.0 {
-                            w / d
-                        } else if *w > 0.0 {
-                            f64::INFINITY
-                        } else {
-                            0.0
-                        }
-                    })
-                    .sum();
-                let guess = if inverse > 0.0 {
-                    (1.0 / inverse).min(max_radius)
-                } else {
-                    max_radius
-                };
-                let step0 = 2.0 * tolerance;
-                let (mut lo, mut hi) = (0.0, f64::INFINITY);
-                match succeeds(subtask, &u, guess, &budget)? {
-                    None => return Ok(None),
-                    Some(true) => {
-                        lo = guess;
-                        let mut step = step0;
-                        while lo < max_radius {
-                            let probe = (lo + step).min(max_radius);
-                            match succeeds(subtask, &u, probe, &budget)? {
-                                None => return Ok(None),
-                                Some(true) => lo = probe,
-                                Some(false) => {
-                                    hi = probe;
-                                    break;
-                                }
-                            }
-                            step *= 2.0;
-                        }
-                    }
-                    Some(false) => {
-                        hi = guess;
-                        let mut step = step0;
-                        loop {
-                            let probe = (hi - step).max(0.0);
-                            if probe <= 0.0 {
-                                break; // the origin is known to succeed
-                            }
-                            match succeeds(subtask, &u, probe, &budget)? {
-                                None => return Ok(None),
-                                Some(true) => {
-                                    lo = probe;
-                                    break;
-                                }
-                                Some(false) => hi = probe,
-                            }
-                            step *= 2.0;
-                        }
-                    }
-                }
-                if hi.is_infinite() {
-                    return Ok(Some((u, max_radius, f64::INFINITY)));
-                }
-                let (lo, hi) = bisect(subtask, &u, lo, hi, tolerance, &budget)?;
-                Ok(Some((u, lo, hi)))
-            })
-            .collect::<Result<_, RefineError>>()?;
-        added = found.into_iter().flatten().collect();
-    }
-
-    // 3. Fill unsimulated samples once nothing is worth splitting.
-    let mut flags = contents.flags.clone();
-    let mut outputs = contents.outputs.clone();
-    let m = meta.output_axes.len();
-    let mut filled = 0u64;
-    if added.is_empty() && budget.left.load(Ordering::Relaxed) > 0 {
-        let mut todo: Vec<(usize, usize)> = (0..n)
-            .flat_map(|j| (1..=steps).map(move |s| (j, s)))
-            .filter(|&(j, s)| flags[1 + j * steps + s - 1] & StatusFlags::UNSIMULATED.0 != 0)
-            .collect();
-        todo.sort_by_key(|&(j, s)| (s, j));
-        let left = budget.left.load(Ordering::Relaxed);
-        todo.truncate(left);
-        let results: Vec<(usize, u32, Vec<f64>)> = todo
-            .par_iter()
-            .map(|&(j, s)| {
-                budget.take();
-                let outcome = simulate_at(subtask, view.direction(j), s as f64 * eps)?;
-                Ok((1 + j * steps + s - 1, outcome.flags.0, outcome.output))
-            })
-            .collect::<Result<_, RefineError>>()?;
-        for (sample, f, y) in results {
-            if y.len() != m || y.iter().any(|v| !v.is_finite()) {
-                return Err(RefineError::Mismatch(format!(
-                    "the subtask returned {} outputs (or non-finite ones); the database has {m}",
-                    y.len()
-                )));
-            }
-            flags[sample] = f;
-            outputs[sample * m..(sample + 1) * m].copy_from_slice(&y);
-            // A filled sample that fails below the searched radius lowers it (conservative).
-            let (j, s) = ((sample - 1) / steps, (sample - 1) % steps + 1);
-            if !StatusFlags(f).contains(StatusFlags::SUCCESS) {
-                let r = s as f64 * eps;
-                if r <= radii[j] {
-                    radii[j] = (s - 1) as f64 * eps;
-                    failures[j] = failures[j].min(r);
-                }
-            }
-            filled += 1;
-        }
-    }
-
-    let spent = budget.spent.load(Ordering::Relaxed) as u64;
-    if spent == 0 {
-        return Ok(if budget.left.load(Ordering::Relaxed) == 0 {
-            RoundOutcome::BudgetSpent
-        } else {
-            RoundOutcome::Converged
-        });
-    }
-
-    // The new generation: old directions first (indices and samples unchanged), then the new.
-    let cells = if added.is_empty() {
-        contents.cells.clone()
-    } else {
-        let mut coords = view.directions.to_vec();
-        for (u, _, _) in &added {
-            coords.extend_from_slice(u);
-        }
-        let set = DirectionSet::from_rows(k, meta.lattice, coords)?;
-        Cells::build_in_place(&set)?
-    };
-    // New directions' samples: success implied by the searched radius, outputs estimated by
-    // the previous generation's interpolation (the last known value beyond its reach).
-    let scales: Vec<f64> = meta
-        .error_axes
-        .iter()
-        .map(|a| a.physical_per_lattice_unit)
-        .collect();
-    let previous = crate::predict::Predictor::from_contents(contents, &scales);
-    let mut implied_flags = Vec::with_capacity(added.len() * steps);
-    let mut estimates = Vec::with_capacity(added.len() * steps * m);
-    for (u, lo, hi) in &added {
-        radii.push(*lo);
-        failures.push(*hi);
-        let mut last = contents.outputs[..m].to_vec();
-        let mut y = vec![0.0; m];
-        for s in 1..=steps {
-            let r = s as f64 * eps;
-            let mut f = StatusFlags::UNSIMULATED.0;
-            if r <= *lo {
-                f |= StatusFlags::SUCCESS.0;
-            }
-            implied_flags.push(f);
-            let e: Vec<f64> = u.iter().zip(&scales).map(|(x, sc)| r * x * sc).collect();
-            if previous.predict_into(&e, &mut y).is_ok() && y.iter().all(|v| v.is_finite()) {
-                last.copy_from_slice(&y);
-            }
-            estimates.extend_from_slice(&last);
-        }
-    }
-    flags.extend_from_slice(&implied_flags);
-    outputs.extend_from_slice(&estimates);
-    let mut metadata = meta.clone();
-    let mut refinement = meta.refinement.clone().unwrap_or_else(|| Refinement {
-        rounds: Vec::new(),
-        simulations: 0,
-        initial_simulations: simulations_of(&contents.flags, None),
-        criterion: "recorded".to_string(),
-        failure_radii: Vec::new(),
-    });
-    let round = RefinementRound {
-        round: refinement.rounds.len() as u64 + 1,
-        simulations: spent,
-        directions_before: n as u64,
-        directions_added: added.len() as u64,
-        directions_bisected: bisected.len() as u64,
-        samples_filled: filled,
-        tolerance,
-        // Recorded per coordinate, as `validate --sigma` takes it back.
-        sigma: params
-            .sigma
-            .as_ref()
-            .map(|s| (0..k).map(|i| s[i.min(s.len() - 1)]).collect()),
-    };
-    refinement.rounds.push(round.clone());
-    refinement.simulations += spent;
-    refinement.failure_radii = failures
-        .iter()
-        .map(|&f| f.is_finite().then_some(f))
-        .collect();
-    metadata.refinement = Some(refinement);
-    metadata.generation += 1;
-    metadata.samples = flags.len() as u64;
-    metadata.hull_jitter = cells.jitter();
-    Ok(RoundOutcome::Refined(
-        Box::new(Contents {
-            metadata,
-            cells,
-            radial_steps: contents.radial_steps,
-            flags,
-            outputs,
-            radii,
-        }),
-        round,
-    ))
+/// Simulations left of `params.max_simulations` for `contents`.
+pub fn budget_left(contents: &Contents, params: &RefineParams) -> usize {
+    let recorded = contents
+        .metadata
+        .refinement
+        .as_ref()
+        .map_or(0, |r| r.simulations) as usize;
+    params.max_simulations.saturating_sub(recorded)
 }
 
 /// What [`refine_file`] did.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RefineSummary {
-    /// The rounds of this call.
+    /// The rounds completed by this call.
     pub rounds: Vec<RefinementRound>,
+    /// Steps (generations) written by this call.
+    pub steps: usize,
     /// Why it stopped.
     pub stopped: &'static str,
     /// Refinement simulations recorded in the file now.
@@ -718,10 +899,10 @@ pub struct RefineSummary {
     pub directions: usize,
 }
 
-/// Refines the database at `path` round by round, replacing the file atomically after each
-/// (a daemon serving it swaps each generation in). Stops at the file's budget, at convergence
-/// or after `params.max_rounds`. `on_round` sees each round as it lands; `on_simulation` each
-/// simulation.
+/// Refines the database at `path` step by step, replacing the file atomically after each (a
+/// daemon serving it swaps each generation in). Stops at the file's budget, at convergence or
+/// after `params.max_rounds` completed rounds. `on_round` sees each completed round as it
+/// lands; `on_simulation` each simulation.
 pub fn refine_file(
     path: &Path,
     subtask: &dyn Subtask,
@@ -730,44 +911,43 @@ pub fn refine_file(
     on_simulation: &(dyn Fn() + Sync),
 ) -> Result<RefineSummary, RefineError> {
     let mut rounds = Vec::new();
+    let mut steps = 0;
     let mut stopped = "round limit";
-    for _ in 0..params.max_rounds {
+    while rounds.len() < params.max_rounds {
         let db = Database::open(path)?;
         let contents = Contents::from_database(&db);
         drop(db);
-        let recorded = contents
-            .metadata
-            .refinement
-            .as_ref()
-            .map(|r| r.simulations)
-            .unwrap_or(0) as usize;
-        let budget = params.max_simulations.saturating_sub(recorded);
-        match refine_round(&contents, subtask, params, budget, on_simulation)? {
-            RoundOutcome::Refined(next, round) => {
-                crate::db::write_atomic(path, &next)?;
-                on_round(&round, &next);
-                rounds.push(round);
-            }
-            RoundOutcome::Converged => {
+        check_subtask(&contents, subtask)?;
+        let step = match plan_step(&contents, params, budget_left(&contents, params))? {
+            Planned::Step(step) => step,
+            Planned::Converged => {
                 stopped = "converged";
                 break;
             }
-            RoundOutcome::BudgetSpent => {
+            Planned::BudgetSpent => {
                 stopped = "budget spent";
                 break;
             }
+        };
+        let outcomes = simulate_step(subtask, &step, on_simulation)?;
+        let (next, record) = apply_step(&contents, &step, &outcomes)?;
+        crate::db::write_atomic(path, &next)?;
+        steps += 1;
+        if let Some(record) = record {
+            on_round(&record, &next);
+            rounds.push(record);
         }
     }
     let db = Database::open(path)?;
     Ok(RefineSummary {
         rounds,
+        steps,
         stopped,
         total_refinement_simulations: db
             .metadata()
             .refinement
             .as_ref()
-            .map(|r| r.simulations)
-            .unwrap_or(0),
+            .map_or(0, |r| r.simulations),
         directions: db.direction_count(),
     })
 }

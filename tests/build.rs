@@ -7,8 +7,9 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use latticedb::build::checkpoint::{Checkpoint, CheckpointError};
-use latticedb::build::{build, build_with, BuildError, BuildOptions, RadialSchedule};
+use latticedb::build::{build, build_with, BuildError, BuildOptions};
 use latticedb::lattice;
+use latticedb::radial::RadialSchedule;
 use latticedb::subtask::analytic::Star;
 
 const SCHEDULE: RadialSchedule = RadialSchedule {

@@ -53,7 +53,12 @@ fn random_direction(rng: &mut impl Rng, dims: usize) -> Vec<f64> {
 /// Weights are non-negative, sum to one, and reconstruct the query direction.
 fn check_location(cells: &CellsRef<'_>, u: &[f64], loc: &Location) {
     let k = cells.dims;
-    assert_eq!(loc.corners(), cells.cell_corners(loc.cell as usize));
+    let stored: Vec<u32> = cells
+        .cell_corners(loc.cell as usize)
+        .iter()
+        .map(|&c| c as u32)
+        .collect();
+    assert_eq!(loc.corners(), &stored[..]);
     let sum: f64 = loc.weights().iter().sum();
     assert!((sum - 1.0).abs() < 1e-12, "weights sum to {sum}");
     for &w in loc.weights() {
@@ -116,10 +121,8 @@ impl Reference {
         let k = cells.dims;
         let mut normals = vec![0.0; cells.len() * k];
         for cell in 0..cells.len() {
-            let inv = &cells.inverse[cell * k * k..(cell + 1) * k * k];
-            for j in 0..k {
-                normals[cell * k + j] = (0..k).map(|i| inv[i * k + j]).sum();
-            }
+            let y = cells.facet_normal(cell).expect("a regular cell");
+            normals[cell * k..(cell + 1) * k].copy_from_slice(&y[..k]);
         }
         Reference { dims: k, normals }
     }
@@ -148,13 +151,10 @@ fn assert_agree(cells: &CellsRef<'_>, reference: &Reference, u: &[f64]) -> bool 
     // Only possible on a face shared by both cells: the reference cell must contain u too,
     // with the same weights on the shared corners and zero on the others.
     let k = cells.dims;
-    let inv = &cells.inverse[exit * k * k..(exit + 1) * k * k];
-    let w: Vec<f64> = (0..k)
-        .map(|i| lattice::dot(&inv[i * k..(i + 1) * k], u))
-        .collect();
+    let w = cells.cell_weights(exit, u).expect("a regular cell")[..k].to_vec();
     let sum: f64 = w.iter().sum();
     let mut b = HashMap::new();
-    for (&c, wi) in cells.cell_corners(exit).iter().zip(&w) {
+    for (c, wi) in cells.cell_corners(exit).iter().map(|&c| c as u32).zip(&w) {
         assert!(
             wi / sum >= -1e-9,
             "the reference cell {exit} does not contain {u:?}: {w:?}"
@@ -210,7 +210,7 @@ fn assert_closed_and_non_degenerate(cells: &Cells) {
     for i in 0..view.direction_count() {
         let start = view.start[i] as usize;
         assert!(
-            view.cell_corners(start).contains(&(i as u32)),
+            view.cell_corners(start).contains(&(i as u16)),
             "start cell of {i} lacks it"
         );
         let d = view.direction(i);

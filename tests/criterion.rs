@@ -3,11 +3,12 @@
 
 use std::sync::Arc;
 
-use latticedb::build::{build, RadialSchedule};
+use latticedb::build::build;
 use latticedb::criterion::{Criterion, CriterionCache, CriterionError, OutputBounds, SuccessTable};
 use latticedb::db::{self, Database};
 use latticedb::lattice;
 use latticedb::predict::{Predictor, Status};
+use latticedb::radial::RadialSchedule;
 use latticedb::subtask::analytic::Ellipsoid;
 use latticedb::subtask::{StatusFlags, Subtask};
 use rand::{Rng, SeedableRng};
@@ -46,7 +47,8 @@ fn the_default_criterion_reproduces_the_recorded_verdicts() {
     let dir = tempfile::tempdir().unwrap();
     let (_, database) = ellipsoid_db(&dir);
     let table = SuccessTable::for_database(&Criterion::default(), &database).unwrap();
-    assert_eq!(table.radii, database.radii());
+    assert_eq!(table.rays.offsets, database.rays().offsets);
+    assert_eq!(table.rays.boundaries, database.rays().boundaries);
     let recorded: Vec<u32> = database
         .flags()
         .iter()
@@ -63,12 +65,12 @@ fn a_tighter_criterion_shrinks_the_region_without_false_positives() {
     let table = SuccessTable::for_database(&criterion, &database).unwrap();
     let recorded = SuccessTable::for_database(&Criterion::default(), &database).unwrap();
     assert!(table.successes < recorded.successes);
-    assert!(table
-        .radii
-        .iter()
-        .zip(database.radii())
-        .all(|(a, b)| a <= b));
-    assert!(table.radii.iter().zip(database.radii()).any(|(a, b)| a < b));
+    let (tight_radii, radii) = (
+        table.success_radii(database.max_radius()),
+        database.success_radii(),
+    );
+    assert!(tight_radii.iter().zip(&radii).all(|(a, b)| a <= b));
+    assert!(tight_radii.iter().zip(&radii).any(|(a, b)| a < b));
 
     let base = Predictor::new(&database);
     let predictor = base.with_criterion(&table).unwrap();
@@ -113,7 +115,10 @@ fn output_bounds_alone_can_decide() {
     };
     let table = SuccessTable::for_database(&everything, &database).unwrap();
     assert_eq!(table.successes, database.sample_count());
-    assert!(table.radii.iter().all(|&d| d == database.max_radius()));
+    assert!(table
+        .success_radii(database.max_radius())
+        .iter()
+        .all(|&d| d == database.max_radius()));
     // An ellipsoidal bound |e_y| <= 0.5 around 0 in every output coordinate.
     let ball = Criterion {
         required_flags: 0,
@@ -216,7 +221,7 @@ fn bad_criteria_are_refused() {
         &small.flags,
         &small.outputs,
         3,
-        12,
+        &small.layout(),
         &RadialSchedule {
             epsilon: 0.5,
             max_radius: 1.0,

@@ -202,7 +202,7 @@ fn predictions_over_ipc_equal_in_process_ones_bit_for_bit() {
 
 /// The in-process criterion the wire criterion of kind 2 stands for (3D grasp: 6 outputs).
 fn latticedb_criterion_of(c: &wire::Criterion) -> latticedb::criterion::Criterion {
-    latticedb::daemon::criterion_from_wire(c, 6)
+    latticedb::wire::criterion_from_wire(c, 6)
         .unwrap()
         .expect("not the recorded criterion")
 }

@@ -5,7 +5,6 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use latticedb::build::{sample_point, RadialSchedule};
 use latticedb::cells::Cells;
 use latticedb::db::Database;
 use latticedb::lattice;
@@ -63,14 +62,13 @@ fn shipped_databases_match_the_code_that_regenerates_them() {
             path.display()
         );
         // Re-simulating stored samples gives the stored outcomes bit for bit.
-        let schedule = RadialSchedule {
-            epsilon: db.epsilon(),
-            max_radius: db.max_radius(),
-        };
+        let schedule = db.schedule();
         let m = db.output_dims();
         let last = db.sample_count() - 1;
         for index in [0, 1 + db.radial_steps() / 2, last] {
-            let scaled = sample_point(&db.cells(), &schedule, index);
+            let scaled = db
+                .layout()
+                .point(db.cells().directions, db.dims(), &schedule, index);
             let physical: Vec<f64> = meta
                 .error_axes
                 .iter()

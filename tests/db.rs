@@ -1,10 +1,12 @@
-//! The .ldb file: round trip, atomic replace, and refusal of every kind of damaged file.
+//! The .ldb file: round trip, atomic replace, upgrade from format 1, and refusal of every kind of
+//! damaged, crafted or non-regular file; a reader's snapshot survives the file changing.
 
 use std::path::Path;
 
-use latticedb::build::{build, RadialSchedule};
+use latticedb::build::build;
 use latticedb::db::{self, Contents, Database, DbError};
 use latticedb::lattice;
+use latticedb::radial::RadialSchedule;
 use latticedb::subtask::analytic::Star;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -32,13 +34,13 @@ fn a_written_database_reads_back_identically() {
     let (a, b) = (contents.cells.as_ref(), read.cells());
     assert_eq!(a.directions, b.directions);
     assert_eq!(a.corners, b.corners);
-    assert_eq!(a.inverse, b.inverse);
     assert_eq!(a.neighbours, b.neighbours);
     assert_eq!(a.start, b.start);
     assert_eq!(a.guide, b.guide);
     assert_eq!(read.flags(), &contents.flags[..]);
     assert_eq!(read.outputs(), &contents.outputs[..]);
-    assert_eq!(read.radii(), &contents.radii[..]);
+    assert_eq!(read.rays().offsets, &contents.rays.offsets[..]);
+    assert_eq!(read.rays().boundaries, &contents.rays.boundaries[..]);
     assert_eq!(read.metadata(), &contents.metadata);
     assert_eq!(
         (read.dims(), read.output_dims(), read.direction_count()),
@@ -130,7 +132,10 @@ fn foreign_and_future_files_are_named_as_such() {
     future[8..12].copy_from_slice(&(db::FORMAT_VERSION + 1).to_le_bytes());
     let message = open_bytes(dir.path(), &future).unwrap_err().to_string();
     assert!(
-        message.contains("format version 2 is not supported"),
+        message.contains(&format!(
+            "format version {} is not supported",
+            db::FORMAT_VERSION + 1
+        )),
         "{message}"
     );
     let mut longer = bytes.clone();
@@ -141,4 +146,302 @@ fn foreign_and_future_files_are_named_as_such() {
         .unwrap_err()
         .to_string();
     assert!(message.contains("missing.ldb"), "{message}");
+}
+
+/// Copies a fixture into a temporary directory (upgrade rewrites its file).
+fn fixture_copy(dir: &Path, name: &str) -> std::path::PathBuf {
+    let to = dir.join(name);
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures")
+            .join(name),
+        &to,
+    )
+    .unwrap();
+    to
+}
+
+#[test]
+fn a_version_1_file_is_refused_with_the_way_to_convert_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = fixture_copy(dir.path(), "star3-v1.ldb");
+    let message = Database::open(&path).unwrap_err().to_string();
+    assert!(message.contains("format version 1"), "{message}");
+    assert!(message.contains("latticedb upgrade"), "{message}");
+}
+
+/// The predictions the version-1 code made on a fixture (written by that code).
+fn v1_predictions(name: &str) -> Vec<serde_json::Value> {
+    let text = std::fs::read_to_string(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures")
+            .join(name),
+    )
+    .unwrap();
+    text.lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn close(a: f64, b: f64, tolerance: f64) -> bool {
+    (a - b).abs() <= tolerance * a.abs().max(b.abs()).max(1e-300)
+}
+
+#[test]
+fn upgraded_files_answer_as_version_1_did() {
+    use latticedb::predict::Predictor;
+    for (file, predictions) in [
+        ("star3-v1.ldb", "star3-v1.predictions.jsonl"),
+        ("star3-v1-refined.ldb", "star3-v1-refined.predictions.jsonl"),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let path = fixture_copy(dir.path(), file);
+        assert_eq!(
+            db::upgrade::upgrade_file(&path).unwrap(),
+            db::upgrade::Upgrade::Converted { from: 1 }
+        );
+        assert_eq!(
+            db::upgrade::upgrade_file(&path).unwrap(),
+            db::upgrade::Upgrade::AlreadyCurrent
+        );
+        let database = Database::open(&path).unwrap();
+        let predictor = Predictor::new(&database);
+        let expected = v1_predictions(predictions);
+        let mut compared = 0;
+        for line in &expected {
+            let e_x: Vec<f64> = serde_json::from_value(line["e_x"].clone()).unwrap();
+            let (p, e_y) = predictor.predict(&e_x).unwrap();
+            // The paper's conservative boundary and verdict are the same computation on the
+            // same success radii.
+            let boundary = line["boundary"].as_f64().unwrap();
+            assert!(
+                close(
+                    p.conservative_boundary_radius_lattice_units,
+                    boundary,
+                    1e-12
+                ),
+                "{file} {e_x:?}: {} vs {boundary}",
+                p.conservative_boundary_radius_lattice_units
+            );
+            assert_eq!(
+                p.success_conservative,
+                line["conservative"].as_bool().unwrap(),
+                "{file} {e_x:?}"
+            );
+            if line["known"].as_bool().unwrap() {
+                let old: Vec<f64> = serde_json::from_value(line["e_y"].clone()).unwrap();
+                for (a, b) in e_y.iter().zip(&old) {
+                    assert!(close(*a, *b, 1e-12), "{file} {e_x:?}: e_y {a} vs {b}");
+                }
+                let indicator = line["indicator"].as_f64().unwrap();
+                assert!((p.success_interpolated - indicator).abs() < 1e-12);
+                compared += 1;
+            }
+        }
+        assert!(compared > 100, "{file}: only {compared} comparable");
+    }
+}
+
+#[test]
+fn an_upgraded_grid_file_equals_a_fresh_build() {
+    use latticedb::subtask::analytic::Star;
+    let dir = tempfile::tempdir().unwrap();
+    let path = fixture_copy(dir.path(), "star3-v1.ldb");
+    db::upgrade::upgrade_file(&path).unwrap();
+    let upgraded = std::fs::read(&path).unwrap();
+    let mut fresh = build(
+        &Star::standard(3).unwrap(),
+        &lattice::geodesic(1).unwrap(),
+        RadialSchedule {
+            epsilon: 0.1,
+            max_radius: 2.0,
+        },
+    )
+    .unwrap();
+    fresh.metadata.created_unix_s = 1_765_670_400;
+    assert!(db::encode(&fresh).unwrap() == upgraded);
+}
+
+#[test]
+fn non_regular_files_are_refused_at_once_with_what_they_are() {
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("pipe.ldb");
+    let status = std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let socket_path = dir.path().join("socket.ldb");
+    let _socket = std::os::unix::net::UnixListener::bind(&socket_path).unwrap();
+    for (path, kind) in [
+        (fifo.as_path(), "a FIFO"),
+        (dir.path(), "a directory"),
+        (Path::new("/dev/null"), "a character device"),
+        (socket_path.as_path(), "a socket"),
+    ] {
+        let started = std::time::Instant::now();
+        let err = Database::open(path).unwrap_err();
+        assert!(started.elapsed() < std::time::Duration::from_secs(1));
+        let message = err.to_string();
+        assert!(message.contains(kind), "{}: {message}", path.display());
+        assert!(message.contains(&path.display().to_string()), "{message}");
+    }
+    // An I/O error is said once.
+    let message = Database::open(dir.path().join("missing.ldb"))
+        .unwrap_err()
+        .to_string();
+    assert_eq!(message.matches("No such file").count(), 1, "{message}");
+}
+
+#[test]
+fn a_snapshot_is_unchanged_by_writes_truncation_and_deletion_of_its_file() {
+    let contents = small_contents();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("served.ldb");
+    db::write_atomic(&path, &contents).unwrap();
+    let database = Database::open(&path).unwrap();
+    let predictor = latticedb::predict::Predictor::new(&database);
+    let query = [0.4, -0.3, 0.2];
+    let before = predictor.predict(&query).unwrap();
+    // Overwritten in place (what `cp` does), with other bytes of the same length.
+    let mut other = db::encode(&small_contents()).unwrap();
+    for b in other.iter_mut().skip(600) {
+        *b = 0xff;
+    }
+    std::fs::write(&path, &other).unwrap();
+    assert_eq!(predictor.predict(&query).unwrap(), before);
+    // Truncated: no SIGBUS, same answers.
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&path)
+        .unwrap()
+        .set_len(100)
+        .unwrap();
+    assert_eq!(predictor.predict(&query).unwrap(), before);
+    std::fs::remove_file(&path).unwrap();
+    assert_eq!(predictor.predict(&query).unwrap(), before);
+    assert_eq!(database.flags(), &contents.flags[..]);
+}
+
+#[test]
+fn a_huge_sparse_file_is_refused_without_reading_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("sparse.ldb");
+    let mut bytes = db::encode(&small_contents()).unwrap();
+    bytes.truncate(4096);
+    std::fs::write(&path, &bytes).unwrap();
+    // 4 GB, almost all of it a hole.
+    std::fs::OpenOptions::new()
+        .write(true)
+        .open(&path)
+        .unwrap()
+        .set_len(4 << 30)
+        .unwrap();
+    let started = std::time::Instant::now();
+    let message = Database::open(&path).unwrap_err().to_string();
+    assert!(
+        started.elapsed() < std::time::Duration::from_secs(1),
+        "{message}"
+    );
+    assert!(
+        message.contains("bytes after the last section"),
+        "{message}"
+    );
+}
+
+/// `contents` changed by `edit`, encoded with valid checksums, opened: what a crafted file or a
+/// writer's bug looks like.
+fn open_crafted(edit: impl FnOnce(&mut Contents)) -> Result<Database, DbError> {
+    let mut contents = small_contents();
+    edit(&mut contents);
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("crafted.ldb");
+    std::fs::write(&path, db::encode(&contents)?).unwrap();
+    Database::open(&path)
+}
+
+#[test]
+fn crafted_files_with_valid_checksums_are_refused() {
+    let refused = |what: &str, r: Result<Database, DbError>, needle: &str| match r {
+        Ok(_) => panic!("{what}: accepted"),
+        Err(e) => {
+            let m = e.to_string();
+            assert!(m.contains(needle), "{what}: {m}");
+        }
+    };
+    // D far beyond the radial grid: 1e300 with 4 steps of 0.5.
+    refused(
+        "D of 1e300",
+        open_crafted(|c| c.metadata.max_radius = 1e300),
+        "steps",
+    );
+    // A neighbour that does not share the face.
+    refused(
+        "wrong neighbour",
+        open_crafted(|c| {
+            let view = c.cells.as_ref();
+            let mut neighbours = view.neighbours.to_vec();
+            let wrong = (1..view.len())
+                .find(|&x| !view.cell_neighbours(0).contains(&(x as u32)))
+                .unwrap();
+            neighbours[0] = wrong as u32;
+            c.cells = crafted_cells(&c.cells, Some(neighbours), None);
+        }),
+        "do not share the face",
+    );
+    // Cells whose corners are other directions than they were built on (two swapped): the
+    // structure holds, the geometry does not.
+    refused(
+        "directions swapped",
+        open_crafted(|c| {
+            let view = c.cells.as_ref();
+            let mut directions = view.directions.to_vec();
+            for i in 0..3 {
+                directions.swap(i, 3 * 5 + i);
+            }
+            c.cells = crafted_cells(&c.cells, None, Some(directions));
+        }),
+        "not convex",
+    );
+    // A boundary beyond D, and brackets out of order.
+    refused(
+        "boundary beyond D",
+        open_crafted(|c| c.rays.boundaries[0].outer = 3.0),
+        "ray boundaries",
+    );
+    refused(
+        "brackets reversed",
+        open_crafted(|c| {
+            let b = &mut c.rays.boundaries[0];
+            std::mem::swap(&mut b.inner, &mut b.outer);
+        }),
+        "ray boundaries",
+    );
+    // Rays that do not cover the boundaries.
+    refused(
+        "ray offsets",
+        open_crafted(|c| {
+            let n = c.rays.offsets.len();
+            c.rays.offsets[n - 1] = 0;
+        }),
+        "ray",
+    );
+}
+
+/// Cells with another neighbour table or other directions (bypassing every check, as a crafted
+/// file would).
+fn crafted_cells(
+    cells: &latticedb::cells::Cells,
+    neighbours: Option<Vec<u32>>,
+    directions: Option<Vec<f64>>,
+) -> latticedb::cells::Cells {
+    let view = cells.as_ref();
+    let neighbours = neighbours.unwrap_or_else(|| view.neighbours.to_vec());
+    let directions = directions.unwrap_or_else(|| view.directions.to_vec());
+    let crafted = latticedb::cells::CellsRef {
+        neighbours: &neighbours,
+        directions: &directions,
+        ..view
+    };
+    latticedb::cells::Cells::from_ref(&crafted, cells.jitter())
 }

@@ -2,13 +2,14 @@
 //! analytic subtask itself (10^6 samples) and against closed-form truth, for isotropic,
 //! anisotropic and off-centre Gaussians in 2D, 3D and 6D; bad densities.
 
-use latticedb::build::{build, RadialSchedule};
+use latticedb::build::build;
 use latticedb::db::Contents;
 use latticedb::integrate::{
     integrate, Density, Estimator, Gaussian, Integral, IntegrateError, IntegrationParams, Verdict,
 };
 use latticedb::lattice::{self, DirectionSet};
 use latticedb::predict::Predictor;
+use latticedb::radial::RadialSchedule;
 use latticedb::subtask::analytic::{Ellipsoid, Polytope};
 use latticedb::subtask::{unit_axes, StatusFlags, Subtask};
 use rand::{Rng, SeedableRng};
@@ -97,14 +98,20 @@ fn gaussians(k: usize) -> Vec<Case> {
     ]
 }
 
-fn run(predictor: &Predictor<'_>, density: &Density, estimator: Estimator, n: usize) -> Integral {
+fn run(
+    predictor: &Predictor<'_>,
+    density: &Density,
+    estimator: Estimator,
+    n: usize,
+    verdict: Verdict,
+) -> Integral {
     integrate(
         predictor,
         density,
         &IntegrationParams {
             samples: n,
             estimator,
-            verdict: Verdict::Interpolated,
+            verdict,
             seed: 7,
         },
     )
@@ -168,9 +175,17 @@ fn estimators_agree_with_monte_carlo_on_an_exactly_represented_region() {
             let label = format!("polytope-{k}d {label}");
             let reference = monte_carlo(&task, &mean, &chol, MC_SAMPLES, k as u64);
             let density = Density::Gaussian(Gaussian::new(&mean, &cov).unwrap());
-            let qmc = run(&predictor, &density, Estimator::QuasiMonteCarlo, 1 << 18);
+            // The interpolated verdict is the one that represents the polytope exactly.
+            let verdict = Verdict::Interpolated;
+            let qmc = run(
+                &predictor,
+                &density,
+                Estimator::QuasiMonteCarlo,
+                1 << 18,
+                verdict,
+            );
             within(&qmc, reference, &label);
-            let directional = run(&predictor, &density, Estimator::Directional, 4096);
+            let directional = run(&predictor, &density, Estimator::Directional, 4096, verdict);
             within(&directional, reference, &label);
             assert_eq!(qmc.samples, 1 << 18);
             assert!(qmc.replicates >= 16);
@@ -179,10 +194,12 @@ fn estimators_agree_with_monte_carlo_on_an_exactly_represented_region() {
 }
 
 #[test]
-fn a_ball_matches_the_chi_square_truth_up_to_the_inscribed_polygon() {
-    // Success inside a disc of radius 1.25 = 12.5 eps: the database's region is the inscribed
-    // 512-gon with vertices on the circle, so the exact truth brackets the estimate between the
-    // chi-square mass of the inscribed circle of the polygon and that of the disc.
+fn a_ball_matches_the_chi_square_truth() {
+    // Success inside a disc of radius 1.25 = 12.5 eps. Under the interpolated verdict the
+    // database's region is the inscribed 512-gon with vertices on the circle, so the exact
+    // truth brackets the estimate between the chi-square mass of the inscribed circle of the
+    // polygon and that of the disc. The boundary verdict reads every ray at the error's own
+    // radius, where the bracket midpoint 12.5 eps is the disc's radius: it is exact.
     let (rho, n, sigma) = (1.25, 512, 0.8);
     let task = Ellipsoid::new(unit_axes(2), vec![rho, rho]).unwrap();
     let set = lattice::circle(n).unwrap();
@@ -205,13 +222,28 @@ fn a_ball_matches_the_chi_square_truth_up_to_the_inscribed_polygon() {
         (Estimator::QuasiMonteCarlo, 1 << 18),
         (Estimator::Directional, 4096),
     ] {
-        let est = run(&predictor, &density, estimator, samples);
+        let est = run(
+            &predictor,
+            &density,
+            estimator,
+            samples,
+            Verdict::Interpolated,
+        );
         eprintln!(
             "disc: {estimator:?} {} +- {:.1e}, truth in [{lower}, {upper}]",
             est.probability, est.standard_error
         );
         assert!(est.probability >= lower - 3.0 * est.standard_error);
         assert!(est.probability <= upper + 3.0 * est.standard_error);
+        let exact = run(&predictor, &density, estimator, samples, Verdict::Boundary);
+        eprintln!(
+            "disc: {estimator:?} boundary verdict {} +- {:.1e}, truth {upper}",
+            exact.probability, exact.standard_error
+        );
+        assert!((exact.probability - upper).abs() <= 3.0 * exact.standard_error + 1e-9);
+        // The bracket holds the truth.
+        assert!(exact.probability_conservative <= upper);
+        assert!(exact.probability_optimistic >= upper - 3.0 * exact.standard_error);
     }
 }
 
@@ -244,16 +276,23 @@ fn estimators_integrate_the_interpolant_on_a_curved_region() {
             let x: Vec<f64> = (0..3)
                 .map(|i| mean[i] + (0..=i).map(|j| chol[i * 3 + j] * z[j]).sum::<f64>())
                 .collect();
-            if predictor.predict(&x).unwrap().0.success {
+            if predictor.predict(&x).unwrap().0.verdict(Verdict::default()) {
                 hits += 1;
             }
         }
         let p = hits as f64 / n as f64;
         let through = (p, (p * (1.0 - p) / n as f64).sqrt());
         let label = format!("ellipsoid-3d/geo162 {label}");
-        let qmc = run(&predictor, &density, Estimator::QuasiMonteCarlo, 1 << 18);
+        let verdict = Verdict::default();
+        let qmc = run(
+            &predictor,
+            &density,
+            Estimator::QuasiMonteCarlo,
+            1 << 18,
+            verdict,
+        );
         within(&qmc, through, &label);
-        let directional = run(&predictor, &density, Estimator::Directional, 4096);
+        let directional = run(&predictor, &density, Estimator::Directional, 4096, verdict);
         within(&directional, through, &label);
         let truth = monte_carlo(&task, &mean, &chol, MC_SAMPLES, 3);
         eprintln!(
@@ -321,10 +360,12 @@ fn mass_beyond_the_sampled_radius_is_reported_not_counted() {
     let chi2 = ChiSquared::new(2.0).unwrap();
     let inside_d_at_most = chi2.cdf((1.0f64 / 2.0).powi(2));
     for estimator in [Estimator::QuasiMonteCarlo, Estimator::Directional] {
-        let est = run(&predictor, &density, estimator, 1 << 14);
+        let est = run(&predictor, &density, estimator, 1 << 14, Verdict::default());
         assert!(est.mass_beyond > 1.0 - inside_d_at_most - 0.01, "{est:?}");
+        // Every direction succeeds up to D here, so the boundary verdict integrates exactly
+        // the mass inside D (to the bisection's resolution, 1e-10 of the whitened radius).
         assert!(
-            est.probability <= inside_d_at_most + 3.0 * est.standard_error,
+            est.probability <= inside_d_at_most + 3.0 * est.standard_error + 1e-9,
             "{est:?}"
         );
     }

@@ -63,7 +63,8 @@ fn make_plan(dir: &Path) -> PathBuf {
 fn assert_same_predictions(a: &Path, b: &Path) {
     let (da, db) = (Database::open(a).unwrap(), Database::open(b).unwrap());
     assert_eq!(da.flags(), db.flags());
-    assert_eq!(da.radii(), db.radii());
+    assert_eq!(da.rays().offsets, db.rays().offsets);
+    assert_eq!(da.rays().boundaries, db.rays().boundaries);
     let worst = da
         .outputs()
         .iter()

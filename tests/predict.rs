@@ -1,10 +1,11 @@
 //! Prediction on analytic subtasks: exactness where e_y is linear, the conservative verdict's
 //! zero false positives on a convex region, unknown beyond D, bad input.
 
-use latticedb::build::{build, RadialSchedule};
+use latticedb::build::build;
 use latticedb::db::{self, Contents, Database};
 use latticedb::lattice::{self, DirectionSet};
 use latticedb::predict::{PredictError, Predictor, Status};
+use latticedb::radial::RadialSchedule;
 use latticedb::subtask::analytic::{Ellipsoid, GroundTruth, Star};
 use latticedb::subtask::Subtask;
 use rand::{Rng, SeedableRng};
@@ -77,7 +78,7 @@ fn interpolation_is_exact_where_the_output_is_linear() {
             let s = random_scaled(&mut rng, task.error_dims(), 2.0);
             let x = to_physical(&task, &s);
             let (p, e_y) = predictor.predict(&x).unwrap();
-            if p.status == Status::Unknown {
+            if p.status == Status::Unknown || p.e_y_extrapolated {
                 continue;
             }
             let truth = task.simulate(&x).unwrap().output;

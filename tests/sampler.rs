@@ -1,7 +1,7 @@
-//! The background sampler against the analytic star, whose exact boundary is known: bisected
-//! radii are conservative and within the tolerance, splitting adds directions where the lattice
-//! is coarse and sharpens the predicted boundary, every round is a valid new generation with its
-//! history, the budget is honoured across reruns, filling simulates what splitting skipped, an
+//! The background sampler against the analytic star, whose exact boundary is known: every
+//! boundary stays bracketed by its simulations and within the tolerance, splitting adds
+//! directions where the lattice is coarse and sharpens the predicted boundary, every step is a
+//! valid new generation with the round's history, the budget is honoured across reruns, filling simulates what splitting skipped, an
 //! error density steers splitting to where its mass meets the boundary, and a refinement killed with SIGKILL leaves the last generation intact (and served) and is
 //! continued by a rerun.
 
@@ -9,11 +9,12 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use latticedb::build::{build, RadialSchedule};
+use latticedb::build::build;
 use latticedb::db::{self, Contents, Database};
 use latticedb::lattice;
 use latticedb::predict::Predictor;
-use latticedb::sampler::{refine_file, refine_round, RefineParams, RoundOutcome};
+use latticedb::radial::RadialSchedule;
+use latticedb::sampler::{check_subtask, plan_step, refine_file, Planned, RefineParams};
 use latticedb::subtask::analytic::{GroundTruth, Star};
 use latticedb::subtask::{StatusFlags, Subtask};
 use rand::{Rng, SeedableRng};
@@ -85,59 +86,72 @@ fn refinement_sharpens_the_boundary_and_keeps_every_invariant() {
     assert_eq!(summary.stopped, "budget spent");
     assert_eq!(summary.total_refinement_simulations, 600);
     assert!(!generations.is_empty());
-    for (i, (round, generation)) in generations.iter().enumerate() {
+    for (i, (round, _)) in generations.iter().enumerate() {
         assert_eq!(round.round, i as u64 + 1);
-        assert_eq!(*generation, i as u64 + 2, "one generation per round");
     }
+    assert!(
+        generations.windows(2).all(|w| w[0].1 < w[1].1),
+        "every round lands in later generations"
+    );
 
     let db = Database::open(&path).unwrap();
     let refinement = db.metadata().refinement.clone().unwrap();
     assert_eq!(refinement.rounds.len(), generations.len());
+    // The completed rounds and the one the budget cut short account for every simulation.
     assert_eq!(
-        refinement.rounds.iter().map(|r| r.simulations).sum::<u64>(),
+        refinement.rounds.iter().map(|r| r.simulations).sum::<u64>()
+            + refinement
+                .round
+                .as_ref()
+                .map_or(0, |r| r.record.simulations),
         600
     );
     assert_eq!(refinement.initial_simulations, 1 + 12 * 10);
     let n = db.direction_count();
     assert!(n > n0, "splitting added directions ({n0} -> {n})");
     assert_eq!(db.sample_count(), 1 + n * db.radial_steps());
-    assert_eq!(refinement.failure_radii.len(), n);
-    // Every radius is a verified success (conservative); searched ones are within tolerance,
-    // but for those the last round's budget cut short.
-    let last = refinement.rounds.last().unwrap();
+    assert_eq!(db.rays().len(), n);
+    // The star is star-shaped: at most one boundary per ray, bracketed by a simulated success
+    // inside and a simulated failure outside the true boundary; within the tolerance but where
+    // the budget ran out (at most the last round's searches and the boundaries still open).
     let mut wide = 0;
     for j in 0..n {
-        let truth = star
-            .boundary_radius(db.cells().direction(j))
-            .min(MAX_RADIUS);
-        let d = db.radii()[j];
-        assert!(
-            d <= truth + 1e-12,
-            "direction {j}: radius {d} beyond the truth {truth}"
-        );
-        if let Some(fail) = refinement.failure_radii[j] {
-            assert!(
-                fail >= truth - 1e-12,
-                "direction {j}: failure {fail} inside {truth}"
-            );
-            if fail - d > tolerance + 1e-12 {
-                wide += 1;
+        let truth = star.boundary_radius(db.cells().direction(j));
+        let ray = db.rays().ray(j);
+        assert!(ray.len() <= 1, "direction {j}: {ray:?}");
+        match ray.first() {
+            None => assert!(truth >= MAX_RADIUS - EPSILON, "direction {j}: {truth}"),
+            Some(b) => {
+                assert!(
+                    b.inner <= truth + 1e-12 && b.outer >= truth - 1e-12,
+                    "direction {j}: bracket {b:?} misses the truth {truth}"
+                );
+                if b.outer - b.inner > tolerance + 1e-12 {
+                    wide += 1;
+                }
             }
         }
     }
+    // Brackets stay wide only in a bisection the budget cut short; searched directions land
+    // only once bracketed to the tolerance.
+    let bisecting = refinement
+        .round
+        .as_ref()
+        .is_some_and(|r| r.phase == latticedb::db::metadata::Phase::Bisect);
     assert!(
-        wide as u64 <= last.directions_added + last.directions_bisected,
-        "{wide} brackets wider than the tolerance"
+        wide == 0 || bisecting,
+        "{wide} brackets wider than the tolerance outside a bisection"
     );
     // Added directions' samples are unsimulated, their success implied by the radius.
     let steps = db.radial_steps();
-    for j in n0..n {
+    let radii = db.success_radii();
+    for (j, radius) in radii.iter().enumerate().skip(n0) {
         for s in 1..=steps {
             let f = StatusFlags(db.flags()[1 + j * steps + s - 1]);
             assert!(f.contains(StatusFlags::UNSIMULATED));
             assert_eq!(
                 f.contains(StatusFlags::SUCCESS),
-                s as f64 * EPSILON <= db.radii()[j]
+                s as f64 * EPSILON <= *radius
             );
         }
     }
@@ -153,7 +167,10 @@ fn refinement_sharpens_the_boundary_and_keeps_every_invariant() {
     for _ in 0..500 {
         let e: Vec<f64> = (0..3).map(|_| rng.gen_range(-0.8..0.8)).collect();
         let (pr, e_y) = p.predict(&e).unwrap();
-        assert!((0.0..=1.0).contains(&pr.success_interpolated), "{pr:?}");
+        assert!(
+            (0.0..=1.0).contains(&pr.success_interpolated) || pr.success_interpolated.is_nan(),
+            "{pr:?}"
+        );
         assert!(e_y.iter().all(|v| v.is_finite()), "{e:?}: {e_y:?}");
     }
     let generation = db.metadata().generation;
@@ -219,17 +236,11 @@ fn a_round_on_the_wrong_subtask_is_refused() {
     let db = Database::open(&path).unwrap();
     let contents = Contents::from_database(&db);
     let other = Star::standard(2).unwrap();
-    let err = refine_round(&contents, &other, &RefineParams::default(), 10, &|| {}).unwrap_err();
+    let err = check_subtask(&contents, &other).unwrap_err();
     assert!(err.to_string().contains("star-3d"), "{err}");
     assert!(matches!(
-        refine_round(
-            &contents,
-            &Star::standard(3).unwrap(),
-            &RefineParams::default(),
-            0,
-            &|| {}
-        ),
-        Ok(RoundOutcome::BudgetSpent)
+        plan_step(&contents, &RefineParams::default(), 0),
+        Ok(Planned::BudgetSpent)
     ));
 }
 
@@ -456,8 +467,7 @@ fn a_density_of_the_wrong_dimension_is_refused() {
             sigma: Some(sigma.clone()),
             ..Default::default()
         };
-        let err =
-            refine_round(&contents, &Star::standard(3).unwrap(), &params, 10, &|| {}).unwrap_err();
+        let err = plan_step(&contents, &params, 10).unwrap_err();
         assert!(
             err.to_string().contains("standard deviations"),
             "{sigma:?}: {err}"
@@ -468,9 +478,9 @@ fn a_density_of_the_wrong_dimension_is_refused() {
         sigma: Some(vec![0.5]),
         ..Default::default()
     };
-    match refine_round(&contents, &Star::standard(3).unwrap(), &params, 10, &|| {}).unwrap() {
-        RoundOutcome::Refined(_, round) => assert_eq!(round.sigma, Some(vec![0.5; 3])),
-        other => panic!("no round: {other:?}"),
+    match plan_step(&contents, &params, 10).unwrap() {
+        Planned::Step(step) => assert_eq!(step.round.sigma, Some(vec![0.5; 3])),
+        other => panic!("no step: {other:?}"),
     }
     drop(db);
     // The command line: a wrong count is refused before anything is simulated, one value is

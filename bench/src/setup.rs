@@ -7,8 +7,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use latticedb::build::RadialSchedule;
 use latticedb::db::Database;
+use latticedb::radial::RadialSchedule;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

@@ -20,7 +20,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the layout of every type here; bumped on any change.
-pub const LAYOUT_VERSION: u32 = 1;
+pub const LAYOUT_VERSION: u32 = 2;
 
 /// Largest error dimension K a request can carry.
 pub const MAX_DIMS: usize = 8;
@@ -90,7 +90,7 @@ impl Status {
 /// The common head of every response.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/ResponseHeader/v1")]
+#[type_name("latticedb/ResponseHeader/v2")]
 pub struct ResponseHeader {
     /// A [`Status`] code.
     pub status: u32,
@@ -114,7 +114,7 @@ impl ResponseHeader {
 /// Ask for a database's description.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/InfoRequest/v1")]
+#[type_name("latticedb/InfoRequest/v2")]
 pub struct InfoRequest {
     /// [`LAYOUT_VERSION`] of the client.
     pub layout_version: u32,
@@ -125,7 +125,7 @@ pub struct InfoRequest {
 /// A database's description.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/InfoResponse/v1")]
+#[type_name("latticedb/InfoResponse/v2")]
 pub struct InfoResponse {
     /// Status and generation.
     pub header: ResponseHeader,
@@ -148,19 +148,46 @@ pub struct InfoResponse {
     pub max_radius_lattice_units: f64,
     /// Physical amount per lattice unit of each error coordinate (first `dims` used).
     pub scales: [f64; MAX_DIMS],
-    /// Unit code of each error coordinate: 0 dimensionless, 1 metre, 2 radian, 3 newton.
+    /// Unit code of each error coordinate (see [`unit`]).
     pub units: [u32; MAX_DIMS],
+    /// The [`verdict`] code of the verdict `success` fields carry by default.
+    pub default_verdict: u32,
+    /// Zero.
+    pub reserved: u32,
     /// Subtask name, UTF-8, zero-padded.
     pub subtask: [u8; NAME_BYTES],
+}
+
+/// Unit codes of [`InfoResponse::units`].
+pub mod unit {
+    /// A pure number.
+    pub const DIMENSIONLESS: u32 = 0;
+    /// Length, metre.
+    pub const METRE: u32 = 1;
+    /// Angle, radian.
+    pub const RADIAN: u32 = 2;
+    /// Force, newton.
+    pub const NEWTON: u32 = 3;
+}
+
+/// Criterion kind codes of [`Criterion::kind`].
+pub mod criterion {
+    /// The criterion recorded at build time (every other field ignored).
+    pub const RECORDED: u32 = 0;
+    /// Status flags only.
+    pub const FLAGS: u32 = 1;
+    /// Flags and a box on `e_y` (`a` lower, `b` upper bounds).
+    pub const BOX: u32 = 2;
+    /// Flags and an axis-aligned ellipsoid on `e_y` (`a` centre, `b` semi-axes).
+    pub const ELLIPSOID: u32 = 3;
 }
 
 /// A success criterion `S_Y` over the stored outcomes, inline in a request.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/Criterion/v1")]
+#[type_name("latticedb/Criterion/v2")]
 pub struct Criterion {
-    /// 0: the criterion recorded at build time (everything else ignored); 1: flags only;
-    /// 2: flags and a box on `e_y`; 3: flags and an axis-aligned ellipsoid on `e_y`.
+    /// A [`criterion`] kind code.
     pub kind: u32,
     /// Status bits a success must carry.
     pub required_flags: u32,
@@ -177,7 +204,7 @@ pub struct Criterion {
 impl Criterion {
     /// The criterion recorded at build time.
     pub const RECORDED: Criterion = Criterion {
-        kind: 0,
+        kind: criterion::RECORDED,
         required_flags: 0,
         forbidden_flags: 0,
         reserved: 0,
@@ -189,7 +216,7 @@ impl Criterion {
 /// Predict the outcome of one input error.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/PredictRequest/v1")]
+#[type_name("latticedb/PredictRequest/v2")]
 pub struct PredictRequest {
     /// [`LAYOUT_VERSION`] of the client.
     pub layout_version: u32,
@@ -202,31 +229,41 @@ pub struct PredictRequest {
 /// The prediction for one input error.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/PredictResponse/v1")]
+#[type_name("latticedb/PredictResponse/v2")]
 pub struct PredictResponse {
     /// Status and generation.
     pub header: ResponseHeader,
-    /// 1: inside the sampled region; 0: beyond it ("unknown": only the radius, the
-    /// conservative verdict (0) and the boundary are meaningful).
+    /// 1: inside the sampled ball; 0: beyond D ("unknown": only the radius and the
+    /// boundaries are meaningful, every verdict is 0).
     pub known: u32,
-    /// 1 if the interpolated indicator is at least 0.5.
+    /// 1 if the default verdict (the boundary verdict, [`verdict::BOUNDARY`]) is success.
     pub success: u32,
     /// 1 if the paper's conservative polyhedral verdict holds.
     pub success_conservative: u32,
+    /// 1 if the optimistic verdict holds (some corner succeeds at the error's radius).
+    pub success_optimistic: u32,
+    /// 1 if `e_y` is extrapolated (the error lies between the hull's facets scaled to D and the
+    /// ball of radius D: the rays' outermost samples stand in).
+    pub e_y_extrapolated: u32,
     /// The cell the direction fell in.
     pub cell: u32,
-    /// Interpolated success indicator in [0, 1] (NaN when unknown).
-    pub success_interpolated: f64,
-    /// Scaled radius of the input error, lattice units.
-    pub radius_lattice_units: f64,
-    /// Conservative boundary radius along the input's direction, lattice units.
-    pub boundary_radius_lattice_units: f64,
-    /// Boundary minus radius, lattice units (positive inside).
-    pub margin_lattice_units: f64,
     /// Number of output coordinates filled in `e_y`.
     pub output_dims: u32,
     /// Zero.
     pub reserved: u32,
+    /// Success indicator interpolated at the corner radius, in [0, 1] (NaN beyond the sampled
+    /// ball); at least 0.5 is [`verdict::INTERPOLATED`].
+    pub success_interpolated: f64,
+    /// Scaled radius of the input error, lattice units.
+    pub radius_lattice_units: f64,
+    /// Where the default verdict changes along the input's direction, nearest to its radius,
+    /// lattice units.
+    pub boundary_radius_lattice_units: f64,
+    /// Signed distance to that boundary, lattice units (positive where the verdict is
+    /// success).
+    pub margin_lattice_units: f64,
+    /// The conservative boundary radius along the input's direction, lattice units.
+    pub conservative_boundary_radius_lattice_units: f64,
     /// Interpolated output error, the subtask's physical units (NaN when unknown).
     pub e_y: [f64; MAX_OUTPUTS],
 }
@@ -239,13 +276,16 @@ impl PredictResponse {
             known: 0,
             success: 0,
             success_conservative: 0,
+            success_optimistic: 0,
+            e_y_extrapolated: 0,
             cell: 0,
+            output_dims: 0,
+            reserved: 0,
             success_interpolated: f64::NAN,
             radius_lattice_units: f64::NAN,
             boundary_radius_lattice_units: f64::NAN,
             margin_lattice_units: f64::NAN,
-            output_dims: 0,
-            reserved: 0,
+            conservative_boundary_radius_lattice_units: f64::NAN,
             e_y: [f64::NAN; MAX_OUTPUTS],
         }
     }
@@ -267,18 +307,23 @@ pub mod estimator {
     pub const DIRECTIONAL: u32 = 1;
 }
 
-/// Verdict codes of [`ProbabilityRequest::verdict`].
+/// Verdict codes of [`ProbabilityRequest::verdict`] and [`InfoResponse::default_verdict`].
 pub mod verdict {
-    /// The thresholded interpolated indicator.
-    pub const INTERPOLATED: u32 = 0;
-    /// The paper's conservative verdict.
+    /// The boundary radius interpolated at the error's own size (the default).
+    pub const BOUNDARY: u32 = 0;
+    /// The paper's conservative polyhedral verdict.
     pub const CONSERVATIVE: u32 = 1;
+    /// The success indicator interpolated at the corner radius, thresholded at 1/2.
+    pub const INTERPOLATED: u32 = 2;
+    /// Some corner succeeds at the error's radius (every boundary at the far end of its
+    /// bracket).
+    pub const OPTIMISTIC: u32 = 3;
 }
 
 /// Success probability (paper eq. 5) for an error density and a success criterion.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/ProbabilityRequest/v1")]
+#[type_name("latticedb/ProbabilityRequest/v2")]
 pub struct ProbabilityRequest {
     /// [`LAYOUT_VERSION`] of the client.
     pub layout_version: u32,
@@ -312,7 +357,7 @@ pub struct ProbabilityRequest {
 /// radius D are reported in `mass_beyond`, never counted as successes).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/EmpiricalRequest/v1")]
+#[type_name("latticedb/EmpiricalRequest/v2")]
 pub struct EmpiricalRequest {
     /// [`LAYOUT_VERSION`] of the client.
     pub layout_version: u32,
@@ -333,7 +378,7 @@ impl Default for EmpiricalRequest {
         EmpiricalRequest {
             layout_version: LAYOUT_VERSION,
             dims: 0,
-            verdict: verdict::INTERPOLATED,
+            verdict: verdict::BOUNDARY,
             reserved: 0,
             criterion: Criterion::RECORDED,
         }
@@ -343,14 +388,19 @@ impl Default for EmpiricalRequest {
 /// A success probability.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/ProbabilityResponse/v1")]
+#[type_name("latticedb/ProbabilityResponse/v2")]
 pub struct ProbabilityResponse {
     /// Status and generation.
     pub header: ResponseHeader,
     /// Estimated success probability (mass beyond D excluded).
     pub probability: f64,
-    /// Its standard error.
+    /// Its standard error (of the estimator).
     pub standard_error: f64,
+    /// The probability under the conservative verdict: the low end of the bracket the
+    /// database's representation allows.
+    pub probability_conservative: f64,
+    /// The probability under the optimistic verdict: the high end of the bracket.
+    pub probability_optimistic: f64,
     /// Probability mass beyond the sampled radius D.
     pub mass_beyond: f64,
     /// Points or directions evaluated.
@@ -368,6 +418,8 @@ impl ProbabilityResponse {
             header: ResponseHeader::new(status, generation),
             probability: f64::NAN,
             standard_error: f64::NAN,
+            probability_conservative: f64::NAN,
+            probability_optimistic: f64::NAN,
             mass_beyond: f64::NAN,
             samples: 0,
             replicates: 0,
@@ -423,17 +475,17 @@ pub fn layouts() -> Vec<Layout> {
     vec![
         layout!(
             ResponseHeader,
-            "latticedb/ResponseHeader/v1",
+            "latticedb/ResponseHeader/v2",
             [status, layout_version, generation]
         ),
         layout!(
             InfoRequest,
-            "latticedb/InfoRequest/v1",
+            "latticedb/InfoRequest/v2",
             [layout_version, reserved]
         ),
         layout!(
             InfoResponse,
-            "latticedb/InfoResponse/v1",
+            "latticedb/InfoResponse/v2",
             [
                 header,
                 dims,
@@ -446,40 +498,45 @@ pub fn layouts() -> Vec<Layout> {
                 max_radius_lattice_units,
                 scales,
                 units,
+                default_verdict,
+                reserved,
                 subtask
             ]
         ),
         layout!(
             Criterion,
-            "latticedb/Criterion/v1",
+            "latticedb/Criterion/v2",
             [kind, required_flags, forbidden_flags, reserved, a, b]
         ),
         layout!(
             PredictRequest,
-            "latticedb/PredictRequest/v1",
+            "latticedb/PredictRequest/v2",
             [layout_version, dims, error]
         ),
         layout!(
             PredictResponse,
-            "latticedb/PredictResponse/v1",
+            "latticedb/PredictResponse/v2",
             [
                 header,
                 known,
                 success,
                 success_conservative,
+                success_optimistic,
+                e_y_extrapolated,
                 cell,
+                output_dims,
+                reserved,
                 success_interpolated,
                 radius_lattice_units,
                 boundary_radius_lattice_units,
                 margin_lattice_units,
-                output_dims,
-                reserved,
+                conservative_boundary_radius_lattice_units,
                 e_y
             ]
         ),
         layout!(
             ProbabilityRequest,
-            "latticedb/ProbabilityRequest/v1",
+            "latticedb/ProbabilityRequest/v2",
             [
                 layout_version,
                 dims,
@@ -497,16 +554,18 @@ pub fn layouts() -> Vec<Layout> {
         ),
         layout!(
             EmpiricalRequest,
-            "latticedb/EmpiricalRequest/v1",
+            "latticedb/EmpiricalRequest/v2",
             [layout_version, dims, verdict, reserved, criterion]
         ),
         layout!(
             ProbabilityResponse,
-            "latticedb/ProbabilityResponse/v1",
+            "latticedb/ProbabilityResponse/v2",
             [
                 header,
                 probability,
                 standard_error,
+                probability_conservative,
+                probability_optimistic,
                 mass_beyond,
                 samples,
                 replicates,

@@ -9,7 +9,6 @@ pub mod checkpoint;
 
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
-use std::time::{SystemTime, UNIX_EPOCH};
 
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -19,36 +18,15 @@ use checkpoint::{Checkpoint, CheckpointError, CheckpointHeader};
 use crate::cells::{Cells, CellsError};
 use crate::db::{Contents, Metadata};
 use crate::lattice::DirectionSet;
-use crate::subtask::{StatusFlags, Subtask, SubtaskError};
-
-/// The radial schedule of a build, in scaled lattice units.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RadialSchedule {
-    /// Step between samples along a ray.
-    pub epsilon: f64,
-    /// Maximal radius D.
-    pub max_radius: f64,
-}
-
-impl RadialSchedule {
-    /// Number of samples per ray: `ceil(D / eps)`.
-    pub fn steps(&self) -> usize {
-        // Guard against 2.0 / 0.1 = 20.000000000000004 becoming 21 steps.
-        (self.max_radius / self.epsilon - 1e-9).ceil().max(1.0) as usize
-    }
-}
+use crate::radial::{RadialSchedule, Rays, SampleLayout, ScheduleError};
+use crate::subtask::{Subtask, SubtaskError};
 
 /// Why a build failed.
 #[derive(Debug, thiserror::Error)]
 pub enum BuildError {
     /// The schedule is not usable.
-    #[error("invalid radial schedule: epsilon = {epsilon}, D = {max_radius} (both must be finite and positive, epsilon <= D, at most 100000 steps)")]
-    BadSchedule {
-        /// Step.
-        epsilon: f64,
-        /// Maximal radius.
-        max_radius: f64,
-    },
+    #[error(transparent)]
+    BadSchedule(#[from] ScheduleError),
     /// The lattice and the subtask have different dimensions.
     #[error("the lattice has {lattice} dimensions, the subtask {subtask}")]
     DimensionMismatch {
@@ -84,63 +62,6 @@ pub enum BuildError {
     },
 }
 
-/// Checks that a schedule is usable: finite positive step and radius, step at most the radius,
-/// at most 100 000 steps per ray.
-pub fn check_schedule(schedule: &RadialSchedule) -> Result<(), BuildError> {
-    let RadialSchedule {
-        epsilon,
-        max_radius,
-    } = *schedule;
-    if epsilon.is_finite()
-        && max_radius.is_finite()
-        && epsilon > 0.0
-        && epsilon <= max_radius
-        && max_radius / epsilon <= 1e5
-    {
-        Ok(())
-    } else {
-        Err(BuildError::BadSchedule {
-            epsilon,
-            max_radius,
-        })
-    }
-}
-
-/// The scaled error vector of sample `index` (0 = origin).
-pub fn sample_point(
-    cells: &crate::cells::CellsRef<'_>,
-    schedule: &RadialSchedule,
-    index: usize,
-) -> Vec<f64> {
-    let k = cells.dims;
-    if index == 0 {
-        return vec![0.0; k];
-    }
-    let steps = schedule.steps();
-    let (direction, step) = ((index - 1) / steps, (index - 1) % steps + 1);
-    let r = step as f64 * schedule.epsilon;
-    cells.direction(direction).iter().map(|u| r * u).collect()
-}
-
-/// Per direction, the largest radius up to which every sample succeeded (the paper's `d_k`):
-/// `D` if all did, 0 if the first step already failed (or the origin did).
-pub fn success_radii(flags: &[u32], directions: usize, schedule: &RadialSchedule) -> Vec<f64> {
-    let steps = schedule.steps();
-    let ok = |f: u32| StatusFlags(f).contains(StatusFlags::SUCCESS);
-    (0..directions)
-        .map(|k| {
-            if !ok(flags[0]) {
-                return 0.0;
-            }
-            let ray = &flags[1 + k * steps..1 + (k + 1) * steps];
-            match ray.iter().position(|&f| !ok(f)) {
-                None => schedule.max_radius,
-                Some(i) => (i as f64 * schedule.epsilon).min(schedule.max_radius),
-            }
-        })
-        .collect()
-}
-
 /// How a build runs, beyond what it computes.
 #[derive(Debug, Clone, Default)]
 pub struct BuildOptions {
@@ -149,21 +70,6 @@ pub struct BuildOptions {
     pub checkpoint: Option<PathBuf>,
     /// Draw a progress bar (rate and ETA) on stderr when it is a terminal.
     pub progress: bool,
-}
-
-/// The creation time recorded in a new database: `SOURCE_DATE_EPOCH` if set (the
-/// reproducible-builds convention, so two builds can be compared byte for byte), else now.
-pub fn creation_time() -> u64 {
-    if let Some(t) = std::env::var("SOURCE_DATE_EPOCH")
-        .ok()
-        .and_then(|v| v.trim().parse::<u64>().ok())
-    {
-        return t;
-    }
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0)
 }
 
 /// Triangulates `set`, simulates every sample of `schedule` with `subtask` and returns the
@@ -209,7 +115,7 @@ pub fn build_with(
     schedule: RadialSchedule,
     options: &BuildOptions,
 ) -> Result<Contents, BuildError> {
-    check_schedule(&schedule)?;
+    let schedule = RadialSchedule::new(schedule.epsilon, schedule.max_radius)?;
     let RadialSchedule {
         epsilon,
         max_radius,
@@ -226,7 +132,8 @@ pub fn build_with(
     let steps = schedule.steps();
     let m = subtask.output_dims();
     let axes = subtask.error_axes();
-    let samples = 1 + n * steps;
+    let layout = SampleLayout::new(n, steps);
+    let samples = layout.samples();
     let header = CheckpointHeader {
         format: checkpoint::CHECKPOINT_FORMAT.to_string(),
         version: checkpoint::CHECKPOINT_VERSION,
@@ -239,7 +146,7 @@ pub fn build_with(
         epsilon,
         max_radius,
         samples: samples as u64,
-        created_unix_s: creation_time(),
+        created_unix_s: crate::db::metadata::creation_time(),
     };
     let (writer, header, mut finished) = match &options.checkpoint {
         Some(path) => {
@@ -267,7 +174,7 @@ pub fn build_with(
     let done: Vec<(usize, u32, Vec<f64>)> = todo
         .into_par_iter()
         .map(|index| {
-            let scaled = sample_point(&view, &schedule, index);
+            let scaled = layout.point(view.directions, view.dims, &schedule, index);
             let physical: Vec<f64> = axes
                 .iter()
                 .zip(&scaled)
@@ -313,7 +220,7 @@ pub fn build_with(
         flags.push(f);
         outputs.extend_from_slice(&y);
     }
-    let radii = success_radii(&flags, n, &schedule);
+    let rays = Rays::from_grid(&flags, &layout, &schedule);
     let metadata = Metadata {
         subtask: subtask.name().to_string(),
         subtask_parameters: subtask.parameters(),
@@ -335,6 +242,6 @@ pub fn build_with(
         radial_steps: steps as u32,
         flags,
         outputs,
-        radii,
+        rays,
     })
 }

@@ -2,7 +2,8 @@
 
 use anyhow::Result;
 use clap::ValueEnum;
-use latticedb::build::{build_file, RadialSchedule};
+use latticedb::build::build_file;
+use latticedb::radial::RadialSchedule;
 use latticedb::subtask::analytic::Costly;
 use latticedb::subtask::{self, Subtask};
 use std::path::PathBuf;

@@ -2,8 +2,6 @@
 //! arguments and calls the library (a thin layer: everything that is not argument handling or
 //! printing lives in `latticedb`).
 
-use std::path::Path;
-
 use anyhow::{bail, Result};
 
 pub(crate) mod build;
@@ -13,6 +11,7 @@ pub(crate) mod probability;
 pub(crate) mod query;
 pub(crate) mod refine;
 pub(crate) mod serve;
+pub(crate) mod upgrade;
 pub(crate) mod validate;
 
 /// `--sigma`-style values: none, one for every coordinate, or one per coordinate.
@@ -25,12 +24,7 @@ pub(crate) fn per_coordinate(values: &[f64], k: usize) -> Result<Option<Vec<f64>
     })
 }
 
-/// The database's service name: the file stem (data/grasp-2d-12.ldb is `grasp-2d-12`).
-pub(crate) fn database_name(path: &Path) -> String {
-    path.file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default()
-}
+pub(crate) use latticedb::daemon::database_name;
 
 /// Prints a flat JSON report: pretty JSON with `--json`, otherwise one `key  value` line each.
 pub(crate) fn print_report(out: &serde_json::Value, as_json: bool) -> Result<()> {

@@ -4,14 +4,17 @@ use anyhow::{bail, Context, Result};
 use clap::ValueEnum;
 use latticedb::criterion::{Criterion, SuccessTable};
 use latticedb::db::Database;
-use latticedb::integrate::{integrate, Density, Estimator, Gaussian, IntegrationParams, Verdict};
+use latticedb::integrate::{
+    integrate, integrate_empirical, Density, Estimator, Gaussian, IntegrationParams, Verdict,
+};
 use latticedb::predict::Predictor;
+use latticedb::wire::ProbabilityQuery;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use super::print_report;
 use super::serve::is_database_name;
+use super::{per_coordinate, print_report};
 
 #[derive(clap::Args)]
 pub(crate) struct ProbabilityArgs {
@@ -28,7 +31,8 @@ pub(crate) struct ProbabilityArgs {
         conflicts_with = "sigma"
     )]
     pub(crate) cov: Vec<f64>,
-    /// Standard deviations of an axis-aligned Gaussian, comma-separated, physical units.
+    /// Standard deviations of an axis-aligned Gaussian, physical units: one value for every
+    /// error coordinate or one per coordinate, comma-separated (as `validate --sigma`).
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     pub(crate) sigma: Vec<f64>,
     /// Lower corner of a uniform box density (with --box-upper) instead of a Gaussian.
@@ -60,7 +64,7 @@ pub(crate) struct ProbabilityArgs {
     #[arg(long, value_enum, default_value = "qmc")]
     pub(crate) estimator: EstimatorArg,
     /// Which verdict counts as success.
-    #[arg(long, value_enum, default_value = "interpolated")]
+    #[arg(long, value_enum, default_value = "boundary")]
     pub(crate) verdict: VerdictArg,
     /// Points (qmc) or directions (directional).
     #[arg(long)]
@@ -83,10 +87,25 @@ pub(crate) enum EstimatorArg {
 
 #[derive(Clone, Copy, ValueEnum)]
 pub(crate) enum VerdictArg {
-    /// Thresholded interpolated success indicator.
-    Interpolated,
+    /// The boundary radius interpolated at the error's own size (the default).
+    Boundary,
     /// The paper's conservative polyhedral verdict.
     Conservative,
+    /// The success indicator interpolated at the corner radius (the default before format 2).
+    Interpolated,
+    /// Success wherever a corner succeeds (the bracket's high end).
+    Optimistic,
+}
+
+impl VerdictArg {
+    pub(crate) fn verdict(self) -> Verdict {
+        match self {
+            VerdictArg::Boundary => Verdict::Boundary,
+            VerdictArg::Conservative => Verdict::Conservative,
+            VerdictArg::Interpolated => Verdict::Interpolated,
+            VerdictArg::Optimistic => Verdict::Optimistic,
+        }
+    }
 }
 
 pub(crate) fn parse_criterion(text: &str) -> Result<Criterion> {
@@ -126,143 +145,34 @@ pub(crate) fn read_rows(path: &Path, dims: usize) -> Result<Vec<f64>> {
     Ok(values)
 }
 
-/// The wire form of a library criterion (box or ellipsoid bounds, or flags only).
-pub(crate) fn criterion_to_wire(c: &Criterion) -> Result<latticedb_ipc_types::Criterion> {
-    use latticedb::criterion::OutputBounds;
-    use latticedb_ipc_types::MAX_OUTPUTS;
-    let mut w = latticedb_ipc_types::Criterion::RECORDED;
-    w.required_flags = c.required_flags;
-    w.forbidden_flags = c.forbidden_flags;
-    let (kind, a, b) = match &c.bounds {
-        OutputBounds::None => (1, &[][..], &[][..]),
-        OutputBounds::Box { lower, upper } => (2, &lower[..], &upper[..]),
-        OutputBounds::Ellipsoid { centre, semi_axes } => (3, &centre[..], &semi_axes[..]),
-    };
-    if a.len() > MAX_OUTPUTS || b.len() > MAX_OUTPUTS {
-        bail!("at most {MAX_OUTPUTS} output bounds fit a request");
-    }
-    w.kind = kind;
-    w.a[..a.len()].copy_from_slice(a);
-    w.b[..b.len()].copy_from_slice(b);
-    Ok(w)
+/// What `probability` was asked: a density with its estimator, or measured samples.
+enum Question {
+    /// A Gaussian or a box.
+    Density(ProbabilityQuery),
+    /// An empirical error set.
+    Empirical {
+        samples: Vec<f64>,
+        verdict: Verdict,
+        criterion: Option<Criterion>,
+    },
 }
 
-/// `probability NAME`: the same question asked of a daemon.
-pub(crate) fn probability_served(name: &str, args: &ProbabilityArgs) -> Result<()> {
-    use latticedb_ipc_types as wire;
-    let client = latticedb_client::Client::connect_with_timeout(name, Duration::from_secs(15))?;
-    let k = client.info()?.dims;
-    let verdict = match args.verdict {
-        VerdictArg::Interpolated => wire::verdict::INTERPOLATED,
-        VerdictArg::Conservative => wire::verdict::CONSERVATIVE,
-    };
-    let criterion = match &args.criterion {
-        Some(text) => criterion_to_wire(&parse_criterion(text)?)?,
-        None => wire::Criterion::RECORDED,
-    };
-    let started = Instant::now();
+/// The one place that turns the command line into a library question, for a database of `k`
+/// error coordinates: the same whether it is answered in process or by a daemon.
+fn question(args: &ProbabilityArgs, k: usize) -> Result<Question> {
+    let criterion = args.criterion.as_deref().map(parse_criterion).transpose()?;
+    let verdict = args.verdict.verdict();
     if let Some(path) = &args.empirical {
-        let samples = read_rows(path, k)?;
-        let started = Instant::now();
-        let r = client.success_probability_empirical(&samples, verdict, &criterion)?;
-        return print_probability_served(&r, started, args.json);
+        return Ok(Question::Empirical {
+            samples: read_rows(path, k)?,
+            verdict,
+            criterion,
+        });
     }
-    let mean = if args.mean.is_empty() {
-        vec![0.0; k]
-    } else {
-        args.mean.clone()
-    };
-    let mut request = if !args.box_lower.is_empty() {
-        let mut r = latticedb_client::gaussian(&vec![0.0; k], &vec![0.0; k * k], 1)?;
-        r.density = wire::density::UNIFORM_BOX;
+    let density = if !args.box_lower.is_empty() {
         if args.box_lower.len() != k || args.box_upper.len() != k {
             bail!("the box needs {k} lower and {k} upper values");
         }
-        r.lower[..k].copy_from_slice(&args.box_lower);
-        r.upper[..k].copy_from_slice(&args.box_upper);
-        r
-    } else {
-        let cov = match (args.cov.is_empty(), args.sigma.is_empty()) {
-            (false, _) => args.cov.clone(),
-            (true, false) => {
-                if args.sigma.len() != mean.len() {
-                    bail!(
-                        "{} standard deviations for a {}-dimensional mean",
-                        args.sigma.len(),
-                        mean.len()
-                    );
-                }
-                let n = mean.len();
-                (0..n * n)
-                    .map(|ij| {
-                        if ij / n == ij % n {
-                            args.sigma[ij / n].powi(2)
-                        } else {
-                            0.0
-                        }
-                    })
-                    .collect()
-            }
-            (true, true) => bail!(
-                "give an error density: --sigma or --cov (with --mean), or --box-lower/--box-upper"
-            ),
-        };
-        latticedb_client::gaussian(&mean, &cov, 1)?
-    };
-    request.estimator = match args.estimator {
-        EstimatorArg::Qmc => wire::estimator::QUASI_MONTE_CARLO,
-        EstimatorArg::Directional => wire::estimator::DIRECTIONAL,
-    };
-    request.verdict = verdict;
-    request.seed = args.seed;
-    request.samples = args.samples.unwrap_or(match args.estimator {
-        EstimatorArg::Qmc => 1 << 18,
-        EstimatorArg::Directional => 1 << 12,
-    }) as u64;
-    request.criterion = criterion;
-    let r = client.success_probability(&request)?;
-    print_probability_served(&r, started, args.json)
-}
-
-pub(crate) fn print_probability_served(
-    r: &latticedb_client::Probability,
-    started: Instant,
-    as_json: bool,
-) -> Result<()> {
-    let out = json!({
-        "probability": r.probability,
-        "standard_error": r.standard_error,
-        "mass_beyond": r.mass_beyond,
-        "samples": r.samples,
-        "generation": r.generation,
-        "elapsed_s": started.elapsed().as_secs_f64(),
-        "served_by": "daemon",
-    });
-    print_report(&out, as_json)
-}
-
-pub(crate) fn probability_command(args: &ProbabilityArgs) -> Result<()> {
-    if is_database_name(&args.file) {
-        return probability_served(&args.file.to_string_lossy(), args);
-    }
-    let database = Database::open(&args.file)?;
-    let k = database.dims();
-    let base = Predictor::new(&database);
-    let table;
-    let predictor = match &args.criterion {
-        Some(text) => {
-            let criterion = parse_criterion(text)?;
-            table = SuccessTable::for_database(&criterion, &database)?;
-            base.with_criterion(&table)?
-        }
-        None => base,
-    };
-    let density = if let Some(path) = &args.empirical {
-        Density::Empirical {
-            dims: k,
-            samples: read_rows(path, k)?,
-        }
-    } else if !args.box_lower.is_empty() {
         Density::UniformBox {
             lower: args.box_lower.clone(),
             upper: args.box_upper.clone(),
@@ -273,10 +183,10 @@ pub(crate) fn probability_command(args: &ProbabilityArgs) -> Result<()> {
         } else {
             args.mean.clone()
         };
-        let gaussian = match (args.cov.is_empty(), args.sigma.is_empty()) {
+        let gaussian = match (args.cov.is_empty(), per_coordinate(&args.sigma, k)?) {
             (false, _) => Gaussian::new(&mean, &args.cov)?,
-            (true, false) => Gaussian::diagonal(&mean, &args.sigma)?,
-            (true, true) => bail!(
+            (true, Some(sigma)) => Gaussian::diagonal(&mean, &sigma)?,
+            (true, None) => bail!(
                 "give an error density: --sigma or --cov (with --mean), --box-lower/--box-upper, or --empirical"
             ),
         };
@@ -286,30 +196,138 @@ pub(crate) fn probability_command(args: &ProbabilityArgs) -> Result<()> {
         EstimatorArg::Qmc => Estimator::QuasiMonteCarlo,
         EstimatorArg::Directional => Estimator::Directional,
     };
-    let params = IntegrationParams {
-        samples: args.samples.unwrap_or(match estimator {
-            Estimator::QuasiMonteCarlo => 1 << 18,
-            Estimator::Directional => 1 << 12,
-        }),
-        estimator,
-        verdict: match args.verdict {
-            VerdictArg::Interpolated => Verdict::Interpolated,
-            VerdictArg::Conservative => Verdict::Conservative,
+    Ok(Question::Density(ProbabilityQuery {
+        density,
+        params: IntegrationParams {
+            samples: args.samples.unwrap_or(match estimator {
+                Estimator::QuasiMonteCarlo => 1 << 18,
+                Estimator::Directional => 1 << 12,
+            }),
+            estimator,
+            verdict,
+            seed: args.seed,
         },
-        seed: args.seed,
+        criterion,
+    }))
+}
+
+/// `probability NAME`: the same question asked of a daemon.
+fn probability_served(name: &str, args: &ProbabilityArgs) -> Result<()> {
+    let client = latticedb_client::Client::connect_with_timeout(name, Duration::from_secs(15))?;
+    let k = client.info()?.dims;
+    let started = Instant::now();
+    let (r, verdict) = match question(args, k)? {
+        Question::Empirical {
+            samples,
+            verdict,
+            criterion,
+        } => {
+            let header = latticedb::wire::empirical_request(k, verdict, criterion.as_ref())?;
+            (
+                client.success_probability_empirical(
+                    &samples,
+                    header.verdict,
+                    &header.criterion,
+                )?,
+                verdict,
+            )
+        }
+        Question::Density(q) => (
+            client.success_probability(&latticedb::wire::probability_request(&q)?)?,
+            q.params.verdict,
+        ),
+    };
+    let mut out = probability_report(&Summary {
+        probability: r.probability,
+        standard_error: r.standard_error,
+        conservative: r.probability_conservative,
+        optimistic: r.probability_optimistic,
+        mass_beyond: r.mass_beyond,
+        samples: r.samples,
+        replicates: r.replicates,
+        estimator: latticedb::wire::estimator_from_code(r.estimator),
+        verdict,
+        generation: r.generation,
+        elapsed: started.elapsed(),
+    });
+    out["served_by"] = json!("daemon");
+    print_report(&out, args.json)
+}
+
+/// One estimate, from a file or a daemon, as the report prints it.
+struct Summary {
+    probability: f64,
+    standard_error: f64,
+    conservative: f64,
+    optimistic: f64,
+    mass_beyond: f64,
+    samples: u64,
+    replicates: u32,
+    estimator: Option<Estimator>,
+    verdict: Verdict,
+    generation: u64,
+    elapsed: Duration,
+}
+
+fn probability_report(s: &Summary) -> serde_json::Value {
+    json!({
+        "probability": s.probability,
+        "standard_error": s.standard_error,
+        "bracket": [s.conservative, s.optimistic],
+        "mass_beyond": s.mass_beyond,
+        "samples": s.samples,
+        "replicates": s.replicates,
+        "estimator": s.estimator,
+        "verdict": s.verdict.name(),
+        "generation": s.generation,
+        "elapsed_s": s.elapsed.as_secs_f64(),
+    })
+}
+
+pub(crate) fn probability_command(args: &ProbabilityArgs) -> Result<()> {
+    if is_database_name(&args.file) {
+        return probability_served(&args.file.to_string_lossy(), args);
+    }
+    let database = Database::open(&args.file)?;
+    let question = question(args, database.dims())?;
+    let criterion = match &question {
+        Question::Density(q) => q.criterion.as_ref(),
+        Question::Empirical { criterion, .. } => criterion.as_ref(),
+    };
+    let base = Predictor::new(&database);
+    let table;
+    let predictor = match criterion {
+        Some(criterion) => {
+            table = SuccessTable::for_database(criterion, &database)?;
+            base.with_criterion(&table)?
+        }
+        None => base,
     };
     let started = Instant::now();
-    let result = integrate(&predictor, &density, &params)?;
-    let out = json!({
-        "probability": result.probability,
-        "standard_error": result.standard_error,
-        "mass_beyond": result.mass_beyond,
-        "samples": result.samples,
-        "replicates": result.replicates,
-        "estimator": result.estimator,
-        "verdict": params.verdict,
-        "generation": database.generation(),
-        "elapsed_s": started.elapsed().as_secs_f64(),
+    let (result, verdict) = match &question {
+        Question::Density(q) => (
+            integrate(&predictor, &q.density, &q.params)?,
+            q.params.verdict,
+        ),
+        Question::Empirical {
+            samples, verdict, ..
+        } => (
+            integrate_empirical(&predictor, database.dims(), samples, *verdict)?,
+            *verdict,
+        ),
+    };
+    let out = probability_report(&Summary {
+        probability: result.probability,
+        standard_error: result.standard_error,
+        conservative: result.probability_conservative,
+        optimistic: result.probability_optimistic,
+        mass_beyond: result.mass_beyond,
+        samples: result.samples as u64,
+        replicates: result.replicates as u32,
+        estimator: Some(result.estimator),
+        verdict,
+        generation: database.generation(),
+        elapsed: started.elapsed(),
     });
     print_report(&out, args.json)
 }

@@ -65,10 +65,11 @@ pub(crate) fn info_command(args: &InfoArgs) -> Result<()> {
         "epsilon": database.epsilon(),
         "max_radius": database.max_radius(),
         "samples": database.sample_count(),
-        "simulations": latticedb::sampler::simulations_of(database.flags(), database.metadata().refinement.as_ref()),
+        "simulations": database.simulations(),
         "refinement_rounds": database.metadata().refinement.as_ref().map(|r| r.rounds.len()).unwrap_or(0),
         // The density the last round refined for (null: plain splitting, or never refined).
         "refinement_sigma": database.metadata().refinement.as_ref().and_then(|r| r.rounds.last()).and_then(|r| r.sigma.clone()),
+        "default_verdict": latticedb::predict::DEFAULT_VERDICT.name(),
         "generation": database.generation(),
         "created_unix_s": meta.created_unix_s,
         "format_version": db::FORMAT_VERSION,
@@ -91,20 +92,58 @@ pub(crate) fn query_command(args: &QueryArgs) -> Result<()> {
         None => base,
     };
     let (p, e_y) = predictor.predict(&args.error)?;
-    let known = p.status == Status::Ok;
-    let out = json!({
-        "status": if known { "ok" } else { "unknown" },
-        "success_interpolated": if known { json!(p.success_interpolated) } else { json!(null) },
-        "success": if known { json!(p.success) } else { json!(null) },
-        "success_conservative": p.success_conservative,
-        "radius": p.radius_lattice_units,
-        "boundary_radius": p.boundary_radius_lattice_units,
-        "margin": p.margin_lattice_units,
-        "e_y": if known { json!(e_y) } else { json!(null) },
-        "cell": p.cell,
-        "generation": database.generation(),
+    let out = report(&Answer {
+        known: p.status == Status::Ok,
+        success: p.success,
+        success_conservative: p.success_conservative,
+        success_optimistic: p.success_optimistic,
+        success_interpolated: p.success_interpolated,
+        radius: p.radius_lattice_units,
+        boundary_radius: p.boundary_radius_lattice_units,
+        margin: p.margin_lattice_units,
+        conservative_boundary_radius: p.conservative_boundary_radius_lattice_units,
+        e_y: &e_y,
+        cell: p.cell,
+        generation: database.generation(),
     });
     print_report(&out, args.json)
+}
+
+/// One answer, from a file or a daemon, as the report prints it.
+struct Answer<'a> {
+    known: bool,
+    success: bool,
+    success_conservative: bool,
+    success_optimistic: bool,
+    success_interpolated: f64,
+    radius: f64,
+    boundary_radius: f64,
+    margin: f64,
+    conservative_boundary_radius: f64,
+    e_y: &'a [f64],
+    cell: u32,
+    generation: u64,
+}
+
+/// The report of one answer (lattice units; `e_y` in the output axes' units); verdicts and
+/// outputs are null when the error lies beyond the sampled radius.
+fn report(a: &Answer<'_>) -> serde_json::Value {
+    let known = |v: serde_json::Value| if a.known { v } else { json!(null) };
+    json!({
+        "status": if a.known { "ok" } else { "unknown" },
+        "verdict": latticedb::predict::DEFAULT_VERDICT.name(),
+        "success": known(json!(a.success)),
+        "success_conservative": a.success_conservative,
+        "success_optimistic": known(json!(a.success_optimistic)),
+        "success_interpolated": known(if a.success_interpolated.is_finite() { json!(a.success_interpolated) } else { json!(null) }),
+        "radius": a.radius,
+        "boundary_radius": a.boundary_radius,
+        "margin": a.margin,
+        "conservative_boundary_radius": a.conservative_boundary_radius,
+        "e_y": known(json!(a.e_y)),
+        "cell": a.cell,
+        "generation": a.generation,
+    })
 }
 
 pub(crate) fn query_served(name: &str, args: &QueryArgs) -> Result<()> {
@@ -137,19 +176,21 @@ pub(crate) fn query_served(name: &str, args: &QueryArgs) -> Result<()> {
             "max_us": at(1.0),
         });
     }
-    let out = json!({
-        "status": if p.known { "ok" } else { "unknown" },
-        "success_interpolated": if p.known { json!(p.success_interpolated) } else { json!(null) },
-        "success": if p.known { json!(p.success) } else { json!(null) },
-        "success_conservative": p.success_conservative,
-        "radius": p.radius_lattice_units,
-        "boundary_radius": p.boundary_radius_lattice_units,
-        "margin": p.margin_lattice_units,
-        "e_y": if p.known { json!(p.e_y()) } else { json!(null) },
-        "cell": p.cell,
-        "generation": p.generation,
-        "served_by": "daemon",
-        "latency": latency,
+    let mut out = report(&Answer {
+        known: p.known,
+        success: p.success,
+        success_conservative: p.success_conservative,
+        success_optimistic: p.success_optimistic,
+        success_interpolated: p.success_interpolated,
+        radius: p.radius_lattice_units,
+        boundary_radius: p.boundary_radius_lattice_units,
+        margin: p.margin_lattice_units,
+        conservative_boundary_radius: p.conservative_boundary_radius_lattice_units,
+        e_y: p.e_y(),
+        cell: p.cell,
+        generation: p.generation,
     });
+    out["served_by"] = json!("daemon");
+    out["latency"] = latency;
     print_report(&out, args.json)
 }

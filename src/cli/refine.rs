@@ -95,8 +95,7 @@ pub(crate) fn refine_command(args: &RefineArgs) -> Result<()> {
         .num_threads(args.threads.unwrap_or(0))
         .build()?;
     let started = Instant::now();
-    let mut on_round = |round: &latticedb::sampler::RefinementRound,
-                        next: &latticedb::db::Contents| {
+    let mut on_round = |round: &latticedb::db::RefinementRound, next: &latticedb::db::Contents| {
         bar.set_message(format!(
             "round {}: {} directions, generation {}",
             round.round,

@@ -57,18 +57,22 @@ class Info:
     scales: np.ndarray
     epsilon_lattice_units: float
     max_radius_lattice_units: float
+    default_verdict: str  # the verdict `Prediction.success` carries ("boundary")
     generation: int
 
 
 @dataclass
 class Prediction:
     known: bool
-    success: bool
+    success: bool  # the default verdict: the boundary interpolated at the error's own size
     success_conservative: bool
-    success_interpolated: float
+    success_optimistic: bool
+    success_interpolated: float  # indicator at the corner radius (NaN beyond the ball)
     radius_lattice_units: float
     boundary_radius_lattice_units: float
     margin_lattice_units: float
+    conservative_boundary_radius_lattice_units: float
+    e_y_extrapolated: bool
     cell: int
     e_y: np.ndarray
     generation: int
@@ -81,10 +85,13 @@ class Predictions:
     known: np.ndarray
     success: np.ndarray
     success_conservative: np.ndarray
+    success_optimistic: np.ndarray
     success_interpolated: np.ndarray
     radius_lattice_units: np.ndarray
     boundary_radius_lattice_units: np.ndarray
     margin_lattice_units: np.ndarray
+    conservative_boundary_radius_lattice_units: np.ndarray
+    e_y_extrapolated: np.ndarray
     cell: np.ndarray
     e_y: np.ndarray  # (n, M)
     generation: int
@@ -96,7 +103,9 @@ class Predictions:
 @dataclass
 class Probability:
     probability: float
-    standard_error: float
+    standard_error: float  # of the estimator
+    probability_conservative: float  # the bracket the representation allows: low end
+    probability_optimistic: float  # high end
     mass_beyond: float
     samples: int
     generation: int
@@ -220,6 +229,9 @@ class Client:
             scales=np.array(r.scales[:dims]),
             epsilon_lattice_units=r.epsilon_lattice_units,
             max_radius_lattice_units=r.max_radius_lattice_units,
+            default_verdict={v: k for k, v in wire.VERDICT.items()}.get(
+                r.default_verdict, str(r.default_verdict)
+            ),
             generation=r.header.generation,
         )
 
@@ -238,10 +250,13 @@ class Client:
             known=bool(r.known),
             success=bool(r.success),
             success_conservative=bool(r.success_conservative),
+            success_optimistic=bool(r.success_optimistic),
             success_interpolated=r.success_interpolated,
             radius_lattice_units=r.radius_lattice_units,
             boundary_radius_lattice_units=r.boundary_radius_lattice_units,
             margin_lattice_units=r.margin_lattice_units,
+            conservative_boundary_radius_lattice_units=r.conservative_boundary_radius_lattice_units,
+            e_y_extrapolated=bool(r.e_y_extrapolated),
             cell=r.cell,
             e_y=np.array(r.e_y[:m]),
             generation=r.header.generation,
@@ -285,20 +300,25 @@ class Client:
             known=r["known"].astype(bool),
             success=r["success"].astype(bool),
             success_conservative=r["success_conservative"].astype(bool),
+            success_optimistic=r["success_optimistic"].astype(bool),
             success_interpolated=r["success_interpolated"],
             radius_lattice_units=r["radius_lattice_units"],
             boundary_radius_lattice_units=r["boundary_radius_lattice_units"],
             margin_lattice_units=r["margin_lattice_units"],
+            conservative_boundary_radius_lattice_units=r[
+                "conservative_boundary_radius_lattice_units"
+            ],
+            e_y_extrapolated=r["e_y_extrapolated"].astype(bool),
             cell=r["cell"],
             e_y=r["e_y"][:, :m],
             generation=int(r["header"]["generation"][0]),
         )
 
-    def success_probability_empirical(self, samples, conservative=False, criterion=None):
+    def success_probability_empirical(self, samples, verdict="boundary", criterion=None):
         """Success probability of an empirical error set: an (n, K) array (physical units),
-        e.g. measured pose errors. The fraction predicted successful; samples beyond the
-        sampled radius are reported in `mass_beyond`. `criterion` is a `wire.Criterion`
-        (default: the one recorded at build time)."""
+        e.g. measured pose errors. The fraction predicted successful under `verdict` (a key of
+        `wire.VERDICT`); samples beyond the sampled radius are reported in `mass_beyond`.
+        `criterion` is a `wire.Criterion` (default: the one recorded at build time)."""
         x = np.ascontiguousarray(np.atleast_2d(np.asarray(samples, dtype=np.float64)))
         n, k = x.shape
         if n == 0:
@@ -307,7 +327,7 @@ class Client:
         header = loan.user_header().contents
         header.layout_version = wire.LAYOUT_VERSION
         header.dims = k
-        header.verdict = 1 if conservative else 0
+        header.verdict = wire.VERDICT[verdict]
         header.reserved = 0
         if criterion is not None:
             header.criterion = criterion
@@ -317,8 +337,12 @@ class Client:
         )
         return self._probability_result(response.payload().contents)
 
-    def success_probability(self, mean, covariance, samples=1 << 16, directional=False, seed=0):
-        """Success probability for a Gaussian error density (physical units)."""
+    def success_probability(
+        self, mean, covariance, samples=1 << 16, directional=False, seed=0, verdict="boundary"
+    ):
+        """Success probability for a Gaussian error density (physical units), with the
+        bracket the representation allows (`probability_conservative`,
+        `probability_optimistic`)."""
         mean = np.asarray(mean, dtype=np.float64).ravel()
         cov = np.asarray(covariance, dtype=np.float64)
         k = mean.size
@@ -327,9 +351,9 @@ class Client:
         request = wire.ProbabilityRequest(
             layout_version=wire.LAYOUT_VERSION,
             dims=k,
-            density=0,
-            estimator=1 if directional else 0,
-            verdict=0,
+            density=wire.DENSITY["gaussian"],
+            estimator=wire.ESTIMATOR["directional" if directional else "qmc"],
+            verdict=wire.VERDICT[verdict],
             seed=seed,
             samples=samples,
         )
@@ -348,6 +372,8 @@ class Client:
         return Probability(
             probability=r.probability,
             standard_error=r.standard_error,
+            probability_conservative=r.probability_conservative,
+            probability_optimistic=r.probability_optimistic,
             mass_beyond=r.mass_beyond,
             samples=r.samples,
             generation=r.header.generation,

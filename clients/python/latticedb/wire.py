@@ -1,4 +1,4 @@
-"""ctypes mirrors of the daemon's wire types (crate latticedb-ipc-types, layout version 1).
+"""ctypes mirrors of the daemon's wire types (crate latticedb-ipc-types, layout version 2).
 
 Each class announces the same iceoryx2 type name as the Rust type; `tests/test_layout.py`
 checks every size and field offset against `latticedb ipc-layout --json`.
@@ -6,7 +6,7 @@ checks every size and field offset against `latticedb ipc-layout --json`.
 
 import ctypes
 
-LAYOUT_VERSION = 1
+LAYOUT_VERSION = 2
 MAX_DIMS = 8
 MAX_OUTPUTS = 16
 NAME_BYTES = 64
@@ -24,6 +24,19 @@ STATUS = {
 }
 
 
+# Verdict codes (`ProbabilityRequest.verdict`, `EmpiricalRequest.verdict`,
+# `InfoResponse.default_verdict`).
+VERDICT = {"boundary": 0, "conservative": 1, "interpolated": 2, "optimistic": 3}
+# Density codes (`ProbabilityRequest.density`).
+DENSITY = {"gaussian": 0, "uniform_box": 1}
+# Estimator codes (`ProbabilityRequest.estimator`).
+ESTIMATOR = {"qmc": 0, "directional": 1}
+# Criterion kinds (`Criterion.kind`).
+CRITERION = {"recorded": 0, "flags": 1, "box": 2, "ellipsoid": 3}
+# Unit codes (`InfoResponse.units`).
+UNIT = {0: "1", 1: "m", 2: "rad", 3: "N"}
+
+
 def _named(name):
     def decorate(cls):
         cls.type_name = staticmethod(lambda: name)
@@ -32,7 +45,7 @@ def _named(name):
     return decorate
 
 
-@_named("latticedb/ResponseHeader/v1")
+@_named("latticedb/ResponseHeader/v2")
 class ResponseHeader(ctypes.Structure):
     _fields_ = [
         ("status", ctypes.c_uint32),
@@ -41,12 +54,12 @@ class ResponseHeader(ctypes.Structure):
     ]
 
 
-@_named("latticedb/InfoRequest/v1")
+@_named("latticedb/InfoRequest/v2")
 class InfoRequest(ctypes.Structure):
     _fields_ = [("layout_version", ctypes.c_uint32), ("reserved", ctypes.c_uint32)]
 
 
-@_named("latticedb/InfoResponse/v1")
+@_named("latticedb/InfoResponse/v2")
 class InfoResponse(ctypes.Structure):
     _fields_ = [
         ("header", ResponseHeader),
@@ -60,11 +73,13 @@ class InfoResponse(ctypes.Structure):
         ("max_radius_lattice_units", ctypes.c_double),
         ("scales", ctypes.c_double * MAX_DIMS),
         ("units", ctypes.c_uint32 * MAX_DIMS),
+        ("default_verdict", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
         ("subtask", ctypes.c_uint8 * NAME_BYTES),
     ]
 
 
-@_named("latticedb/Criterion/v1")
+@_named("latticedb/Criterion/v2")
 class Criterion(ctypes.Structure):
     _fields_ = [
         ("kind", ctypes.c_uint32),
@@ -76,7 +91,7 @@ class Criterion(ctypes.Structure):
     ]
 
 
-@_named("latticedb/PredictRequest/v1")
+@_named("latticedb/PredictRequest/v2")
 class PredictRequest(ctypes.Structure):
     _fields_ = [
         ("layout_version", ctypes.c_uint32),
@@ -85,25 +100,28 @@ class PredictRequest(ctypes.Structure):
     ]
 
 
-@_named("latticedb/PredictResponse/v1")
+@_named("latticedb/PredictResponse/v2")
 class PredictResponse(ctypes.Structure):
     _fields_ = [
         ("header", ResponseHeader),
         ("known", ctypes.c_uint32),
         ("success", ctypes.c_uint32),
         ("success_conservative", ctypes.c_uint32),
+        ("success_optimistic", ctypes.c_uint32),
+        ("e_y_extrapolated", ctypes.c_uint32),
         ("cell", ctypes.c_uint32),
+        ("output_dims", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
         ("success_interpolated", ctypes.c_double),
         ("radius_lattice_units", ctypes.c_double),
         ("boundary_radius_lattice_units", ctypes.c_double),
         ("margin_lattice_units", ctypes.c_double),
-        ("output_dims", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("conservative_boundary_radius_lattice_units", ctypes.c_double),
         ("e_y", ctypes.c_double * MAX_OUTPUTS),
     ]
 
 
-@_named("latticedb/ProbabilityRequest/v1")
+@_named("latticedb/ProbabilityRequest/v2")
 class ProbabilityRequest(ctypes.Structure):
     _fields_ = [
         ("layout_version", ctypes.c_uint32),
@@ -121,7 +139,7 @@ class ProbabilityRequest(ctypes.Structure):
     ]
 
 
-@_named("latticedb/EmpiricalRequest/v1")
+@_named("latticedb/EmpiricalRequest/v2")
 class EmpiricalRequest(ctypes.Structure):
     """User header of a `probability-empirical` request (payload: the samples as f64, row-major)."""
 
@@ -134,12 +152,14 @@ class EmpiricalRequest(ctypes.Structure):
     ]
 
 
-@_named("latticedb/ProbabilityResponse/v1")
+@_named("latticedb/ProbabilityResponse/v2")
 class ProbabilityResponse(ctypes.Structure):
     _fields_ = [
         ("header", ResponseHeader),
         ("probability", ctypes.c_double),
         ("standard_error", ctypes.c_double),
+        ("probability_conservative", ctypes.c_double),
+        ("probability_optimistic", ctypes.c_double),
         ("mass_beyond", ctypes.c_double),
         ("samples", ctypes.c_uint64),
         ("replicates", ctypes.c_uint32),

@@ -69,8 +69,10 @@ def test_predictions_equal_the_rust_ones_bit_for_bit(served):
         assert p.success_conservative == want["success_conservative"]
         assert p.margin_lattice_units == want["margin"]
         assert p.cell == want["cell"]
+        assert info.default_verdict == want["verdict"] == "boundary"
         if p.known:
             assert p.success == want["success"]
+            assert p.success_optimistic == want["success_optimistic"]
             assert list(p.e_y) == want["e_y"]
 
 
@@ -121,14 +123,14 @@ def test_an_empirical_set_equals_the_file_based_integration(served, tmp_path):
     samples = rng.normal(0.0, 0.01, size=(5000, 3))
     rows = tmp_path / "errors.csv"
     rows.write_text("\n".join(",".join(repr(float(v)) for v in s) for s in samples))
-    for conservative in (False, True):
-        p = client.success_probability_empirical(samples, conservative=conservative)
+    for verdict in wire.VERDICT:
+        p = client.success_probability_empirical(samples, verdict=verdict)
         args = [BIN, "probability", str(path), "--json", "--empirical", str(rows)]
-        if conservative:
-            args += ["--verdict", "conservative"]
+        args += ["--verdict", verdict]
         want = json.loads(subprocess.run(args, check=True, capture_output=True).stdout)
         assert p.samples == 5000
         assert p.probability == want["probability"]
+        assert [p.probability_conservative, p.probability_optimistic] == want["bracket"]
         assert p.mass_beyond == want["mass_beyond"]
     with pytest.raises(latticedb.DaemonError) as e:
         client.success_probability_empirical([[0.0, math.inf, 0.0]])

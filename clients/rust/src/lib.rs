@@ -81,6 +81,8 @@ pub struct Info {
     pub epsilon_lattice_units: f64,
     /// Maximal sampled radius D, lattice units.
     pub max_radius_lattice_units: f64,
+    /// The [`wire::verdict`] code of the verdict [`Prediction::success`] carries.
+    pub default_verdict: u32,
     /// Generation of the database that answered.
     pub generation: u64,
 }
@@ -88,20 +90,29 @@ pub struct Info {
 /// One prediction (fixed size: no allocation).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Prediction {
-    /// Inside the sampled region (false: "unknown", beyond D).
+    /// Inside the sampled ball (false: "unknown", beyond D).
     pub known: bool,
-    /// Thresholded interpolated verdict.
+    /// The default verdict (see [`Info::default_verdict`]): the boundary radius interpolated
+    /// over the cell's corners at the error's own size.
     pub success: bool,
     /// The paper's conservative verdict.
     pub success_conservative: bool,
-    /// Interpolated success indicator in [0, 1].
+    /// The optimistic verdict (some corner succeeds at the error's radius).
+    pub success_optimistic: bool,
+    /// Success indicator interpolated at the corner radius, in [0, 1] (NaN beyond the sampled
+    /// ball).
     pub success_interpolated: f64,
     /// Scaled radius of the input, lattice units.
     pub radius_lattice_units: f64,
-    /// Conservative boundary radius along the input's direction, lattice units.
+    /// Where the default verdict changes along the input's direction, lattice units.
     pub boundary_radius_lattice_units: f64,
-    /// Boundary minus radius, lattice units.
+    /// Signed distance to it, lattice units (positive where the verdict is success).
     pub margin_lattice_units: f64,
+    /// The conservative boundary radius along the input's direction, lattice units.
+    pub conservative_boundary_radius_lattice_units: f64,
+    /// Whether `e_y` is extrapolated from the rays' outermost samples (the error lies between
+    /// the hull's facets scaled to D and the ball of radius D).
+    pub e_y_extrapolated: bool,
     /// The cell.
     pub cell: u32,
     /// Output error (first `output_dims` entries), physical units.
@@ -122,10 +133,14 @@ impl Prediction {
             known: r.known != 0,
             success: r.success != 0,
             success_conservative: r.success_conservative != 0,
+            success_optimistic: r.success_optimistic != 0,
             success_interpolated: r.success_interpolated,
             radius_lattice_units: r.radius_lattice_units,
             boundary_radius_lattice_units: r.boundary_radius_lattice_units,
             margin_lattice_units: r.margin_lattice_units,
+            conservative_boundary_radius_lattice_units: r
+                .conservative_boundary_radius_lattice_units,
+            e_y_extrapolated: r.e_y_extrapolated != 0,
             cell: r.cell,
             e_y: r.e_y,
             output_dims: r.output_dims as usize,
@@ -144,12 +159,21 @@ impl Prediction {
 pub struct Probability {
     /// Estimated probability (mass beyond D excluded).
     pub probability: f64,
-    /// Its standard error.
+    /// Its standard error (of the estimator).
     pub standard_error: f64,
+    /// The probability under the conservative verdict: the low end of the bracket the
+    /// database's representation allows.
+    pub probability_conservative: f64,
+    /// The probability under the optimistic verdict: the high end of the bracket.
+    pub probability_optimistic: f64,
     /// Probability mass beyond D.
     pub mass_beyond: f64,
     /// Points or directions evaluated.
     pub samples: u64,
+    /// Independent scramblings behind the standard error.
+    pub replicates: u32,
+    /// The [`wire::estimator`] code used.
+    pub estimator: u32,
     /// Generation of the database that answered.
     pub generation: u64,
 }
@@ -389,6 +413,7 @@ impl Client {
             scales: r.scales[..dims].to_vec(),
             epsilon_lattice_units: r.epsilon_lattice_units,
             max_radius_lattice_units: r.max_radius_lattice_units,
+            default_verdict: r.default_verdict,
             generation: r.header.generation,
         })
     }
@@ -517,8 +542,12 @@ impl Client {
         Ok(Probability {
             probability: r.probability,
             standard_error: r.standard_error,
+            probability_conservative: r.probability_conservative,
+            probability_optimistic: r.probability_optimistic,
             mass_beyond: r.mass_beyond,
             samples: r.samples,
+            replicates: r.replicates,
+            estimator: r.estimator,
             generation: r.header.generation,
         })
     }
@@ -543,7 +572,7 @@ pub fn gaussian(
         dims: k as u32,
         density: wire::density::GAUSSIAN,
         estimator: wire::estimator::QUASI_MONTE_CARLO,
-        verdict: wire::verdict::INTERPOLATED,
+        verdict: wire::verdict::BOUNDARY,
         seed: 0,
         samples,
         mean: [0.0; wire::MAX_DIMS],

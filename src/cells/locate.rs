@@ -1,0 +1,417 @@
+//! Query time: the cube-map guide, the visibility walk and the brute-force reference.
+//!
+//! A query costs a guide lookup (O(K)) and one K x K solve per cell visited: the weights
+//! `w = A^-1 u` of the current cell come from Gaussian elimination with partial pivoting on its
+//! corner directions, monomorphised per K (2..=8) so that it unrolls, on the stack. If every
+//! weight is at least `-WEIGHT_TOLERANCE` the cell contains `u`; otherwise the walk steps to the
+//! neighbour opposite the most negative weight. No allocation anywhere.
+
+use rayon::prelude::*;
+
+use super::{CellsError, CellsRef, WEIGHT_TOLERANCE};
+use crate::lattice::{self, MAX_DIMS};
+
+/// Where a direction falls: its cell, the cell's corners and the weights of the direction on them.
+///
+/// A plain value on the stack (no allocation), so that the prediction path can use it freely.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Location {
+    /// The cell index.
+    pub cell: u32,
+    /// Number of meaningful entries in the arrays below (the dimension K).
+    pub dims: u8,
+    /// Walk steps taken (0 when the start cell already contained the direction); for statistics.
+    pub steps: u16,
+    /// The cell's corner direction indices.
+    pub corners: [u32; MAX_DIMS],
+    /// Unnormalised weights `w = A^-1 u`: `u = sum_k w_k c_k`. The conservative boundary
+    /// `1 / sum(w_k / d_k)` of the paper needs these, not the normalised ones.
+    pub raw_weights: [f64; MAX_DIMS],
+    /// Barycentric weights `w / sum(w)`: non-negative, summing to one.
+    pub weights: [f64; MAX_DIMS],
+}
+
+impl Location {
+    /// The corner indices as a slice of length K.
+    pub fn corners(&self) -> &[u32] {
+        &self.corners[..self.dims as usize]
+    }
+    /// The barycentric weights as a slice of length K.
+    pub fn weights(&self) -> &[f64] {
+        &self.weights[..self.dims as usize]
+    }
+    /// The unnormalised weights as a slice of length K.
+    pub fn raw_weights(&self) -> &[f64] {
+        &self.raw_weights[..self.dims as usize]
+    }
+    /// `sum(w)` of the raw weights.
+    pub fn raw_weight_sum(&self) -> f64 {
+        self.raw_weights().iter().sum()
+    }
+}
+
+/// Dispatches on the dimension to a function monomorphised for it.
+macro_rules! by_dims {
+    ($dims:expr, $f:ident ( $($arg:expr),* )) => {
+        match $dims {
+            2 => $f::<2>($($arg),*),
+            3 => $f::<3>($($arg),*),
+            4 => $f::<4>($($arg),*),
+            5 => $f::<5>($($arg),*),
+            6 => $f::<6>($($arg),*),
+            7 => $f::<7>($($arg),*),
+            8 => $f::<8>($($arg),*),
+            _ => None,
+        }
+    };
+}
+
+/// Solves `M x = b` for a K x K matrix by Gaussian elimination with partial pivoting; `None` if
+/// a pivot is zero (or not finite). Also returns the ratio of the largest to the smallest pivot,
+/// a rough condition number (what validation bounds).
+#[inline(always)]
+fn eliminate<const K: usize>(mut m: [[f64; K]; K], mut b: [f64; K]) -> Option<([f64; K], f64)> {
+    let (mut largest, mut smallest) = (0.0f64, f64::INFINITY);
+    for col in 0..K {
+        let mut pivot = col;
+        for row in col + 1..K {
+            if m[row][col].abs() > m[pivot][col].abs() {
+                pivot = row;
+            }
+        }
+        if pivot != col {
+            m.swap(pivot, col);
+            b.swap(pivot, col);
+        }
+        let p = m[col][col];
+        if p == 0.0 || !p.is_finite() {
+            return None;
+        }
+        largest = largest.max(p.abs());
+        smallest = smallest.min(p.abs());
+        let inv = 1.0 / p;
+        let pivot_row = m[col];
+        for row in col + 1..K {
+            let f = m[row][col] * inv;
+            for (x, y) in m[row][col + 1..].iter_mut().zip(&pivot_row[col + 1..]) {
+                *x -= f * y;
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = [0.0; K];
+    for row in (0..K).rev() {
+        let mut s = b[row];
+        for (a, xc) in m[row][row + 1..].iter().zip(&x[row + 1..]) {
+            s -= a * xc;
+        }
+        x[row] = s / m[row][row];
+    }
+    Some((x, largest / smallest))
+}
+
+/// The raw weights `w = A^-1 u` of `u` in `cell` (columns of A: the corner directions).
+#[inline(always)]
+pub(super) fn weights_k<const K: usize>(
+    cells: &CellsRef<'_>,
+    cell: usize,
+    u: &[f64; K],
+) -> Option<[f64; K]> {
+    let corners: &[u16; K] = cells
+        .corners
+        .get(cell * K..(cell + 1) * K)?
+        .try_into()
+        .ok()?;
+    let mut m = [[0.0f64; K]; K];
+    for (j, &c) in corners.iter().enumerate() {
+        let d: &[f64; K] = cells
+            .directions
+            .get(c as usize * K..(c as usize + 1) * K)?
+            .try_into()
+            .ok()?;
+        for i in 0..K {
+            m[i][j] = d[i];
+        }
+    }
+    eliminate(m, *u).map(|(w, _)| w)
+}
+
+pub(super) fn cell_weights(
+    cells: &CellsRef<'_>,
+    cell: usize,
+    v: &[f64],
+) -> Option<[f64; MAX_DIMS]> {
+    fn weights<const K: usize>(
+        cells: &CellsRef<'_>,
+        cell: usize,
+        v: &[f64],
+    ) -> Option<[f64; MAX_DIMS]> {
+        let w = weights_k::<K>(cells, cell, v.try_into().ok()?)?;
+        let mut out = [0.0; MAX_DIMS];
+        out[..K].copy_from_slice(&w);
+        Some(out)
+    }
+    by_dims!(cells.dims, weights(cells, cell, v))
+}
+
+/// The facet normal `y` with `A^T y = 1` (rows of `A^T`: the corner directions), and the
+/// elimination's pivot ratio.
+fn facet_normal_k<const K: usize>(
+    cells: &CellsRef<'_>,
+    cell: usize,
+) -> Option<([f64; MAX_DIMS], f64)> {
+    let corners = cells.corners.get(cell * K..(cell + 1) * K)?;
+    let mut m = [[0.0f64; K]; K];
+    for (row, &c) in m.iter_mut().zip(corners) {
+        row.copy_from_slice(cells.directions.get(c as usize * K..(c as usize + 1) * K)?);
+    }
+    let (y, ratio) = eliminate(m, [1.0; K])?;
+    let mut out = [0.0; MAX_DIMS];
+    out[..K].copy_from_slice(&y);
+    Some((out, ratio))
+}
+
+pub(super) fn facet_normal(cells: &CellsRef<'_>, cell: usize) -> Option<[f64; MAX_DIMS]> {
+    facet_normal_with_ratio(cells, cell).map(|(y, _)| y)
+}
+
+/// [`facet_normal`] and the pivot ratio of the corner matrix (see [`eliminate`]).
+pub(super) fn facet_normal_with_ratio(
+    cells: &CellsRef<'_>,
+    cell: usize,
+) -> Option<([f64; MAX_DIMS], f64)> {
+    by_dims!(cells.dims, facet_normal_k(cells, cell))
+}
+
+/// Checks a query direction: K finite coordinates, not all zero.
+#[inline]
+fn check(cells: &CellsRef<'_>, u: &[f64]) -> Result<(), CellsError> {
+    if u.len() != cells.dims {
+        return Err(CellsError::WrongDims {
+            expected: cells.dims,
+            got: u.len(),
+        });
+    }
+    let mut norm2 = 0.0;
+    for x in u {
+        norm2 += x * x;
+    }
+    if !norm2.is_finite() {
+        return Err(CellsError::NonFinite);
+    }
+    if norm2 == 0.0 {
+        return Err(CellsError::Zero);
+    }
+    Ok(())
+}
+
+/// Finds the cell whose cone contains `u` and the weights of `u` on its corners.
+///
+/// `u` need not be normalised (cones are scale invariant). Starts from the guide bucket's cell
+/// and walks. Falls back to [`locate_brute`] in the (never observed) case that the walk exceeds
+/// its step budget, so the answer is always exact.
+pub fn locate(cells: &CellsRef<'_>, u: &[f64]) -> Result<Location, CellsError> {
+    check(cells, u)?;
+    let location = by_dims!(cells.dims, locate_k(cells, u));
+    Ok(location.unwrap_or_else(|| locate_brute(cells, u)))
+}
+
+/// [`locate`] from a nearby cell instead of the guide's.
+pub fn locate_near(cells: &CellsRef<'_>, u: &[f64], hint: u32) -> Result<Location, CellsError> {
+    check(cells, u)?;
+    let hint = if (hint as usize) < cells.len() {
+        hint
+    } else {
+        0
+    };
+    Ok(walk_from(cells, u, hint).unwrap_or_else(|| locate_brute(cells, u)))
+}
+
+fn locate_k<const K: usize>(cells: &CellsRef<'_>, u: &[f64]) -> Option<Location> {
+    let u: &[f64; K] = u.try_into().ok()?;
+    let start = cells
+        .guide
+        .get(guide_bucket(u, cells.guide_resolution))
+        .copied()
+        .unwrap_or(0);
+    walk_k::<K>(cells, u, start)
+}
+
+/// The visibility walk from cell `from`: `None` if it exceeds its step budget.
+pub fn walk_from(cells: &CellsRef<'_>, u: &[f64], from: u32) -> Option<Location> {
+    fn walk<const K: usize>(cells: &CellsRef<'_>, u: &[f64], from: u32) -> Option<Location> {
+        walk_k::<K>(cells, u.try_into().ok()?, from)
+    }
+    by_dims!(cells.dims, walk(cells, u, from))
+}
+
+/// The walk with the dimension fixed at compile time, so the K x K solve is unrolled.
+#[inline]
+fn walk_k<const K: usize>(cells: &CellsRef<'_>, u: &[f64; K], from: u32) -> Option<Location> {
+    let budget = cells.len().min(512) + 16;
+    let mut cell = from as usize;
+    for steps in 0..budget {
+        let w = weights_k::<K>(cells, cell, u)?;
+        let mut worst = 0;
+        for i in 1..K {
+            if w[i] < w[worst] {
+                worst = i;
+            }
+        }
+        if w[worst] >= -WEIGHT_TOLERANCE {
+            return Some(location(cells, cell, &w, steps));
+        }
+        cell = *cells.neighbours.get(cell * K + worst)? as usize;
+    }
+    None
+}
+
+/// Builds the returned value from the raw weights of the cell that contains the direction.
+#[inline]
+fn location(cells: &CellsRef<'_>, cell: usize, w: &[f64], steps: usize) -> Location {
+    let k = cells.dims;
+    let mut location = Location {
+        cell: cell as u32,
+        dims: k as u8,
+        steps: steps.min(u16::MAX as usize) as u16,
+        corners: [0; MAX_DIMS],
+        raw_weights: [0.0; MAX_DIMS],
+        weights: [0.0; MAX_DIMS],
+    };
+    let mut sum = 0.0;
+    for (raw, wi) in location.raw_weights.iter_mut().zip(&w[..k]) {
+        // Clamp the rounding-level negatives the tolerance let through.
+        *raw = wi.max(0.0);
+        sum += *raw;
+    }
+    for (out, &c) in location.corners.iter_mut().zip(cells.cell_corners(cell)) {
+        *out = c as u32;
+    }
+    for (out, raw) in location.weights.iter_mut().zip(&location.raw_weights[..k]) {
+        *out = raw / sum;
+    }
+    location
+}
+
+/// The reference search: every cell is solved; the one whose smallest weight is largest wins
+/// (the containing cell; on a shared face, one of the containing cells). O(C K^3).
+pub fn locate_brute(cells: &CellsRef<'_>, u: &[f64]) -> Location {
+    fn brute<const K: usize>(cells: &CellsRef<'_>, u: &[f64]) -> Option<Location> {
+        let u: &[f64; K] = u.try_into().ok()?;
+        let mut best: Option<(f64, usize, [f64; K])> = None;
+        for cell in 0..cells.len() {
+            let Some(w) = weights_k::<K>(cells, cell, u) else {
+                continue;
+            };
+            let min = w.iter().copied().fold(f64::INFINITY, f64::min);
+            if best.is_none_or(|(m, _, _)| min > m) {
+                best = Some((min, cell, w));
+            }
+        }
+        let (_, cell, w) = best?;
+        Some(location(cells, cell, &w, 0))
+    }
+    by_dims!(cells.dims, brute(cells, u)).unwrap_or_else(|| {
+        // Only reachable for a dimension outside 2..=8 or a triangulation without one solvable
+        // cell, which validation refuses: a harmless answer instead of a panic.
+        let k = cells.dims.min(MAX_DIMS);
+        let mut w = [0.0; MAX_DIMS];
+        w[0] = 1.0;
+        location(cells, 0, &w[..k], 0)
+    })
+}
+
+/// Largest guide: buckets cost 4 bytes each.
+const MAX_GUIDE_BUCKETS: usize = 1 << 22;
+
+/// Guide buckets aimed at per cell (4 bytes each).
+const BUCKETS_PER_CELL: usize = 2;
+
+/// Number of guide buckets for a resolution: `2K * resolution^(K-1)`.
+pub fn guide_len(dims: usize, resolution: u32) -> usize {
+    2 * dims * (resolution as usize).pow(dims as u32 - 1)
+}
+
+/// The finest guide that stays within [`BUCKETS_PER_CELL`] buckets per cell (and the cap).
+pub(super) fn choose_guide_resolution(dims: usize, cells: usize) -> u32 {
+    let budget = (BUCKETS_PER_CELL * cells).clamp(64, MAX_GUIDE_BUCKETS);
+    let mut resolution = 1u32;
+    while resolution < 64 && guide_len(dims, resolution + 1) <= budget {
+        resolution += 1;
+    }
+    resolution
+}
+
+/// The guide bucket of a direction: its cube face (largest |coordinate| and its sign) and the
+/// grid cell of the other coordinates projected onto that face.
+#[inline]
+pub(crate) fn guide_bucket<const K: usize>(u: &[f64; K], resolution: u32) -> usize {
+    let mut major = 0;
+    let mut best = u[0].abs();
+    for (i, x) in u.iter().enumerate().skip(1) {
+        if x.abs() > best {
+            best = x.abs();
+            major = i;
+        }
+    }
+    let face = 2 * major + usize::from(u[major] < 0.0);
+    let g = resolution as f64;
+    let scale = 0.5 * g / best;
+    let mut index = face;
+    for (i, x) in u.iter().enumerate() {
+        if i != major {
+            // (x / best + 1) / 2 * g, clamped to the grid (x / best is in [-1, 1]).
+            let b = ((x * scale + 0.5 * g) as usize).min(resolution as usize - 1);
+            index = index * resolution as usize + b;
+        }
+    }
+    index
+}
+
+/// The unit direction at the centre of guide bucket `index` (inverse of [`guide_bucket`]).
+fn guide_centre(dims: usize, resolution: u32, mut index: usize) -> Vec<f64> {
+    let r = resolution as usize;
+    let mut bins = vec![0usize; dims - 1];
+    for b in bins.iter_mut().rev() {
+        *b = index % r;
+        index /= r;
+    }
+    let face = index;
+    let (major, negative) = (face / 2, face % 2 == 1);
+    let mut u = Vec::with_capacity(dims);
+    let mut bin = bins.iter();
+    for i in 0..dims {
+        if i == major {
+            u.push(if negative { -1.0 } else { 1.0 });
+        } else {
+            let b = *bin.next().expect("one bin per minor coordinate");
+            u.push(-1.0 + (2 * b + 1) as f64 / resolution as f64);
+        }
+    }
+    lattice::normalise(&mut u);
+    u
+}
+
+/// For every guide bucket, the cell containing its centre. Buckets of one cube face are walked
+/// in order, each walk starting from the previous bucket's cell, so building costs a few walk
+/// steps per bucket; the faces run in parallel.
+pub(super) fn build_guide(cells: &CellsRef<'_>, resolution: u32) -> Vec<u32> {
+    let dims = cells.dims;
+    let per_face = guide_len(dims, resolution) / (2 * dims);
+    let mut guide = vec![0u32; per_face * 2 * dims];
+    guide
+        .par_chunks_mut(per_face)
+        .enumerate()
+        .for_each(|(face, out)| {
+            let mut previous: Option<u32> = None;
+            for (i, slot) in out.iter_mut().enumerate() {
+                let u = guide_centre(dims, resolution, face * per_face + i);
+                let from = previous.unwrap_or_else(|| cells.start[cells.nearest_direction(&u)]);
+                let location =
+                    walk_from(cells, &u, from).unwrap_or_else(|| locate_brute(cells, &u));
+                *slot = location.cell;
+                previous = Some(location.cell);
+            }
+        });
+    guide
+}

@@ -1,0 +1,574 @@
+//! The `.ldb` file: a lattice outcome database that is written once, atomically, and then read
+//! into a private, read-only snapshot and used in place by every reader.
+//!
+//! The bytes are described in [`format`] (format version 2); the metadata record in
+//! [`metadata`]; files of version 1 are read only by [`upgrade`] (`latticedb upgrade FILE`).
+//!
+//! Reading ([`Database::open`]) never trusts the file:
+//! - only a regular file is opened (a FIFO, device, socket or directory is refused at once with
+//!   what it is, and the open itself cannot block);
+//! - the header and section table are checked first, and the length they imply must be the
+//!   file's real length, before anything else is read;
+//! - the whole file is then copied into anonymous memory of this process and made read-only:
+//!   writing the file in place (`cp new.ldb served.ldb` does that), truncating or deleting it
+//!   afterwards cannot change or take away what a reader uses (no SIGBUS, no torn answers). A
+//!   change *while* the copy is taken is caught by the checksums or the length check. The cost
+//!   is one copy: the file's size in memory (6D/1004: see `benches/locate.rs`) and the time to
+//!   read it;
+//! - every section's checksum, then the content's invariants (the cells' structure and geometry,
+//!   the rays' boundaries, the radial grid against D and epsilon, the metadata against the
+//!   header) are checked before a [`Database`] exists; its accessors never fail.
+//!
+//! Writers never modify a file in place: [`write_atomic`] writes a temporary file beside the
+//! target, syncs it and renames it over.
+
+pub mod format;
+pub mod metadata;
+pub mod upgrade;
+
+use std::fs::{self, File};
+use std::io::{Read, Write};
+use std::path::{Path, PathBuf};
+
+use bytemuck::Pod;
+use memmap2::{Mmap, MmapMut};
+
+use crate::cells::{Cells, CellsRef};
+use crate::radial::{Boundary, RadialSchedule, Rays, RaysRef, SampleLayout};
+use crate::subtask::StatusFlags;
+
+pub use format::{encode, Section, FORMAT_VERSION, MAGIC, SECTION_ALIGN};
+pub use metadata::{Metadata, Refinement, RefinementRound};
+
+use format::Plan;
+
+/// What went wrong with a database file. Every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum DbError {
+    /// The file could not be opened, read, written or renamed.
+    #[error("{}: {error}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        error: std::io::Error,
+    },
+    /// The path exists but is not a regular file.
+    #[error("{}: not a database file but {kind}", path.display())]
+    NotAFile {
+        /// The path.
+        path: PathBuf,
+        /// What it is ("a directory", "a FIFO", ...).
+        kind: &'static str,
+    },
+    /// Shorter than a header.
+    #[error("{}: truncated: {len} bytes, shorter than the header", path.display())]
+    TooShort {
+        /// The file.
+        path: PathBuf,
+        /// Its length.
+        len: u64,
+    },
+    /// Not a latticedb file.
+    #[error("{}: not a latticedb database (bad magic bytes {found:02x?})", path.display())]
+    BadMagic {
+        /// The file.
+        path: PathBuf,
+        /// The first eight bytes.
+        found: [u8; 8],
+    },
+    /// Written by another format version.
+    #[error("{}: {}", path.display(), version_advice(*found))]
+    UnsupportedVersion {
+        /// The file.
+        path: PathBuf,
+        /// The version in the file.
+        found: u32,
+    },
+    /// Header fields that contradict each other or the file.
+    #[error("{}: corrupt header: {detail}", path.display())]
+    BadHeader {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        detail: String,
+    },
+    /// A section lies (partly) outside the file: the file was cut short.
+    #[error(
+        "{}: truncated: section {section} needs bytes {offset}..{end} but the file has {len}", path.display()
+    )]
+    Truncated {
+        /// The file.
+        path: PathBuf,
+        /// The section.
+        section: &'static str,
+        /// Where it starts.
+        offset: u64,
+        /// Where it ends.
+        end: u64,
+        /// File length.
+        len: u64,
+    },
+    /// A section's bytes do not match its checksum.
+    #[error("{}: section {section} at offset {offset} is corrupted (checksum mismatch)", path.display())]
+    Checksum {
+        /// The file.
+        path: PathBuf,
+        /// The section.
+        section: &'static str,
+        /// Where it starts.
+        offset: u64,
+    },
+    /// The file changed while it was being read (written in place, truncated or extended).
+    #[error("{}: the file changed while it was being read; writers must replace it atomically (write a new file, then rename it over)", path.display())]
+    Changed {
+        /// The file.
+        path: PathBuf,
+    },
+    /// Content that passed the checksum but breaks an invariant (a bug in the writer, or a
+    /// crafted file).
+    #[error("{}: section {section} is invalid: {detail}", path.display())]
+    BadContent {
+        /// The file.
+        path: PathBuf,
+        /// The section.
+        section: &'static str,
+        /// What is wrong.
+        detail: String,
+    },
+    /// The contents to be written are inconsistent.
+    #[error("cannot write database: {0}")]
+    Inconsistent(String),
+}
+
+fn version_advice(found: u32) -> String {
+    if found == 1 {
+        format!(
+            "written in format version 1 (this build reads version {FORMAT_VERSION}); convert it \
+             with `latticedb upgrade FILE` (rewrites it in place, atomically) or rebuild it"
+        )
+    } else {
+        format!(
+            "format version {found} is not supported (this build reads version \
+             {FORMAT_VERSION}); upgrade latticedb"
+        )
+    }
+}
+
+/// Everything a database file holds, owned: what a build produces and [`write_atomic`] writes.
+#[derive(Debug, Clone)]
+pub struct Contents {
+    /// Metadata record.
+    pub metadata: Metadata,
+    /// The triangulated lattice.
+    pub cells: Cells,
+    /// Radial steps per direction (`ceil(D / epsilon)`).
+    pub radial_steps: u32,
+    /// Status flags per sample (`1 + N * steps`).
+    pub flags: Vec<u32>,
+    /// Output errors per sample (`(1 + N * steps) * M`).
+    pub outputs: Vec<f64>,
+    /// Every ray's success boundaries.
+    pub rays: Rays,
+}
+
+impl Contents {
+    /// An owned copy of a mapped database: the starting point of a new generation.
+    pub fn from_database(db: &Database) -> Contents {
+        let rays = db.rays();
+        Contents {
+            metadata: db.metadata().clone(),
+            cells: Cells::from_ref(&db.cells(), db.metadata().hull_jitter),
+            radial_steps: db.radial_steps() as u32,
+            flags: db.flags().to_vec(),
+            outputs: db.outputs().to_vec(),
+            rays: Rays {
+                offsets: rays.offsets.to_vec(),
+                boundaries: rays.boundaries.to_vec(),
+            },
+        }
+    }
+
+    /// The radial schedule.
+    pub fn schedule(&self) -> RadialSchedule {
+        RadialSchedule {
+            epsilon: self.metadata.epsilon,
+            max_radius: self.metadata.max_radius,
+        }
+    }
+
+    /// The sample layout.
+    pub fn layout(&self) -> SampleLayout {
+        SampleLayout::new(
+            self.cells.as_ref().direction_count(),
+            self.radial_steps as usize,
+        )
+    }
+
+    /// Simulations behind these contents: the refinement history's count, or (never refined)
+    /// the simulated samples.
+    pub fn simulations(&self) -> u64 {
+        simulations(&self.flags, self.metadata.refinement.as_ref())
+    }
+}
+
+/// Simulations behind a database: its refinement history's total, or the simulated samples.
+fn simulations(flags: &[u32], refinement: Option<&Refinement>) -> u64 {
+    match refinement {
+        Some(r) => r.total_simulations(),
+        None => flags
+            .iter()
+            .filter(|&&f| f & StatusFlags::UNSIMULATED.0 == 0)
+            .count() as u64,
+    }
+}
+
+/// Writes `contents` to `path` atomically: a temporary file in the same directory, fsync, rename
+/// over the target, fsync of the directory. Readers of the old file keep their snapshot; a crash
+/// leaves either the old or the new file, never a mix.
+pub fn write_atomic(path: &Path, contents: &Contents) -> Result<(), DbError> {
+    let bytes = encode(contents)?;
+    write_bytes_atomic(path, &bytes)
+}
+
+/// Checks that `path` can be written as a file: not a directory or other non-file, and its
+/// directory exists. For commands that would otherwise find out only after a long computation.
+pub fn check_writable(path: &Path) -> Result<(), DbError> {
+    match fs::symlink_metadata(path) {
+        Ok(m) if !m.is_file() => {
+            return Err(DbError::NotAFile {
+                path: path.to_path_buf(),
+                kind: file_kind(&m.file_type()),
+            })
+        }
+        _ => {}
+    }
+    let dir = parent_dir(path);
+    match fs::metadata(&dir) {
+        Ok(m) if m.is_dir() => Ok(()),
+        Ok(m) => Err(DbError::NotAFile {
+            path: dir,
+            kind: file_kind(&m.file_type()),
+        }),
+        Err(error) => Err(DbError::Io { path: dir, error }),
+    }
+}
+
+fn parent_dir(path: &Path) -> PathBuf {
+    match path.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    }
+}
+
+/// The atomic replace of [`write_atomic`] for any bytes (checkpoints use it too).
+pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<(), DbError> {
+    check_writable(path)?;
+    let io = |error| DbError::Io {
+        path: path.to_path_buf(),
+        error,
+    };
+    let dir = parent_dir(path);
+    let name = path
+        .file_name()
+        .ok_or_else(|| DbError::Inconsistent(format!("{} is not a file path", path.display())))?;
+    let tmp = dir.join(format!(
+        ".{}.tmp-{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let result = (|| {
+        let mut file = File::create(&tmp)?;
+        file.write_all(bytes)?;
+        file.sync_all()?;
+        fs::rename(&tmp, path)?;
+        if let Ok(d) = File::open(&dir) {
+            let _ = d.sync_all();
+        }
+        Ok(())
+    })();
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    result.map_err(io)
+}
+
+/// What a non-regular file is, for messages.
+pub fn file_kind(t: &std::fs::FileType) -> &'static str {
+    use std::os::unix::fs::FileTypeExt;
+    if t.is_dir() {
+        "a directory"
+    } else if t.is_fifo() {
+        "a FIFO (named pipe)"
+    } else if t.is_socket() {
+        "a socket"
+    } else if t.is_block_device() {
+        "a block device"
+    } else if t.is_char_device() {
+        "a character device"
+    } else if t.is_symlink() {
+        "a symbolic link"
+    } else if t.is_file() {
+        "a regular file"
+    } else {
+        "not a regular file"
+    }
+}
+
+/// Opens `path` for reading if, and only if, it is a regular file, without blocking: the type
+/// is checked before the open (opening a FIFO for reading would wait for a writer) and again
+/// on the open descriptor (a FIFO renamed over the path in between is opened non-blocking and
+/// refused). Returns the file and its length.
+pub fn open_regular(path: &Path) -> Result<(File, u64), DbError> {
+    use std::os::unix::fs::OpenOptionsExt;
+    let io = |error| DbError::Io {
+        path: path.to_path_buf(),
+        error,
+    };
+    let not_a_file = |m: &fs::Metadata| DbError::NotAFile {
+        path: path.to_path_buf(),
+        kind: file_kind(&m.file_type()),
+    };
+    let before = fs::metadata(path).map_err(io)?;
+    if !before.is_file() {
+        return Err(not_a_file(&before));
+    }
+    let file = fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NONBLOCK)
+        .open(path)
+        .map_err(io)?;
+    let meta = file.metadata().map_err(io)?;
+    if !meta.is_file() {
+        return Err(not_a_file(&meta));
+    }
+    Ok((file, meta.len()))
+}
+
+/// A validated database, held in a private read-only snapshot of its file. All accessors are
+/// zero-copy views into it.
+#[derive(Debug)]
+pub struct Database {
+    path: PathBuf,
+    map: Mmap,
+    plan: Plan,
+    metadata: Metadata,
+}
+
+impl Database {
+    /// Reads and validates the file at `path` (see the module documentation).
+    pub fn open(path: impl AsRef<Path>) -> Result<Database, DbError> {
+        let path = path.as_ref().to_path_buf();
+        let (mut file, len) = open_regular(&path)?;
+        let io = |error| DbError::Io {
+            path: path.clone(),
+            error,
+        };
+        let changed = || DbError::Changed { path: path.clone() };
+        let mut prefix = vec![0u8; (len as usize).min(format::first_section())];
+        file.read_exact(&mut prefix).map_err(|e| match e.kind() {
+            std::io::ErrorKind::UnexpectedEof => changed(),
+            _ => io(e),
+        })?;
+        let plan = format::plan(&path, &prefix, len)?;
+        // The private copy: anonymous memory, filled from the file, then read-only.
+        let mut map = MmapMut::map_anon(len as usize).map_err(io)?;
+        map[..prefix.len()].copy_from_slice(&prefix);
+        file.read_exact(&mut map[prefix.len()..])
+            .map_err(|e| match e.kind() {
+                std::io::ErrorKind::UnexpectedEof => changed(),
+                _ => io(e),
+            })?;
+        let mut more = [0u8; 1];
+        if file.read(&mut more).map_err(io)? != 0 {
+            return Err(changed());
+        }
+        let map = map.make_read_only().map_err(io)?;
+        format::check_sections(&path, &plan, &map)?;
+        if format::plan(&path, &map[..prefix.len()], len)?.header != plan.header {
+            return Err(changed());
+        }
+        Database::from_snapshot(path, map, plan)
+    }
+
+    fn from_snapshot(path: PathBuf, map: Mmap, plan: Plan) -> Result<Database, DbError> {
+        let (start, end) = plan.range(Section::Metadata);
+        let metadata: Metadata =
+            serde_json::from_slice(&map[start..end]).map_err(|e| DbError::BadContent {
+                path: path.clone(),
+                section: Section::Metadata.name(),
+                detail: e.to_string(),
+            })?;
+        let db = Database {
+            path,
+            map,
+            plan,
+            metadata,
+        };
+        db.validate_content()?;
+        Ok(db)
+    }
+
+    fn bad(&self, section: Section, detail: impl Into<String>) -> DbError {
+        DbError::BadContent {
+            path: self.path.clone(),
+            section: section.name(),
+            detail: detail.into(),
+        }
+    }
+
+    fn validate_content(&self) -> Result<(), DbError> {
+        let h = &self.plan.header;
+        let k = h.dims as usize;
+        let meta = &self.metadata;
+        if meta.error_axes.len() != k || meta.output_axes.len() != h.outputs as usize {
+            return Err(self.bad(
+                Section::Metadata,
+                "axes do not match the header's dimensions",
+            ));
+        }
+        if meta.samples != self.sample_count() as u64 || meta.generation != h.generation {
+            return Err(self.bad(
+                Section::Metadata,
+                "sample count or generation differ from the header",
+            ));
+        }
+        if meta.epsilon.to_bits() != h.epsilon.to_bits()
+            || meta.max_radius.to_bits() != h.max_radius.to_bits()
+        {
+            return Err(self.bad(Section::Metadata, "epsilon or D differ from the header"));
+        }
+        for (axis, scale) in meta.error_axes.iter().zip(self.scales()) {
+            if !(scale.is_finite() && *scale > 0.0)
+                || axis.physical_per_lattice_unit.to_bits() != scale.to_bits()
+            {
+                return Err(self.bad(
+                    Section::Scales,
+                    format!("scale of axis {} is invalid", axis.name),
+                ));
+            }
+        }
+        self.cells()
+            .validate()
+            .map_err(|detail| self.bad(Section::Corners, detail))?;
+        if let Some(i) = self.outputs().iter().position(|x| !x.is_finite()) {
+            return Err(self.bad(
+                Section::Outputs,
+                format!(
+                    "sample {} has a non-finite output",
+                    i / h.outputs.max(1) as usize
+                ),
+            ));
+        }
+        self.rays()
+            .validate(self.direction_count(), &self.schedule())
+            .map_err(|detail| self.bad(Section::Boundaries, detail))?;
+        Ok(())
+    }
+
+    fn slice<T: Pod>(&self, section: Section) -> &[T] {
+        let (start, end) = self.plan.range(section);
+        // Checked at open: in bounds, 64-byte aligned (the mapping is page aligned), a whole
+        // number of elements.
+        bytemuck::cast_slice(&self.map[start..end])
+    }
+
+    /// The file this database was read from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+    /// The metadata record.
+    pub fn metadata(&self) -> &Metadata {
+        &self.metadata
+    }
+    /// Error dimension K.
+    pub fn dims(&self) -> usize {
+        self.plan.header.dims as usize
+    }
+    /// Output dimension M.
+    pub fn output_dims(&self) -> usize {
+        self.plan.header.outputs as usize
+    }
+    /// Number of lattice directions N.
+    pub fn direction_count(&self) -> usize {
+        self.plan.header.directions as usize
+    }
+    /// Radial steps per direction.
+    pub fn radial_steps(&self) -> usize {
+        self.plan.header.radial_steps as usize
+    }
+    /// Number of samples, the origin included.
+    pub fn sample_count(&self) -> usize {
+        self.layout().samples()
+    }
+    /// The sample layout.
+    pub fn layout(&self) -> SampleLayout {
+        SampleLayout::new(self.direction_count(), self.radial_steps())
+    }
+    /// The radial schedule.
+    pub fn schedule(&self) -> RadialSchedule {
+        RadialSchedule {
+            epsilon: self.epsilon(),
+            max_radius: self.max_radius(),
+        }
+    }
+    /// Radial step epsilon, scaled units.
+    pub fn epsilon(&self) -> f64 {
+        self.plan.header.epsilon
+    }
+    /// Maximal radius D, scaled units.
+    pub fn max_radius(&self) -> f64 {
+        self.plan.header.max_radius
+    }
+    /// Generation number.
+    pub fn generation(&self) -> u64 {
+        self.plan.header.generation
+    }
+    /// Bytes of the file (and of the snapshot this database holds).
+    pub fn file_bytes(&self) -> usize {
+        self.map.len()
+    }
+    /// Simulations behind the database: the build's plus every refinement round's.
+    pub fn simulations(&self) -> u64 {
+        simulations(self.flags(), self.metadata.refinement.as_ref())
+    }
+    /// The triangulation, zero-copy.
+    pub fn cells(&self) -> CellsRef<'_> {
+        CellsRef {
+            dims: self.dims(),
+            directions: self.slice(Section::Directions),
+            corners: self.slice(Section::Corners),
+            neighbours: self.slice(Section::Neighbours),
+            start: self.slice(Section::Start),
+            guide_resolution: self.plan.header.guide_resolution,
+            guide: self.slice(Section::Guide),
+        }
+    }
+    /// Physical units per lattice unit, per error coordinate.
+    pub fn scales(&self) -> &[f64] {
+        self.slice(Section::Scales)
+    }
+    /// Status flags per sample.
+    pub fn flags(&self) -> &[u32] {
+        self.slice(Section::Flags)
+    }
+    /// Output errors per sample, `M` per sample.
+    pub fn outputs(&self) -> &[f64] {
+        self.slice(Section::Outputs)
+    }
+    /// Per ray, the paper's success radius `d_k` (see [`crate::radial::success_radius`]).
+    pub fn success_radii(&self) -> Vec<f64> {
+        let origin = self
+            .flags()
+            .first()
+            .is_some_and(|&f| StatusFlags(f).contains(StatusFlags::SUCCESS));
+        crate::radial::success_radii(origin, &self.rays(), self.max_radius())
+    }
+    /// Every ray's success boundaries, zero-copy.
+    pub fn rays(&self) -> RaysRef<'_> {
+        RaysRef {
+            offsets: self.slice(Section::RayOffsets),
+            boundaries: self.slice::<Boundary>(Section::Boundaries),
+        }
+    }
+}

@@ -1,0 +1,297 @@
+//! Converting files of format version 1 to the current version (`latticedb upgrade FILE`).
+//!
+//! Version 1 stored every cell's inverse corner matrix (288 bytes per cell in 6D) and one
+//! success radius per ray; version 2 stores the cells as corners and neighbours only and every
+//! success boundary of every ray. Everything version 2 holds follows from what version 1 held:
+//! the rays' boundaries come from the simulated samples plus, for refined rays, the bisected
+//! bracket the version-1 metadata kept (`radii` as the last success, `failure_radii` as the
+//! first failure); the guide is rebuilt. Nothing is simulated again. The version-1 file is
+//! checked as strictly as its own reader did (header and section checksums, lengths).
+
+use std::io::Read;
+use std::path::Path;
+
+use bytemuck::{Pod, Zeroable};
+use serde::Deserialize;
+
+use super::{open_regular, Contents, DbError, Metadata, MAGIC};
+use crate::cells::Cells;
+use crate::radial::{boundaries_from_observations, RadialSchedule, Rays, SampleLayout};
+use crate::subtask::StatusFlags;
+
+/// What [`upgrade_file`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Upgrade {
+    /// The file was already of the current version; it was not touched.
+    AlreadyCurrent,
+    /// The file was converted from this version and replaced atomically.
+    Converted {
+        /// The version it had.
+        from: u32,
+    },
+}
+
+/// Converts the file at `path` to the current format in place (atomically: a reader sees the
+/// old file or the new one).
+pub fn upgrade_file(path: &Path) -> Result<Upgrade, DbError> {
+    let (mut file, len) = open_regular(path)?;
+    let io = |error| DbError::Io {
+        path: path.to_path_buf(),
+        error,
+    };
+    let mut bytes = Vec::with_capacity(len as usize);
+    file.read_to_end(&mut bytes).map_err(io)?;
+    if bytes.len() < 12 {
+        return Err(DbError::TooShort {
+            path: path.to_path_buf(),
+            len: bytes.len() as u64,
+        });
+    }
+    let magic: [u8; 8] = bytes[..8].try_into().expect("8 bytes");
+    if magic != MAGIC {
+        return Err(DbError::BadMagic {
+            path: path.to_path_buf(),
+            found: magic,
+        });
+    }
+    match u32::from_le_bytes(bytes[8..12].try_into().expect("4 bytes")) {
+        super::FORMAT_VERSION => {
+            // Validate it like any reader would; nothing to convert.
+            super::Database::open(path)?;
+            Ok(Upgrade::AlreadyCurrent)
+        }
+        1 => {
+            let contents = read_v1(path, &bytes)?;
+            super::write_atomic(path, &contents)?;
+            Ok(Upgrade::Converted { from: 1 })
+        }
+        found => Err(DbError::UnsupportedVersion {
+            path: path.to_path_buf(),
+            found,
+        }),
+    }
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct HeaderV1 {
+    magic: [u8; 8],
+    version: u32,
+    header_bytes: u32,
+    dims: u32,
+    outputs: u32,
+    directions: u32,
+    cells: u32,
+    radial_steps: u32,
+    guide_resolution: u32,
+    section_count: u32,
+    checksum: u32,
+    max_radius: f64,
+    epsilon: f64,
+    generation: u64,
+    reserved: [u64; 8],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct EntryV1 {
+    kind: u32,
+    checksum: u32,
+    offset: u64,
+    length: u64,
+    reserved: u64,
+}
+
+/// The part of a version-1 metadata record that version 2 keeps elsewhere.
+#[derive(Deserialize)]
+struct MetadataV1Extra {
+    #[serde(default)]
+    refinement: Option<RefinementV1Extra>,
+}
+
+#[derive(Deserialize)]
+struct RefinementV1Extra {
+    #[serde(default)]
+    failure_radii: Vec<Option<f64>>,
+}
+
+const SECTIONS_V1: usize = 11;
+
+/// Parses and checks a version-1 file and converts it to current [`Contents`].
+fn read_v1(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
+    let bad = |detail: String| DbError::BadHeader {
+        path: path.to_path_buf(),
+        detail,
+    };
+    let header_len = std::mem::size_of::<HeaderV1>();
+    let table_end = header_len + std::mem::size_of::<EntryV1>() * SECTIONS_V1;
+    let first = table_end + super::format::padding(table_end);
+    if bytes.len() < first {
+        return Err(DbError::TooShort {
+            path: path.to_path_buf(),
+            len: bytes.len() as u64,
+        });
+    }
+    let header: HeaderV1 = bytemuck::pod_read_unaligned(&bytes[..header_len]);
+    if header.section_count as usize != SECTIONS_V1 || header.header_bytes as usize != table_end {
+        return Err(bad("not a version-1 section table".into()));
+    }
+    let mut h = header;
+    h.checksum = 0;
+    let mut hasher = crc32fast::Hasher::new();
+    hasher.update(bytemuck::bytes_of(&h));
+    hasher.update(&bytes[header_len..first]);
+    if hasher.finalize() != header.checksum {
+        return Err(bad("header checksum mismatch".into()));
+    }
+    let (k, m, n, c, steps) = (
+        header.dims as usize,
+        header.outputs as usize,
+        header.directions as usize,
+        header.cells as usize,
+        header.radial_steps as usize,
+    );
+    if !(crate::lattice::MIN_DIMS..=crate::lattice::MAX_DIMS).contains(&k)
+        || m > 64
+        || n <= k
+        || n > crate::cells::MAX_CELL_DIRECTIONS
+        || c == 0
+        || steps == 0
+        || steps > crate::radial::MAX_STEPS
+    {
+        return Err(bad(format!(
+            "implausible sizes: K={k}, M={m}, N={n}, cells={c}, steps={steps}"
+        )));
+    }
+    let samples = 1 + n * steps;
+    let guide = crate::cells::guide_len(k, header.guide_resolution.clamp(1, 64));
+    let expected = [
+        n * k * 8,
+        c * k * 4,
+        c * k * k * 8,
+        c * k * 4,
+        n * 4,
+        guide * 4,
+        k * 8,
+        samples * 4,
+        samples * m * 8,
+        n * 8,
+    ];
+    let mut payloads: Vec<&[u8]> = Vec::with_capacity(SECTIONS_V1);
+    let mut next = first;
+    for i in 0..SECTIONS_V1 {
+        let at = header_len + i * std::mem::size_of::<EntryV1>();
+        let e: EntryV1 = bytemuck::pod_read_unaligned(&bytes[at..at + 32]);
+        let length = e.length as usize;
+        if e.kind as usize != i + 1 || e.offset as usize != next {
+            return Err(bad(format!("section {i} out of place")));
+        }
+        if i < expected.len() && length != expected[i] {
+            return Err(bad(format!(
+                "section {i} has {length} bytes, the header implies {}",
+                expected[i]
+            )));
+        }
+        if i == SECTIONS_V1 - 1 && length as u64 > super::format::MAX_METADATA_BYTES {
+            return Err(bad(format!("metadata of {length} bytes")));
+        }
+        let end = next
+            .checked_add(length)
+            .filter(|&e| e <= bytes.len())
+            .ok_or_else(|| DbError::Truncated {
+                path: path.to_path_buf(),
+                section: "version-1 section",
+                offset: next as u64,
+                end: (next + length) as u64,
+                len: bytes.len() as u64,
+            })?;
+        let padded = (end + super::format::padding(end)).min(bytes.len());
+        if crc32fast::hash(&bytes[next..padded]) != e.checksum {
+            return Err(DbError::Checksum {
+                path: path.to_path_buf(),
+                section: "version-1 section",
+                offset: next as u64,
+            });
+        }
+        payloads.push(&bytes[next..end]);
+        next = padded;
+    }
+    if next != bytes.len() {
+        return Err(bad("bytes after the last section".into()));
+    }
+    fn read<T: Pod>(b: &[u8]) -> Vec<T> {
+        bytemuck::pod_collect_to_vec(b)
+    }
+    let directions: Vec<f64> = read(payloads[0]);
+    let corners32: Vec<u32> = read(payloads[1]);
+    let neighbours: Vec<u32> = read(payloads[3]);
+    let start: Vec<u32> = read(payloads[4]);
+    let flags: Vec<u32> = read(payloads[7]);
+    let outputs: Vec<f64> = read(payloads[8]);
+    let radii: Vec<f64> = read(payloads[9]);
+    let content = |detail: String| DbError::BadContent {
+        path: path.to_path_buf(),
+        section: "version-1 content",
+        detail,
+    };
+    let mut metadata: Metadata =
+        serde_json::from_slice(payloads[10]).map_err(|e| content(e.to_string()))?;
+    let extra: MetadataV1Extra =
+        serde_json::from_slice(payloads[10]).map_err(|e| content(e.to_string()))?;
+    let corners = corners32
+        .iter()
+        .map(|&x| u16::try_from(x).map_err(|_| content(format!("corner index {x}"))))
+        .collect::<Result<Vec<u16>, _>>()?;
+    let cells = Cells::from_triangulation(
+        k,
+        metadata.hull_jitter,
+        directions,
+        corners,
+        neighbours,
+        start,
+    )
+    .map_err(content)?;
+    // Version 1 recorded D as given, even where it was not a whole number of steps.
+    let schedule = RadialSchedule::new(header.epsilon, header.max_radius)
+        .map_err(|e| content(e.to_string()))?;
+    if schedule.steps() != steps {
+        return Err(content(format!(
+            "{steps} steps do not follow from epsilon {} and D {}",
+            header.epsilon, header.max_radius
+        )));
+    }
+    metadata.max_radius = schedule.max_radius;
+    let layout = SampleLayout::new(n, steps);
+    let failures = extra
+        .refinement
+        .map(|r| r.failure_radii)
+        .filter(|f| f.len() == n)
+        .unwrap_or_else(|| vec![None; n]);
+    let ok = |f: u32| StatusFlags(f).contains(StatusFlags::SUCCESS);
+    let origin = ok(flags[0]);
+    let rays = Rays::from_lists((0..n).map(|j| {
+        let mut observations: Vec<(f64, bool)> = layout
+            .ray(j)
+            .enumerate()
+            .filter(|&(_, i)| flags[i] & StatusFlags::UNSIMULATED.0 == 0)
+            .map(|(s, i)| (schedule.radius(s + 1), ok(flags[i])))
+            .collect();
+        if origin && radii[j] > 0.0 && radii[j] < schedule.max_radius {
+            observations.push((radii[j], true));
+        }
+        if let Some(f) = failures[j] {
+            observations.push((f.min(schedule.max_radius), false));
+        }
+        observations.sort_by(|a, b| a.0.total_cmp(&b.0));
+        observations.dedup_by(|a, b| a.0 == b.0);
+        boundaries_from_observations(origin, observations)
+    }));
+    Ok(Contents {
+        metadata,
+        cells,
+        radial_steps: steps as u32,
+        flags,
+        outputs,
+        rays,
+    })
+}
