@@ -4,8 +4,8 @@
 //! Densities ([`Density`]), all in physical units: a Gaussian (mean and full covariance), a
 //! uniform box, or an empirical set of error samples (e.g. measured pose errors of a vision
 //! system). Success is judged by a [`Predictor`] (optionally built with a user's criterion, see
-//! [`crate::criterion`]) with any of its verdicts ([`Verdict`]; the default is
-//! [`crate::predict::DEFAULT_VERDICT`]). Every estimate also reports the probability under the
+//! [`crate::criterion`]) with any of its verdicts ([`Verdict`]; the default is the unbiased
+//! [`crate::predict::DEFAULT_PROBABILITY_VERDICT`]). Every estimate also reports the probability under the
 //! conservative and the optimistic verdicts, the bracket the representation allows: the
 //! estimator's standard error says how precisely the interpolant was integrated, the bracket
 //! how far the interpolant itself can be from the truth.
@@ -293,7 +293,7 @@ impl Default for IntegrationParams {
         IntegrationParams {
             samples: 1 << 18,
             estimator: Estimator::QuasiMonteCarlo,
-            verdict: crate::predict::DEFAULT_VERDICT,
+            verdict: crate::predict::DEFAULT_PROBABILITY_VERDICT,
             seed: 0,
         }
     }

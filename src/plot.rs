@@ -104,7 +104,7 @@ pub fn histogram(stem: &Path, v: &Validation, title: &str) -> Result<Vec<PathBuf
                 .map_err(e)?;
             // The confusion matrices as text.
             let c = &v.conservative;
-            let i = &v.interpolated;
+            let b = &v.cautious;
             let lines = [
                 format!("{} perturbations", c.total()),
                 format!("{} directions", v.directions),
@@ -117,9 +117,9 @@ pub fn histogram(stem: &Path, v: &Validation, title: &str) -> Result<Vec<PathBuf
                 format!("correct {:.2} %", 100.0 * c.accuracy()),
                 format!("FP among failures {:.2} %", 100.0 * c.false_positive_rate()),
                 String::new(),
-                "interpolated verdict".to_string(),
-                format!("correct {:.2} %", 100.0 * i.accuracy()),
-                format!("FP among failures {:.2} %", 100.0 * i.false_positive_rate()),
+                "cautious verdict (default)".to_string(),
+                format!("correct {:.2} %", 100.0 * b.accuracy()),
+                format!("FP among failures {:.2} %", 100.0 * b.false_positive_rate()),
                 format!("beyond D {}", v.beyond),
             ];
             for (n, line) in lines.iter().enumerate() {
@@ -174,7 +174,9 @@ fn boundary_polygon(db: &Database, samples: usize) -> Vec<(f64, f64)> {
             let a = std::f64::consts::TAU * i as f64 / samples as f64;
             let u = [a.cos() * scales[0], a.sin() * scales[1]];
             let (p, _) = predictor.predict(&u).ok()?;
-            let r = p.boundary_radius_lattice_units.min(db.max_radius());
+            let r = p
+                .conservative_boundary_radius_lattice_units
+                .min(db.max_radius());
             Some((r * a.cos() * scales[0], r * a.sin() * scales[1]))
         })
         .collect()

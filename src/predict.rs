@@ -6,13 +6,21 @@
 //! `lambda = w / sum(w)`, four verdicts are computed from the corner rays' boundaries (see
 //! [`crate::radial`]; `b_k` is a boundary's bracket midpoint, `d_k` the paper's success radius):
 //!
-//! - [`Verdict::Boundary`] (the default, [`DEFAULT_VERDICT`]): the boundary radius along `u`
-//!   interpolated over the corners at the error's own size, `r <= 1 / sum_k (lambda_k / b_k)`
-//!   (the harmonic interpolation of the corners' boundary radii, exact for a ball around the
-//!   origin). On rays with several boundaries (holes), each corner contributes the signed
-//!   distance `+-|1/r - 1/b|` to its nearest boundary, positive where the ray succeeds, and
-//!   the verdict is the sign of their `lambda`-weighted sum: the same rule where a ray has one
-//!   boundary, and holes shrink smoothly between a corner that has one and one that has none.
+//! - [`Verdict::Boundary`]: the boundary radius along `u` interpolated over the corners at the
+//!   error's own size, `r <= B(u) = 1 / sum_k (lambda_k / b_k)` (the harmonic interpolation of
+//!   the corners' boundary radii, exact for a ball around the origin). On rays with several
+//!   boundaries (holes), each corner contributes the signed distance `+-|1/r - 1/b|` to its
+//!   nearest boundary, positive where the ray succeeds, and the verdict is the sign of their
+//!   `lambda`-weighted sum: the same rule where a ray has one boundary, and holes shrink
+//!   smoothly between a corner that has one and one that has none. Its errors are as often
+//!   inside as outside the true boundary: it is the unbiased estimate, which the success
+//!   probability integrates ([`DEFAULT_PROBABILITY_VERDICT`]).
+//! - [`Verdict::Cautious`] (the default verdict, [`DEFAULT_VERDICT`]): the same rule with the
+//!   corners read at `r sqrt(sum(w))`, the geometric mean of the error's radius and its corner
+//!   radius: success iff `r sqrt(sum w) <= B(u)`. It leaves a margin where the interpolation is
+//!   uncertain, which grows with the cell (`sum(w) - 1` is about the cell's squared size) and
+//!   vanishes as refinement shrinks the cells; measured, it keeps false positives within 2 % of
+//!   the true failures where the unbiased boundary lets in 3-13 % (docs/validation.md).
 //! - [`Verdict::Conservative`], the paper's polyhedral test: inside iff
 //!   `r sum_k (w_k / d_k) <= 1`, with `d_k` the last simulated success before the first
 //!   failure: a lower bound for convex regions.
@@ -57,8 +65,10 @@ pub enum Status {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Verdict {
-    /// The boundary radius interpolated over the corners at the error's own size.
+    /// The boundary radius interpolated over the corners read at `r sqrt(sum(w))`.
     #[default]
+    Cautious,
+    /// The boundary radius interpolated over the corners at the error's own size.
     Boundary,
     /// The paper's conservative polyhedral test.
     Conservative,
@@ -70,7 +80,8 @@ pub enum Verdict {
 
 impl Verdict {
     /// Every verdict, in the order reports list them.
-    pub const ALL: [Verdict; 4] = [
+    pub const ALL: [Verdict; 5] = [
+        Verdict::Cautious,
         Verdict::Boundary,
         Verdict::Conservative,
         Verdict::Interpolated,
@@ -80,6 +91,7 @@ impl Verdict {
     /// The name used on the command line and in reports.
     pub fn name(self) -> &'static str {
         match self {
+            Verdict::Cautious => "cautious",
             Verdict::Boundary => "boundary",
             Verdict::Conservative => "conservative",
             Verdict::Interpolated => "interpolated",
@@ -89,8 +101,13 @@ impl Verdict {
 }
 
 /// The verdict every answer uses unless told otherwise: the most accurate one whose false
-/// positives stay within 2 % of the true failures on every validation of docs/validation.md.
-pub const DEFAULT_VERDICT: Verdict = Verdict::Boundary;
+/// positives stay within 2 % of the true failures on the validations of docs/validation.md.
+pub const DEFAULT_VERDICT: Verdict = Verdict::Cautious;
+
+/// The verdict a success probability integrates unless told otherwise: the unbiased boundary
+/// (a probability is an expectation, so misjudged errors inside and outside the boundary
+/// should cancel, not be traded for fewer false positives).
+pub const DEFAULT_PROBABILITY_VERDICT: Verdict = Verdict::Boundary;
 
 /// The answer for one input error. Lengths in scaled lattice units (the database's unit scales
 /// convert them); the output error itself is in the subtask's physical units.
@@ -98,8 +115,10 @@ pub const DEFAULT_VERDICT: Verdict = Verdict::Boundary;
 pub struct Prediction {
     /// Ok or unknown.
     pub status: Status,
-    /// The default verdict ([`DEFAULT_VERDICT`]).
+    /// The default verdict ([`DEFAULT_VERDICT`], the cautious one).
     pub success: bool,
+    /// The unbiased boundary verdict.
+    pub success_boundary: bool,
     /// The paper's conservative polyhedral verdict.
     pub success_conservative: bool,
     /// The optimistic verdict.
@@ -114,6 +133,8 @@ pub struct Prediction {
     pub boundary_radius_lattice_units: f64,
     /// Signed distance to that boundary: positive where the default verdict is success.
     pub margin_lattice_units: f64,
+    /// Where the unbiased boundary verdict changes nearest to `r`.
+    pub unbiased_boundary_radius_lattice_units: f64,
     /// The conservative boundary radius `r*(u) = 1 / sum_k (w_k / d_k)` along the direction.
     pub conservative_boundary_radius_lattice_units: f64,
     /// The cell the direction fell in.
@@ -131,7 +152,8 @@ impl Prediction {
             return false;
         }
         match verdict {
-            Verdict::Boundary => self.success,
+            Verdict::Cautious => self.success,
+            Verdict::Boundary => self.success_boundary,
             Verdict::Conservative => self.success_conservative,
             Verdict::Interpolated => self.success_interpolated >= 0.5,
             Verdict::Optimistic => self.success_optimistic,
@@ -149,6 +171,8 @@ impl Prediction {
 pub struct Verdicts {
     /// Beyond the sampled radius D (every verdict false).
     pub beyond: bool,
+    /// [`Verdict::Cautious`].
+    pub cautious: bool,
     /// [`Verdict::Boundary`].
     pub boundary: bool,
     /// [`Verdict::Conservative`].
@@ -164,6 +188,7 @@ impl Verdicts {
     #[inline]
     pub fn get(&self, verdict: Verdict) -> bool {
         match verdict {
+            Verdict::Cautious => self.cautious,
             Verdict::Boundary => self.boundary,
             Verdict::Conservative => self.conservative,
             Verdict::Interpolated => self.interpolated,
@@ -224,6 +249,7 @@ pub struct Predictor<'a> {
     layout: SampleLayout,
     schedule: RadialSchedule,
     corner_exponent: f64,
+    outputs_at_own_radius: bool,
 }
 
 /// Stand-in for an infinite distance in the signed-distance sum (finite, so a zero weight
@@ -284,6 +310,7 @@ impl<'a> Predictor<'a> {
             layout,
             schedule,
             corner_exponent: 0.0,
+            outputs_at_own_radius: false,
         }
     }
 
@@ -308,14 +335,24 @@ impl<'a> Predictor<'a> {
             self.schedule,
         );
         p.corner_exponent = self.corner_exponent;
+        p.outputs_at_own_radius = self.outputs_at_own_radius;
         Ok(p)
     }
 
-    /// The boundary verdict reading the corners at `r sum(w)^exponent` instead of `r`
-    /// (exponent 0, the default; 1 reads them at the hull's facets like the interpolated
-    /// verdict). For measuring the rule, not for production use.
+    /// The unbiased boundary verdict reading the corners at `r sum(w)^exponent` instead of `r`
+    /// (exponent 0, the default; 1/2 is the cautious verdict's reading, 1 reads them at the
+    /// hull's facets like the interpolated verdict). For measuring the rule, not for production
+    /// use.
     pub fn with_corner_exponent(mut self, exponent: f64) -> Self {
         self.corner_exponent = exponent;
+        self
+    }
+
+    /// `e_y` read on the corner rays at the error's own radius `r` instead of the corner radius
+    /// `R` (what the paper's wording suggests; measured against `R` in docs/validation.md).
+    /// For measuring, not for production use.
+    pub fn with_outputs_at_own_radius(mut self, yes: bool) -> Self {
+        self.outputs_at_own_radius = yes;
         self
     }
 
@@ -412,7 +449,12 @@ impl<'a> Predictor<'a> {
         let location = self.locate(&s[..self.cells.dims], hint)?;
         let (prediction, corner_radius) = self.judge(&location, r);
         if prediction.status == Status::Ok {
-            self.interpolate_outputs(&location, corner_radius, e_y);
+            let radius = if self.outputs_at_own_radius {
+                r
+            } else {
+                corner_radius
+            };
+            self.interpolate_outputs(&location, radius, e_y);
         } else {
             e_y.fill(f64::NAN);
         }
@@ -431,6 +473,7 @@ impl<'a> Predictor<'a> {
             return Ok((
                 Verdicts {
                     beyond: false,
+                    cautious: ok,
                     boundary: ok,
                     conservative: ok && self.min_success_radius() > 0.0,
                     interpolated: ok,
@@ -444,6 +487,7 @@ impl<'a> Predictor<'a> {
         Ok((
             Verdicts {
                 beyond: p.status == Status::Unknown,
+                cautious: p.verdict(Verdict::Cautious),
                 boundary: p.verdict(Verdict::Boundary),
                 conservative: p.verdict(Verdict::Conservative),
                 interpolated: p.verdict(Verdict::Interpolated),
@@ -476,12 +520,14 @@ impl<'a> Predictor<'a> {
         Prediction {
             status: Status::Ok,
             success: ok,
+            success_boundary: ok,
             success_conservative: ok && min_radius > 0.0,
             success_optimistic: ok,
             success_interpolated: if ok { 1.0 } else { 0.0 },
             radius_lattice_units: 0.0,
             boundary_radius_lattice_units: min_radius,
             margin_lattice_units: if ok { min_radius } else { 0.0 },
+            unbiased_boundary_radius_lattice_units: min_radius,
             conservative_boundary_radius_lattice_units: min_radius,
             cell: 0,
             e_y_extrapolated: false,
@@ -528,26 +574,34 @@ impl<'a> Predictor<'a> {
             }
         }
         let conservative_boundary = 1.0 / inverse_conservative;
-        let stretch = rho / r;
-        let (success, boundary) = if simple {
+        // The unbiased boundary reads the corners at rho (r, unless measuring another reading),
+        // the cautious one at r sqrt(sum(w)).
+        let unbiased_stretch = rho / r;
+        let cautious_stretch = weight_sum.sqrt();
+        let ((unbiased, unbiased_boundary), (success, boundary)) = if simple {
             let b = 1.0 / inverse_boundary;
-            (rho <= b, (b / stretch).min(d))
+            (
+                (r * unbiased_stretch <= b, (b / unbiased_stretch).min(d)),
+                (r * cautious_stretch <= b, (b / cautious_stretch).min(d)),
+            )
         } else {
-            self.boundary_slow(location, r, stretch)
+            (
+                self.boundary_slow(location, r, unbiased_stretch),
+                self.boundary_slow(location, r, cautious_stretch),
+            )
         };
+        let signed = |ok: bool, b: f64| if ok { (b - r).abs() } else { -(b - r).abs() };
         let mut p = Prediction {
             status: Status::Ok,
             success,
+            success_boundary: unbiased,
             success_conservative: r * inverse_conservative <= 1.0,
             success_optimistic: optimistic,
             success_interpolated: f64::NAN,
             radius_lattice_units: r,
             boundary_radius_lattice_units: boundary,
-            margin_lattice_units: if success {
-                (boundary - r).abs()
-            } else {
-                -(boundary - r).abs()
-            },
+            margin_lattice_units: signed(success, boundary),
+            unbiased_boundary_radius_lattice_units: unbiased_boundary,
             conservative_boundary_radius_lattice_units: conservative_boundary,
             cell: location.cell,
             e_y_extrapolated: corner_radius > self.schedule.outermost(),
@@ -555,6 +609,7 @@ impl<'a> Predictor<'a> {
         if r > self.schedule.outermost() {
             p.status = Status::Unknown;
             p.success = false;
+            p.success_boundary = false;
             p.success_conservative = false;
             p.success_optimistic = false;
             return (p, corner_radius);

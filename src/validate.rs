@@ -1,16 +1,18 @@
 //! Validation against the real subtask, as in the paper's section 7: draw random perturbations
 //! from a zero-mean normal distribution, simulate each for real, and compare with the database's
-//! predictions: confusion matrices (conservative and interpolated verdicts) and the histogram of
-//! the signed distance to the estimated boundary per class (negative inside, as in the paper).
+//! predictions: a confusion matrix per verdict, the accuracy of the predicted output error, and
+//! the histogram of the signed distance to the conservative boundary per class (negative
+//! inside, as in the paper).
 
 use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::db::Database;
-use crate::predict::{Predictor, Status};
+use crate::predict::{Predictor, Status, Verdict};
 use crate::subtask::{Subtask, SubtaskError};
 
 /// The knobs of a validation run.
@@ -29,6 +31,24 @@ pub struct ValidateParams {
     /// on the database, so databases of one subtask (e.g. the rounds of a refinement) can be
     /// compared on the same held-out perturbations without simulating them again.
     pub truth: Option<std::path::PathBuf>,
+    /// The boundary verdict reads the corners at `r sum(w)^corner_exponent` (0: at `r`, the
+    /// default; for measuring the rule, see [`Predictor::with_corner_exponent`]).
+    pub corner_exponent: f64,
+}
+
+/// Draws `n` perturbations of standard deviations `sigma` (physical units) with `seed`: a prefix
+/// of a longer draw with the same seed, so a training set of n simulations is the first n of a
+/// larger one.
+pub fn perturbations(sigma: &[f64], seed: u64, n: usize) -> Vec<Vec<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..n)
+        .map(|_| {
+            sigma
+                .iter()
+                .map(|s| s * rng.sample::<f64, _>(StandardNormal))
+                .collect()
+        })
+        .collect()
 }
 
 /// The ground truth of a validation run, as cached by [`ValidateParams::truth`].
@@ -40,6 +60,8 @@ struct Truth {
     seed: u64,
     /// (subtask success, flags) per perturbation.
     outcomes: Vec<(bool, u32)>,
+    /// The simulated output error per perturbation.
+    outputs: Vec<Vec<f64>>,
 }
 
 /// One perturbation, simulated and predicted.
@@ -51,15 +73,48 @@ pub struct Perturbation {
     pub success: bool,
     /// The simulated status flags.
     pub flags: u32,
+    /// The default (cautious) verdict.
+    pub predicted_cautious: bool,
+    /// The unbiased boundary verdict.
+    pub predicted_boundary: bool,
     /// The paper's conservative polyhedral verdict.
     pub predicted_conservative: bool,
-    /// The thresholded interpolated verdict (false beyond D).
+    /// The indicator at the corner radius, thresholded (false beyond D).
     pub predicted_interpolated: bool,
+    /// The optimistic verdict.
+    pub predicted_optimistic: bool,
     /// Whether the error lies beyond the sampled radius D (prediction "unknown").
     pub beyond: bool,
     /// Signed distance to the estimated (conservative) boundary along the error's direction,
     /// `r - r*(u)`, scaled lattice units: negative inside.
     pub distance_lattice_units: f64,
+}
+
+impl Perturbation {
+    /// The prediction of `verdict`.
+    pub fn predicted(&self, verdict: Verdict) -> bool {
+        match verdict {
+            Verdict::Cautious => self.predicted_cautious,
+            Verdict::Boundary => self.predicted_boundary,
+            Verdict::Conservative => self.predicted_conservative,
+            Verdict::Interpolated => self.predicted_interpolated,
+            Verdict::Optimistic => self.predicted_optimistic,
+        }
+    }
+}
+
+/// How close the predicted output error comes to the simulated one, over the true successes
+/// inside the sampled region whose corner radius is within D (where both readings interpolate):
+/// the root mean square of the error per output coordinate, each coordinate normalised by the
+/// root mean square of its simulated values, so 0 is exact and 1 as large as the outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize)]
+pub struct OutputAccuracy {
+    /// `e_y` read at the corner radius `R = r sum(w)` (what predictions do).
+    pub relative_rmse_at_corner_radius: f64,
+    /// `e_y` read at the error's own radius `r`.
+    pub relative_rmse_at_own_radius: f64,
+    /// Perturbations compared.
+    pub compared: usize,
 }
 
 /// A confusion matrix.
@@ -166,10 +221,19 @@ pub struct Validation {
     pub seed: u64,
     /// Every perturbation.
     pub perturbations: Vec<Perturbation>,
+    /// Confusion matrix of the default (cautious) verdict.
+    pub cautious: Confusion,
+    /// Confusion matrix of the unbiased boundary verdict.
+    pub boundary: Confusion,
     /// Confusion matrix of the conservative verdict (the paper's figures).
     pub conservative: Confusion,
-    /// Confusion matrix of the interpolated verdict.
+    /// Confusion matrix of the interpolated verdict (the indicator at the corner radius).
     pub interpolated: Confusion,
+    /// Confusion matrix of the optimistic verdict.
+    pub optimistic: Confusion,
+    /// The accuracy of the predicted output error (`None` when the ground truth was read from
+    /// a file without outputs).
+    pub outputs: Option<OutputAccuracy>,
     /// Perturbations beyond the sampled radius (predicted failures).
     pub beyond: usize,
     /// Histogram of the signed distance per class (conservative verdict).
@@ -197,12 +261,6 @@ pub enum ValidateError {
     Predict(#[from] crate::predict::PredictError),
 }
 
-/// Standard normal samples by Box-Muller (the perturbations need nothing more).
-fn normal(rng: &mut impl Rng) -> f64 {
-    let (a, b): (f64, f64) = (rng.gen::<f64>().max(f64::MIN_POSITIVE), rng.gen());
-    (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
-}
-
 /// Validates `db` against `subtask` (which must be the one it was built with).
 pub fn validate(
     db: &Database,
@@ -228,10 +286,7 @@ pub fn validate(
             params.perturbations
         )));
     }
-    let mut rng = ChaCha8Rng::seed_from_u64(params.seed);
-    let errors: Vec<Vec<f64>> = (0..params.perturbations)
-        .map(|_| params.sigma.iter().map(|s| s * normal(&mut rng)).collect())
-        .collect();
+    let errors = perturbations(&params.sigma, params.seed, params.perturbations);
     let bar = if params.progress {
         let bar = ProgressBar::new(errors.len() as u64);
         bar.set_style(
@@ -252,13 +307,16 @@ pub fn validate(
             && t.subtask_parameters == subtask.parameters()
             && t.sigma == params.sigma
             && t.seed == params.seed
-            && t.outcomes.len() == params.perturbations)
-            .then_some(t.outcomes)
+            && t.outcomes.len() == params.perturbations
+            && t.outputs.len() == params.perturbations)
+            .then_some((t.outcomes, t.outputs))
     });
-    let truths: Vec<(bool, u32)> = match cached {
-        Some(outcomes) => outcomes,
+    let (truths, outputs): (Vec<(bool, u32)>, Vec<Vec<f64>>) = match cached {
+        Some(cached) => cached,
         None => {
-            let truths = simulate_all(subtask, &errors, &bar)?;
+            let simulated = simulate_all(subtask, &errors, &bar)?;
+            let truths: Vec<(bool, u32)> = simulated.iter().map(|(s, f, _)| (*s, *f)).collect();
+            let outputs: Vec<Vec<f64>> = simulated.into_iter().map(|(_, _, y)| y).collect();
             if let Some(path) = &params.truth {
                 let t = Truth {
                     subtask: subtask.name().to_string(),
@@ -266,6 +324,7 @@ pub fn validate(
                     sigma: params.sigma.clone(),
                     seed: params.seed,
                     outcomes: truths.clone(),
+                    outputs: outputs.clone(),
                 };
                 let bytes =
                     serde_json::to_vec(&t).map_err(|e| ValidateError::BadParams(e.to_string()))?;
@@ -273,41 +332,76 @@ pub fn validate(
                     ValidateError::BadParams(format!("writing the ground truth: {e}"))
                 })?;
             }
-            truths
+            (truths, outputs)
         }
     };
     bar.finish_and_clear();
     let simulation_seconds = started.elapsed().as_secs_f64();
-    let predictor = Predictor::new(db);
+    let predictor = Predictor::new(db).with_corner_exponent(params.corner_exponent);
+    let at_own_radius = predictor.with_outputs_at_own_radius(true);
     let mut perturbations = Vec::with_capacity(errors.len());
-    let (mut conservative, mut interpolated) = (Confusion::default(), Confusion::default());
+    let mut confusions = [Confusion::default(); 5];
     let mut beyond = 0;
-    for (error, (success, flags)) in errors.into_iter().zip(truths) {
-        let (p, _) = predictor.predict(&error)?;
+    let m = db.output_dims();
+    let mut squares = (vec![0.0; m], vec![0.0; m], vec![0.0; m]);
+    let mut compared = 0;
+    for ((error, (success, flags)), output) in errors.into_iter().zip(truths).zip(&outputs) {
+        let (p, e_y) = predictor.predict(&error)?;
         let is_beyond = p.status == Status::Unknown;
         beyond += is_beyond as usize;
-        let predicted_interpolated = !is_beyond && p.success;
-        conservative.add(p.success_conservative, success);
-        interpolated.add(predicted_interpolated, success);
+        for (c, v) in confusions.iter_mut().zip(Verdict::ALL) {
+            c.add(p.verdict(v), success);
+        }
+        if success && !is_beyond && !p.e_y_extrapolated && output.len() == m {
+            let (_, own) = at_own_radius.predict(&error)?;
+            for i in 0..m {
+                squares.0[i] += (e_y[i] - output[i]).powi(2);
+                squares.1[i] += (own[i] - output[i]).powi(2);
+                squares.2[i] += output[i].powi(2);
+            }
+            compared += 1;
+        }
         perturbations.push(Perturbation {
             error,
             success,
             flags,
-            predicted_conservative: p.success_conservative,
-            predicted_interpolated,
+            predicted_cautious: p.verdict(Verdict::Cautious),
+            predicted_boundary: p.verdict(Verdict::Boundary),
+            predicted_conservative: p.verdict(Verdict::Conservative),
+            predicted_interpolated: p.verdict(Verdict::Interpolated),
+            predicted_optimistic: p.verdict(Verdict::Optimistic),
             beyond: is_beyond,
-            distance_lattice_units: -p.margin_lattice_units,
+            distance_lattice_units: -p.conservative_margin_lattice_units(),
         });
     }
+    let relative = |errors: &[f64]| {
+        let per_axis: Vec<f64> = errors
+            .iter()
+            .zip(&squares.2)
+            .filter(|(_, t)| **t > 0.0)
+            .map(|(e, t)| e / t)
+            .collect();
+        (per_axis.iter().sum::<f64>() / per_axis.len().max(1) as f64).sqrt()
+    };
+    let outputs = (compared > 0).then(|| OutputAccuracy {
+        relative_rmse_at_corner_radius: relative(&squares.0),
+        relative_rmse_at_own_radius: relative(&squares.1),
+        compared,
+    });
     let histogram = histogram(&perturbations, 40);
+    let [cautious, boundary, conservative, interpolated, optimistic] = confusions;
     Ok(Validation {
         subtask: subtask.name().to_string(),
         directions: db.direction_count(),
         sigma: params.sigma.clone(),
         seed: params.seed,
         perturbations,
+        cautious,
+        boundary,
         conservative,
         interpolated,
+        optimistic,
+        outputs,
         beyond,
         histogram,
         simulation_seconds,
@@ -319,7 +413,7 @@ fn simulate_all(
     subtask: &dyn Subtask,
     errors: &[Vec<f64>],
     bar: &ProgressBar,
-) -> Result<Vec<(bool, u32)>, ValidateError> {
+) -> Result<Vec<(bool, u32, Vec<f64>)>, ValidateError> {
     errors
         .par_iter()
         .enumerate()
@@ -328,7 +422,7 @@ fn simulate_all(
                 .simulate(e)
                 .map_err(|source| ValidateError::Simulation { index, source })?;
             bar.inc(1);
-            Ok((o.success(), o.flags.0))
+            Ok((o.success(), o.flags.0, o.output))
         })
         .collect()
 }

@@ -10,7 +10,9 @@ use latticedb_ipc_types as wire;
 use crate::criterion::{Criterion, OutputBounds};
 use crate::db::Database;
 use crate::integrate::{Density, Estimator, Gaussian, Integral, IntegrateError, IntegrationParams};
-use crate::predict::{Prediction, Status as PredictionStatus, Verdict, DEFAULT_VERDICT};
+use crate::predict::{
+    Prediction, Status as PredictionStatus, Verdict, DEFAULT_PROBABILITY_VERDICT, DEFAULT_VERDICT,
+};
 use crate::subtask::Unit;
 
 /// The wire code of a unit.
@@ -26,6 +28,7 @@ pub fn unit_code(unit: Unit) -> u32 {
 /// The wire code of a verdict.
 pub fn verdict_code(v: Verdict) -> u32 {
     match v {
+        Verdict::Cautious => wire::verdict::CAUTIOUS,
         Verdict::Boundary => wire::verdict::BOUNDARY,
         Verdict::Conservative => wire::verdict::CONSERVATIVE,
         Verdict::Interpolated => wire::verdict::INTERPOLATED,
@@ -36,6 +39,7 @@ pub fn verdict_code(v: Verdict) -> u32 {
 /// The verdict of a wire code.
 pub fn verdict_from_code(code: u32) -> Option<Verdict> {
     Some(match code {
+        wire::verdict::CAUTIOUS => Verdict::Cautious,
         wire::verdict::BOUNDARY => Verdict::Boundary,
         wire::verdict::CONSERVATIVE => Verdict::Conservative,
         wire::verdict::INTERPOLATED => Verdict::Interpolated,
@@ -311,6 +315,7 @@ pub fn predict_response(p: &Prediction, e_y: &[f64], generation: u64) -> wire::P
     let mut r = wire::PredictResponse::error(wire::Status::Ok, generation);
     r.known = (p.status == PredictionStatus::Ok) as u32;
     r.success = p.success as u32;
+    r.success_boundary = p.success_boundary as u32;
     r.success_conservative = p.success_conservative as u32;
     r.success_optimistic = p.success_optimistic as u32;
     r.e_y_extrapolated = p.e_y_extrapolated as u32;
@@ -318,6 +323,7 @@ pub fn predict_response(p: &Prediction, e_y: &[f64], generation: u64) -> wire::P
     r.radius_lattice_units = p.radius_lattice_units;
     r.boundary_radius_lattice_units = p.boundary_radius_lattice_units;
     r.margin_lattice_units = p.margin_lattice_units;
+    r.unbiased_boundary_radius_lattice_units = p.unbiased_boundary_radius_lattice_units;
     r.conservative_boundary_radius_lattice_units = p.conservative_boundary_radius_lattice_units;
     r.cell = p.cell;
     let m = e_y.len().min(wire::MAX_OUTPUTS);
@@ -341,7 +347,7 @@ pub fn info_response(db: &Database) -> wire::InfoResponse {
         scales: [0.0; wire::MAX_DIMS],
         units: [0; wire::MAX_DIMS],
         default_verdict: verdict_code(DEFAULT_VERDICT),
-        reserved: 0,
+        default_probability_verdict: verdict_code(DEFAULT_PROBABILITY_VERDICT),
         subtask: [0; wire::NAME_BYTES],
     };
     for (i, (scale, axis)) in db

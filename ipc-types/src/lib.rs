@@ -150,10 +150,10 @@ pub struct InfoResponse {
     pub scales: [f64; MAX_DIMS],
     /// Unit code of each error coordinate (see [`unit`]).
     pub units: [u32; MAX_DIMS],
-    /// The [`verdict`] code of the verdict `success` fields carry by default.
+    /// The [`verdict`] code of the verdict `success` fields carry.
     pub default_verdict: u32,
-    /// Zero.
-    pub reserved: u32,
+    /// The [`verdict`] code probabilities are integrated with by default.
+    pub default_probability_verdict: u32,
     /// Subtask name, UTF-8, zero-padded.
     pub subtask: [u8; NAME_BYTES],
 }
@@ -236,7 +236,7 @@ pub struct PredictResponse {
     /// 1: inside the sampled ball; 0: beyond D ("unknown": only the radius and the
     /// boundaries are meaningful, every verdict is 0).
     pub known: u32,
-    /// 1 if the default verdict (the boundary verdict, [`verdict::BOUNDARY`]) is success.
+    /// 1 if the default verdict (the cautious verdict, [`verdict::CAUTIOUS`]) is success.
     pub success: u32,
     /// 1 if the paper's conservative polyhedral verdict holds.
     pub success_conservative: u32,
@@ -249,8 +249,8 @@ pub struct PredictResponse {
     pub cell: u32,
     /// Number of output coordinates filled in `e_y`.
     pub output_dims: u32,
-    /// Zero.
-    pub reserved: u32,
+    /// 1 if the unbiased boundary verdict ([`verdict::BOUNDARY`]) is success.
+    pub success_boundary: u32,
     /// Success indicator interpolated at the corner radius, in [0, 1] (NaN beyond the sampled
     /// ball); at least 0.5 is [`verdict::INTERPOLATED`].
     pub success_interpolated: f64,
@@ -262,6 +262,9 @@ pub struct PredictResponse {
     /// Signed distance to that boundary, lattice units (positive where the verdict is
     /// success).
     pub margin_lattice_units: f64,
+    /// Where the unbiased boundary verdict changes along the input's direction, nearest to its
+    /// radius, lattice units.
+    pub unbiased_boundary_radius_lattice_units: f64,
     /// The conservative boundary radius along the input's direction, lattice units.
     pub conservative_boundary_radius_lattice_units: f64,
     /// Interpolated output error, the subtask's physical units (NaN when unknown).
@@ -280,11 +283,12 @@ impl PredictResponse {
             e_y_extrapolated: 0,
             cell: 0,
             output_dims: 0,
-            reserved: 0,
+            success_boundary: 0,
             success_interpolated: f64::NAN,
             radius_lattice_units: f64::NAN,
             boundary_radius_lattice_units: f64::NAN,
             margin_lattice_units: f64::NAN,
+            unbiased_boundary_radius_lattice_units: f64::NAN,
             conservative_boundary_radius_lattice_units: f64::NAN,
             e_y: [f64::NAN; MAX_OUTPUTS],
         }
@@ -307,17 +311,22 @@ pub mod estimator {
     pub const DIRECTIONAL: u32 = 1;
 }
 
-/// Verdict codes of [`ProbabilityRequest::verdict`] and [`InfoResponse::default_verdict`].
+/// Verdict codes of [`ProbabilityRequest::verdict`], [`EmpiricalRequest::verdict`] and
+/// [`InfoResponse::default_verdict`].
 pub mod verdict {
-    /// The boundary radius interpolated at the error's own size (the default).
-    pub const BOUNDARY: u32 = 0;
+    /// The boundary interpolated over the corners read at `r sqrt(sum w)` (the default
+    /// verdict of predictions).
+    pub const CAUTIOUS: u32 = 0;
+    /// The boundary interpolated over the corners at the error's own size: the unbiased
+    /// estimate (the default of probabilities).
+    pub const BOUNDARY: u32 = 1;
     /// The paper's conservative polyhedral verdict.
-    pub const CONSERVATIVE: u32 = 1;
+    pub const CONSERVATIVE: u32 = 2;
     /// The success indicator interpolated at the corner radius, thresholded at 1/2.
-    pub const INTERPOLATED: u32 = 2;
+    pub const INTERPOLATED: u32 = 3;
     /// Some corner succeeds at the error's radius (every boundary at the far end of its
     /// bracket).
-    pub const OPTIMISTIC: u32 = 3;
+    pub const OPTIMISTIC: u32 = 4;
 }
 
 /// Success probability (paper eq. 5) for an error density and a success criterion.
@@ -499,7 +508,7 @@ pub fn layouts() -> Vec<Layout> {
                 scales,
                 units,
                 default_verdict,
-                reserved,
+                default_probability_verdict,
                 subtask
             ]
         ),
@@ -525,11 +534,12 @@ pub fn layouts() -> Vec<Layout> {
                 e_y_extrapolated,
                 cell,
                 output_dims,
-                reserved,
+                success_boundary,
                 success_interpolated,
                 radius_lattice_units,
                 boundary_radius_lattice_units,
                 margin_lattice_units,
+                unbiased_boundary_radius_lattice_units,
                 conservative_boundary_radius_lattice_units,
                 e_y
             ]

@@ -87,8 +87,10 @@ pub(crate) enum EstimatorArg {
 
 #[derive(Clone, Copy, ValueEnum)]
 pub(crate) enum VerdictArg {
-    /// The boundary radius interpolated at the error's own size (the default).
+    /// The boundary radius interpolated at the error's own size: unbiased (the default).
     Boundary,
+    /// The boundary read at r sqrt(sum w): the default verdict of predictions.
+    Cautious,
     /// The paper's conservative polyhedral verdict.
     Conservative,
     /// The success indicator interpolated at the corner radius (the default before format 2).
@@ -101,6 +103,7 @@ impl VerdictArg {
     pub(crate) fn verdict(self) -> Verdict {
         match self {
             VerdictArg::Boundary => Verdict::Boundary,
+            VerdictArg::Cautious => Verdict::Cautious,
             VerdictArg::Conservative => Verdict::Conservative,
             VerdictArg::Interpolated => Verdict::Interpolated,
             VerdictArg::Optimistic => Verdict::Optimistic,

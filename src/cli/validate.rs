@@ -36,6 +36,10 @@ pub(crate) struct ValidateArgs {
     /// paper compares 6 and 12 directions in one picture).
     #[arg(long)]
     pub(crate) overlay: Option<PathBuf>,
+    /// Read the corners of the boundary verdict at `r sum(w)^EXPONENT` (0, the default, reads
+    /// them at the error's own radius; 1 at the hull's facets). For measuring the rule.
+    #[arg(long, default_value_t = 0.0, hide = true)]
+    pub(crate) corner_exponent: f64,
     /// Do not draw a progress bar.
     #[arg(long)]
     pub(crate) quiet: bool,
@@ -63,6 +67,7 @@ pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
         seed: args.seed,
         progress: !args.quiet,
         truth: args.truth.clone(),
+        corner_exponent: args.corner_exponent,
     };
     let name = database_name(&args.file);
     let validation = validate(&database, task.as_ref(), &params)?;
@@ -108,8 +113,13 @@ pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
         "perturbations": validation.perturbations.len(),
         "sigma": validation.sigma,
         "seed": validation.seed,
+        "default_verdict": latticedb::predict::DEFAULT_VERDICT.name(),
+        "cautious": validation.cautious.summary(),
+        "boundary": validation.boundary.summary(),
         "conservative": validation.conservative.summary(),
         "interpolated": validation.interpolated.summary(),
+        "optimistic": validation.optimistic.summary(),
+        "outputs": validation.outputs,
         "beyond_max_radius": validation.beyond,
         "simulation_seconds": validation.simulation_seconds,
         "pictures": pictures,
@@ -122,24 +132,33 @@ pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        let c = &validation.conservative;
-        let i = &validation.interpolated;
         println!(
             "{} ({} directions), {} perturbations, sigma {:?}",
             meta.subtask,
             database.direction_count(),
-            c.total(),
+            validation.conservative.total(),
             validation.sigma
         );
-        println!("conservative:  correct {:.2} %  TP {:.2} %  FP {:.2} %  TN {:.2} %  FN {:.2} %  FP among failures {:.2} %",
-            100.0 * c.accuracy(), 100.0 * c.share(c.true_positive), 100.0 * c.share(c.false_positive),
-            100.0 * c.share(c.true_negative), 100.0 * c.share(c.false_negative), 100.0 * c.false_positive_rate());
-        println!(
-            "interpolated:  correct {:.2} %  FP among failures {:.2} %  FN among successes {:.2} %",
-            100.0 * i.accuracy(),
-            100.0 * i.false_positive_rate(),
-            100.0 * i.false_negative_rate()
-        );
+        for (name, c) in [
+            ("cautious (default)", &validation.cautious),
+            ("boundary", &validation.boundary),
+            ("conservative", &validation.conservative),
+            ("interpolated", &validation.interpolated),
+            ("optimistic", &validation.optimistic),
+        ] {
+            println!(
+                "{name:<19} correct {:6.2} %  successes found {:6.2} %  FP among failures {:5.2} %",
+                100.0 * c.accuracy(),
+                100.0 * (1.0 - c.false_negative_rate()),
+                100.0 * c.false_positive_rate()
+            );
+        }
+        if let Some(o) = &validation.outputs {
+            println!(
+                "e_y relative RMSE over {} successes: {:.4} at the corner radius, {:.4} at the own radius",
+                o.compared, o.relative_rmse_at_corner_radius, o.relative_rmse_at_own_radius
+            );
+        }
         println!(
             "beyond D: {}; simulations took {:.1} s; report and pictures in {}",
             validation.beyond,

@@ -57,20 +57,23 @@ class Info:
     scales: np.ndarray
     epsilon_lattice_units: float
     max_radius_lattice_units: float
-    default_verdict: str  # the verdict `Prediction.success` carries ("boundary")
+    default_verdict: str  # the verdict `Prediction.success` carries ("cautious")
+    default_probability_verdict: str  # what probabilities integrate by default ("boundary")
     generation: int
 
 
 @dataclass
 class Prediction:
     known: bool
-    success: bool  # the default verdict: the boundary interpolated at the error's own size
+    success: bool  # the default verdict: the cautious one (corners read at r sqrt(sum w))
+    success_boundary: bool  # the unbiased boundary (corners read at the error's own radius)
     success_conservative: bool
     success_optimistic: bool
     success_interpolated: float  # indicator at the corner radius (NaN beyond the ball)
     radius_lattice_units: float
     boundary_radius_lattice_units: float
     margin_lattice_units: float
+    unbiased_boundary_radius_lattice_units: float
     conservative_boundary_radius_lattice_units: float
     e_y_extrapolated: bool
     cell: int
@@ -84,12 +87,14 @@ class Predictions:
 
     known: np.ndarray
     success: np.ndarray
+    success_boundary: np.ndarray
     success_conservative: np.ndarray
     success_optimistic: np.ndarray
     success_interpolated: np.ndarray
     radius_lattice_units: np.ndarray
     boundary_radius_lattice_units: np.ndarray
     margin_lattice_units: np.ndarray
+    unbiased_boundary_radius_lattice_units: np.ndarray
     conservative_boundary_radius_lattice_units: np.ndarray
     e_y_extrapolated: np.ndarray
     cell: np.ndarray
@@ -109,6 +114,10 @@ class Probability:
     mass_beyond: float
     samples: int
     generation: int
+
+
+def _verdict_name(code):
+    return {v: k for k, v in wire.VERDICT.items()}.get(code, str(code))
 
 
 def _check(header):
@@ -229,9 +238,8 @@ class Client:
             scales=np.array(r.scales[:dims]),
             epsilon_lattice_units=r.epsilon_lattice_units,
             max_radius_lattice_units=r.max_radius_lattice_units,
-            default_verdict={v: k for k, v in wire.VERDICT.items()}.get(
-                r.default_verdict, str(r.default_verdict)
-            ),
+            default_verdict=_verdict_name(r.default_verdict),
+            default_probability_verdict=_verdict_name(r.default_probability_verdict),
             generation=r.header.generation,
         )
 
@@ -249,12 +257,14 @@ class Client:
         return Prediction(
             known=bool(r.known),
             success=bool(r.success),
+            success_boundary=bool(r.success_boundary),
             success_conservative=bool(r.success_conservative),
             success_optimistic=bool(r.success_optimistic),
             success_interpolated=r.success_interpolated,
             radius_lattice_units=r.radius_lattice_units,
             boundary_radius_lattice_units=r.boundary_radius_lattice_units,
             margin_lattice_units=r.margin_lattice_units,
+            unbiased_boundary_radius_lattice_units=r.unbiased_boundary_radius_lattice_units,
             conservative_boundary_radius_lattice_units=r.conservative_boundary_radius_lattice_units,
             e_y_extrapolated=bool(r.e_y_extrapolated),
             cell=r.cell,
@@ -299,12 +309,14 @@ class Client:
         return Predictions(
             known=r["known"].astype(bool),
             success=r["success"].astype(bool),
+            success_boundary=r["success_boundary"].astype(bool),
             success_conservative=r["success_conservative"].astype(bool),
             success_optimistic=r["success_optimistic"].astype(bool),
             success_interpolated=r["success_interpolated"],
             radius_lattice_units=r["radius_lattice_units"],
             boundary_radius_lattice_units=r["boundary_radius_lattice_units"],
             margin_lattice_units=r["margin_lattice_units"],
+            unbiased_boundary_radius_lattice_units=r["unbiased_boundary_radius_lattice_units"],
             conservative_boundary_radius_lattice_units=r[
                 "conservative_boundary_radius_lattice_units"
             ],

@@ -26,7 +26,7 @@ STATUS = {
 
 # Verdict codes (`ProbabilityRequest.verdict`, `EmpiricalRequest.verdict`,
 # `InfoResponse.default_verdict`).
-VERDICT = {"boundary": 0, "conservative": 1, "interpolated": 2, "optimistic": 3}
+VERDICT = {"cautious": 0, "boundary": 1, "conservative": 2, "interpolated": 3, "optimistic": 4}
 # Density codes (`ProbabilityRequest.density`).
 DENSITY = {"gaussian": 0, "uniform_box": 1}
 # Estimator codes (`ProbabilityRequest.estimator`).
@@ -74,7 +74,7 @@ class InfoResponse(ctypes.Structure):
         ("scales", ctypes.c_double * MAX_DIMS),
         ("units", ctypes.c_uint32 * MAX_DIMS),
         ("default_verdict", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("default_probability_verdict", ctypes.c_uint32),
         ("subtask", ctypes.c_uint8 * NAME_BYTES),
     ]
 
@@ -111,11 +111,12 @@ class PredictResponse(ctypes.Structure):
         ("e_y_extrapolated", ctypes.c_uint32),
         ("cell", ctypes.c_uint32),
         ("output_dims", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("success_boundary", ctypes.c_uint32),
         ("success_interpolated", ctypes.c_double),
         ("radius_lattice_units", ctypes.c_double),
         ("boundary_radius_lattice_units", ctypes.c_double),
         ("margin_lattice_units", ctypes.c_double),
+        ("unbiased_boundary_radius_lattice_units", ctypes.c_double),
         ("conservative_boundary_radius_lattice_units", ctypes.c_double),
         ("e_y", ctypes.c_double * MAX_OUTPUTS),
     ]

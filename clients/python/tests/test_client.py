@@ -69,9 +69,11 @@ def test_predictions_equal_the_rust_ones_bit_for_bit(served):
         assert p.success_conservative == want["success_conservative"]
         assert p.margin_lattice_units == want["margin"]
         assert p.cell == want["cell"]
-        assert info.default_verdict == want["verdict"] == "boundary"
+        assert info.default_verdict == want["verdict"] == "cautious"
+        assert info.default_probability_verdict == "boundary"
         if p.known:
             assert p.success == want["success"]
+            assert p.success_boundary == want["success_boundary"]
             assert p.success_optimistic == want["success_optimistic"]
             assert list(p.e_y) == want["e_y"]
 

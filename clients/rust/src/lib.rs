@@ -83,6 +83,8 @@ pub struct Info {
     pub max_radius_lattice_units: f64,
     /// The [`wire::verdict`] code of the verdict [`Prediction::success`] carries.
     pub default_verdict: u32,
+    /// The [`wire::verdict`] code probabilities are integrated with by default.
+    pub default_probability_verdict: u32,
     /// Generation of the database that answered.
     pub generation: u64,
 }
@@ -92,9 +94,11 @@ pub struct Info {
 pub struct Prediction {
     /// Inside the sampled ball (false: "unknown", beyond D).
     pub known: bool,
-    /// The default verdict (see [`Info::default_verdict`]): the boundary radius interpolated
-    /// over the cell's corners at the error's own size.
+    /// The default verdict (see [`Info::default_verdict`]): the cautious verdict, the boundary
+    /// radius interpolated over the cell's corners read at `r sqrt(sum w)`.
     pub success: bool,
+    /// The unbiased boundary verdict (corners read at the error's own radius).
+    pub success_boundary: bool,
     /// The paper's conservative verdict.
     pub success_conservative: bool,
     /// The optimistic verdict (some corner succeeds at the error's radius).
@@ -108,6 +112,8 @@ pub struct Prediction {
     pub boundary_radius_lattice_units: f64,
     /// Signed distance to it, lattice units (positive where the verdict is success).
     pub margin_lattice_units: f64,
+    /// Where the unbiased boundary verdict changes along the input's direction, lattice units.
+    pub unbiased_boundary_radius_lattice_units: f64,
     /// The conservative boundary radius along the input's direction, lattice units.
     pub conservative_boundary_radius_lattice_units: f64,
     /// Whether `e_y` is extrapolated from the rays' outermost samples (the error lies between
@@ -132,12 +138,14 @@ impl Prediction {
         Ok(Prediction {
             known: r.known != 0,
             success: r.success != 0,
+            success_boundary: r.success_boundary != 0,
             success_conservative: r.success_conservative != 0,
             success_optimistic: r.success_optimistic != 0,
             success_interpolated: r.success_interpolated,
             radius_lattice_units: r.radius_lattice_units,
             boundary_radius_lattice_units: r.boundary_radius_lattice_units,
             margin_lattice_units: r.margin_lattice_units,
+            unbiased_boundary_radius_lattice_units: r.unbiased_boundary_radius_lattice_units,
             conservative_boundary_radius_lattice_units: r
                 .conservative_boundary_radius_lattice_units,
             e_y_extrapolated: r.e_y_extrapolated != 0,
@@ -414,6 +422,7 @@ impl Client {
             epsilon_lattice_units: r.epsilon_lattice_units,
             max_radius_lattice_units: r.max_radius_lattice_units,
             default_verdict: r.default_verdict,
+            default_probability_verdict: r.default_probability_verdict,
             generation: r.header.generation,
         })
     }
