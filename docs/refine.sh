@@ -101,7 +101,8 @@ star)
             --max-radius 2 --out "$W/star-6d-$c.ldb" --quiet
     done
     SIGMA=0.4
-    VALIDATE=(--perturbations 20000 --sigma "$SIGMA" --seed 1)
+    mkdir -p target/truth
+    VALIDATE=(--perturbations 20000 --sigma "$SIGMA" --seed 1 --truth "target/truth/star-6d-$SIGMA-1-20000.json")
     uniform "$W/star-uniform.csv" 20 "$W/star-6d-98.ldb" "$W/star-6d-1004.ldb"
     # Budget: 1004 x 20 + 1 = 20 081 simulations in all; the 98-lattice build spent 1 961.
     STAGES=(1000 2500 5000 10000 18120)
@@ -111,7 +112,8 @@ star)
     ;;
 grasp)
     SIGMA=0.015,0.015,0.015,0.3,0.3,0.3
-    VALIDATE=(--sigma "$SIGMA" --perturbations 4000 --seed 1 --truth "$W/truth-grasp-6d.json")
+    mkdir -p target/truth
+    VALIDATE=(--sigma "$SIGMA" --perturbations 4000 --seed 1 --truth "target/truth/grasp-6d-$SIGMA-1-4000.json")
     uniform "$W/grasp-uniform.csv" 50 target/validation/grasp-6d-98.ldb target/validation/grasp-6d-1004.ldb
     # Budget: 1004 x 50 + 1 = 50 201 episodes in all; the 98-lattice build spent 4 901.
     STAGES=(2500 6000 12000 24000 45300)

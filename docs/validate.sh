@@ -11,6 +11,8 @@ B=target/release/latticedb
 W=target/validation
 mkdir -p "$W" docs/img
 build() { # subtask dims family count epsilon D name
+    # A database of an older format from an earlier run is converted, not rebuilt.
+    [ -f "$W/$7.ldb" ] && ! $B info "$W/$7.ldb" > /dev/null 2>&1 && $B upgrade "$W/$7.ldb"
     [ -f "$W/$7.ldb" ] || $B build --quiet --subtask "$1" --dims "$2" --family "$3" --count "$4" \
         --epsilon "$5" --max-radius "$6" --out "$W/$7.ldb"
 }
@@ -19,10 +21,19 @@ build place 3 geodesic 12 0.05 1.5 place-3d-12
 build grasp 6 lovisolo 98 0.1 5 grasp-6d-98
 build place 6 lovisolo 98 0.05 1.5 place-6d-98
 for f in data/*.ldb; do cp "$f" "$W/"; done
+# Simulated ground truth is cached per subtask, sigma, seed and count (shared with
+# docs/refine.sh and docs/verdicts.sh): databases of one subtask are validated on the same
+# perturbations, simulated once.
+mkdir -p target/truth
+truth() { # name sigma seed count
+    local subtask; subtask=$($B info "$W/$1.ldb" --json | python3 -c "import json,sys; print(json.load(sys.stdin)['subtask'])")
+    echo "target/truth/$subtask-$2-$3-$4.json"
+}
 run() { # name sigma [overlay]
     local extra=()
     [ $# -ge 3 ] && extra=(--overlay "$W/$3.ldb")
     $B validate "$W/$1.ldb" --quiet --perturbations 4000 --seed 1 --sigma "$2" \
+        --truth "$(truth "$1" "$2" 1 4000)" \
         --out "$W/validation-$1" "${extra[@]}" --json > "$W/validation-$1.json"
     for p in "$W/validation-$1"/*.png; do cp "$p" "docs/img/$1-$(basename "$p")"; done
 }
@@ -41,7 +52,7 @@ run place-6d-98 0.004,0.004,0.004,0.1,0.1,0.1
 for n in 12 6; do
     other=$([ $n = 12 ] && echo 6 || echo 12)
     $B validate "$W/grasp-2d-$n.ldb" --quiet --perturbations 4000 --seed 1 --sigma 0.03 \
-        --out "$W/validation-grasp-2d-$n-s3" --overlay "$W/grasp-2d-$other.ldb" --json \
+        --truth "$(truth grasp-2d-$n 0.03 1 4000)" --out "$W/validation-grasp-2d-$n-s3" --overlay "$W/grasp-2d-$other.ldb" --json \
         > "$W/validation-grasp-2d-$n-s3.json"
 done
 cp "$W/validation-grasp-2d-12-s3/regions.png" docs/img/grasp-2d-12-sigma3-regions.png

@@ -597,6 +597,16 @@ impl Tally {
         }
     }
 
+    /// Counts divided by `n`: the fractions of `n`, exactly as a count over `n` is written.
+    fn divided(self, n: f64) -> Tally {
+        Tally {
+            success: self.success / n,
+            conservative: self.conservative / n,
+            optimistic: self.optimistic / n,
+            beyond: self.beyond / n,
+        }
+    }
+
     fn scaled(self, f: f64) -> Tally {
         Tally {
             success: self.success * f,
@@ -770,7 +780,7 @@ fn empirical(
         })
         .try_reduce(Tally::default, |a, b| Ok(a.plus(b)))
         .map_err(IntegrateError::Predict)?
-        .scaled(1.0 / rows as f64);
+        .divided(rows as f64);
     let p = tally.success;
     let mut integral = summarise(&[tally], rows, rows, Estimator::QuasiMonteCarlo);
     // The binomial standard error of the set as a sample of the true density.

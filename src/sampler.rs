@@ -899,10 +899,18 @@ pub struct RefineSummary {
     pub directions: usize,
 }
 
+/// What identifies the version of a file on disk (a rename gives a new inode).
+fn stamp(path: &Path) -> Option<(u64, u64, i64, i64)> {
+    use std::os::unix::fs::MetadataExt;
+    let m = std::fs::metadata(path).ok()?;
+    Some((m.ino(), m.len(), m.mtime(), m.mtime_nsec()))
+}
+
 /// Refines the database at `path` step by step, replacing the file atomically after each (a
 /// daemon serving it swaps each generation in). Stops at the file's budget, at convergence or
 /// after `params.max_rounds` completed rounds. `on_round` sees each completed round as it
-/// lands; `on_simulation` each simulation.
+/// lands; `on_simulation` each simulation. The file is read once; a file replaced by another
+/// writer in the meantime is not overwritten (the refinement stops with an error).
 pub fn refine_file(
     path: &Path,
     subtask: &dyn Subtask,
@@ -913,11 +921,10 @@ pub fn refine_file(
     let mut rounds = Vec::new();
     let mut steps = 0;
     let mut stopped = "round limit";
+    let mut seen = stamp(path);
+    let mut contents = Contents::from_database(&Database::open(path)?);
+    check_subtask(&contents, subtask)?;
     while rounds.len() < params.max_rounds {
-        let db = Database::open(path)?;
-        let contents = Contents::from_database(&db);
-        drop(db);
-        check_subtask(&contents, subtask)?;
         let step = match plan_step(&contents, params, budget_left(&contents, params))? {
             Planned::Step(step) => step,
             Planned::Converged => {
@@ -931,23 +938,31 @@ pub fn refine_file(
         };
         let outcomes = simulate_step(subtask, &step, on_simulation)?;
         let (next, record) = apply_step(&contents, &step, &outcomes)?;
-        crate::db::write_atomic(path, &next)?;
-        steps += 1;
-        if let Some(record) = record {
-            on_round(&record, &next);
-            rounds.push(record);
+        if stamp(path) != seen {
+            return Err(RefineError::Mismatch(format!(
+                "{} was replaced by another writer during the refinement; its generation is \
+                 kept, this refinement's step is dropped",
+                path.display()
+            )));
         }
+        crate::db::write_atomic(path, &next)?;
+        seen = stamp(path);
+        steps += 1;
+        if let Some(record) = &record {
+            on_round(record, &next);
+            rounds.push(record.clone());
+        }
+        contents = next;
     }
-    let db = Database::open(path)?;
     Ok(RefineSummary {
         rounds,
         steps,
         stopped,
-        total_refinement_simulations: db
-            .metadata()
+        total_refinement_simulations: contents
+            .metadata
             .refinement
             .as_ref()
             .map_or(0, |r| r.simulations),
-        directions: db.direction_count(),
+        directions: contents.cells.as_ref().direction_count(),
     })
 }

@@ -254,21 +254,6 @@ pub fn probability_query(
     })
 }
 
-/// The header of an empirical request for `dims`-coordinate samples.
-pub fn empirical_request(
-    dims: usize,
-    verdict: Verdict,
-    criterion: Option<&Criterion>,
-) -> Result<wire::EmpiricalRequest, WireError> {
-    Ok(wire::EmpiricalRequest {
-        layout_version: wire::LAYOUT_VERSION,
-        dims: dims as u32,
-        verdict: verdict_code(verdict),
-        reserved: 0,
-        criterion: criterion_to_wire(criterion)?,
-    })
-}
-
 /// The wire response of an integration (or of the refusal before it).
 pub fn probability_response(
     result: Result<Result<Integral, IntegrateError>, wire::Status>,

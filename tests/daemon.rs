@@ -313,11 +313,12 @@ fn malformed_requests_get_their_status_and_the_daemon_goes_on() {
         empirical(&at, wire::verdict::INTERPOLATED, &unknown.criterion),
         Status::UnknownCriterion
     );
-    let too_many: Vec<f64> = (0..5000).flat_map(|_| good).collect();
-    assert_eq!(
-        empirical(&too_many, wire::verdict::INTERPOLATED, &recorded),
-        Status::OverLimit
-    );
+    // A set larger than a request holds goes in chunks, combined exactly.
+    let many: Vec<f64> = (0..5000).flat_map(|_| good).collect();
+    let p = client
+        .success_probability_empirical(&many, wire::verdict::INTERPOLATED, &recorded)
+        .unwrap();
+    assert_eq!((p.samples, p.probability), (5000, 1.0));
     assert!(matches!(
         client.success_probability_empirical(&[0.0; 3], wire::verdict::INTERPOLATED, &recorded),
         Err(ClientError::BadInput(_))

@@ -258,3 +258,84 @@ fn a_mapped_database_predicts_like_the_contents_it_was_written_from() {
         );
     }
 }
+
+#[test]
+fn points_behind_a_hole_are_predicted_successes_and_integration_counts_them() {
+    use latticedb::integrate::{integrate, Density, Gaussian, IntegrationParams};
+    use latticedb::predict::Verdict;
+    use latticedb::subtask::analytic::Holed;
+    // A ball of radius 1.5 with a hole of radius 0.35 at 0.8 along x: rays near +x succeed up
+    // to about 0.45, fail through the hole, and succeed again from about 1.15 to 1.5.
+    let task = Holed::standard(3).unwrap();
+    let set = lattice::geodesic(3).unwrap();
+    let contents = build(
+        &task,
+        &set,
+        RadialSchedule {
+            epsilon: 0.05,
+            max_radius: 2.0,
+        },
+    )
+    .unwrap();
+    // The rays through the hole keep all three boundaries.
+    let holed_rays = (0..contents.rays.offsets.len() - 1)
+        .filter(|&k| contents.rays.ray(k).len() == 3)
+        .count();
+    assert!(holed_rays >= 5, "{holed_rays} rays see the hole");
+    let sc = scales(&contents);
+    let predictor = Predictor::from_contents(&contents, &sc);
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    let (mut behind, mut found, mut conservative) = (0, 0, 0);
+    for _ in 0..200_000 {
+        let x: Vec<f64> = (0..3).map(|_| rng.gen_range(-1.6..1.6)).collect();
+        let r = x.iter().map(|v| v * v).sum::<f64>().sqrt();
+        // Behind the hole: in the cone around +x that the hole shadows, beyond it, inside the
+        // ball, with some room from every boundary.
+        let cos = x[0] / r;
+        if !(cos > 0.97 && r > 1.25 && r < 1.4 && task.inside(&x)) {
+            continue;
+        }
+        behind += 1;
+        let (p, _) = predictor.predict(&x).unwrap();
+        found += p.verdict(Verdict::Boundary) as usize;
+        conservative += p.success_conservative as usize;
+    }
+    assert!(behind > 200, "{behind} points behind the hole");
+    let share = found as f64 / behind as f64;
+    eprintln!("behind the hole: {behind} points, boundary verdict finds {share:.3}, conservative {conservative}");
+    assert!(share > 0.95, "only {share} of the points behind the hole");
+    // The paper's conservative test stops at the first failure along every ray.
+    assert_eq!(conservative, 0);
+    // Integration counts them: a Gaussian centred behind the hole, against a plain Monte Carlo
+    // of the subtask itself, and far above what the first interval alone would give.
+    let mean = [1.3, 0.0, 0.0];
+    let sigma = [0.1, 0.1, 0.1];
+    let density = Density::Gaussian(Gaussian::diagonal(&mean, &sigma).unwrap());
+    let estimate = integrate(
+        &predictor,
+        &density,
+        &IntegrationParams {
+            samples: 1 << 16,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(18);
+    let n = 200_000;
+    let mut hits = 0;
+    for _ in 0..n {
+        let x: Vec<f64> = (0..3)
+            .map(|i| mean[i] + sigma[i] * rng.sample::<f64, _>(rand_distr::StandardNormal))
+            .collect();
+        hits += task.simulate(&x).unwrap().success() as usize;
+    }
+    let truth = hits as f64 / n as f64;
+    eprintln!(
+        "behind the hole: probability {:.4} (bracket {:.4}..{:.4}), Monte Carlo {truth:.4}",
+        estimate.probability, estimate.probability_conservative, estimate.probability_optimistic
+    );
+    assert!(truth > 0.3, "the density is behind the hole ({truth})");
+    assert!((estimate.probability - truth).abs() < 0.05);
+    assert!(estimate.probability_conservative < 0.01);
+    assert!(estimate.probability_optimistic >= truth - 0.01);
+}

@@ -7,10 +7,15 @@
 //! `latticedb ipc-layout --json` prints the size, alignment and field offsets of every type for
 //! other languages to check against.
 //!
-//! Services, one set per database: `latticedb/<name>/info`, `.../predict`, `.../batch` (a slice
-//! of [`PredictRequest`] in, a slice of [`PredictResponse`] out), `.../probability` (a
-//! parametric density) and `.../probability-empirical` (a slice of `f64`, the error samples
-//! row-major, with an [`EmpiricalRequest`] as the request's user header).
+//! Services, one set per database: `latticedb/<name>/info`, `.../predict`, `.../batch` (a
+//! [`BatchRequest`] of up to [`BATCH_CAPACITY`] errors in, a slice of as many
+//! [`PredictResponse`]s out), `.../probability` (a parametric density) and
+//! `.../probability-empirical` (an [`EmpiricalRequest`] of up to [`EMPIRICAL_CAPACITY`] sample
+//! values; larger sets are sent in chunks whose answers the client combines).
+//!
+//! Every request type has a fixed size, and carries its own counts: the daemon reads exactly the
+//! request's bytes, whatever a client writes into them or into iceoryx2's headers, so no count
+//! can make it read beyond a client's request. Responses are allocated by the daemon.
 //!
 //! Units: errors in the database's physical units (metres, radians), as the Rust and Python
 //! clients take them; the response's lattice-unit fields are marked as such.
@@ -30,6 +35,13 @@ pub const MAX_OUTPUTS: usize = 16;
 
 /// Bytes of the subtask name in [`InfoResponse`] (UTF-8, zero-padded).
 pub const NAME_BYTES: usize = 64;
+
+/// Errors one [`BatchRequest`] carries at most (a client splits larger batches).
+pub const BATCH_CAPACITY: usize = 512;
+
+/// Sample values (`f64`) one [`EmpiricalRequest`] carries at most: 4096 / K samples of K
+/// coordinates (a client sends larger sets in chunks).
+pub const EMPIRICAL_CAPACITY: usize = 4096;
 
 /// The status of every response.
 #[repr(u32)]
@@ -360,10 +372,26 @@ pub struct ProbabilityRequest {
     pub criterion: Criterion,
 }
 
-/// The user header of a `probability-empirical` request, whose payload is a slice of `f64`: the
-/// empirical error samples, `dims` coordinates per sample, row-major, physical units. The
-/// probability is the fraction of samples predicted successful (samples beyond the sampled
-/// radius D are reported in `mass_beyond`, never counted as successes).
+/// Predict the outcomes of up to [`BATCH_CAPACITY`] input errors in one round trip; the response
+/// is a slice of `count` [`PredictResponse`]s in the same order (a single element carrying the
+/// status when the request as a whole is refused).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("latticedb/BatchRequest/v2")]
+pub struct BatchRequest {
+    /// [`LAYOUT_VERSION`] of the client.
+    pub layout_version: u32,
+    /// Errors used, from the start of `requests` (1 to [`BATCH_CAPACITY`]).
+    pub count: u32,
+    /// The errors, each a [`PredictRequest`].
+    pub requests: [PredictRequest; BATCH_CAPACITY],
+}
+
+/// A `probability-empirical` request: a chunk of an empirical error set, `samples` rows of
+/// `dims` coordinates, row-major, physical units, in `values`. The answer is the fraction of the
+/// chunk's samples predicted successful (samples beyond the sampled radius D are reported in
+/// `mass_beyond`, never counted as successes), over `samples` samples: the answers of several
+/// chunks combine by weighting with their sample counts.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("latticedb/EmpiricalRequest/v2")]
@@ -374,24 +402,12 @@ pub struct EmpiricalRequest {
     pub dims: u32,
     /// A [`verdict`] code.
     pub verdict: u32,
-    /// Zero.
-    pub reserved: u32,
+    /// Samples in `values` (1 to `EMPIRICAL_CAPACITY / dims`).
+    pub samples: u32,
     /// The success criterion.
     pub criterion: Criterion,
-}
-
-impl Default for EmpiricalRequest {
-    /// The header iceoryx2 writes into a fresh loan: no dimension, so a request sent without
-    /// filling it in is refused instead of misread.
-    fn default() -> Self {
-        EmpiricalRequest {
-            layout_version: LAYOUT_VERSION,
-            dims: 0,
-            verdict: verdict::BOUNDARY,
-            reserved: 0,
-            criterion: Criterion::RECORDED,
-        }
-    }
+    /// The samples' coordinates.
+    pub values: [f64; EMPIRICAL_CAPACITY],
 }
 
 /// A success probability.
@@ -563,9 +579,14 @@ pub fn layouts() -> Vec<Layout> {
             ]
         ),
         layout!(
+            BatchRequest,
+            "latticedb/BatchRequest/v2",
+            [layout_version, count, requests]
+        ),
+        layout!(
             EmpiricalRequest,
             "latticedb/EmpiricalRequest/v2",
-            [layout_version, dims, verdict, reserved, criterion]
+            [layout_version, dims, verdict, samples, criterion, values]
         ),
         layout!(
             ProbabilityResponse,

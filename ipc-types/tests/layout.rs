@@ -31,6 +31,7 @@ fn type_names_are_explicit_and_versioned() {
             PredictRequest::type_name(),
             PredictResponse::type_name(),
             ProbabilityRequest::type_name(),
+            BatchRequest::type_name(),
             EmpiricalRequest::type_name(),
             ProbabilityResponse::type_name(),
         ]

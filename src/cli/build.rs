@@ -21,6 +21,8 @@ pub(crate) enum SubtaskArg {
     Star,
     /// Analytic convex ellipsoid (unitless axes).
     Ellipsoid,
+    /// Analytic ball with an off-centre hole: not star-shaped (unitless axes).
+    Holed,
 }
 
 impl SubtaskArg {
@@ -30,6 +32,7 @@ impl SubtaskArg {
             SubtaskArg::Place => "place",
             SubtaskArg::Star => "star",
             SubtaskArg::Ellipsoid => "ellipsoid",
+            SubtaskArg::Holed => "holed",
         }
     }
 }

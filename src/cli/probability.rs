@@ -225,12 +225,12 @@ fn probability_served(name: &str, args: &ProbabilityArgs) -> Result<()> {
             verdict,
             criterion,
         } => {
-            let header = latticedb::wire::empirical_request(k, verdict, criterion.as_ref())?;
+            let criterion = latticedb::wire::criterion_to_wire(criterion.as_ref())?;
             (
                 client.success_probability_empirical(
                     &samples,
-                    header.verdict,
-                    &header.criterion,
+                    latticedb::wire::verdict_code(verdict),
+                    &criterion,
                 )?,
                 verdict,
             )

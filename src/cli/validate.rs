@@ -40,6 +40,9 @@ pub(crate) struct ValidateArgs {
     /// them at the error's own radius; 1 at the hull's facets). For measuring the rule.
     #[arg(long, default_value_t = 0.0, hide = true)]
     pub(crate) corner_exponent: f64,
+    /// Print the summary only: no report.json, no pictures (for very many perturbations).
+    #[arg(long, conflicts_with = "out")]
+    pub(crate) no_report: bool,
     /// Do not draw a progress bar.
     #[arg(long)]
     pub(crate) quiet: bool,
@@ -75,14 +78,17 @@ pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| args.file.with_file_name(format!("validation-{name}")));
-    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let title = format!(
         "{} on {} directions",
         meta.subtask,
         database.direction_count()
     );
-    let mut pictures = plot::histogram(&dir.join("histogram"), &validation, &title)?;
-    if k == 2 {
+    let mut pictures = Vec::new();
+    if !args.no_report {
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        pictures = plot::histogram(&dir.join("histogram"), &validation, &title)?;
+    }
+    if k == 2 && !args.no_report {
         let overlay = match &args.overlay {
             Some(path) => {
                 let other = Database::open(path)?;
@@ -124,11 +130,13 @@ pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
         "simulation_seconds": validation.simulation_seconds,
         "pictures": pictures,
     });
-    let report = json!({ "summary": summary, "histogram": validation.histogram, "perturbations": validation.perturbations });
-    db::write_bytes_atomic(
-        &dir.join("report.json"),
-        serde_json::to_string_pretty(&report)?.as_bytes(),
-    )?;
+    if !args.no_report {
+        let report = json!({ "summary": summary, "histogram": validation.histogram, "perturbations": validation.perturbations });
+        db::write_bytes_atomic(
+            &dir.join("report.json"),
+            serde_json::to_string_pretty(&report)?.as_bytes(),
+        )?;
+    }
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

@@ -1,13 +1,18 @@
 //! Analytic subtasks: success regions and output errors given by formulas, so that every
 //! prediction and probability the database makes can be checked against the exact answer.
 //!
-//! Both regions are star-shaped around the origin (the error-free execution succeeds, and along
+//! Three regions are star-shaped around the origin (the error-free execution succeeds, and along
 //! every direction success holds up to a boundary radius and fails beyond it), which is what the
 //! paper's per-direction radii `d_k` assume:
 //! - [`Ellipsoid`]: convex, `sum (s_i / a_i)^2 <= 1` in scaled units, with a linear-plus-coupling
 //!   output error;
 //! - [`Star`]: non-convex, boundary radius `r0 (1 + a f(u))` with a lobed polynomial `f`, and a
-//!   smooth nonlinear output error.
+//!   smooth nonlinear output error;
+//! - [`Polytope`]: the lattice's own hull, represented exactly.
+//!
+//! [`Holed`] is not: a ball with an off-centre hole, so rays through the hole leave the success
+//! region and enter it again behind the hole, which only a representation that keeps every
+//! boundary along a ray can predict.
 
 use serde_json::json;
 
@@ -324,6 +329,105 @@ impl Subtask for Polytope {
 impl GroundTruth for Polytope {
     fn boundary_radius(&self, u: &[f64]) -> f64 {
         self.gauge_radius / self.gauge(u)
+    }
+}
+
+/// A success region that is not star-shaped: the ball `|s| <= radius` (scaled units) minus the
+/// ball of radius `hole_radius` around `hole_centre`. Rays through the hole fail inside it and
+/// succeed again behind it. Output error: half the error (linear).
+#[derive(Debug, Clone)]
+pub struct Holed {
+    name: String,
+    axes: Vec<ErrorAxis>,
+    outputs: Vec<OutputAxis>,
+    radius: f64,
+    hole_centre: Vec<f64>,
+    hole_radius: f64,
+}
+
+impl Holed {
+    /// A ball of `radius` with a hole of `hole_radius` at `hole_centre` (scaled lattice units;
+    /// the hole must not contain the origin).
+    pub fn new(
+        axes: Vec<ErrorAxis>,
+        radius: f64,
+        hole_centre: Vec<f64>,
+        hole_radius: f64,
+    ) -> Result<Self, SubtaskError> {
+        check_dims(axes.len())?;
+        let distance = hole_centre.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if hole_centre.len() != axes.len()
+            || !(radius.is_finite() && radius > 0.0 && hole_radius > 0.0)
+            || distance.is_nan()
+            || distance <= hole_radius
+        {
+            return Err(SubtaskError::InvalidParameters(
+                "a positive radius, and a hole (one centre coordinate per axis) that leaves the                  origin out"
+                    .into(),
+            ));
+        }
+        Ok(Holed {
+            name: format!("holed-{}d", axes.len()),
+            outputs: mirrored_outputs(&axes),
+            axes,
+            radius,
+            hole_centre,
+            hole_radius,
+        })
+    }
+
+    /// The standard test region: unitless axes, a ball of radius 1.5 with a hole of radius 0.35
+    /// centred 0.8 out along the first axis (rays within about 26 degrees of it cross the hole).
+    pub fn standard(dims: usize) -> Result<Self, SubtaskError> {
+        check_dims(dims)?;
+        let mut centre = vec![0.0; dims];
+        centre[0] = 0.8;
+        Holed::new(unit_axes(dims), 1.5, centre, 0.35)
+    }
+
+    /// Whether the scaled error `s` lies in the success region.
+    pub fn inside(&self, s: &[f64]) -> bool {
+        let r2: f64 = s.iter().map(|x| x * x).sum();
+        let h2: f64 = s
+            .iter()
+            .zip(&self.hole_centre)
+            .map(|(x, c)| (x - c).powi(2))
+            .sum();
+        r2 <= self.radius * self.radius && h2 > self.hole_radius * self.hole_radius
+    }
+}
+
+impl Subtask for Holed {
+    fn name(&self) -> &str {
+        &self.name
+    }
+    fn error_axes(&self) -> &[ErrorAxis] {
+        &self.axes
+    }
+    fn output_axes(&self) -> &[OutputAxis] {
+        &self.outputs
+    }
+    fn parameters(&self) -> serde_json::Value {
+        json!({
+            "kind": "holed",
+            "radius_lattice_units": self.radius,
+            "hole_centre_lattice_units": self.hole_centre,
+            "hole_radius_lattice_units": self.hole_radius,
+        })
+    }
+    fn simulate(&self, error: &[f64]) -> Result<Outcome, SubtaskError> {
+        check_error(&self.axes, error)?;
+        let k = self.axes.len();
+        let (s, _) = scaled(&self.axes, error);
+        let output = (0..k)
+            .map(|i| self.axes[i].to_physical(0.5 * s[i]))
+            .collect();
+        let flags = if self.inside(&s[..k]) {
+            StatusFlags::SUCCESS
+        } else {
+            StatusFlags::default()
+        };
+        Ok(Outcome { flags, output })
     }
 }
 

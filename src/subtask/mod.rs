@@ -261,7 +261,7 @@ impl<T: Subtask + ?Sized> Subtask for Box<T> {
 
 /// The built-in subtask kinds, by the name prefix they record (`grasp-2d` is kind `grasp` in 2
 /// dimensions).
-pub const KINDS: [&str; 4] = ["grasp", "place", "star", "ellipsoid"];
+pub const KINDS: [&str; 5] = ["grasp", "place", "star", "ellipsoid", "holed"];
 
 /// The built-in subtask of `kind` in `dims` dimensions, with default parameters: what
 /// `latticedb build --subtask KIND --dims K` simulates, and what `validate` re-simulates a
@@ -280,6 +280,7 @@ pub fn builtin(kind: &str, dims: usize) -> Result<Box<dyn Subtask>, SubtaskError
         "place" => Box::new(rapier::place::Place::new(space()?)),
         "star" => Box::new(analytic::Star::standard(dims)?),
         "ellipsoid" => Box::new(analytic::Ellipsoid::standard(dims)?),
+        "holed" => Box::new(analytic::Holed::standard(dims)?),
         other => {
             return Err(SubtaskError::InvalidParameters(format!(
                 "unknown subtask {other:?} (built in: {})",

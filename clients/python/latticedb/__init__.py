@@ -22,6 +22,8 @@ __all__ = [
     "Client",
     "DaemonError",
     "NotServed",
+    "Full",
+    "MissingService",
     "Prediction",
     "Predictions",
     "Info",
@@ -29,9 +31,24 @@ __all__ = [
     "wire",
 ]
 
-# numpy views of the wire types, for reading and writing slices in shared memory in place.
+# numpy views of the wire types, for reading and writing them in shared memory in place.
 _PREDICT_REQUEST = np.dtype(wire.PredictRequest)
 _PREDICT_RESPONSE = np.dtype(wire.PredictResponse)
+
+# How long a cheap request may go unanswered before the client tries a fresh connection (a
+# restarted daemon) and sends it once more; the longest pause between connection attempts.
+RESEND_AFTER_S = 1.5
+MAX_BACKOFF_S = 0.2
+
+
+def _variant(error):
+    """The variant name of an iceoryx2 binding exception ("DoesNotExist", ...)."""
+    return error.args[0] if error.args else ""
+
+
+class _Retry(Exception):
+    """A connection attempt found nothing final: no daemon yet, stale services, a daemon
+    starting."""
 
 
 class DaemonError(RuntimeError):
@@ -44,6 +61,20 @@ class DaemonError(RuntimeError):
 
 class NotServed(RuntimeError):
     """No daemon serves the database."""
+
+
+class Full(RuntimeError):
+    """The daemon serves the database but has no room for another client."""
+
+    def __init__(self, name, limit):
+        self.limit = limit
+        super().__init__(
+            f"the latticedb daemon serving {name!r} is full at {limit} clients; try again later"
+        )
+
+
+class MissingService(RuntimeError):
+    """The daemon serving the database has no usable service of this kind."""
 
 
 @dataclass
@@ -129,65 +160,63 @@ class Client:
     """A connection to one database served by `latticedb serve` (name = the file's stem)."""
 
     def __init__(self, name, timeout_s=2.0):
+        """Connects to database `name`, waiting up to `timeout_s` for a daemon. Only the
+        `info` service is opened here (the admission ticket: a daemon full at its client limit
+        raises `Full` at once); the others are opened when first used."""
         iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
         self.name = name
         self.timeout_s = timeout_s
+        self._open_within(timeout_s)
+
+    def _open_within(self, timeout_s):
         started = time.monotonic()
-        probe = 0.25
-        # A daemon that is starting (or cleaning up after a killed predecessor) creates and
-        # removes services while we open them; ports on a killed daemon's stale services never
-        # get an answer. So: retry the whole connection, probing with `info`, each probe twice
-        # as patient as the last, until the timeout.
+        pause, probe = 0.005, 0.25
         while True:
+            left = max(timeout_s - (time.monotonic() - started), 0.001)
             try:
-                self._open(min(probe, max(timeout_s - (time.monotonic() - started), 0.001)))
+                self._open(min(probe, left))
                 return
-            except (Exception, TimeoutError) as e:  # the binding raises its own open errors
-                if time.monotonic() - started > timeout_s:
+            except _Retry as why:
+                if time.monotonic() - started >= timeout_s:
                     raise NotServed(
-                        f"no latticedb daemon serves {name!r} (waited {timeout_s} s); "
-                        "start one with `latticedb serve`"
-                    ) from e
-                probe *= 2
-                time.sleep(0.01)
+                        f"no latticedb daemon serves {self.name!r} (waited {timeout_s} s; "
+                        f"{why}); start one with `latticedb serve`"
+                    ) from None
+                time.sleep(min(pause, max(timeout_s - (time.monotonic() - started), 0)))
+                pause, probe = min(pause * 2, MAX_BACKOFF_S), min(probe * 2, 1.0)
 
     def _open(self, probe_s):
+        self._ports = {}
         self._node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
-        self._predict = (
-            self._service("predict", wire.PredictRequest, wire.PredictResponse)
-            .client_builder()
-            .create()
-        )
-        self._info = (
-            self._service("info", wire.InfoRequest, wire.InfoResponse).client_builder().create()
-        )
-        self._probability = (
-            self._service("probability", wire.ProbabilityRequest, wire.ProbabilityResponse)
-            .client_builder()
-            .create()
-        )
-        self._batch = (
-            self._service(
-                "batch", iox2.Slice[wire.PredictRequest], iox2.Slice[wire.PredictResponse]
-            )
-            .client_builder()
-            .initial_max_slice_len(64)
-            .allocation_strategy(iox2.AllocationStrategy.PowerOfTwo)
-            .create()
-        )
-        self._empirical = (
-            self._node.service_builder(self._service_name("probability-empirical"))
-            .request_response(iox2.Slice[ctypes.c_double], wire.ProbabilityResponse)
-            .request_header(wire.EmpiricalRequest)
-            .open()
-            .client_builder()
-            .initial_max_slice_len(1024)
-            .allocation_strategy(iox2.AllocationStrategy.PowerOfTwo)
-            .create()
-        )
-        self._doorbell = self._notifier("doorbell")
-        self._doorbell_probability = self._notifier("doorbell-probability")
-        self.dims = self.info(probe_s).dims
+        try:
+            service = self._service("info", wire.InfoRequest, wire.InfoResponse)
+        except iox2.RequestResponseOpenError as e:
+            if _variant(e) == "ExceedsMaxNumberOfNodes":
+                raise Full(self.name, 0) from None
+            if _variant(e) in ("IncompatibleRequestOrResponseType", "IncompatibleMessagingPattern"):
+                raise MissingService(
+                    f"the daemon serving {self.name!r} has another wire layout than this "
+                    f"client's (version {wire.LAYOUT_VERSION}): {_variant(e)}"
+                ) from None
+            raise _Retry(_variant(e)) from None
+        try:
+            self._info = service.client_builder().create()
+        except iox2.ClientCreateError as e:
+            if _variant(e) == "ExceedsMaxSupportedClients":
+                raise Full(self.name, service.static_config.max_clients) from None
+            raise _Retry(_variant(e)) from None
+        try:
+            self._doorbell = self._notifier("doorbell")
+        except (iox2.EventOpenError, iox2.NotifierCreateError) as e:
+            raise _Retry(f"doorbell: {_variant(e)}") from None
+        self._doorbell_probability = None
+        try:
+            self.dims = self.info(probe_s).dims
+        except TimeoutError:
+            raise _Retry(
+                "services found, but no daemon answered (stale ones of a killed daemon, or one "
+                "still starting)"
+            ) from None
 
     def _service_name(self, kind):
         return iox2.ServiceName.new(f"latticedb/{self.name}/{kind}")
@@ -199,16 +228,54 @@ class Client:
             .open()
         )
 
+    def _port(self, kind, request, response, configure=lambda b: b):
+        """The client port of `kind`, opened on first use."""
+        port = self._ports.get(kind)
+        if port is not None:
+            return port
+        try:
+            service = self._service(kind, request, response)
+        except iox2.RequestResponseOpenError as e:
+            if _variant(e) == "ExceedsMaxNumberOfNodes":
+                raise Full(self.name, 0) from None
+            raise MissingService(
+                f"the daemon serving {self.name!r} has no usable {kind} service ({_variant(e)})"
+            ) from None
+        try:
+            port = configure(service.client_builder()).create()
+        except iox2.ClientCreateError as e:
+            if _variant(e) == "ExceedsMaxSupportedClients":
+                raise Full(self.name, service.static_config.max_clients) from None
+            raise MissingService(
+                f"the daemon serving {self.name!r} has no usable {kind} service ({_variant(e)})"
+            ) from None
+        self._ports[kind] = port
+        return port
+
     def _notifier(self, kind):
         service = self._node.service_builder(self._service_name(kind)).event().open()
         return service.notifier_builder().create()
 
-    def _call(self, port, doorbell, request, timeout_s):
-        return self._wait(port.send_copy(request), doorbell, timeout_s).payload().contents
+    def _probability_bell(self):
+        if self._doorbell_probability is None:
+            self._doorbell_probability = self._notifier("doorbell-probability")
+        return self._doorbell_probability
+
+    def _request(self, send, timeout_s, resend_after_s=RESEND_AFTER_S):
+        """Sends with `send()` (which returns a pending response and rings the doorbell) and
+        waits; unanswered after `resend_after_s`, opens a fresh connection (a restarted daemon)
+        and sends once more there."""
+        try:
+            return self._wait(send(), min(resend_after_s, timeout_s))
+        except TimeoutError:
+            if resend_after_s >= timeout_s:
+                raise
+        left = timeout_s - resend_after_s
+        self._open_within(left)
+        return self._wait(send(), left)
 
     @staticmethod
-    def _wait(pending, doorbell, timeout_s):
-        doorbell.notify()
+    def _wait(pending, timeout_s):
         deadline = time.monotonic() + timeout_s
         while True:
             response = pending.receive()
@@ -217,14 +284,25 @@ class Client:
             if time.monotonic() > deadline:
                 raise TimeoutError(f"the daemon did not answer within {timeout_s} s")
 
+    def _send_copy(self, port_kind, request_type, response_type, value, bell=None):
+        def send():
+            pending = self._port(port_kind, request_type, response_type).send_copy(value)
+            (bell() if bell else self._doorbell).notify()
+            return pending
+
+        return send
+
     def info(self, timeout_s=None):
         """The database's description."""
-        r = self._call(
-            self._info,
-            self._doorbell,
-            wire.InfoRequest(layout_version=wire.LAYOUT_VERSION, reserved=0),
-            self.timeout_s if timeout_s is None else timeout_s,
-        )
+        request = wire.InfoRequest(layout_version=wire.LAYOUT_VERSION, reserved=0)
+
+        def send():
+            pending = self._info.send_copy(request)
+            self._doorbell.notify()
+            return pending
+
+        timeout_s = self.timeout_s if timeout_s is None else timeout_s
+        r = self._wait(send(), timeout_s).payload().contents
         _check(r.header)
         dims = min(r.dims, wire.MAX_DIMS)
         name = bytes(r.subtask).split(b"\0", 1)[0].decode("utf-8", "replace")
@@ -251,7 +329,8 @@ class Client:
         request = wire.PredictRequest(layout_version=wire.LAYOUT_VERSION, dims=e.size)
         for i, v in enumerate(e):
             request.error[i] = v
-        r = self._call(self._predict, self._doorbell, request, self.timeout_s)
+        send = self._send_copy("predict", wire.PredictRequest, wire.PredictResponse, request)
+        r = self._request(send, self.timeout_s).payload().contents
         _check(r.header)
         m = min(r.output_dims, wire.MAX_OUTPUTS)
         return Prediction(
@@ -273,7 +352,8 @@ class Client:
         )
 
     def predict_batch(self, errors):
-        """Predictions for an (n, K) array of errors in one round trip (physical units).
+        """Predictions for an (n, K) array of errors (physical units), sent as requests of up
+        to `wire.BATCH_CAPACITY` errors each.
 
         The requests are written straight into shared memory and the responses read from it;
         the result holds one numpy array per field (`Predictions`)."""
@@ -283,28 +363,45 @@ class Client:
             raise ValueError("an empty batch")
         if k > wire.MAX_DIMS:
             raise ValueError(f"{k} coordinates; at most {wire.MAX_DIMS} fit a request")
-        loan = self._batch.loan_slice_uninit(n)
-        requests = np.frombuffer(
-            (ctypes.c_char * (n * _PREDICT_REQUEST.itemsize)).from_address(
-                loan.payload().as_ptr()
-            ),
-            dtype=_PREDICT_REQUEST,
-        )
-        requests["layout_version"] = wire.LAYOUT_VERSION
-        requests["dims"] = k
-        requests["error"] = 0.0
-        requests["error"][:, :k] = e
-        del requests
-        response = self._wait(loan.assume_init().send(), self._doorbell, self.timeout_s)
-        items = response.payload()
-        # The 0.10 binding's Slice.len() counts bytes, not elements (loans count elements).
-        r = np.frombuffer(
-            (ctypes.c_char * items.len()).from_address(items.as_ptr()), dtype=_PREDICT_RESPONSE
-        ).copy()
-        del response
-        status = r["header"]["status"]
-        if len(r) != n or np.any(status != 0):
-            raise DaemonError(int(status[status != 0][0]) if np.any(status != 0) else 8)
+        parts = []
+        for start in range(0, n, wire.BATCH_CAPACITY):
+            chunk = e[start : start + wire.BATCH_CAPACITY]
+
+            def send(chunk=chunk):
+                port = self._port("batch", wire.BatchRequest, iox2.Slice[wire.PredictResponse])
+                loan = port.loan_uninit()
+                base = ctypes.addressof(loan.payload().contents)
+                head = wire.BatchRequest.from_address(base)
+                head.layout_version = wire.LAYOUT_VERSION
+                head.count = len(chunk)
+                requests = np.frombuffer(
+                    (ctypes.c_char * (len(chunk) * _PREDICT_REQUEST.itemsize)).from_address(
+                        base + wire.BatchRequest.requests.offset
+                    ),
+                    dtype=_PREDICT_REQUEST,
+                )
+                requests["layout_version"] = wire.LAYOUT_VERSION
+                requests["dims"] = k
+                requests["error"] = 0.0
+                requests["error"][:, :k] = chunk
+                del requests, head
+                pending = loan.assume_init().send()
+                self._doorbell.notify()
+                return pending
+
+            response = self._request(send, self.timeout_s)
+            items = response.payload()
+            # The 0.10 binding's Slice.len() counts bytes, not elements (loans count elements).
+            r = np.frombuffer(
+                (ctypes.c_char * items.len()).from_address(items.as_ptr()),
+                dtype=_PREDICT_RESPONSE,
+            ).copy()
+            del response
+            status = r["header"]["status"]
+            if len(r) != len(chunk) or np.any(status != 0):
+                raise DaemonError(int(status[status != 0][0]) if np.any(status != 0) else 8)
+            parts.append(r)
+        r = np.concatenate(parts)
         m = int(min(r["output_dims"][0], wire.MAX_OUTPUTS))
         return Predictions(
             known=r["known"].astype(bool),
@@ -323,31 +420,72 @@ class Client:
             e_y_extrapolated=r["e_y_extrapolated"].astype(bool),
             cell=r["cell"],
             e_y=r["e_y"][:, :m],
-            generation=int(r["header"]["generation"][0]),
+            generation=int(r["header"]["generation"][-1]),
         )
 
     def success_probability_empirical(self, samples, verdict="boundary", criterion=None):
         """Success probability of an empirical error set: an (n, K) array (physical units),
         e.g. measured pose errors. The fraction predicted successful under `verdict` (a key of
         `wire.VERDICT`); samples beyond the sampled radius are reported in `mass_beyond`.
-        `criterion` is a `wire.Criterion` (default: the one recorded at build time)."""
+        `criterion` is a `wire.Criterion` (default: the one recorded at build time). Sent in
+        chunks of `wire.EMPIRICAL_CAPACITY` values, whose answers are combined exactly."""
         x = np.ascontiguousarray(np.atleast_2d(np.asarray(samples, dtype=np.float64)))
         n, k = x.shape
         if n == 0:
             raise ValueError("an empty sample set")
-        loan = self._empirical.loan_slice_uninit(n * k)
-        header = loan.user_header().contents
-        header.layout_version = wire.LAYOUT_VERSION
-        header.dims = k
-        header.verdict = wire.VERDICT[verdict]
-        header.reserved = 0
-        if criterion is not None:
-            header.criterion = criterion
-        ctypes.memmove(loan.payload().as_ptr(), x.ctypes.data, x.nbytes)
-        response = self._wait(
-            loan.assume_init().send(), self._doorbell_probability, max(self.timeout_s, 10.0)
+        per = max(wire.EMPIRICAL_CAPACITY // k, 1)
+        counts = np.zeros(4)  # successes, conservative, optimistic, beyond
+        generation = 0
+        for start in range(0, n, per):
+            chunk = np.ascontiguousarray(x[start : start + per])
+
+            def send(chunk=chunk):
+                port = self._port(
+                    "probability-empirical", wire.EmpiricalRequest, wire.ProbabilityResponse
+                )
+                loan = port.loan_uninit()
+                request = loan.payload().contents
+                request.layout_version = wire.LAYOUT_VERSION
+                request.dims = k
+                request.verdict = wire.VERDICT[verdict]
+                request.samples = len(chunk)
+                request.criterion = criterion if criterion is not None else wire.Criterion()
+                ctypes.memmove(
+                    ctypes.addressof(request) + wire.EmpiricalRequest.values.offset,
+                    chunk.ctypes.data,
+                    chunk.nbytes,
+                )
+                del request
+                pending = loan.assume_init().send()
+                self._probability_bell().notify()
+                return pending
+
+            t = max(self.timeout_s, 10.0)
+            r = self._request(send, t, resend_after_s=t).payload().contents
+            _check(r.header)
+            m = len(chunk)
+            counts += np.round(
+                np.array(
+                    [
+                        r.probability,
+                        r.probability_conservative,
+                        r.probability_optimistic,
+                        r.mass_beyond,
+                    ]
+                )
+                * m
+            )
+            generation = r.header.generation
+        p = counts / n
+        return Probability(
+            probability=p[0],
+            standard_error=float(np.sqrt(p[0] * (1 - p[0]) / n)),
+            probability_conservative=p[1],
+            probability_optimistic=p[2],
+            mass_beyond=p[3],
+            samples=n,
+            generation=generation,
         )
-        return self._probability_result(response.payload().contents)
 
     def success_probability(
         self, mean, covariance, samples=1 << 16, directional=False, seed=0, verdict="boundary"
@@ -373,10 +511,15 @@ class Client:
             request.mean[i] = mean[i]
         for i, v in enumerate(cov.ravel()):
             request.covariance[i] = v
-        r = self._call(
-            self._probability, self._doorbell_probability, request, max(self.timeout_s, 10.0)
+        send = self._send_copy(
+            "probability",
+            wire.ProbabilityRequest,
+            wire.ProbabilityResponse,
+            request,
+            self._probability_bell,
         )
-        return self._probability_result(r)
+        t = max(self.timeout_s, 10.0)
+        return self._probability_result(self._request(send, t, resend_after_s=t).payload().contents)
 
     @staticmethod
     def _probability_result(r):

@@ -10,6 +10,9 @@ LAYOUT_VERSION = 2
 MAX_DIMS = 8
 MAX_OUTPUTS = 16
 NAME_BYTES = 64
+# Errors one BatchRequest carries at most; sample values one EmpiricalRequest carries at most.
+BATCH_CAPACITY = 512
+EMPIRICAL_CAPACITY = 4096
 
 STATUS = {
     0: "ok",
@@ -140,16 +143,28 @@ class ProbabilityRequest(ctypes.Structure):
     ]
 
 
+@_named("latticedb/BatchRequest/v2")
+class BatchRequest(ctypes.Structure):
+    """Up to BATCH_CAPACITY errors in one round trip (`count` used)."""
+
+    _fields_ = [
+        ("layout_version", ctypes.c_uint32),
+        ("count", ctypes.c_uint32),
+        ("requests", PredictRequest * BATCH_CAPACITY),
+    ]
+
+
 @_named("latticedb/EmpiricalRequest/v2")
 class EmpiricalRequest(ctypes.Structure):
-    """User header of a `probability-empirical` request (payload: the samples as f64, row-major)."""
+    """A chunk of an empirical error set: `samples` rows of `dims` values in `values`."""
 
     _fields_ = [
         ("layout_version", ctypes.c_uint32),
         ("dims", ctypes.c_uint32),
         ("verdict", ctypes.c_uint32),
-        ("reserved", ctypes.c_uint32),
+        ("samples", ctypes.c_uint32),
         ("criterion", Criterion),
+        ("values", ctypes.c_double * EMPIRICAL_CAPACITY),
     ]
 
 
@@ -176,6 +191,7 @@ ALL = [
     PredictRequest,
     PredictResponse,
     ProbabilityRequest,
+    BatchRequest,
     EmpiricalRequest,
     ProbabilityResponse,
 ]

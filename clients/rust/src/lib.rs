@@ -11,30 +11,92 @@
 //! Inputs are in the database's physical units (see [`Info`]). `predict` does not allocate. A
 //! client is for one thread (iceoryx2's ports are not shared across threads); open one per
 //! thread.
+//!
+//! Connecting opens only the `info` service: it is the admission ticket (a daemon full at its
+//! client limit refuses it at once, [`ClientError::Full`]), and every other service is opened
+//! the first time it is used. A request that goes unanswered for a while (a daemon killed and
+//! restarted) is sent once more on a fresh connection, so a long-running client rides through a
+//! daemon restart.
 
 #![warn(missing_docs)]
 
+use std::cell::{OnceCell, RefCell};
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::client::Client as IpcClient;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::request_response::RequestResponseOpenError;
+use iceoryx2::service::port_factory::client::ClientCreateError;
 use latticedb_ipc_types as wire;
 
 pub use wire::Status;
+
+/// The iceoryx2 errors a client can meet, kept as iceoryx2 reports them.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// Creating a node.
+    #[error(transparent)]
+    Node(#[from] iceoryx2::node::NodeCreationFailure),
+    /// Opening a request-response service.
+    #[error(transparent)]
+    Open(#[from] RequestResponseOpenError),
+    /// Opening an event service.
+    #[error(transparent)]
+    OpenEvent(#[from] iceoryx2::service::builder::event::EventOpenError),
+    /// Creating a client port.
+    #[error(transparent)]
+    Client(#[from] ClientCreateError),
+    /// Creating a notifier port.
+    #[error(transparent)]
+    Notifier(#[from] iceoryx2::port::notifier::NotifierCreateError),
+    /// Loaning request memory.
+    #[error(transparent)]
+    Loan(#[from] iceoryx2::port::LoanError),
+    /// Sending a request.
+    #[error(transparent)]
+    Send(#[from] iceoryx2::port::client::RequestSendError),
+    /// Receiving a response.
+    #[error(transparent)]
+    Receive(#[from] iceoryx2::port::ReceiveError),
+    /// Ringing a doorbell.
+    #[error(transparent)]
+    Notify(#[from] iceoryx2::port::notifier::NotifierNotifyError),
+}
 
 /// Why a call failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
     /// No daemon serves this database (within the connect timeout).
     #[error(
-        "no latticedb daemon serves {name:?} (waited {waited:?}); start one with `latticedb serve`"
+        "no latticedb daemon serves {name:?} (waited {waited:?}; {why}); start one with `latticedb serve`"
     )]
     NotServed {
         /// Database name.
         name: String,
         /// How long we waited.
         waited: Duration,
+        /// What the last attempt found.
+        why: String,
+    },
+    /// The daemon serves the database but has no room for another client.
+    #[error("the latticedb daemon serving {name:?} is full at {limit} clients; try again later")]
+    Full {
+        /// Database name.
+        name: String,
+        /// The daemon's client limit.
+        limit: usize,
+    },
+    /// The daemon serves the database without a service this client needs (another version
+    /// of latticedb, or another program on the name).
+    #[error("the daemon serving {name:?} has no usable {service} service ({why})")]
+    MissingService {
+        /// Database name.
+        name: String,
+        /// The service (`predict`, `batch`, ...).
+        service: &'static str,
+        /// What iceoryx2 said.
+        why: String,
     },
     /// The daemon did not answer in time.
     #[error("the daemon did not answer within {0:?}")]
@@ -46,8 +108,13 @@ pub enum ClientError {
     #[error("{0}")]
     BadInput(String),
     /// iceoryx2 failed.
-    #[error("iceoryx2: {0}")]
-    Ipc(String),
+    #[error("iceoryx2: {context}: {source}")]
+    Ipc {
+        /// What the client was doing.
+        context: &'static str,
+        /// iceoryx2's error.
+        source: IpcError,
+    },
 }
 
 /// How long a waiting call busy-polls before it starts yielding its core.
@@ -56,8 +123,19 @@ pub const SPIN_FOR: Duration = Duration::from_micros(10);
 /// How long a waiting call yields its core before it starts sleeping.
 pub const YIELD_FOR: Duration = Duration::from_millis(2);
 
-fn ipc<E: std::fmt::Debug>(e: E) -> ClientError {
-    ClientError::Ipc(format!("{e:?}"))
+/// How long a cheap request (info, predict, batch) may go unanswered before the client tries a
+/// fresh connection and sends it again (once): far beyond any answer of a live daemon (tens of
+/// microseconds to milliseconds), short enough to ride through a restart.
+pub const RESEND_AFTER: Duration = Duration::from_millis(1500);
+
+/// Longest pause between two connection attempts.
+const MAX_BACKOFF: Duration = Duration::from_millis(200);
+
+fn ipc<E: Into<IpcError>>(context: &'static str) -> impl FnOnce(E) -> ClientError {
+    move |e| ClientError::Ipc {
+        context,
+        source: e.into(),
+    }
 }
 
 /// A database's description.
@@ -87,6 +165,35 @@ pub struct Info {
     pub default_probability_verdict: u32,
     /// Generation of the database that answered.
     pub generation: u64,
+}
+
+impl Info {
+    fn from_wire(r: &wire::InfoResponse) -> Result<Info, ClientError> {
+        let status = Status::from_code(r.header.status);
+        if status != Status::Ok {
+            return Err(ClientError::Refused(status));
+        }
+        let dims = (r.dims as usize).min(wire::MAX_DIMS);
+        let end = r
+            .subtask
+            .iter()
+            .position(|&b| b == 0)
+            .unwrap_or(r.subtask.len());
+        Ok(Info {
+            subtask: String::from_utf8_lossy(&r.subtask[..end]).into_owned(),
+            dims,
+            output_dims: r.output_dims as usize,
+            directions: r.directions as usize,
+            samples: r.samples,
+            simulations: r.simulations,
+            scales: r.scales[..dims].to_vec(),
+            epsilon_lattice_units: r.epsilon_lattice_units,
+            max_radius_lattice_units: r.max_radius_lattice_units,
+            default_verdict: r.default_verdict,
+            default_probability_verdict: r.default_probability_verdict,
+            generation: r.header.generation,
+        })
+    }
 }
 
 /// One prediction (fixed size: no allocation).
@@ -151,14 +258,14 @@ impl Prediction {
             e_y_extrapolated: r.e_y_extrapolated != 0,
             cell: r.cell,
             e_y: r.e_y,
-            output_dims: r.output_dims as usize,
+            output_dims: (r.output_dims as usize).min(wire::MAX_OUTPUTS),
             generation: r.header.generation,
         })
     }
 
     /// The output error.
     pub fn e_y(&self) -> &[f64] {
-        &self.e_y[..self.output_dims.min(wire::MAX_OUTPUTS)]
+        &self.e_y[..self.output_dims]
     }
 }
 
@@ -186,364 +293,8 @@ pub struct Probability {
     pub generation: u64,
 }
 
-/// A connection to one served database.
-pub struct Client {
-    name: String,
-    timeout: Duration,
-    info: IpcClient<ipc::Service, wire::InfoRequest, (), wire::InfoResponse, ()>,
-    predict: IpcClient<ipc::Service, wire::PredictRequest, (), wire::PredictResponse, ()>,
-    batch: IpcClient<ipc::Service, [wire::PredictRequest], (), [wire::PredictResponse], ()>,
-    probability:
-        IpcClient<ipc::Service, wire::ProbabilityRequest, (), wire::ProbabilityResponse, ()>,
-    empirical:
-        IpcClient<ipc::Service, [f64], wire::EmpiricalRequest, wire::ProbabilityResponse, ()>,
-    doorbell: Notifier<ipc::Service>,
-    doorbell_probability: Notifier<ipc::Service>,
-    dims: usize,
-    // Keep the node last: ports must drop before it.
-    _node: Node<ipc::Service>,
-}
-
-impl std::fmt::Debug for Client {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Client").field("name", &self.name).finish()
-    }
-}
-
-impl Client {
-    /// Connects to database `name` (the served file's stem), waiting up to 5 s for a daemon.
-    pub fn connect(name: &str) -> Result<Client, ClientError> {
-        Client::connect_with_timeout(name, Duration::from_secs(5))
-    }
-
-    /// Connects, waiting up to `timeout` for a daemon to serve `name`; calls time out after
-    /// `timeout` too (10 s at least for probability requests).
-    pub fn connect_with_timeout(name: &str, timeout: Duration) -> Result<Client, ClientError> {
-        // iceoryx2 reports a missing config file as a warning; keep a robot's stderr clean
-        // unless IOX2_LOG_LEVEL asks for more.
-        set_log_level_from_env_or(LogLevel::Error);
-        let started = Instant::now();
-        // A daemon that is starting (or cleaning up after a killed predecessor) creates and
-        // removes services while we open them: retry the whole connection until the timeout.
-        // Ports opened on a killed daemon's stale services never get an answer, so each attempt
-        // probes with `info`, waiting twice as long as the attempt before (a slow but live
-        // daemon is still reached).
-        let mut probe = Duration::from_millis(250);
-        loop {
-            let left = timeout.saturating_sub(started.elapsed());
-            match Client::try_connect(name, timeout, probe.min(left.max(Duration::from_millis(1))))
-            {
-                Ok(client) => return Ok(client),
-                Err(ClientError::BadInput(e)) => return Err(ClientError::BadInput(e)),
-                Err(_) if started.elapsed() < timeout => {
-                    probe *= 2;
-                    std::thread::sleep(Duration::from_millis(10));
-                }
-                Err(ClientError::Ipc(_) | ClientError::Timeout(_)) => {
-                    return Err(ClientError::NotServed {
-                        name: name.to_string(),
-                        waited: started.elapsed(),
-                    })
-                }
-                Err(e) => return Err(e),
-            }
-        }
-    }
-
-    fn try_connect(name: &str, timeout: Duration, probe: Duration) -> Result<Client, ClientError> {
-        let node = NodeBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(ipc)?;
-        let service_name = |kind: &str| -> Result<ServiceName, ClientError> {
-            wire::service_name(name, kind)
-                .as_str()
-                .try_into()
-                .map_err(|e| ClientError::BadInput(format!("database name {name:?}: {e:?}")))
-        };
-        // Opens the request-response service `kind` and returns its client builder (slice
-        // services add their allocation options before `create`).
-        macro_rules! client_of {
-            ($kind:literal, $req:ty, $resp:ty) => {
-                client_of!($kind, $req, $resp, ())
-            };
-            ($kind:literal, $req:ty, $resp:ty, $header:ty) => {
-                node.service_builder(&service_name($kind)?)
-                    .request_response::<$req, $resp>()
-                    .request_user_header::<$header>()
-                    .open()
-                    .map_err(ipc)?
-                    .client_builder()
-            };
-        }
-        let predict = client_of!("predict", wire::PredictRequest, wire::PredictResponse)
-            .create()
-            .map_err(ipc)?;
-        let info = client_of!("info", wire::InfoRequest, wire::InfoResponse)
-            .create()
-            .map_err(ipc)?;
-        let batch = client_of!("batch", [wire::PredictRequest], [wire::PredictResponse])
-            .initial_max_slice_len(64)
-            .allocation_strategy(AllocationStrategy::PowerOfTwo)
-            .create()
-            .map_err(ipc)?;
-        let probability = client_of!(
-            "probability",
-            wire::ProbabilityRequest,
-            wire::ProbabilityResponse
-        )
-        .create()
-        .map_err(ipc)?;
-        let empirical = client_of!(
-            "probability-empirical",
-            [f64],
-            wire::ProbabilityResponse,
-            wire::EmpiricalRequest
-        )
-        .initial_max_slice_len(1024)
-        .allocation_strategy(AllocationStrategy::PowerOfTwo)
-        .create()
-        .map_err(ipc)?;
-        let notifier = |kind: &str| -> Result<Notifier<ipc::Service>, ClientError> {
-            node.service_builder(&service_name(kind)?)
-                .event()
-                .open()
-                .map_err(ipc)?
-                .notifier_builder()
-                .create()
-                .map_err(ipc)
-        };
-        let doorbell = notifier("doorbell")?;
-        let doorbell_probability = notifier("doorbell-probability")?;
-        let mut client = Client {
-            name: name.to_string(),
-            timeout,
-            info,
-            predict,
-            batch,
-            probability,
-            empirical,
-            doorbell,
-            doorbell_probability,
-            dims: 0,
-            _node: node,
-        };
-        // Answered only by a live daemon: stale services of a killed one time out here.
-        client.dims = client.info_within(probe)?.dims;
-        Ok(client)
-    }
-
-    /// The database's name.
-    pub fn name(&self) -> &str {
-        &self.name
-    }
-
-    /// Waits for the first response of `pending`: spins for up to [`SPIN_FOR`] (a predict is
-    /// answered within that on an idle machine), then yields the core to other threads (the
-    /// daemon itself may be waiting for it when many clients share few cores) up to
-    /// [`YIELD_FOR`], then sleeps in short steps.
-    fn wait<T, F>(&self, timeout: Duration, poll: F) -> Result<T, ClientError>
-    where
-        F: FnMut() -> Result<Option<T>, ClientError>,
-    {
-        Client::wait_with(timeout, YIELD_FOR, poll)
-    }
-
-    /// [`Self::wait`] yielding only until `yield_for`: a long computation (a big batch) is
-    /// better waited for asleep, leaving both cores to the daemon's workers.
-    fn wait_with<T, F>(
-        timeout: Duration,
-        yield_for: Duration,
-        mut poll: F,
-    ) -> Result<T, ClientError>
-    where
-        F: FnMut() -> Result<Option<T>, ClientError>,
-    {
-        let started = Instant::now();
-        let mut polls = 0u32;
-        loop {
-            if let Some(v) = poll()? {
-                return Ok(v);
-            }
-            polls = polls.wrapping_add(1);
-            if polls % 16 != 0 {
-                std::hint::spin_loop();
-                continue;
-            }
-            let waited = started.elapsed();
-            if waited > timeout {
-                return Err(ClientError::Timeout(timeout));
-            }
-            if waited < SPIN_FOR {
-                std::hint::spin_loop();
-            } else if waited < yield_for {
-                std::thread::yield_now();
-            } else {
-                std::thread::sleep(Duration::from_micros(20));
-            }
-        }
-    }
-
-    /// The database's description.
-    pub fn info(&self) -> Result<Info, ClientError> {
-        self.info_within(self.timeout)
-    }
-
-    fn info_within(&self, timeout: Duration) -> Result<Info, ClientError> {
-        let pending = self
-            .info
-            .send_copy(wire::InfoRequest {
-                layout_version: wire::LAYOUT_VERSION,
-                reserved: 0,
-            })
-            .map_err(ipc)?;
-        self.doorbell.notify().map_err(ipc)?;
-        let r = self.wait(timeout, || {
-            Ok(pending.receive().map_err(ipc)?.map(|r| *r.payload()))
-        })?;
-        let status = Status::from_code(r.header.status);
-        if status != Status::Ok {
-            return Err(ClientError::Refused(status));
-        }
-        let dims = (r.dims as usize).min(wire::MAX_DIMS);
-        let end = r
-            .subtask
-            .iter()
-            .position(|&b| b == 0)
-            .unwrap_or(r.subtask.len());
-        Ok(Info {
-            subtask: String::from_utf8_lossy(&r.subtask[..end]).into_owned(),
-            dims,
-            output_dims: r.output_dims as usize,
-            directions: r.directions as usize,
-            samples: r.samples,
-            simulations: r.simulations,
-            scales: r.scales[..dims].to_vec(),
-            epsilon_lattice_units: r.epsilon_lattice_units,
-            max_radius_lattice_units: r.max_radius_lattice_units,
-            default_verdict: r.default_verdict,
-            default_probability_verdict: r.default_probability_verdict,
-            generation: r.header.generation,
-        })
-    }
-
-    fn request(error: &[f64]) -> Result<wire::PredictRequest, ClientError> {
-        if error.len() > wire::MAX_DIMS {
-            return Err(ClientError::BadInput(format!(
-                "{} error coordinates; at most {} fit a request",
-                error.len(),
-                wire::MAX_DIMS
-            )));
-        }
-        let mut e = [0.0; wire::MAX_DIMS];
-        e[..error.len()].copy_from_slice(error);
-        Ok(wire::PredictRequest {
-            layout_version: wire::LAYOUT_VERSION,
-            dims: error.len() as u32,
-            error: e,
-        })
-    }
-
-    /// Predicts the outcome of one input error (physical units). No allocation.
-    pub fn predict(&self, error: &[f64]) -> Result<Prediction, ClientError> {
-        let request = Client::request(error)?;
-        let pending = self.predict.send_copy(request).map_err(ipc)?;
-        self.doorbell.notify().map_err(ipc)?;
-        let r = self.wait(self.timeout, || {
-            Ok(pending.receive().map_err(ipc)?.map(|r| *r.payload()))
-        })?;
-        Prediction::from_wire(&r)
-    }
-
-    /// Predicts many input errors in one round trip; `errors` holds K values per error.
-    pub fn predict_batch(&self, errors: &[f64]) -> Result<Vec<Prediction>, ClientError> {
-        let k = self.dims.max(1);
-        if errors.is_empty() || errors.len() % k != 0 {
-            return Err(ClientError::BadInput(format!(
-                "{} values are not a whole number of {k}-coordinate errors",
-                errors.len()
-            )));
-        }
-        let n = errors.len() / k;
-        let mut requests = Vec::with_capacity(n);
-        for e in errors.chunks_exact(k) {
-            requests.push(Client::request(e)?);
-        }
-        let loan = self.batch.loan_slice_uninit(n).map_err(ipc)?;
-        let loan = loan.write_from_fn(|i| requests[i]);
-        let pending = loan.send().map_err(ipc)?;
-        self.doorbell.notify().map_err(ipc)?;
-        // Beyond a few dozen errors the daemon computes on all cores for a while: sleep.
-        let yield_for = if n > 64 { SPIN_FOR } else { YIELD_FOR };
-        Client::wait_with(self.timeout, yield_for, || {
-            let Some(response) = pending.receive().map_err(ipc)? else {
-                return Ok(None);
-            };
-            let items = response.payload();
-            if items.len() == 1 && n != 1 {
-                return Err(ClientError::Refused(Status::from_code(
-                    items[0].header.status,
-                )));
-            }
-            items
-                .iter()
-                .map(Prediction::from_wire)
-                .collect::<Result<Vec<_>, _>>()
-                .map(Some)
-        })
-    }
-
-    /// Success probability for a raw wire request (see [`gaussian`] for the common case).
-    pub fn success_probability(
-        &self,
-        request: &wire::ProbabilityRequest,
-    ) -> Result<Probability, ClientError> {
-        let pending = self.probability.send_copy(*request).map_err(ipc)?;
-        self.await_probability(|| Ok(pending.receive().map_err(ipc)?.map(|r| *r.payload())))
-    }
-
-    /// Success probability of an empirical error set: `samples` holds K values per error
-    /// (physical units), e.g. measured pose errors of a real camera. The samples are written once
-    /// into shared memory and read there by the daemon. `verdict` is a [`wire::verdict`] code.
-    pub fn success_probability_empirical(
-        &self,
-        samples: &[f64],
-        verdict: u32,
-        criterion: &wire::Criterion,
-    ) -> Result<Probability, ClientError> {
-        let k = self.dims.max(1);
-        if samples.is_empty() || samples.len() % k != 0 {
-            return Err(ClientError::BadInput(format!(
-                "{} values are not a whole number of {k}-coordinate errors",
-                samples.len()
-            )));
-        }
-        let mut loan = self
-            .empirical
-            .loan_slice_uninit(samples.len())
-            .map_err(ipc)?;
-        *loan.user_header_mut() = wire::EmpiricalRequest {
-            layout_version: wire::LAYOUT_VERSION,
-            dims: k as u32,
-            verdict,
-            reserved: 0,
-            criterion: *criterion,
-        };
-        let pending = loan.write_from_slice(samples).send().map_err(ipc)?;
-        self.await_probability(|| Ok(pending.receive().map_err(ipc)?.map(|r| *r.payload())))
-    }
-
-    /// Rings the probability doorbell and waits (10 s at least) for the response `poll` yields.
-    fn await_probability<F>(&self, poll: F) -> Result<Probability, ClientError>
-    where
-        F: FnMut() -> Result<Option<wire::ProbabilityResponse>, ClientError>,
-    {
-        self.doorbell_probability.notify().map_err(ipc)?;
-        let r = self.wait(self.timeout.max(Duration::from_secs(10)), poll)?;
-        Client::probability_from_wire(&r)
-    }
-
-    fn probability_from_wire(r: &wire::ProbabilityResponse) -> Result<Probability, ClientError> {
+impl Probability {
+    fn from_wire(r: &wire::ProbabilityResponse) -> Result<Probability, ClientError> {
         let status = Status::from_code(r.header.status);
         if status != Status::Ok {
             return Err(ClientError::Refused(status));
@@ -562,8 +313,614 @@ impl Client {
     }
 }
 
+type Port<Req, Resp> = IpcClient<ipc::Service, Req, (), Resp, ()>;
+
+/// The ports of one connection to the daemon: `info` and its doorbell from the start, the
+/// others when first used.
+struct Connection {
+    info: Port<wire::InfoRequest, wire::InfoResponse>,
+    doorbell: Notifier<ipc::Service>,
+    predict: OnceCell<Port<wire::PredictRequest, wire::PredictResponse>>,
+    batch: OnceCell<Port<wire::BatchRequest, [wire::PredictResponse]>>,
+    probability: OnceCell<Port<wire::ProbabilityRequest, wire::ProbabilityResponse>>,
+    empirical: OnceCell<Port<wire::EmpiricalRequest, wire::ProbabilityResponse>>,
+    doorbell_probability: OnceCell<Notifier<ipc::Service>>,
+    name: String,
+    // Keep the node last: ports must drop before it.
+    node: Node<ipc::Service>,
+}
+
+/// What a connection attempt found.
+enum Attempt {
+    /// Nothing final: no daemon (yet), stale services of a killed one, one still starting.
+    Retry(String),
+    /// Final: full, wrong types, bad name.
+    Fail(ClientError),
+}
+
+/// A method returning the request-response port of a service, opened on first use.
+macro_rules! lazy_port {
+    ($method:ident, $field:ident, $kind:literal, $req:ty, $resp:ty) => {
+        fn $method(&self) -> Result<&Port<$req, $resp>, ClientError> {
+            if let Some(port) = self.$field.get() {
+                return Ok(port);
+            }
+            let missing = |why: String| ClientError::MissingService {
+                name: self.name.clone(),
+                service: $kind,
+                why,
+            };
+            let service = self
+                .node
+                .service_builder(&Connection::service_name(&self.name, $kind)?)
+                .request_response::<$req, $resp>()
+                .open()
+                .map_err(|e| match e {
+                    RequestResponseOpenError::ExceedsMaxNumberOfNodes => ClientError::Full {
+                        name: self.name.clone(),
+                        limit: 0,
+                    },
+                    e => missing(format!("{e:?}")),
+                })?;
+            let limit = service.static_config().max_clients();
+            let port = service.client_builder().create().map_err(|e| match e {
+                ClientCreateError::ExceedsMaxSupportedClients => ClientError::Full {
+                    name: self.name.clone(),
+                    limit,
+                },
+                e => missing(format!("{e:?}")),
+            })?;
+            Ok(self.$field.get_or_init(|| port))
+        }
+    };
+}
+
+impl Connection {
+    fn service_name(name: &str, kind: &str) -> Result<ServiceName, ClientError> {
+        wire::service_name(name, kind)
+            .as_str()
+            .try_into()
+            .map_err(|e| ClientError::BadInput(format!("database name {name:?}: {e:?}")))
+    }
+
+    /// Opens a connection and probes it with `info` (answered only by a live daemon).
+    fn open(name: &str, probe: Duration) -> Result<(Connection, Info), Attempt> {
+        let node = NodeBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| Attempt::Fail(ipc("creating a node")(e)))?;
+        let service = node
+            .service_builder(&Connection::service_name(name, "info").map_err(Attempt::Fail)?)
+            .request_response::<wire::InfoRequest, wire::InfoResponse>()
+            .open();
+        let service = match service {
+            Ok(s) => s,
+            Err(RequestResponseOpenError::ExceedsMaxNumberOfNodes) => {
+                return Err(Attempt::Fail(ClientError::Full {
+                    name: name.into(),
+                    limit: 0,
+                }))
+            }
+            Err(
+                e @ (RequestResponseOpenError::IncompatibleRequestOrResponseType
+                | RequestResponseOpenError::IncompatibleMessagingPattern),
+            ) => {
+                return Err(Attempt::Fail(ClientError::MissingService {
+                    name: name.into(),
+                    service: "info",
+                    why: format!(
+                        "{e:?}; another wire layout than this client's (version {})",
+                        wire::LAYOUT_VERSION
+                    ),
+                }))
+            }
+            Err(e) => return Err(Attempt::Retry(format!("{e:?}"))),
+        };
+        let limit = service.static_config().max_clients();
+        let info = match service.client_builder().create() {
+            Ok(c) => c,
+            Err(ClientCreateError::ExceedsMaxSupportedClients) => {
+                return Err(Attempt::Fail(ClientError::Full {
+                    name: name.into(),
+                    limit,
+                }))
+            }
+            Err(e) => return Err(Attempt::Retry(format!("{e:?}"))),
+        };
+        let doorbell = node
+            .service_builder(&Connection::service_name(name, "doorbell").map_err(Attempt::Fail)?)
+            .event()
+            .open()
+            .map_err(|e| Attempt::Retry(format!("doorbell: {e:?}")))?
+            .notifier_builder()
+            .create()
+            .map_err(|e| Attempt::Retry(format!("doorbell: {e:?}")))?;
+        let connection = Connection {
+            info,
+            doorbell,
+            predict: OnceCell::new(),
+            batch: OnceCell::new(),
+            probability: OnceCell::new(),
+            empirical: OnceCell::new(),
+            doorbell_probability: OnceCell::new(),
+            name: name.to_string(),
+            node,
+        };
+        match connection.info_within(probe) {
+            Ok(info) => Ok((connection, info)),
+            Err(ClientError::Timeout(_)) => Err(Attempt::Retry(
+                "services found, but no daemon answered (stale ones of a killed daemon, or one still starting)".into(),
+            )),
+            Err(e @ ClientError::Refused(_)) => Err(Attempt::Fail(e)),
+            Err(e) => Err(Attempt::Retry(e.to_string())),
+        }
+    }
+
+    fn info_within(&self, timeout: Duration) -> Result<Info, ClientError> {
+        let pending = self
+            .info
+            .send_copy(wire::InfoRequest {
+                layout_version: wire::LAYOUT_VERSION,
+                reserved: 0,
+            })
+            .map_err(ipc("sending info"))?;
+        self.doorbell
+            .notify()
+            .map_err(ipc("ringing the doorbell"))?;
+        let r = wait(timeout, YIELD_FOR, || {
+            Ok(pending
+                .receive()
+                .map_err(ipc("receiving info"))?
+                .map(|r| *r.payload()))
+        })?;
+        Info::from_wire(&r)
+    }
+
+    lazy_port!(
+        predict_port,
+        predict,
+        "predict",
+        wire::PredictRequest,
+        wire::PredictResponse
+    );
+    lazy_port!(
+        batch_port,
+        batch,
+        "batch",
+        wire::BatchRequest,
+        [wire::PredictResponse]
+    );
+    lazy_port!(
+        probability_port,
+        probability,
+        "probability",
+        wire::ProbabilityRequest,
+        wire::ProbabilityResponse
+    );
+    lazy_port!(
+        empirical_port,
+        empirical,
+        "probability-empirical",
+        wire::EmpiricalRequest,
+        wire::ProbabilityResponse
+    );
+
+    fn doorbell_probability(&self) -> Result<&Notifier<ipc::Service>, ClientError> {
+        if let Some(n) = self.doorbell_probability.get() {
+            return Ok(n);
+        }
+        let missing = |why: String| ClientError::MissingService {
+            name: self.name.clone(),
+            service: "doorbell-probability",
+            why,
+        };
+        let notifier = self
+            .node
+            .service_builder(&Connection::service_name(
+                &self.name,
+                "doorbell-probability",
+            )?)
+            .event()
+            .open()
+            .map_err(|e| missing(format!("{e:?}")))?
+            .notifier_builder()
+            .create()
+            .map_err(|e| missing(format!("{e:?}")))?;
+        Ok(self.doorbell_probability.get_or_init(|| notifier))
+    }
+}
+
+/// Waits for `poll` to yield: spins for up to [`SPIN_FOR`] (a predict is answered within that
+/// on an idle machine), then yields the core to other threads (the daemon itself may be waiting
+/// for it when many clients share few cores) up to `yield_for`, then sleeps in short steps.
+/// `Timeout` after `timeout`.
+fn wait<T, F>(timeout: Duration, yield_for: Duration, mut poll: F) -> Result<T, ClientError>
+where
+    F: FnMut() -> Result<Option<T>, ClientError>,
+{
+    let started = Instant::now();
+    let mut polls = 0u32;
+    loop {
+        if let Some(v) = poll()? {
+            return Ok(v);
+        }
+        polls = polls.wrapping_add(1);
+        if polls % 16 != 0 {
+            std::hint::spin_loop();
+            continue;
+        }
+        let waited = started.elapsed();
+        if waited > timeout {
+            return Err(ClientError::Timeout(timeout));
+        }
+        if waited < SPIN_FOR {
+            std::hint::spin_loop();
+        } else if waited < yield_for {
+            std::thread::yield_now();
+        } else {
+            std::thread::sleep(Duration::from_micros(20));
+        }
+    }
+}
+
+/// A connection to one served database.
+pub struct Client {
+    name: String,
+    timeout: Duration,
+    connection: RefCell<Connection>,
+    info: Info,
+    /// The batch request being written (74 KB: kept, not rebuilt on the stack per call).
+    batch_buffer: RefCell<Box<wire::BatchRequest>>,
+}
+
+impl std::fmt::Debug for Client {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Client").field("name", &self.name).finish()
+    }
+}
+
+impl Client {
+    /// Connects to database `name` (the served file's stem), waiting up to 5 s for a daemon.
+    pub fn connect(name: &str) -> Result<Client, ClientError> {
+        Client::connect_with_timeout(name, Duration::from_secs(5))
+    }
+
+    /// Connects, waiting up to `timeout` for a daemon to serve `name`; calls time out after
+    /// `timeout` too (10 s at least for probability requests). A daemon full at its client limit
+    /// is reported at once ([`ClientError::Full`]).
+    pub fn connect_with_timeout(name: &str, timeout: Duration) -> Result<Client, ClientError> {
+        // iceoryx2 reports a missing config file as a warning; keep a robot's stderr clean
+        // unless IOX2_LOG_LEVEL asks for more.
+        set_log_level_from_env_or(LogLevel::Error);
+        let (connection, info) = Client::open_within(name, timeout)?;
+        Ok(Client {
+            name: name.to_string(),
+            timeout,
+            connection: RefCell::new(connection),
+            info,
+            batch_buffer: RefCell::new(Box::new(wire::BatchRequest {
+                layout_version: wire::LAYOUT_VERSION,
+                count: 0,
+                requests: [empty_request(); wire::BATCH_CAPACITY],
+            })),
+        })
+    }
+
+    /// Connection attempts until one succeeds, one fails for good, or `timeout` passes; the
+    /// pause between attempts doubles up to [`MAX_BACKOFF`], the info probe of each (which
+    /// only a live daemon answers) up to a second.
+    fn open_within(name: &str, timeout: Duration) -> Result<(Connection, Info), ClientError> {
+        let started = Instant::now();
+        let mut pause = Duration::from_millis(5);
+        let mut probe = Duration::from_millis(250);
+        loop {
+            let left = timeout.saturating_sub(started.elapsed());
+            match Connection::open(name, probe.min(left).max(Duration::from_millis(1))) {
+                Ok(done) => return Ok(done),
+                Err(Attempt::Fail(e)) => return Err(e),
+                Err(Attempt::Retry(why)) => {
+                    if started.elapsed() >= timeout {
+                        return Err(ClientError::NotServed {
+                            name: name.to_string(),
+                            waited: started.elapsed(),
+                            why,
+                        });
+                    }
+                    std::thread::sleep(pause.min(timeout.saturating_sub(started.elapsed())));
+                    pause = (pause * 2).min(MAX_BACKOFF);
+                    probe = (probe * 2).min(Duration::from_secs(1));
+                }
+            }
+        }
+    }
+
+    /// The database's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The description the daemon gave when connecting (`info()` asks again).
+    pub fn described(&self) -> &Info {
+        &self.info
+    }
+
+    /// Sends a request with `send`, waits for its answer with `poll`; when none comes within
+    /// `resend_after`, opens a fresh connection (a restarted daemon) and sends it once more
+    /// there.
+    fn call<P, T>(
+        &self,
+        resend_after: Duration,
+        timeout: Duration,
+        yield_for: Duration,
+        send: impl Fn(&Connection) -> Result<P, ClientError>,
+        poll: impl Fn(&P) -> Result<Option<T>, ClientError>,
+    ) -> Result<T, ClientError> {
+        let first = {
+            let connection = self.connection.borrow();
+            let pending = send(&connection)?;
+            match wait(resend_after.min(timeout), yield_for, || poll(&pending)) {
+                Err(ClientError::Timeout(_)) if resend_after < timeout => None,
+                done => Some(done),
+            }
+        };
+        if let Some(done) = first {
+            return done;
+        }
+        // Unanswered: a daemon restart is the likely cause. A fresh connection that answers
+        // info is a live daemon; send once more there.
+        let left = timeout.saturating_sub(resend_after);
+        let (connection, _) = Client::open_within(&self.name, left)?;
+        *self.connection.borrow_mut() = connection;
+        let connection = self.connection.borrow();
+        let pending = send(&connection)?;
+        wait(left, yield_for, || poll(&pending))
+    }
+
+    /// The database's description.
+    pub fn info(&self) -> Result<Info, ClientError> {
+        self.call(
+            RESEND_AFTER,
+            self.timeout,
+            YIELD_FOR,
+            |c| {
+                let pending = c
+                    .info
+                    .send_copy(wire::InfoRequest {
+                        layout_version: wire::LAYOUT_VERSION,
+                        reserved: 0,
+                    })
+                    .map_err(ipc("sending info"))?;
+                c.doorbell.notify().map_err(ipc("ringing the doorbell"))?;
+                Ok(pending)
+            },
+            |p| {
+                Ok(p.receive()
+                    .map_err(ipc("receiving info"))?
+                    .map(|r| *r.payload()))
+            },
+        )
+        .and_then(|r| Info::from_wire(&r))
+    }
+
+    fn request(error: &[f64]) -> Result<wire::PredictRequest, ClientError> {
+        if error.len() > wire::MAX_DIMS {
+            return Err(ClientError::BadInput(format!(
+                "{} error coordinates; at most {} fit a request",
+                error.len(),
+                wire::MAX_DIMS
+            )));
+        }
+        let mut request = empty_request();
+        request.dims = error.len() as u32;
+        request.error[..error.len()].copy_from_slice(error);
+        Ok(request)
+    }
+
+    /// Predicts the outcome of one input error (physical units). No allocation.
+    pub fn predict(&self, error: &[f64]) -> Result<Prediction, ClientError> {
+        let request = Client::request(error)?;
+        let r = self.call(
+            RESEND_AFTER,
+            self.timeout,
+            YIELD_FOR,
+            |c| {
+                let port = c.predict_port()?;
+                let pending = port.send_copy(request).map_err(ipc("sending predict"))?;
+                c.doorbell.notify().map_err(ipc("ringing the doorbell"))?;
+                Ok(pending)
+            },
+            |p| {
+                Ok(p.receive()
+                    .map_err(ipc("receiving predict"))?
+                    .map(|r| *r.payload()))
+            },
+        )?;
+        Prediction::from_wire(&r)
+    }
+
+    /// Predicts many input errors; `errors` holds K values per error. Sent as requests of up to
+    /// [`wire::BATCH_CAPACITY`] errors, answered in order.
+    pub fn predict_batch(&self, errors: &[f64]) -> Result<Vec<Prediction>, ClientError> {
+        let k = self.info.dims.max(1);
+        if errors.is_empty() || errors.len() % k != 0 {
+            return Err(ClientError::BadInput(format!(
+                "{} values are not a whole number of {k}-coordinate errors",
+                errors.len()
+            )));
+        }
+        let mut out = Vec::with_capacity(errors.len() / k);
+        for chunk in errors.chunks(k * wire::BATCH_CAPACITY) {
+            let n = chunk.len() / k;
+            {
+                let mut buffer = self.batch_buffer.borrow_mut();
+                buffer.count = n as u32;
+                for (slot, e) in buffer.requests.iter_mut().zip(chunk.chunks_exact(k)) {
+                    *slot = Client::request(e)?;
+                }
+            }
+            // Beyond a few dozen errors the daemon computes on all cores for a while: sleep.
+            let yield_for = if n > 64 { SPIN_FOR } else { YIELD_FOR };
+            let answers = self.call(
+                RESEND_AFTER,
+                self.timeout,
+                yield_for,
+                |c| {
+                    let port = c.batch_port()?;
+                    let loan = port.loan_uninit().map_err(ipc("loaning a batch"))?;
+                    let pending = loan
+                        .write_payload(**self.batch_buffer.borrow())
+                        .send()
+                        .map_err(ipc("sending a batch"))?;
+                    c.doorbell.notify().map_err(ipc("ringing the doorbell"))?;
+                    Ok(pending)
+                },
+                |p| {
+                    let Some(response) = p.receive().map_err(ipc("receiving a batch"))? else {
+                        return Ok(None);
+                    };
+                    let items = response.payload();
+                    if items.len() != n {
+                        let status = items.first().map_or(8, |r| r.header.status);
+                        return Err(ClientError::Refused(Status::from_code(status)));
+                    }
+                    items
+                        .iter()
+                        .map(Prediction::from_wire)
+                        .collect::<Result<Vec<_>, _>>()
+                        .map(Some)
+                },
+            )?;
+            out.extend(answers);
+        }
+        Ok(out)
+    }
+
+    /// Success probability for a raw wire request (see [`gaussian`] for the common case).
+    pub fn success_probability(
+        &self,
+        request: &wire::ProbabilityRequest,
+    ) -> Result<Probability, ClientError> {
+        let request = *request;
+        let timeout = self.timeout.max(Duration::from_secs(10));
+        let r = self.call(
+            timeout,
+            timeout,
+            YIELD_FOR,
+            |c| {
+                let port = c.probability_port()?;
+                let pending = port
+                    .send_copy(request)
+                    .map_err(ipc("sending probability"))?;
+                c.doorbell_probability()?
+                    .notify()
+                    .map_err(ipc("ringing the doorbell"))?;
+                Ok(pending)
+            },
+            |p| {
+                Ok(p.receive()
+                    .map_err(ipc("receiving probability"))?
+                    .map(|r| *r.payload()))
+            },
+        )?;
+        Probability::from_wire(&r)
+    }
+
+    /// Success probability of an empirical error set: `samples` holds K values per error
+    /// (physical units), e.g. measured pose errors of a real camera. Sent in chunks of
+    /// [`wire::EMPIRICAL_CAPACITY`] values; their answers are combined. `verdict` is a
+    /// [`wire::verdict`] code.
+    pub fn success_probability_empirical(
+        &self,
+        samples: &[f64],
+        verdict: u32,
+        criterion: &wire::Criterion,
+    ) -> Result<Probability, ClientError> {
+        let k = self.info.dims.max(1);
+        if samples.is_empty() || samples.len() % k != 0 {
+            return Err(ClientError::BadInput(format!(
+                "{} values are not a whole number of {k}-coordinate errors",
+                samples.len()
+            )));
+        }
+        let timeout = self.timeout.max(Duration::from_secs(10));
+        let per_chunk = (wire::EMPIRICAL_CAPACITY / k) * k;
+        let mut combined: Option<Probability> = None;
+        let mut request = Box::new(wire::EmpiricalRequest {
+            layout_version: wire::LAYOUT_VERSION,
+            dims: k as u32,
+            verdict,
+            samples: 0,
+            criterion: *criterion,
+            values: [0.0; wire::EMPIRICAL_CAPACITY],
+        });
+        for chunk in samples.chunks(per_chunk) {
+            request.samples = (chunk.len() / k) as u32;
+            request.values[..chunk.len()].copy_from_slice(chunk);
+            let r = self.call(
+                timeout,
+                timeout,
+                YIELD_FOR,
+                |c| {
+                    let port = c.empirical_port()?;
+                    let loan = port.loan_uninit().map_err(ipc("loaning samples"))?;
+                    let pending = loan
+                        .write_payload(*request)
+                        .send()
+                        .map_err(ipc("sending samples"))?;
+                    c.doorbell_probability()?
+                        .notify()
+                        .map_err(ipc("ringing the doorbell"))?;
+                    Ok(pending)
+                },
+                |p| {
+                    Ok(p.receive()
+                        .map_err(ipc("receiving a probability"))?
+                        .map(|r| *r.payload()))
+                },
+            )?;
+            let part = Probability::from_wire(&r)?;
+            combined = Some(match combined {
+                None => part,
+                Some(a) => combine(&a, &part),
+            });
+        }
+        let mut p = combined.expect("at least one chunk");
+        // The binomial standard error of the whole set as a sample of the true density.
+        p.standard_error = (p.probability * (1.0 - p.probability) / p.samples as f64).sqrt();
+        Ok(p)
+    }
+}
+
+/// The answer for two chunks of one empirical set. Each fraction is a count over the chunk's
+/// samples: the counts are recovered (rounded, exact for any count below 2^52) and divided
+/// once, so the combined answer equals the whole set's, bit for bit.
+fn combine(a: &Probability, b: &Probability) -> Probability {
+    let (na, nb) = (a.samples as f64, b.samples as f64);
+    let mix = |x: f64, y: f64| ((x * na).round() + (y * nb).round()) / (na + nb);
+    Probability {
+        probability: mix(a.probability, b.probability),
+        standard_error: f64::NAN,
+        probability_conservative: mix(a.probability_conservative, b.probability_conservative),
+        probability_optimistic: mix(a.probability_optimistic, b.probability_optimistic),
+        mass_beyond: mix(a.mass_beyond, b.mass_beyond),
+        samples: a.samples + b.samples,
+        replicates: 1,
+        estimator: a.estimator,
+        generation: a.generation.max(b.generation),
+    }
+}
+
+fn empty_request() -> wire::PredictRequest {
+    wire::PredictRequest {
+        layout_version: wire::LAYOUT_VERSION,
+        dims: 0,
+        error: [0.0; wire::MAX_DIMS],
+    }
+}
+
 /// A probability request for a Gaussian error density (mean, full covariance K x K row-major,
-/// physical units) under the recorded success criterion, by quasi-Monte Carlo.
+/// physical units) under the recorded success criterion, by quasi-Monte Carlo, with the
+/// unbiased boundary verdict.
 pub fn gaussian(
     mean: &[f64],
     covariance: &[f64],

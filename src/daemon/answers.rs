@@ -1,0 +1,371 @@
+//! The daemon's answers: from a wire request and the database being served to the wire response,
+//! with no iceoryx2 in sight (so every refusal is unit-tested here).
+//!
+//! Every request is untrusted: it lies in shared memory its client can write at any time. Each
+//! answer reads the request's fixed-size fields once, bounds every count by the request type's
+//! own capacity and by the daemon's [`Limits`](super::Limits), and answers a contradiction with
+//! an error status; nothing is read beyond the request.
+
+use latticedb_ipc_types as wire;
+use rayon::prelude::*;
+use tracing::warn;
+
+use crate::criterion::{Criterion, CriterionCache};
+use crate::db::Database;
+use crate::integrate;
+use crate::predict::{PredictError, Predictor};
+
+/// A database as currently served, with its criterion cache.
+pub(crate) struct Loaded {
+    pub(crate) db: Database,
+    pub(crate) criteria: CriterionCache,
+}
+
+impl Loaded {
+    /// A database with an empty cache (at most 64 criteria).
+    pub(crate) fn new(db: Database) -> Loaded {
+        Loaded {
+            db,
+            criteria: CriterionCache::new(64),
+        }
+    }
+}
+
+/// `info`.
+pub(crate) fn info(db: &Database, request: &wire::InfoRequest) -> wire::InfoResponse {
+    let mut response = crate::wire::info_response(db);
+    if request.layout_version != wire::LAYOUT_VERSION {
+        response.header.status = wire::Status::BadLayout as u32;
+    }
+    response
+}
+
+/// `predict` (no allocation).
+pub(crate) fn predict(db: &Database, request: &wire::PredictRequest) -> wire::PredictResponse {
+    let generation = db.generation();
+    let error = |status| wire::PredictResponse::error(status, generation);
+    if request.layout_version != wire::LAYOUT_VERSION {
+        return error(wire::Status::BadLayout);
+    }
+    let k = db.dims();
+    let m = db.output_dims();
+    if request.dims as usize != k || m > wire::MAX_OUTPUTS {
+        return error(wire::Status::BadDimension);
+    }
+    let predictor = Predictor::new(db);
+    let mut e_y = [0.0; wire::MAX_OUTPUTS];
+    match predictor.predict_into(&request.error[..k], &mut e_y[..m]) {
+        Ok(p) => crate::wire::predict_response(&p, &e_y[..m], generation),
+        Err(PredictError::NonFinite { .. }) => error(wire::Status::NonFinite),
+        Err(PredictError::WrongDims { .. } | PredictError::WrongOutputDims { .. }) => {
+            error(wire::Status::BadDimension)
+        }
+        Err(e) => {
+            warn!("predict failed: {e}");
+            error(wire::Status::Internal)
+        }
+    }
+}
+
+/// Batches at least this long are predicted on the rayon pool (in chunks of this size): below
+/// it, handing work to other threads costs more than it saves.
+const PARALLEL_BATCH: usize = 128;
+
+/// `batch`: the answers of the request's `count` errors into `out` (cleared first; its capacity
+/// is reused). A count of 0 or beyond the request's capacity or the daemon's limit is answered
+/// with one element carrying [`wire::Status::OverLimit`]; a wrong layout with one carrying
+/// [`wire::Status::BadLayout`].
+pub(crate) fn batch(
+    db: &Database,
+    request: &wire::BatchRequest,
+    max_batch: usize,
+    out: &mut Vec<wire::PredictResponse>,
+) {
+    out.clear();
+    let generation = db.generation();
+    if request.layout_version != wire::LAYOUT_VERSION {
+        out.push(wire::PredictResponse::error(
+            wire::Status::BadLayout,
+            generation,
+        ));
+        return;
+    }
+    let count = request.count as usize;
+    if count == 0 || count > wire::BATCH_CAPACITY || count > max_batch {
+        out.push(wire::PredictResponse::error(
+            wire::Status::OverLimit,
+            generation,
+        ));
+        return;
+    }
+    let requests = &request.requests[..count];
+    out.resize(
+        count,
+        wire::PredictResponse::error(wire::Status::Ok, generation),
+    );
+    if count < PARALLEL_BATCH {
+        for (slot, r) in out.iter_mut().zip(requests) {
+            *slot = predict(db, r);
+        }
+    } else {
+        out.par_chunks_mut(PARALLEL_BATCH)
+            .zip(requests.par_chunks(PARALLEL_BATCH))
+            .for_each(|(slots, requests)| {
+                for (slot, r) in slots.iter_mut().zip(requests) {
+                    *slot = predict(db, r);
+                }
+            });
+    }
+}
+
+/// Runs `f` with a predictor for `criterion` (the recorded one, or a cached table).
+fn with_predictor<R>(
+    loaded: &Loaded,
+    criterion: Option<&Criterion>,
+    f: impl FnOnce(&Predictor<'_>) -> R,
+) -> Result<R, wire::Status> {
+    let db = &loaded.db;
+    let base = Predictor::new(db);
+    match criterion {
+        None => Ok(f(&base)),
+        Some(c) => {
+            let table = loaded
+                .criteria
+                .get(c, db)
+                .map_err(|_| wire::Status::UnknownCriterion)?;
+            let predictor = base
+                .with_criterion(&table)
+                .map_err(|_| wire::Status::Internal)?;
+            Ok(f(&predictor))
+        }
+    }
+}
+
+/// `probability`: a parametric density.
+pub(crate) fn probability(
+    loaded: &Loaded,
+    request: &wire::ProbabilityRequest,
+    max_samples: usize,
+) -> wire::ProbabilityResponse {
+    let db = &loaded.db;
+    let result = crate::wire::probability_query(request, db.dims(), db.output_dims(), max_samples)
+        .and_then(|query| {
+            with_predictor(loaded, query.criterion.as_ref(), |predictor| {
+                integrate::integrate(predictor, &query.density, &query.params)
+            })
+        });
+    crate::wire::probability_response(result, db.generation())
+}
+
+/// `probability-empirical`: a chunk of an empirical error set, read where the client wrote it.
+pub(crate) fn empirical(
+    loaded: &Loaded,
+    request: &wire::EmpiricalRequest,
+) -> wire::ProbabilityResponse {
+    let db = &loaded.db;
+    let generation = db.generation();
+    let fail = |status| wire::ProbabilityResponse::error(status, generation);
+    if request.layout_version != wire::LAYOUT_VERSION {
+        return fail(wire::Status::BadLayout);
+    }
+    let k = db.dims();
+    if request.dims as usize != k || k == 0 {
+        return fail(wire::Status::BadDimension);
+    }
+    let samples = request.samples as usize;
+    if samples == 0 || samples > wire::EMPIRICAL_CAPACITY / k {
+        return fail(wire::Status::OverLimit);
+    }
+    let values = &request.values[..samples * k];
+    if values.iter().any(|v| !v.is_finite()) {
+        return fail(wire::Status::NonFinite);
+    }
+    let Some(verdict) = crate::wire::verdict_from_code(request.verdict) else {
+        return fail(wire::Status::BadRequest);
+    };
+    let result = crate::wire::criterion_from_wire(&request.criterion, db.output_dims()).and_then(
+        |criterion| {
+            with_predictor(loaded, criterion.as_ref(), |predictor| {
+                integrate::integrate_empirical(predictor, k, values, verdict)
+            })
+        },
+    );
+    crate::wire::probability_response(result, generation)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::build::build;
+    use crate::radial::RadialSchedule;
+    use crate::subtask::analytic::Star;
+
+    fn star() -> (tempfile::TempDir, Loaded) {
+        let contents = build(
+            &Star::standard(3).unwrap(),
+            &crate::lattice::icosahedron(),
+            RadialSchedule {
+                epsilon: 0.25,
+                max_radius: 2.0,
+            },
+        )
+        .unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("star.ldb");
+        crate::db::write_atomic(&path, &contents).unwrap();
+        (dir, Loaded::new(Database::open(&path).unwrap()))
+    }
+
+    fn predict_request(error: [f64; 3]) -> wire::PredictRequest {
+        let mut r = wire::PredictRequest {
+            layout_version: wire::LAYOUT_VERSION,
+            dims: 3,
+            error: [0.0; wire::MAX_DIMS],
+        };
+        r.error[..3].copy_from_slice(&error);
+        r
+    }
+
+    #[test]
+    fn a_batch_answers_exactly_its_count_and_refuses_counts_beyond_its_capacity() {
+        let (_dir, loaded) = star();
+        let db = &loaded.db;
+        let mut request = wire::BatchRequest {
+            layout_version: wire::LAYOUT_VERSION,
+            count: 0,
+            requests: [predict_request([0.1, 0.2, -0.3]); wire::BATCH_CAPACITY],
+        };
+        let single = predict(db, &request.requests[0]);
+        let mut out = Vec::new();
+        for count in [1, 7, wire::BATCH_CAPACITY] {
+            request.count = count as u32;
+            batch(db, &request, 65_536, &mut out);
+            assert_eq!(out.len(), count);
+            // NaN fields (the unused outputs) compare unequal: compare what they print.
+            assert!(out
+                .iter()
+                .all(|r| format!("{r:?}") == format!("{single:?}")));
+        }
+        for forged in [0, wire::BATCH_CAPACITY as u32 + 1, u32::MAX] {
+            request.count = forged;
+            batch(db, &request, 65_536, &mut out);
+            assert_eq!(out.len(), 1);
+            assert_eq!(out[0].header.status, wire::Status::OverLimit as u32);
+        }
+        // The daemon's own limit below the capacity holds too.
+        request.count = 8;
+        batch(db, &request, 4, &mut out);
+        assert_eq!(out[0].header.status, wire::Status::OverLimit as u32);
+        request.layout_version = 99;
+        batch(db, &request, 65_536, &mut out);
+        assert_eq!(out[0].header.status, wire::Status::BadLayout as u32);
+    }
+
+    #[test]
+    fn an_empirical_chunk_is_bounded_by_its_capacity_for_the_dimension() {
+        let (_dir, loaded) = star();
+        let mut request = wire::EmpiricalRequest {
+            layout_version: wire::LAYOUT_VERSION,
+            dims: 3,
+            verdict: wire::verdict::BOUNDARY,
+            samples: 2,
+            criterion: wire::Criterion::RECORDED,
+            values: [0.0; wire::EMPIRICAL_CAPACITY],
+        };
+        request.values[..6].copy_from_slice(&[0.1, 0.0, 0.0, 5.0, 5.0, 5.0]);
+        let r = empirical(&loaded, &request);
+        assert_eq!(r.header.status, wire::Status::Ok as u32);
+        assert_eq!(r.samples, 2);
+        assert_eq!(r.probability, 0.5);
+        assert_eq!(r.mass_beyond, 0.5);
+        let max = (wire::EMPIRICAL_CAPACITY / 3) as u32;
+        for (samples, status) in [
+            (0, wire::Status::OverLimit),
+            (max + 1, wire::Status::OverLimit),
+            (u32::MAX, wire::Status::OverLimit),
+            (max, wire::Status::Ok),
+        ] {
+            request.samples = samples;
+            assert_eq!(empirical(&loaded, &request).header.status, status as u32);
+        }
+        request.samples = 2;
+        request.dims = 4;
+        assert_eq!(
+            empirical(&loaded, &request).header.status,
+            wire::Status::BadDimension as u32
+        );
+        request.dims = 3;
+        request.values[1] = f64::NAN;
+        assert_eq!(
+            empirical(&loaded, &request).header.status,
+            wire::Status::NonFinite as u32
+        );
+        request.values[1] = 0.0;
+        request.verdict = 17;
+        assert_eq!(
+            empirical(&loaded, &request).header.status,
+            wire::Status::BadRequest as u32
+        );
+    }
+
+    #[test]
+    fn forged_predict_and_probability_fields_get_their_status() {
+        let (_dir, loaded) = star();
+        let db = &loaded.db;
+        let mut r = predict_request([0.1, 0.0, 0.0]);
+        r.dims = 9;
+        assert_eq!(
+            predict(db, &r).header.status,
+            wire::Status::BadDimension as u32
+        );
+        r.dims = 3;
+        r.error[2] = f64::INFINITY;
+        assert_eq!(
+            predict(db, &r).header.status,
+            wire::Status::NonFinite as u32
+        );
+        let mut q = wire::ProbabilityRequest {
+            layout_version: wire::LAYOUT_VERSION,
+            dims: 3,
+            density: wire::density::GAUSSIAN,
+            estimator: wire::estimator::QUASI_MONTE_CARLO,
+            verdict: wire::verdict::BOUNDARY,
+            seed: 0,
+            samples: 1 << 12,
+            mean: [0.0; wire::MAX_DIMS],
+            covariance: [0.0; wire::MAX_DIMS * wire::MAX_DIMS],
+            lower: [0.0; wire::MAX_DIMS],
+            upper: [0.0; wire::MAX_DIMS],
+            criterion: wire::Criterion::RECORDED,
+        };
+        for i in 0..3 {
+            q.covariance[i * 3 + i] = 0.25;
+        }
+        assert_eq!(
+            probability(&loaded, &q, 1 << 20).header.status,
+            wire::Status::Ok as u32
+        );
+        for (edit, status) in [
+            (
+                (|q: &mut wire::ProbabilityRequest| q.samples = 0) as fn(&mut _),
+                wire::Status::OverLimit,
+            ),
+            (|q| q.samples = u64::MAX, wire::Status::OverLimit),
+            (|q| q.density = 9, wire::Status::BadRequest),
+            (|q| q.estimator = 9, wire::Status::BadRequest),
+            (|q| q.verdict = 9, wire::Status::BadRequest),
+            (|q| q.covariance[1] = 0.2, wire::Status::NotPositiveDefinite),
+            (|q| q.mean[0] = f64::NAN, wire::Status::NonFinite),
+            (|q| q.criterion.kind = 77, wire::Status::UnknownCriterion),
+            (|q| q.dims = 8, wire::Status::BadDimension),
+            (|q| q.layout_version = 1, wire::Status::BadLayout),
+        ] {
+            let mut forged = q;
+            edit(&mut forged);
+            assert_eq!(
+                probability(&loaded, &forged, 1 << 20).header.status,
+                status as u32
+            );
+        }
+    }
+}

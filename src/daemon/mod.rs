@@ -1,0 +1,360 @@
+//! The prediction daemon: memory-maps databases and answers requests over iceoryx2 shared
+//! memory (wire types in the `latticedb-ipc-types` crate).
+//!
+//! Per database `name` (the file stem) it offers the request-response services
+//! `latticedb/<name>/info`, `.../predict`, `.../batch`, `.../probability` and
+//! `.../probability-empirical`, plus two event services the clients ring after sending
+//! (`.../doorbell` for the cheap kinds, `.../doorbell-probability`), so that in the default wait
+//! mode the daemon sleeps until there is work.
+//!
+//! Parts: [`answers`] turns a request into its response (pure, unit-tested), [`ports`] moves them
+//! through iceoryx2, [`refiner`] refines the served files in the background; this module starts
+//! and stops the threads and watches the files.
+//!
+//! Threads: one answers info, predict and batch requests of every database; another answers
+//! success-probability requests, each computed on the rayon pool. So a cheap request never waits
+//! behind an expensive one. The main thread watches the files and swaps in a replaced database
+//! (atomic rename by a writer) between requests: each request takes the current database once,
+//! so none is dropped and each is answered by exactly one generation.
+//!
+//! Every request is validated; a malformed one gets an error status and the daemon goes on. A
+//! served generation is a private snapshot of its file (see [`crate::db`]): writing the file in
+//! place, truncating or deleting it changes no answer; only a valid replacement is swapped in,
+//! and an unusable one is logged once per change of the file.
+
+use std::os::unix::fs::MetadataExt;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, RwLock};
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::*;
+use tracing::{info, warn};
+
+mod answers;
+mod ports;
+mod refiner;
+
+use answers::Loaded;
+use ports::Role;
+
+use crate::db::Database;
+
+/// How the daemon waits for requests.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum WaitMode {
+    /// Busy polling of info, predict and batch requests: the lowest latency, one core kept
+    /// busy. (Probability requests are always event-woken: they take milliseconds.)
+    Spin,
+    /// Sleep until a client rings the doorbell: near-zero idle CPU (the default).
+    Events,
+}
+
+/// Limits that keep one client from exhausting the daemon; high enough for a robot cell.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Limits {
+    /// Clients per service.
+    pub max_clients: usize,
+    /// Requests a client may have in flight per service. Kept small: iceoryx2 0.10 walks a list
+    /// sized by clients x active requests whenever a client disconnects (measured: 64 x 16 cost
+    /// about a second of daemon CPU per disconnecting client, 64 x 4 about 10 ms).
+    pub max_active_requests: usize,
+    /// Errors in one batch request.
+    pub max_batch: usize,
+    /// Points or directions in one probability request.
+    pub max_samples: usize,
+    /// Nodes (processes) per service.
+    pub max_nodes: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_clients: 64,
+            max_active_requests: 4,
+            max_batch: 65_536,
+            max_samples: 1 << 24,
+            max_nodes: 128,
+        }
+    }
+}
+
+/// Everything `serve` needs.
+#[derive(Debug, Clone)]
+pub struct DaemonConfig {
+    /// The database files.
+    pub files: Vec<PathBuf>,
+    /// Wait mode.
+    pub wait: WaitMode,
+    /// Limits.
+    pub limits: Limits,
+    /// How often the files are checked for replacement.
+    pub watch_interval: Duration,
+    /// Refine the served databases in the background (`serve --refine`), if set.
+    pub refine: Option<RefineConfig>,
+}
+
+/// Background refinement in the daemon's process: the served files are refined round by round
+/// (round-robin) on low-priority threads, each round written atomically and swapped in by the
+/// watcher like any replaced file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RefineConfig {
+    /// Simulation threads (niced to the lowest priority, so serving keeps its cores).
+    pub threads: usize,
+    /// Budget, tolerance and growth, per file.
+    pub params: crate::sampler::RefineParams,
+}
+
+/// Why the daemon could not start or stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// No database to serve.
+    #[error("no database to serve")]
+    NoDatabases,
+    /// Two files with the same service name.
+    #[error("two databases would both be served as {0:?} (names are file stems)")]
+    DuplicateName(String),
+    /// A database could not be opened.
+    #[error(transparent)]
+    Db(#[from] crate::db::DbError),
+    /// iceoryx2 failed.
+    #[error("iceoryx2: {context}: {source}")]
+    Ipc {
+        /// What the daemon was doing.
+        context: String,
+        /// iceoryx2's error.
+        source: IpcError,
+    },
+    /// The operating system refused a thread or a signal handler.
+    #[error("{context}: {source}")]
+    System {
+        /// What the daemon was doing.
+        context: &'static str,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// A serving thread panicked.
+    #[error("a serving thread panicked")]
+    Panicked,
+}
+
+/// The iceoryx2 errors the daemon can meet, kept as iceoryx2 reports them.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// Creating a node.
+    #[error(transparent)]
+    Node(#[from] iceoryx2::node::NodeCreationFailure),
+    /// A service name.
+    #[error(transparent)]
+    Name(#[from] iceoryx2::service::service_name::ServiceNameError),
+    /// Opening or creating a request-response service.
+    #[error(transparent)]
+    RequestResponse(
+        #[from] iceoryx2::service::builder::request_response::RequestResponseOpenOrCreateError,
+    ),
+    /// Opening or creating an event service.
+    #[error(transparent)]
+    Event(#[from] iceoryx2::service::builder::event::EventOpenOrCreateError),
+    /// Creating a server port.
+    #[error(transparent)]
+    Server(#[from] iceoryx2::service::port_factory::server::ServerCreateError),
+    /// Creating a listener port.
+    #[error(transparent)]
+    Listener(#[from] iceoryx2::port::listener::ListenerCreateError),
+    /// Receiving a request.
+    #[error(transparent)]
+    Receive(#[from] iceoryx2::port::ReceiveError),
+    /// Creating a waitset.
+    #[error(transparent)]
+    WaitSet(#[from] iceoryx2::waitset::WaitSetCreateError),
+    /// Attaching to a waitset.
+    #[error(transparent)]
+    Attach(#[from] iceoryx2::waitset::WaitSetAttachmentError),
+    /// Waiting on a waitset.
+    #[error(transparent)]
+    Wait(#[from] iceoryx2::waitset::WaitSetRunError),
+}
+
+/// One served file.
+pub(crate) struct Served {
+    name: String,
+    path: PathBuf,
+    current: RwLock<Arc<Loaded>>,
+}
+
+impl Served {
+    pub(crate) fn get(&self) -> Arc<Loaded> {
+        Arc::clone(&self.current.read().unwrap_or_else(|e| e.into_inner()))
+    }
+}
+
+/// The service name of a database file: its stem.
+pub fn database_name(path: &Path) -> String {
+    path.file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default()
+}
+
+/// What identifies a file version on disk (a rename gives a new inode). Never opens the file
+/// (a FIFO renamed over a served file must not block the watcher).
+fn stamp(path: &Path) -> Option<(u64, u64, i64, i64)> {
+    let m = std::fs::metadata(path).ok()?;
+    Some((m.ino(), m.len(), m.mtime(), m.mtime_nsec()))
+}
+
+/// Runs the daemon until SIGINT or SIGTERM (or `stop` is set), then returns after the serving
+/// threads have finished their current requests.
+pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonError> {
+    if config.files.is_empty() {
+        return Err(DaemonError::NoDatabases);
+    }
+    let mut served = Vec::new();
+    // Each file's version is taken before it is opened, not after serving starts: a file
+    // replaced between the two (a client can be answered, and a writer can rename a new
+    // generation over the file, before the watcher's first look) is then seen as replaced at
+    // the first check, never missed. At worst the same version is opened twice.
+    let mut stamps = Vec::new();
+    for path in &config.files {
+        let name = database_name(path);
+        if served.iter().any(|s: &Arc<Served>| s.name == name) {
+            return Err(DaemonError::DuplicateName(name));
+        }
+        stamps.push(stamp(path));
+        let db = Database::open(path)?;
+        info!(name, path = %path.display(), generation = db.generation(), dims = db.dims(), "serving");
+        served.push(Arc::new(Served {
+            name,
+            path: path.clone(),
+            current: RwLock::new(Arc::new(Loaded::new(db))),
+        }));
+    }
+    set_log_level_from_env_or(LogLevel::Error);
+    // Resources of a daemon killed with SIGKILL are stale: remove them before creating ours.
+    // Our own handlers (not iceoryx2's): SIGINT and SIGTERM set `stop`, whatever the nodes do.
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(signal, Arc::clone(&stop)).map_err(|source| {
+            DaemonError::System {
+                context: "installing a signal handler",
+                source,
+            }
+        })?;
+    }
+    let main_node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| DaemonError::Ipc {
+            context: "creating the node".into(),
+            source: e.into(),
+        })?;
+    let cleaned = main_node.try_cleanup_dead_nodes();
+    info!("stale iceoryx2 resources: {cleaned:?}");
+
+    let ready = Arc::new(std::sync::Barrier::new(3));
+    let mut threads = Vec::new();
+    for role in [Role::Cheap, Role::Probability] {
+        let (served, stop, ready, config) = (
+            served.clone(),
+            Arc::clone(&stop),
+            Arc::clone(&ready),
+            config.clone(),
+        );
+        threads.push(
+            std::thread::Builder::new()
+                .name(format!("latticedb-{role:?}").to_lowercase())
+                .spawn(move || {
+                    let result = ports::serve_role(role, &served, &config, &stop, &ready);
+                    if let Err(e) = &result {
+                        stop.store(true, Ordering::SeqCst);
+                        // Do not leave the main thread waiting on the barrier.
+                        warn!("{role:?} thread failed: {e}");
+                    }
+                    result
+                })
+                .map_err(|source| DaemonError::System {
+                    context: "spawning a serving thread",
+                    source,
+                })?,
+        );
+    }
+    // A thread that failed before the barrier sets `stop`; poll instead of blocking forever.
+    let barrier_wait = {
+        let ready = Arc::clone(&ready);
+        std::thread::spawn(move || ready.wait())
+    };
+    while !barrier_wait.is_finished() && !stop.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    if !stop.load(Ordering::SeqCst) {
+        info!(databases = served.len(), "ready");
+    }
+
+    if let Some(refine) = &config.refine {
+        let (files, stop, refine) = (config.files.clone(), Arc::clone(&stop), refine.clone());
+        std::thread::Builder::new()
+            .name("latticedb-refine".into())
+            .spawn(move || refiner::refine_in_background(&files, &refine, &stop))
+            .map_err(|source| DaemonError::System {
+                context: "spawning the refiner",
+                source,
+            })?;
+    }
+
+    let mut last_check = Instant::now();
+    let mut last_cleanup = Instant::now();
+    // The version of each file last found unusable, so that it is logged once, not every tick.
+    let mut refused: Vec<Option<(u64, u64, i64, i64)>> = vec![None; served.len()];
+    while !stop.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(20));
+        if last_cleanup.elapsed() >= Duration::from_secs(1) {
+            // Clients killed with SIGKILL leave their ports behind; reclaim them so that their
+            // places (max clients) come back even if no new process starts.
+            last_cleanup = Instant::now();
+            let state = main_node.try_cleanup_dead_nodes();
+            if state.cleanups > 0 || state.failed_cleanups > 0 {
+                info!("reclaimed dead clients: {state:?}");
+            }
+        }
+        if last_check.elapsed() < config.watch_interval {
+            continue;
+        }
+        last_check = Instant::now();
+        for ((s, old), refused) in served.iter().zip(stamps.iter_mut()).zip(refused.iter_mut()) {
+            let new = stamp(&s.path);
+            if new.is_none() || new == *old || new == *refused {
+                continue;
+            }
+            match Database::open(&s.path) {
+                Ok(db) => {
+                    info!(
+                        name = s.name,
+                        generation = db.generation(),
+                        "database replaced; swapping"
+                    );
+                    *s.current.write().unwrap_or_else(|e| e.into_inner()) =
+                        Arc::new(Loaded::new(db));
+                    *old = new;
+                    *refused = None;
+                }
+                Err(e) => {
+                    warn!(
+                        name = s.name,
+                        "replacement not usable, still serving generation {}: {e}",
+                        s.get().db.generation()
+                    );
+                    *refused = new;
+                }
+            }
+        }
+    }
+    info!("termination requested; stopping");
+    let mut result = Ok(());
+    for t in threads {
+        match t.join() {
+            Ok(Err(e)) => result = Err(e),
+            Ok(Ok(())) => {}
+            Err(_) => result = Err(DaemonError::Panicked),
+        }
+    }
+    info!("stopped");
+    result
+}

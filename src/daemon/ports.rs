@@ -1,0 +1,291 @@
+//! The daemon's iceoryx2 side: for each database the request-response services and the
+//! doorbells, one serving thread per role, and the wait loop. Answers come from [`answers`];
+//! this module only moves requests and responses.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Barrier};
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::prelude::*;
+use latticedb_ipc_types as wire;
+use tracing::warn;
+
+use super::answers;
+use super::{DaemonConfig, DaemonError, IpcError, Served, WaitMode};
+
+/// Which requests a serving thread answers: the cheap ones (info, predict, batch) or the
+/// success probabilities (milliseconds each, on the rayon pool).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Role {
+    Cheap,
+    Probability,
+}
+
+/// The context-carrying conversion of an iceoryx2 error.
+fn ipc<E: Into<IpcError>>(context: impl Into<String>) -> impl FnOnce(E) -> DaemonError {
+    let context = context.into();
+    move |e| DaemonError::Ipc {
+        context,
+        source: e.into(),
+    }
+}
+
+fn service_name(name: &str) -> Result<ServiceName, DaemonError> {
+    name.try_into().map_err(ipc(format!("service name {name}")))
+}
+
+/// Opens (or creates) a request-response service with the daemon's limits and a server on it.
+macro_rules! server {
+    ($node:expr, $name:expr, $limits:expr, $req:ty, $resp:ty) => {{
+        let name: String = $name;
+        $node
+            .service_builder(&service_name(&name)?)
+            .request_response::<$req, $resp>()
+            .max_clients($limits.max_clients)
+            .max_servers(2)
+            .max_nodes($limits.max_nodes)
+            .max_active_requests_per_client($limits.max_active_requests)
+            .open_or_create()
+            .map_err(ipc(name.clone()))?
+            .server_builder()
+    }};
+}
+
+fn doorbell(
+    node: &Node<ipc::Service>,
+    name: &str,
+    limits: &super::Limits,
+) -> Result<Listener<ipc::Service>, DaemonError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(limits.max_clients * 2)
+        .max_listeners(4)
+        .max_nodes(limits.max_nodes)
+        .open_or_create()
+        .map_err(ipc(name))?
+        .listener_builder()
+        .create()
+        .map_err(ipc(name))
+}
+
+/// A database's handler: answers everything waiting for it, returns how many.
+type Handler = Box<dyn FnMut() -> Result<usize, DaemonError>>;
+
+fn cheap_handler(
+    node: &Node<ipc::Service>,
+    s: &Arc<Served>,
+    config: &DaemonConfig,
+) -> Result<Handler, DaemonError> {
+    let limits = &config.limits;
+    let base = |kind: &str| wire::service_name(&s.name, kind);
+    let info = server!(
+        node,
+        base("info"),
+        limits,
+        wire::InfoRequest,
+        wire::InfoResponse
+    )
+    .create()
+    .map_err(ipc("info server"))?;
+    let predict = server!(
+        node,
+        base("predict"),
+        limits,
+        wire::PredictRequest,
+        wire::PredictResponse
+    )
+    .create()
+    .map_err(ipc("predict server"))?;
+    // The batch response is a slice the daemon allocates: at most one request's worth.
+    let batch = server!(
+        node,
+        base("batch"),
+        limits,
+        wire::BatchRequest,
+        [wire::PredictResponse]
+    )
+    .initial_max_slice_len(wire::BATCH_CAPACITY)
+    .create()
+    .map_err(ipc("batch server"))?;
+    let s = Arc::clone(s);
+    let max_batch = limits.max_batch;
+    let mut answers_buffer: Vec<wire::PredictResponse> = Vec::with_capacity(wire::BATCH_CAPACITY);
+    Ok(Box::new(move || {
+        let mut handled = 0;
+        while let Some(request) = info.receive().map_err(ipc("info receive"))? {
+            let loaded = s.get();
+            if let Err(e) = request.send_copy(answers::info(&loaded.db, request.payload())) {
+                warn!("info response not delivered: {e:?}");
+            }
+            handled += 1;
+        }
+        while let Some(request) = predict.receive().map_err(ipc("predict receive"))? {
+            let loaded = s.get();
+            if let Err(e) = request.send_copy(answers::predict(&loaded.db, request.payload())) {
+                warn!("predict response not delivered: {e:?}");
+            }
+            handled += 1;
+        }
+        while let Some(request) = batch.receive().map_err(ipc("batch receive"))? {
+            let loaded = s.get();
+            answers::batch(
+                &loaded.db,
+                request.payload(),
+                max_batch,
+                &mut answers_buffer,
+            );
+            let sent = request
+                .loan_slice_uninit(answers_buffer.len())
+                .map_err(|e| format!("{e:?}"))
+                .and_then(|r| {
+                    r.write_from_slice(&answers_buffer)
+                        .send()
+                        .map_err(|e| format!("{e:?}"))
+                });
+            if let Err(e) = sent {
+                warn!(
+                    "batch response of {} not delivered: {e}",
+                    answers_buffer.len()
+                );
+            }
+            handled += 1;
+        }
+        Ok(handled)
+    }))
+}
+
+fn probability_handler(
+    node: &Node<ipc::Service>,
+    s: &Arc<Served>,
+    config: &DaemonConfig,
+) -> Result<Handler, DaemonError> {
+    let limits = &config.limits;
+    let base = |kind: &str| wire::service_name(&s.name, kind);
+    let server = server!(
+        node,
+        base("probability"),
+        limits,
+        wire::ProbabilityRequest,
+        wire::ProbabilityResponse
+    )
+    .create()
+    .map_err(ipc("probability server"))?;
+    let empirical = server!(
+        node,
+        base("probability-empirical"),
+        limits,
+        wire::EmpiricalRequest,
+        wire::ProbabilityResponse
+    )
+    .create()
+    .map_err(ipc("empirical probability server"))?;
+    let s = Arc::clone(s);
+    let max_samples = limits.max_samples;
+    Ok(Box::new(move || {
+        let mut handled = 0;
+        while let Some(request) = server.receive().map_err(ipc("probability receive"))? {
+            let loaded = s.get();
+            let response = answers::probability(&loaded, request.payload(), max_samples);
+            if let Err(e) = request.send_copy(response) {
+                warn!("probability response not delivered: {e:?}");
+            }
+            handled += 1;
+        }
+        while let Some(request) = empirical
+            .receive()
+            .map_err(ipc("empirical probability receive"))?
+        {
+            let loaded = s.get();
+            let response = answers::empirical(&loaded, request.payload());
+            if let Err(e) = request.send_copy(response) {
+                warn!("empirical probability response not delivered: {e:?}");
+            }
+            handled += 1;
+        }
+        Ok(handled)
+    }))
+}
+
+/// Serves `role` for every database until `stop` is set; `ready` is passed once every service
+/// is open.
+pub(super) fn serve_role(
+    role: Role,
+    served: &[Arc<Served>],
+    config: &DaemonConfig,
+    stop: &AtomicBool,
+    ready: &Barrier,
+) -> Result<(), DaemonError> {
+    let node = NodeBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(ipc("creating the node"))?;
+    let mut listeners = Vec::new();
+    let mut handlers = Vec::new();
+    for s in served {
+        let (bell, handler) = match role {
+            Role::Cheap => ("doorbell", cheap_handler(&node, s, config)?),
+            Role::Probability => (
+                "doorbell-probability",
+                probability_handler(&node, s, config)?,
+            ),
+        };
+        listeners.push(doorbell(
+            &node,
+            &wire::service_name(&s.name, bell),
+            &config.limits,
+        )?);
+        handlers.push(handler);
+    }
+    let waitset = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(ipc("creating the waitset"))?;
+    let _guards = listeners
+        .iter()
+        .map(|l| waitset.attach_notification(l))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(ipc("attaching doorbells"))?;
+    ready.wait();
+    // Only the cheap thread spins: a probability request takes milliseconds, so a wake-up's
+    // microseconds do not matter there, while a second spinning thread would take the core
+    // the predict thread (or the client) needs on a small machine.
+    let wait = match role {
+        Role::Cheap => config.wait,
+        Role::Probability => WaitMode::Events,
+    };
+    let mut idle_rounds = 0u32;
+    while !stop.load(Ordering::Relaxed) {
+        let mut handled = 0;
+        for h in handlers.iter_mut() {
+            handled += h()?;
+        }
+        if handled > 0 {
+            continue;
+        }
+        match wait {
+            WaitMode::Spin => {
+                std::hint::spin_loop();
+                idle_rounds = idle_rounds.wrapping_add(1);
+                if idle_rounds % 1024 == 0 {
+                    // Let the other threads of a 2-core machine run now and then.
+                    std::thread::yield_now();
+                }
+            }
+            WaitMode::Events => {
+                // Wake on any doorbell, or after a while to check `stop`; drain the listeners
+                // so the next wait blocks again.
+                waitset
+                    .wait_and_process_once_with_timeout(
+                        |_| CallbackProgression::Continue,
+                        Duration::from_millis(50),
+                    )
+                    .map_err(ipc("waiting"))?;
+                for l in &listeners {
+                    let _ = l.try_wait(|_| {});
+                }
+            }
+        }
+    }
+    Ok(())
+}
