@@ -13,8 +13,9 @@
 # show every series found.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-cargo build --release -q
-B=target/release/latticedb
+# LATTICEDB=path runs that binary instead of building this checkout's.
+if [ -z "${LATTICEDB:-}" ]; then cargo build --release --quiet; fi
+B=${LATTICEDB:-$PWD/target/release/latticedb}
 W=target/refine
 mkdir -p "$W"
 

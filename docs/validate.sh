@@ -6,8 +6,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export SOURCE_DATE_EPOCH=1765670400
-cargo build --release --quiet
-B=target/release/latticedb
+# LATTICEDB=path runs that binary instead of building this checkout's.
+if [ -z "${LATTICEDB:-}" ]; then cargo build --release --quiet; fi
+B=${LATTICEDB:-$PWD/target/release/latticedb}
 W=target/validation
 mkdir -p "$W" docs/img
 build() { # subtask dims family count epsilon D name

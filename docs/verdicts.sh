@@ -10,8 +10,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export SOURCE_DATE_EPOCH=1765670400
-cargo build --release --quiet
-B=$PWD/target/release/latticedb
+# LATTICEDB=path runs that binary instead of building this checkout's.
+if [ -z "${LATTICEDB:-}" ]; then cargo build --release --quiet; fi
+B=${LATTICEDB:-$PWD/target/release/latticedb}
 W=target/verdicts
 T=target/truth   # simulated ground truth, shared with docs/validate.sh and docs/refine.sh
 mkdir -p "$W" "$T"

@@ -23,6 +23,7 @@ pub mod cells;
 pub mod criterion;
 pub mod daemon;
 pub mod db;
+pub mod fuzzing;
 pub mod integrate;
 pub mod lattice;
 pub mod plan;

@@ -91,12 +91,12 @@ pub struct OutcomeLine {
 #[derive(Debug, thiserror::Error)]
 pub enum PlanError {
     /// Reading or writing failed.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// The file.
         path: String,
         /// The cause.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// A line is malformed or inconsistent.
     #[error("{path} line {line}: {detail}")]
@@ -196,16 +196,16 @@ impl Plan {
 
     /// Reads the header line of a plan file and rebuilds the plan.
     pub fn read(path: &Path) -> Result<Plan, PlanError> {
-        let file = std::fs::File::open(path).map_err(|source| PlanError::Io {
+        let file = std::fs::File::open(path).map_err(|error| PlanError::Io {
             path: path.display().to_string(),
-            source,
+            error,
         })?;
         let mut first = String::new();
         std::io::BufReader::new(file)
             .read_line(&mut first)
-            .map_err(|source| PlanError::Io {
+            .map_err(|error| PlanError::Io {
                 path: path.display().to_string(),
-                source,
+                error,
             })?;
         #[derive(Deserialize)]
         struct Line1 {
@@ -277,9 +277,9 @@ impl Plan {
         output_axes: Option<Vec<OutputAxis>>,
     ) -> Result<Contents, PlanError> {
         let path = outcomes.display().to_string();
-        let file = std::fs::File::open(outcomes).map_err(|source| PlanError::Io {
+        let file = std::fs::File::open(outcomes).map_err(|error| PlanError::Io {
             path: path.clone(),
-            source,
+            error,
         })?;
         let samples = self.header.samples as usize;
         let mut flags = vec![0u32; samples];
@@ -293,9 +293,9 @@ impl Plan {
         };
         for (n, line) in std::io::BufReader::new(file).lines().enumerate() {
             let number = n + 1;
-            let line = line.map_err(|source| PlanError::Io {
+            let line = line.map_err(|error| PlanError::Io {
                 path: path.clone(),
-                source,
+                error,
             })?;
             if line.trim().is_empty() {
                 continue;

@@ -643,7 +643,7 @@ pub fn apply_step(
     let mut next = contents.clone();
     let mut round = step.round.clone();
     let spent = outcomes.iter().filter(|o| o.is_some()).count() as u64;
-    round.record.simulations += spent;
+    round.record.simulations = round.record.simulations.saturating_add(spent);
     let origin = StatusFlags(contents.flags[0]).contains(StatusFlags::SUCCESS);
     let max_radius = meta.max_radius;
     let tolerance = round.tolerance;
@@ -746,7 +746,7 @@ pub fn apply_step(
         round: None,
         last_step: None,
     });
-    history.simulations += spent;
+    history.simulations = history.simulations.saturating_add(spent);
     history.last_step = Some(StepRecord {
         generation: step.generation,
         digest: step.digest(),
@@ -760,7 +760,12 @@ pub fn apply_step(
         None
     };
     next.metadata.refinement = Some(history);
-    next.metadata.generation += 1;
+    next.metadata.generation = next.metadata.generation.checked_add(1).ok_or_else(|| {
+        RefineError::Mismatch(format!(
+            "the database is at generation {}, the last one a file can have",
+            meta.generation
+        ))
+    })?;
     next.metadata.samples = next.flags.len() as u64;
     next.metadata.hull_jitter = next.cells.jitter();
     Ok((next, record))

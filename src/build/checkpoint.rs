@@ -69,12 +69,12 @@ struct Record {
 #[derive(Debug, thiserror::Error)]
 pub enum CheckpointError {
     /// Reading or writing failed.
-    #[error("checkpoint {path}: {source}")]
+    #[error("checkpoint {}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
         /// The cause.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The file belongs to another build.
     #[error("checkpoint {path} belongs to a different build ({field} differs); delete it to start over, or choose another output file")]
@@ -123,9 +123,9 @@ impl Checkpoint {
         path: &Path,
         header: &CheckpointHeader,
     ) -> Result<(Checkpoint, CheckpointHeader, Finished), CheckpointError> {
-        let io = |source| CheckpointError::Io {
+        let io = |error| CheckpointError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         };
         let samples = header.samples as usize;
         if !path.exists() {
@@ -218,9 +218,9 @@ impl Checkpoint {
         })
         .expect("record serialises");
         line.push(b'\n');
-        let io = |source| CheckpointError::Io {
+        let io = |error| CheckpointError::Io {
             path: self.path.clone(),
-            source,
+            error,
         };
         self.file.write_all(&line).map_err(io)?;
         if self.last_sync.elapsed() >= SYNC_INTERVAL {
@@ -232,17 +232,17 @@ impl Checkpoint {
 
     /// Flushes everything to disk.
     pub fn sync(&mut self) -> Result<(), CheckpointError> {
-        self.file.sync_data().map_err(|source| CheckpointError::Io {
+        self.file.sync_data().map_err(|error| CheckpointError::Io {
             path: self.path.clone(),
-            source,
+            error,
         })
     }
 
     /// Deletes the checkpoint: call once the database it fed is safely written.
     pub fn remove(self) -> Result<(), CheckpointError> {
-        std::fs::remove_file(&self.path).map_err(|source| CheckpointError::Io {
+        std::fs::remove_file(&self.path).map_err(|error| CheckpointError::Io {
             path: self.path.clone(),
-            source,
+            error,
         })
     }
 }

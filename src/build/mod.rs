@@ -92,6 +92,9 @@ pub fn build_file(
     out: &Path,
     progress: bool,
 ) -> Result<Contents, BuildError> {
+    // Before anything is simulated: an output that cannot be written (a directory, a missing
+    // folder) would only be found out after every simulation ran.
+    crate::db::check_writable(out)?;
     let checkpoint = Checkpoint::path_for(out);
     let options = BuildOptions {
         checkpoint: Some(checkpoint.clone()),
@@ -99,10 +102,10 @@ pub fn build_file(
     };
     let contents = build_with(subtask, set, schedule, &options)?;
     crate::db::write_atomic(out, &contents)?;
-    std::fs::remove_file(&checkpoint).map_err(|source| {
+    std::fs::remove_file(&checkpoint).map_err(|error| {
         BuildError::Checkpoint(CheckpointError::Io {
             path: checkpoint,
-            source,
+            error,
         })
     })?;
     Ok(contents)

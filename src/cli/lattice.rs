@@ -95,24 +95,24 @@ pub(crate) fn lattice_command(args: &LatticeArgs) -> Result<()> {
             "hull_jitter": cells.jitter(),
             "build_seconds": { "lattice": lattice_s, "cells": cells_s },
         });
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        outln!("{}", serde_json::to_string_pretty(&out)?);
     } else {
-        println!("dimensions            {}", set.dims());
-        println!("family                {}", family);
-        println!("directions            {}", set.len());
-        println!("cells                 {}", cells.len());
-        println!(
+        outln!("dimensions            {}", set.dims());
+        outln!("family                {}", family);
+        outln!("directions            {}", set.len());
+        outln!("cells                 {}", cells.len());
+        outln!(
             "covering radius       {:.4} rad ({:.2} deg)",
             covering,
             covering.to_degrees()
         );
-        println!("hull jitter           {:e}", cells.jitter());
-        println!(
+        outln!("hull jitter           {:e}", cells.jitter());
+        outln!(
             "min neighbour angle   {:.4} rad ({:.2} deg)",
             min_angle,
             min_angle.to_degrees()
         );
-        println!(
+        outln!(
             "build time            {:.3} s (lattice {:.3} s, cells {:.3} s)",
             lattice_s + cells_s,
             lattice_s,

@@ -4,6 +4,15 @@
 
 use anyhow::{bail, Result};
 
+/// `println!` that returns the write's error instead of panicking: a closed stdout (`| head`)
+/// ends the command, quietly (see `main`).
+macro_rules! outln {
+    ($($t:tt)*) => {{
+        use std::io::Write as _;
+        writeln!(std::io::stdout().lock(), $($t)*)?
+    }};
+}
+
 pub(crate) mod build;
 pub(crate) mod lattice;
 pub(crate) mod plan;
@@ -29,11 +38,11 @@ pub(crate) use latticedb::daemon::database_name;
 /// Prints a flat JSON report: pretty JSON with `--json`, otherwise one `key  value` line each.
 pub(crate) fn print_report(out: &serde_json::Value, as_json: bool) -> Result<()> {
     if as_json {
-        println!("{}", serde_json::to_string_pretty(out)?);
+        outln!("{}", serde_json::to_string_pretty(out)?);
     } else if let Some(fields) = out.as_object() {
         let width = fields.keys().map(String::len).max().unwrap_or(0);
         for (key, value) in fields {
-            println!("{key:<width$}  {value}");
+            outln!("{key:<width$}  {value}");
         }
     }
     Ok(())

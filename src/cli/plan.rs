@@ -192,6 +192,7 @@ pub(crate) fn import_command(args: &ImportArgs) -> Result<()> {
                 .collect::<Result<Vec<_>>>()?,
         )
     };
+    db::check_writable(&args.out)?;
     let contents = plan.import(&args.outcomes, outputs)?;
     db::write_atomic(&args.out, &contents)?;
     eprintln!(

@@ -146,7 +146,7 @@ pub(crate) fn ipc_layout_command(args: &IpcLayoutArgs) -> Result<()> {
         })
         .collect();
     if args.json {
-        println!(
+        outln!(
             "{}",
             serde_json::to_string_pretty(&json!({
                 "layout_version": latticedb_ipc_types::LAYOUT_VERSION,
@@ -155,11 +155,13 @@ pub(crate) fn ipc_layout_command(args: &IpcLayoutArgs) -> Result<()> {
         );
     } else {
         for l in latticedb_ipc_types::layouts() {
-            println!("{} (size {}, align {})", l.type_name, l.size, l.align);
+            outln!("{} (size {}, align {})", l.type_name, l.size, l.align);
             for f in &l.fields {
-                println!(
+                outln!(
                     "  {:<32} offset {:>4}  size {:>4}",
-                    f.name, f.offset, f.size
+                    f.name,
+                    f.offset,
+                    f.size
                 );
             }
         }

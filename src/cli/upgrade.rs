@@ -15,12 +15,12 @@ pub(crate) struct UpgradeArgs {
 pub(crate) fn upgrade_command(args: &UpgradeArgs) -> Result<()> {
     for file in &args.files {
         match upgrade_file(file)? {
-            Upgrade::AlreadyCurrent => println!(
+            Upgrade::AlreadyCurrent => outln!(
                 "{}: already format version {}, unchanged",
                 file.display(),
                 latticedb::db::FORMAT_VERSION
             ),
-            Upgrade::Converted { from } => println!(
+            Upgrade::Converted { from } => outln!(
                 "{}: converted from format version {from} to {}",
                 file.display(),
                 latticedb::db::FORMAT_VERSION

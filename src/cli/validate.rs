@@ -138,9 +138,9 @@ pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
         )?;
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        println!(
+        outln!(
             "{} ({} directions), {} perturbations, sigma {:?}",
             meta.subtask,
             database.direction_count(),
@@ -154,7 +154,7 @@ pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
             ("interpolated", &validation.interpolated),
             ("optimistic", &validation.optimistic),
         ] {
-            println!(
+            outln!(
                 "{name:<19} correct {:6.2} %  successes found {:6.2} %  FP among failures {:5.2} %",
                 100.0 * c.accuracy(),
                 100.0 * (1.0 - c.false_negative_rate()),
@@ -162,12 +162,12 @@ pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
             );
         }
         if let Some(o) = &validation.outputs {
-            println!(
+            outln!(
                 "e_y relative RMSE over {} successes: {:.4} at the corner radius, {:.4} at the own radius",
                 o.compared, o.relative_rmse_at_corner_radius, o.relative_rmse_at_own_radius
             );
         }
-        println!(
+        outln!(
             "beyond D: {}; simulations took {:.1} s; report and pictures in {}",
             validation.beyond,
             validation.simulation_seconds,
@@ -234,7 +234,7 @@ pub(crate) fn plot_curves_command(args: &PlotCurvesArgs) -> Result<()> {
         &series,
     )?;
     for f in files {
-        println!("{}", f.display());
+        outln!("{}", f.display());
     }
     Ok(())
 }

@@ -1,5 +1,7 @@
 //! The daemon's answers: from a wire request and the database being served to the wire response,
-//! with no iceoryx2 in sight (so every refusal is unit-tested here).
+//! with no iceoryx2 in sight (so every refusal is unit-tested here, and the fuzz harness in
+//! `fuzz/` and `tests/fuzz.rs` drives these functions with arbitrary requests). Another transport
+//! could answer with them too.
 //!
 //! Every request is untrusted: it lies in shared memory its client can write at any time. Each
 //! answer reads the request's fixed-size fields once, bounds every count by the request type's
@@ -16,14 +18,16 @@ use crate::integrate;
 use crate::predict::{PredictError, Predictor};
 
 /// A database as currently served, with its criterion cache.
-pub(crate) struct Loaded {
-    pub(crate) db: Database,
-    pub(crate) criteria: CriterionCache,
+pub struct Loaded {
+    /// The database.
+    pub db: Database,
+    /// Success tables of the criteria asked for.
+    pub criteria: CriterionCache,
 }
 
 impl Loaded {
     /// A database with an empty cache (at most 64 criteria).
-    pub(crate) fn new(db: Database) -> Loaded {
+    pub fn new(db: Database) -> Loaded {
         Loaded {
             db,
             criteria: CriterionCache::new(64),
@@ -32,7 +36,7 @@ impl Loaded {
 }
 
 /// `info`.
-pub(crate) fn info(db: &Database, request: &wire::InfoRequest) -> wire::InfoResponse {
+pub fn info(db: &Database, request: &wire::InfoRequest) -> wire::InfoResponse {
     let mut response = crate::wire::info_response(db);
     if request.layout_version != wire::LAYOUT_VERSION {
         response.header.status = wire::Status::BadLayout as u32;
@@ -41,7 +45,7 @@ pub(crate) fn info(db: &Database, request: &wire::InfoRequest) -> wire::InfoResp
 }
 
 /// `predict` (no allocation).
-pub(crate) fn predict(db: &Database, request: &wire::PredictRequest) -> wire::PredictResponse {
+pub fn predict(db: &Database, request: &wire::PredictRequest) -> wire::PredictResponse {
     let generation = db.generation();
     let error = |status| wire::PredictResponse::error(status, generation);
     if request.layout_version != wire::LAYOUT_VERSION {
@@ -75,7 +79,7 @@ const PARALLEL_BATCH: usize = 128;
 /// is reused). A count of 0 or beyond the request's capacity or the daemon's limit is answered
 /// with one element carrying [`wire::Status::OverLimit`]; a wrong layout with one carrying
 /// [`wire::Status::BadLayout`].
-pub(crate) fn batch(
+pub fn batch(
     db: &Database,
     request: &wire::BatchRequest,
     max_batch: usize,
@@ -142,7 +146,7 @@ fn with_predictor<R>(
 }
 
 /// `probability`: a parametric density.
-pub(crate) fn probability(
+pub fn probability(
     loaded: &Loaded,
     request: &wire::ProbabilityRequest,
     max_samples: usize,
@@ -158,10 +162,7 @@ pub(crate) fn probability(
 }
 
 /// `probability-empirical`: a chunk of an empirical error set, read where the client wrote it.
-pub(crate) fn empirical(
-    loaded: &Loaded,
-    request: &wire::EmpiricalRequest,
-) -> wire::ProbabilityResponse {
+pub fn empirical(loaded: &Loaded, request: &wire::EmpiricalRequest) -> wire::ProbabilityResponse {
     let db = &loaded.db;
     let generation = db.generation();
     let fail = |status| wire::ProbabilityResponse::error(status, generation);

@@ -31,11 +31,11 @@ use std::time::{Duration, Instant};
 use iceoryx2::prelude::*;
 use tracing::{info, warn};
 
-mod answers;
+pub mod answers;
 mod ports;
 mod refiner;
 
-use answers::Loaded;
+pub use answers::Loaded;
 use ports::Role;
 
 use crate::db::Database;

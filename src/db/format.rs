@@ -481,3 +481,28 @@ pub(super) fn check_sections(path: &Path, plan: &Plan, bytes: &[u8]) -> Result<(
     }
     Ok(())
 }
+
+/// Recomputes the header's and every section's checksum of an encoded file in place (as far
+/// as its header and table can be read): what a writer with a bug, or a crafted file, looks
+/// like to a reader. For tests and fuzzing, which must get past the checksums to exercise the
+/// content checks behind them.
+pub fn reseal(bytes: &mut [u8]) {
+    if bytes.len() < first_section() {
+        return;
+    }
+    let mut entries = [SectionEntry::zeroed(); SECTION_COUNT];
+    for (i, e) in entries.iter_mut().enumerate() {
+        let at = HEADER_BYTES + i * ENTRY_BYTES;
+        *e = bytemuck::pod_read_unaligned(&bytes[at..at + ENTRY_BYTES]);
+        let start = e.offset as usize;
+        let end = e.offset.saturating_add(e.length) as usize;
+        let padded = end.saturating_add(padding(end));
+        if start <= padded && padded <= bytes.len() {
+            e.checksum = crc32fast::hash(&bytes[start..padded]);
+        }
+        bytes[at..at + ENTRY_BYTES].copy_from_slice(bytemuck::bytes_of(e));
+    }
+    let mut header: Header = bytemuck::pod_read_unaligned(&bytes[..HEADER_BYTES]);
+    header.checksum = header_checksum(&header, &bytes[HEADER_BYTES..first_section()]);
+    bytes[..HEADER_BYTES].copy_from_slice(bytemuck::bytes_of(&header));
+}

@@ -391,6 +391,23 @@ impl Database {
         Database::from_snapshot(path, map, plan)
     }
 
+    /// Reads a database from `bytes` (a file's whole content) with every check of
+    /// [`Database::open`]; `label` names it in errors. For tools, tests and fuzzing.
+    pub fn from_bytes(label: impl AsRef<Path>, bytes: &[u8]) -> Result<Database, DbError> {
+        let path = label.as_ref().to_path_buf();
+        let io = |error| DbError::Io {
+            path: path.clone(),
+            error,
+        };
+        let prefix = &bytes[..bytes.len().min(format::first_section())];
+        let plan = format::plan(&path, prefix, bytes.len() as u64)?;
+        let mut map = MmapMut::map_anon(bytes.len()).map_err(io)?;
+        map.copy_from_slice(bytes);
+        let map = map.make_read_only().map_err(io)?;
+        format::check_sections(&path, &plan, &map)?;
+        Database::from_snapshot(path, map, plan)
+    }
+
     fn from_snapshot(path: PathBuf, map: Mmap, plan: Plan) -> Result<Database, DbError> {
         let (start, end) = plan.range(Section::Metadata);
         let metadata: Metadata =

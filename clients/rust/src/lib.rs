@@ -64,12 +64,26 @@ pub enum IpcError {
     Notify(#[from] iceoryx2::port::notifier::NotifierNotifyError),
 }
 
+/// A name as messages show it: the first 64 characters, then an ellipsis (a name of any length
+/// can be asked for; an error message stays readable).
+pub fn shown(name: &str) -> String {
+    const SHOWN: usize = 64;
+    match name.char_indices().nth(SHOWN) {
+        None => format!("{name:?}"),
+        Some((end, _)) => format!(
+            "{:?}... ({} characters)",
+            &name[..end],
+            name.chars().count()
+        ),
+    }
+}
+
 /// Why a call failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
     /// No daemon serves this database (within the connect timeout).
     #[error(
-        "no latticedb daemon serves {name:?} (waited {waited:?}; {why}); start one with `latticedb serve`"
+        "no latticedb daemon serves {} (waited {waited:?}; {why}); start one with `latticedb serve`", shown(name)
     )]
     NotServed {
         /// Database name.
@@ -80,7 +94,10 @@ pub enum ClientError {
         why: String,
     },
     /// The daemon serves the database but has no room for another client.
-    #[error("the latticedb daemon serving {name:?} is full at {limit} clients; try again later")]
+    #[error(
+        "the latticedb daemon serving {} is full at {limit} clients; try again later",
+        shown(name)
+    )]
     Full {
         /// Database name.
         name: String,
@@ -89,7 +106,10 @@ pub enum ClientError {
     },
     /// The daemon serves the database without a service this client needs (another version
     /// of latticedb, or another program on the name).
-    #[error("the daemon serving {name:?} has no usable {service} service ({why})")]
+    #[error(
+        "the daemon serving {} has no usable {service} service ({why})",
+        shown(name)
+    )]
     MissingService {
         /// Database name.
         name: String,
@@ -380,7 +400,7 @@ impl Connection {
         wire::service_name(name, kind)
             .as_str()
             .try_into()
-            .map_err(|e| ClientError::BadInput(format!("database name {name:?}: {e:?}")))
+            .map_err(|e| ClientError::BadInput(format!("database name {}: {e:?}", shown(name))))
     }
 
     /// Opens a connection and probes it with `info` (answered only by a live daemon).
