@@ -348,7 +348,9 @@ impl<'a> RaysRef<'a> {
         }
         for k in 0..directions {
             let (a, b) = (self.offsets[k], self.offsets[k + 1]);
-            if b < a || (b - a) as usize > steps + 1 {
+            // Monotone so far and within the boundaries (a later offset could still come
+            // down to the count the last one names).
+            if b < a || (b - a) as usize > steps + 1 || b as usize > self.boundaries.len() {
                 return Err(format!("ray {k} has offsets {a}..{b}"));
             }
             let mut previous = 0.0f64;

@@ -208,7 +208,7 @@ fn density_precision(meta: &crate::db::Metadata, sigma: &[f64]) -> Result<Vec<f6
 fn corner_centroid(view: &CellsRef<'_>, c: usize) -> Option<[f64; MAX_DIMS]> {
     let k = view.dims;
     let mut u = [0.0f64; MAX_DIMS];
-    for &i in view.cell_corners(c) {
+    for &i in view.cell_corners(c).iter() {
         for (x, y) in u[..k].iter_mut().zip(view.direction(i as usize)) {
             *x += y;
         }

@@ -187,7 +187,7 @@ fn assert_closed_and_non_degenerate(cells: &Cells) {
         assert_eq!(sorted.len(), k, "cell {cell} repeats a corner");
         // Neighbour across the face opposite corner j shares exactly the other K-1 corners.
         for j in 0..k {
-            let other = view.neighbours[cell * k + j] as usize;
+            let other = view.cell_neighbours(cell)[j] as usize;
             assert_ne!(other, cell);
             let shared = view
                 .cell_corners(other)
@@ -195,10 +195,10 @@ fn assert_closed_and_non_degenerate(cells: &Cells) {
                 .filter(|c| corners.contains(c))
                 .count();
             assert_eq!(shared, k - 1, "cells {cell} and {other} are not adjacent");
-            assert!(view.neighbours[other * k..(other + 1) * k].contains(&(cell as u32)));
+            assert!(view.cell_neighbours(other).contains(&(cell as u32)));
         }
         // Non-zero volume: the corner matrix is well conditioned.
-        let sv = corner_matrix(k, view.directions, corners)
+        let sv = corner_matrix(k, view.directions, &corners)
             .svd(false, false)
             .singular_values;
         let condition = sv.max() / sv.min();

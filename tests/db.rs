@@ -33,8 +33,7 @@ fn a_written_database_reads_back_identically() {
     let read = Database::open(&path).unwrap();
     let (a, b) = (contents.cells.as_ref(), read.cells());
     assert_eq!(a.directions, b.directions);
-    assert_eq!(a.corners, b.corners);
-    assert_eq!(a.neighbours, b.neighbours);
+    assert_eq!(a.records, b.records);
     assert_eq!(a.start, b.start);
     assert_eq!(a.guide, b.guide);
     assert_eq!(read.flags(), &contents.flags[..]);
@@ -168,6 +167,56 @@ fn a_version_1_file_is_refused_with_the_way_to_convert_it() {
     let message = Database::open(&path).unwrap_err().to_string();
     assert!(message.contains("format version 1"), "{message}");
     assert!(message.contains("latticedb upgrade"), "{message}");
+}
+
+#[test]
+fn a_version_2_file_upgrades_to_exactly_the_file_a_rebuild_writes() {
+    // The fixtures are the shipped databases as format 2 wrote them; data/ holds the same
+    // builds written by this version (data/regenerate.sh): converting must give those bytes.
+    for (fixture, shipped) in [
+        ("place-2d-6-v2.ldb", "place-2d-6.ldb"),
+        ("place-3d-42-v2.ldb", "place-3d-42.ldb"),
+    ] {
+        let dir = tempfile::tempdir().unwrap();
+        let path = fixture_copy(dir.path(), fixture);
+        let message = Database::open(&path).unwrap_err().to_string();
+        assert!(message.contains("format version 2"), "{message}");
+        assert!(message.contains("latticedb upgrade"), "{message}");
+        assert_eq!(
+            db::upgrade::upgrade_file(&path).unwrap(),
+            db::upgrade::Upgrade::Converted { from: 2 }
+        );
+        let rebuilt = std::fs::read(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("data")
+                .join(shipped),
+        )
+        .unwrap();
+        assert!(
+            std::fs::read(&path).unwrap() == rebuilt,
+            "{fixture}: the upgrade differs from data/{shipped}"
+        );
+    }
+}
+
+#[test]
+fn a_damaged_version_2_file_is_not_converted() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = fixture_copy(dir.path(), "place-2d-6-v2.ldb");
+    let original = std::fs::read(&path).unwrap();
+    let mut damaged = original.clone();
+    let last = damaged.len() - 100;
+    damaged[last] ^= 0x40;
+    std::fs::write(&path, &damaged).unwrap();
+    let message = db::upgrade::upgrade_file(&path).unwrap_err().to_string();
+    assert!(message.contains("checksum"), "{message}");
+    assert_eq!(
+        std::fs::read(&path).unwrap(),
+        damaged,
+        "a refused file is left alone"
+    );
+    std::fs::write(&path, &original[..original.len() - 64]).unwrap();
+    assert!(db::upgrade::upgrade_file(&path).is_err());
 }
 
 /// The predictions the version-1 code made on a fixture (written by that code).
@@ -380,17 +429,18 @@ fn crafted_files_with_valid_checksums_are_refused() {
         "wrong neighbour",
         open_crafted(|c| {
             let view = c.cells.as_ref();
-            let mut neighbours = view.neighbours.to_vec();
+            let mut records = view.records.to_vec();
             let wrong = (1..view.len())
                 .find(|&x| !view.cell_neighbours(0).contains(&(x as u32)))
                 .unwrap();
-            neighbours[0] = wrong as u32;
-            c.cells = crafted_cells(&c.cells, Some(neighbours), None);
+            // Cell 0's first neighbour: the word after its K normal coordinates.
+            records[view.dims] = wrong as u32;
+            c.cells = crafted_cells(&c.cells, Some(records), None);
         }),
         "do not share the face",
     );
     // Cells whose corners are other directions than they were built on (two swapped): the
-    // structure holds, the geometry does not.
+    // structure holds, the geometry does not (the stored normals no longer fit the corners).
     refused(
         "directions swapped",
         open_crafted(|c| {
@@ -401,7 +451,19 @@ fn crafted_files_with_valid_checksums_are_refused() {
             }
             c.cells = crafted_cells(&c.cells, None, Some(directions));
         }),
-        "not convex",
+        "stored normal is not its facet's",
+    );
+    // A normal that would send walks astray: one coordinate of cell 3's off by 1 %.
+    refused(
+        "normal tampered",
+        open_crafted(|c| {
+            let view = c.cells.as_ref();
+            let mut records = view.records.to_vec();
+            let at = 3 * latticedb::cells::record_words(view.dims);
+            records[at] = (f32::from_bits(records[at]) * 1.01 + 0.01).to_bits();
+            c.cells = crafted_cells(&c.cells, Some(records), None);
+        }),
+        "stored normal is not its facet's",
     );
     // A boundary beyond D, and brackets out of order.
     refused(
@@ -417,6 +479,16 @@ fn crafted_files_with_valid_checksums_are_refused() {
         }),
         "ray boundaries",
     );
+    // An offset past the boundaries that a later one comes back from (found by tests/fuzz.rs:
+    // it once made validation itself read out of bounds).
+    refused(
+        "ray offset past the end",
+        open_crafted(|c| {
+            let count = c.rays.boundaries.len() as u32;
+            c.rays.offsets[1] = count + 5;
+        }),
+        "ray 0 has offsets",
+    );
     // Rays that do not cover the boundaries.
     refused(
         "ray offsets",
@@ -428,18 +500,18 @@ fn crafted_files_with_valid_checksums_are_refused() {
     );
 }
 
-/// Cells with another neighbour table or other directions (bypassing every check, as a crafted
-/// file would).
+/// Cells with other records or other directions (bypassing every check, as a crafted file
+/// would).
 fn crafted_cells(
     cells: &latticedb::cells::Cells,
-    neighbours: Option<Vec<u32>>,
+    records: Option<Vec<u32>>,
     directions: Option<Vec<f64>>,
 ) -> latticedb::cells::Cells {
     let view = cells.as_ref();
-    let neighbours = neighbours.unwrap_or_else(|| view.neighbours.to_vec());
+    let records = records.unwrap_or_else(|| view.records.to_vec());
     let directions = directions.unwrap_or_else(|| view.directions.to_vec());
     let crafted = latticedb::cells::CellsRef {
-        neighbours: &neighbours,
+        records: &records,
         directions: &directions,
         ..view
     };

@@ -1,12 +1,13 @@
 //! What a triangulation read from a file must satisfy before any query runs on it.
 //!
-//! The file stores only corners, neighbours, start cells and the guide; the geometry they imply
-//! is recomputed here from the directions, never trusted:
+//! The file stores cell records (normal, neighbours, corners), start cells and the guide; the
+//! geometry they imply is recomputed here from the directions, never trusted:
 //!
 //! - structure: consistent lengths, every index in range, distinct corners, unit directions,
 //!   start cells that hold their direction, guide entries that name cells;
 //! - adjacency: the neighbour across the face opposite corner `j` shares exactly the other K-1
 //!   corners and names this cell back (so the cells form a closed triangulation);
+//! - the stored normals: each is its facet's (solved from the corners) to f32 rounding;
 //! - geometry: every corner matrix is solvable with pivots within [`MAX_PIVOT_RATIO`] of each
 //!   other, and the hull is locally convex: each neighbour's far corner lies on the origin's
 //!   side of this cell's facet plane. A closed, locally convex polyhedral surface around the
@@ -27,6 +28,10 @@ pub const MAX_PIVOT_RATIO: f64 = 1e9;
 /// Slack of the local convexity test (`y . q <= 1 + CONVEXITY_SLACK`), as at build time.
 const CONVEXITY_SLACK: f64 = 1e-9;
 
+/// How far a stored f32 normal coordinate may be from the facet's, relative to the normal's
+/// largest coordinate: f32 rounding is 6e-8.
+const NORMAL_ROUNDING: f64 = 1e-6;
+
 /// Checks `cells` (see the module documentation); the message names the first problem found.
 pub fn validate(cells: &CellsRef<'_>) -> Result<(), String> {
     structure(cells)?;
@@ -45,7 +50,8 @@ fn structure(cells: &CellsRef<'_>) -> Result<(), String> {
         return Err(format!("dimension {k} is not supported"));
     }
     let n = cells.directions.len() / k;
-    let c = cells.corners.len() / k;
+    let words = super::record_words(k);
+    let c = cells.records.len() / words;
     if cells.directions.len() != n * k || n < k + 1 || n > MAX_CELL_DIRECTIONS {
         return Err(format!(
             "{} direction coordinates do not make between {} and {MAX_CELL_DIRECTIONS} {k}-vectors",
@@ -53,17 +59,10 @@ fn structure(cells: &CellsRef<'_>) -> Result<(), String> {
             k + 1
         ));
     }
-    if cells.corners.len() != c * k || c == 0 {
+    if cells.records.len() != c * words || c == 0 {
         return Err(format!(
-            "{} corner indices do not make cells of {k}",
-            cells.corners.len()
-        ));
-    }
-    if cells.neighbours.len() != c * k {
-        return Err(format!(
-            "{} neighbours for {c} cells (expected {})",
-            cells.neighbours.len(),
-            c * k
+            "{} words do not make cell records of {words}",
+            cells.records.len()
         ));
     }
     if cells.start.len() != n {
@@ -88,7 +87,8 @@ fn structure(cells: &CellsRef<'_>) -> Result<(), String> {
             return Err(format!("direction {i} has norm {norm}, not 1"));
         }
     }
-    for (cell, corners) in cells.corners.chunks_exact(k).enumerate() {
+    for (cell, record) in cells.records.chunks_exact(words).enumerate() {
+        let corners = cells.cell_corners(cell);
         for (a, &x) in corners.iter().enumerate() {
             if x as usize >= n {
                 return Err(format!("cell {cell} names direction {x} of {n}"));
@@ -97,16 +97,16 @@ fn structure(cells: &CellsRef<'_>) -> Result<(), String> {
                 return Err(format!("cell {cell} names direction {x} twice"));
             }
         }
-    }
-    if let Some(i) = (0..cells.neighbours.len()).find(|&i| {
-        let x = cells.neighbours[i] as usize;
-        x >= c || x == i / k
-    }) {
-        return Err(format!(
-            "cell {} has invalid neighbour {}",
-            i / k,
-            cells.neighbours[i]
-        ));
+        if k % 2 == 1 && record[words - 1] >> 16 != 0 {
+            return Err(format!("cell {cell}'s record has a stray padding value"));
+        }
+        if let Some(&x) = cells
+            .cell_neighbours(cell)
+            .iter()
+            .find(|&&x| x as usize >= c || x as usize == cell)
+        {
+            return Err(format!("cell {cell} has invalid neighbour {x}"));
+        }
     }
     for (i, &s) in cells.start.iter().enumerate() {
         if s as usize >= c || !cells.cell_corners(s as usize).contains(&(i as u16)) {
@@ -139,8 +139,19 @@ fn geometry(cells: &CellsRef<'_>, cell: usize) -> Result<(), String> {
             ))
         }
     };
+    // The stored f32 normal is the facet's, to its rounding: it guides every walk.
+    let stored = cells.stored_normal(cell);
+    let scale = y[..k].iter().map(|v| v.abs()).fold(1.0f64, f64::max);
+    for (j, (s, e)) in stored[..k].iter().zip(&y[..k]).enumerate() {
+        let off = (*s as f64 - e).abs();
+        if off.is_nan() || off > NORMAL_ROUNDING * scale {
+            return Err(format!(
+                "cell {cell}'s stored normal is not its facet's (coordinate {j}: {s} instead of {e})"
+            ));
+        }
+    }
     for j in 0..k {
-        let other = cells.neighbours[cell * k + j] as usize;
+        let other = cells.cell_neighbours(cell)[j] as usize;
         let theirs = cells.cell_corners(other);
         // The shared face: every corner but j, each in the neighbour too.
         let shared = own

@@ -5,7 +5,7 @@ use std::collections::HashMap;
 
 use rayon::prelude::*;
 
-use super::{locate, Cells, CellsError, MAX_CELL_DIRECTIONS};
+use super::{Cells, CellsError, MAX_CELL_DIRECTIONS};
 use crate::lattice::{self, DirectionSet, MAX_DIMS};
 
 /// Largest change (per coordinate, before re-normalising) made to a direction whose exact hull
@@ -84,7 +84,7 @@ fn triangulate(set: &DirectionSet, jitter: f64, max_condition: f64) -> Result<Ce
     let corners = hull_facets(dims, &directions)?;
     let count = corners.len() / dims;
     // The facet normals (column sums of each inverse corner matrix) serve the checks below;
-    // they are not stored (queries solve from the corners).
+    // the stored ones are solved again as a file's are (`Cells::with_normals`).
     let normals = facet_normals_checked(dims, &directions, &corners, max_condition)?;
     let neighbours = facet_adjacency(dims, &corners)?;
 
@@ -124,20 +124,9 @@ fn triangulate(set: &DirectionSet, jitter: f64, max_condition: f64) -> Result<Ce
         }
     }
 
-    let mut cells = Cells {
-        dims,
-        jitter,
-        directions,
-        corners,
-        neighbours,
-        start,
-        guide_resolution: 0,
-        guide: Vec::new(),
-    };
-    let resolution = locate::choose_guide_resolution(dims, count);
-    cells.guide = locate::build_guide(&cells.as_ref(), resolution);
-    cells.guide_resolution = resolution;
-    Ok(cells)
+    let cells = Cells::with_normals(dims, jitter, directions, &corners, &neighbours, start)
+        .map_err(|cell| CellsError::Degenerate { cell, det: 0.0 })?;
+    Ok(cells.with_guide())
 }
 
 /// Runs qhull on the (jittered) directions and returns the facets' corner indices (`C * K`).

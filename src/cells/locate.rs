@@ -1,14 +1,21 @@
-//! Query time: the cube-map guide, the visibility walk and the brute-force reference.
+//! Query time: the cube-map guide, the greedy walk over facet normals, the exact visibility walk
+//! that backs it, and the brute-force reference.
 //!
-//! A query costs a guide lookup (O(K)) and one K x K solve per cell visited: the weights
-//! `w = A^-1 u` of the current cell come from Gaussian elimination with partial pivoting on its
-//! corner directions, monomorphised per K (2..=8) so that it unrolls, on the stack. If every
-//! weight is at least `-WEIGHT_TOLERANCE` the cell contains `u`; otherwise the walk steps to the
-//! neighbour opposite the most negative weight. No allocation anywhere.
+//! A query costs a guide lookup (O(K)), K + 1 dot products per cell the greedy walk visits (its
+//! normal and its neighbours'), and, at the last cell, the weights from the dual formula refined
+//! to f64 precision (a few K x K products). Should the f32 normals have misled the walk (a
+//! direction within rounding of a shared face), the exact walk continues from there: Gaussian
+//! elimination with partial pivoting on each cell's corner directions, stepping to the
+//! neighbour opposite the most negative weight. Everything is monomorphised per K (2..=8) and
+//! on the stack: no allocation anywhere.
+
+// The small dense algebra below indexes rows and columns by number, as the formulas do; with
+// K a constant the loops unroll and the bounds checks vanish.
+#![allow(clippy::needless_range_loop)]
 
 use rayon::prelude::*;
 
-use super::{CellsError, CellsRef, WEIGHT_TOLERANCE};
+use super::{corner_of, record_words, CellsError, CellsRef, WEIGHT_TOLERANCE};
 use crate::lattice::{self, MAX_DIMS};
 
 /// Where a direction falls: its cell, the cell's corners and the weights of the direction on them.
@@ -117,13 +124,10 @@ pub(super) fn weights_k<const K: usize>(
     cell: usize,
     u: &[f64; K],
 ) -> Option<[f64; K]> {
-    let corners: &[u16; K] = cells
-        .corners
-        .get(cell * K..(cell + 1) * K)?
-        .try_into()
-        .ok()?;
+    let record = record_k::<K>(cells, cell)?;
     let mut m = [[0.0f64; K]; K];
-    for (j, &c) in corners.iter().enumerate() {
+    for j in 0..K {
+        let c = corner_of(record, K, j);
         let d: &[f64; K] = cells
             .directions
             .get(c as usize * K..(c as usize + 1) * K)?
@@ -160,10 +164,11 @@ fn facet_normal_k<const K: usize>(
     cells: &CellsRef<'_>,
     cell: usize,
 ) -> Option<([f64; MAX_DIMS], f64)> {
-    let corners = cells.corners.get(cell * K..(cell + 1) * K)?;
+    let record = record_k::<K>(cells, cell)?;
     let mut m = [[0.0f64; K]; K];
-    for (row, &c) in m.iter_mut().zip(corners) {
-        row.copy_from_slice(cells.directions.get(c as usize * K..(c as usize + 1) * K)?);
+    for (j, row) in m.iter_mut().enumerate() {
+        let c = corner_of(record, K, j) as usize;
+        row.copy_from_slice(cells.directions.get(c * K..(c + 1) * K)?);
     }
     let (y, ratio) = eliminate(m, [1.0; K])?;
     let mut out = [0.0; MAX_DIMS];
@@ -245,12 +250,173 @@ pub fn walk_from(cells: &CellsRef<'_>, u: &[f64], from: u32) -> Option<Location>
     by_dims!(cells.dims, walk(cells, u, from))
 }
 
-/// The walk with the dimension fixed at compile time, so the K x K solve is unrolled.
+/// Steps at most a walk takes before the brute-force fallback (never reached on a valid
+/// triangulation: walks take one or two steps from the guide).
+fn step_budget(cells: &CellsRef<'_>) -> usize {
+    cells.len().min(512) + 16
+}
+
+/// The record of `cell`, its length known at compile time.
+#[inline(always)]
+fn record_k<'a, const K: usize>(cells: &CellsRef<'a>, cell: usize) -> Option<&'a [u32]> {
+    let words = record_words(K);
+    cells.records.get(cell * words..cell * words + words)
+}
+
+/// Refinement steps the dual weights may take to reach f64 precision (two suffice for any
+/// cell whose neighbours are not nearly coplanar with it; beyond five, the exact solve).
+const MAX_REFINEMENTS: usize = 5;
+
+/// `y . u` in f32 for the normal `y` stored at the start of a record (the walk's objective; the
+/// final weights are exact whatever its rounding).
+#[inline(always)]
+fn objective32<const K: usize>(record: &[u32], u: &[f32; K]) -> f32 {
+    let mut s = 0.0f32;
+    for i in 0..K {
+        s += f32::from_bits(record[i]) * u[i];
+    }
+    s
+}
+
+/// The raw weights of `u` in the cell of `record` whose neighbours' records are `theirs`, from
+/// the normals: row `j` of `A^-1` is `(y_f - y_g) / (1 - y_g . c_j)` for the neighbour `g`
+/// across corner `j` (both planes hold every corner but `c_j`), accurate to the f32 normals'
+/// rounding; then iterative refinement against the exact f64 corner directions
+/// (`w += B (u - A w)`), each step multiplying the error by about the f32 rounding. It stops
+/// once the error estimated from the last two corrections (`d_i^2 / d_(i-1)`, the contraction
+/// times the last correction) is below 1e-15 of the weights: after two steps in practice.
+/// `None` if a denominator is not safely positive (a nearly flat pair of cells) or the
+/// refinement does not converge in [`MAX_REFINEMENTS`]; the exact walk then decides.
+#[inline(always)]
+fn dual_weights_k<const K: usize>(
+    cells: &CellsRef<'_>,
+    record: &[u32],
+    theirs: &[&[u32]; K],
+    u: &[f64; K],
+) -> Option<[f64; K]> {
+    // bt[i][j] = B[j][i]: the inner loops below then run over j, contiguous.
+    let mut bt = [[0.0f64; K]; K];
+    let mut dirs = [[0.0f64; K]; K];
+    let mut yf = [0.0f64; K];
+    for i in 0..K {
+        yf[i] = f32::from_bits(record[i]) as f64;
+    }
+    // Gather first, then compute: the K heights and divisions are independent chains that
+    // the processor overlaps only if no early exit sits between them.
+    let mut yg = [[0.0f64; K]; K];
+    for j in 0..K {
+        let c = corner_of(record, K, j) as usize;
+        dirs[j] = *<&[f64; K]>::try_from(cells.directions.get(c * K..(c + 1) * K)?).ok()?;
+        for i in 0..K {
+            yg[j][i] = f32::from_bits(theirs[j][i]) as f64;
+        }
+    }
+    let mut denominators = [0.0f64; K];
+    for j in 0..K {
+        let mut height = 0.0;
+        for i in 0..K {
+            height += yg[j][i] * dirs[j][i];
+        }
+        denominators[j] = 1.0 - height;
+    }
+    if !denominators.iter().all(|&d| d > 1e-9) {
+        return None;
+    }
+    for j in 0..K {
+        let inverse = 1.0 / denominators[j];
+        for i in 0..K {
+            bt[i][j] = (yf[i] - yg[j][i]) * inverse;
+        }
+    }
+    let mut w = [0.0f64; K];
+    for i in 0..K {
+        for j in 0..K {
+            w[j] += bt[i][j] * u[i];
+        }
+    }
+    // Sizes as 1-norms: cheaper than maxima (no NaN handling), as good for a stopping rule.
+    let mut previous: f64 = w.iter().map(|x| x.abs()).sum();
+    for _ in 0..MAX_REFINEMENTS {
+        let mut r = *u;
+        for j in 0..K {
+            for i in 0..K {
+                r[i] -= w[j] * dirs[j][i];
+            }
+        }
+        let mut d = [0.0f64; K];
+        for i in 0..K {
+            for j in 0..K {
+                d[j] += bt[i][j] * r[i];
+            }
+        }
+        let (mut largest, mut change) = (0.0f64, 0.0f64);
+        for j in 0..K {
+            w[j] += d[j];
+            largest += w[j].abs();
+            change += d[j].abs();
+        }
+        // The next error is about the contraction (change / previous) times this change.
+        if change * change <= 1e-15 * largest * previous || change == 0.0 {
+            return Some(w);
+        }
+        previous = change;
+    }
+    None
+}
+
+/// The walk from cell `from`, with the dimension fixed at compile time so everything unrolls:
+/// greedy over the f32 normals, exact weights at the end, the exact walk where those say the
+/// cell does not contain `u`. `None` if it exceeds its step budget.
 #[inline]
 fn walk_k<const K: usize>(cells: &CellsRef<'_>, u: &[f64; K], from: u32) -> Option<Location> {
-    let budget = cells.len().min(512) + 16;
+    let budget = step_budget(cells);
+    // The objective is scale invariant: bring u to f32 range first.
+    let largest = u.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let mut u32s = [0.0f32; K];
+    for i in 0..K {
+        u32s[i] = (u[i] / largest) as f32;
+    }
     let mut cell = from as usize;
-    for steps in 0..budget {
+    let mut record = record_k::<K>(cells, cell)?;
+    let mut here = objective32(record, &u32s);
+    let mut steps = 0;
+    loop {
+        let mut theirs: [&[u32]; K] = [&[]; K];
+        let mut best = (here, usize::MAX);
+        for j in 0..K {
+            theirs[j] = record_k::<K>(cells, record[K + j] as usize)?;
+            let o = objective32(theirs[j], &u32s);
+            if o > best.0 {
+                best = (o, j);
+            }
+        }
+        if best.1 == usize::MAX || steps >= budget {
+            if let Some(w) = dual_weights_k::<K>(cells, record, &theirs, u) {
+                if w.iter().all(|&x| x >= -WEIGHT_TOLERANCE) {
+                    return Some(location(cells, cell, &w, steps));
+                }
+            }
+            return exact_walk_k::<K>(cells, u, cell as u32, steps);
+        }
+        cell = record[K + best.1] as usize;
+        (here, record) = (best.0, theirs[best.1]);
+        steps += 1;
+    }
+}
+
+/// The exact visibility walk from cell `from`: Gaussian elimination in every cell visited,
+/// stepping to the neighbour opposite the most negative weight. `steps` already taken count
+/// against the budget.
+#[inline(never)]
+fn exact_walk_k<const K: usize>(
+    cells: &CellsRef<'_>,
+    u: &[f64; K],
+    from: u32,
+    steps: usize,
+) -> Option<Location> {
+    let budget = step_budget(cells);
+    let mut cell = from as usize;
+    for steps in steps..budget {
         let w = weights_k::<K>(cells, cell, u)?;
         let mut worst = 0;
         for i in 1..K {
@@ -261,13 +427,13 @@ fn walk_k<const K: usize>(cells: &CellsRef<'_>, u: &[f64; K], from: u32) -> Opti
         if w[worst] >= -WEIGHT_TOLERANCE {
             return Some(location(cells, cell, &w, steps));
         }
-        cell = *cells.neighbours.get(cell * K + worst)? as usize;
+        cell = *record_k::<K>(cells, cell)?.get(K + worst)? as usize;
     }
     None
 }
 
 /// Builds the returned value from the raw weights of the cell that contains the direction.
-#[inline]
+#[inline(always)]
 fn location(cells: &CellsRef<'_>, cell: usize, w: &[f64], steps: usize) -> Location {
     let k = cells.dims;
     let mut location = Location {
@@ -284,7 +450,11 @@ fn location(cells: &CellsRef<'_>, cell: usize, w: &[f64], steps: usize) -> Locat
         *raw = wi.max(0.0);
         sum += *raw;
     }
-    for (out, &c) in location.corners.iter_mut().zip(cells.cell_corners(cell)) {
+    for (out, &c) in location
+        .corners
+        .iter_mut()
+        .zip(cells.cell_corners(cell).iter())
+    {
         *out = c as u32;
     }
     for (out, raw) in location.weights.iter_mut().zip(&location.raw_weights[..k]) {
@@ -325,7 +495,7 @@ pub fn locate_brute(cells: &CellsRef<'_>, u: &[f64]) -> Location {
 const MAX_GUIDE_BUCKETS: usize = 1 << 22;
 
 /// Guide buckets aimed at per cell (4 bytes each).
-const BUCKETS_PER_CELL: usize = 2;
+const BUCKETS_PER_CELL: usize = 8;
 
 /// Number of guide buckets for a resolution: `2K * resolution^(K-1)`.
 pub fn guide_len(dims: usize, resolution: u32) -> usize {

@@ -9,19 +9,25 @@
 //! when `u` lies in the cell's cone, and `w / sum(w)` are the barycentric weights used to
 //! interpolate between the corners' rays.
 //!
-//! A cell is stored compactly, as what the hull *is* rather than what was computed from it: its
-//! K corner indices (u16) and its K neighbours across the faces opposite them (u32), 36 bytes in
-//! 6D. Weights are solved from the corners' directions when a query needs them (a K x K
-//! elimination on a table of N directions small enough to stay in the L1 or L2 cache), so
-//! nothing derived is stored that a writer's bug or a crafted file could get wrong:
-//! [`CellsRef::validate`] checks the structure and the geometry it implies when a file is
-//! opened (see [`check`]).
+//! A cell is stored compactly, as one *record* of 32-bit words ([`record_words`]): its facet's
+//! scaled normal `y` in f32 (the plane `y . x = 1` through its corners), its K neighbours across
+//! the faces opposite its corners (u32) and its K corner indices (u16, two per word): 60 bytes
+//! in 6D, in one place, so that a walk step reads one or two adjacent cache lines per cell it
+//! looks at. The normal only guides the search; every weight a query uses is made exact against
+//! the corners' f64 directions, and [`CellsRef::validate`] checks the stored normals against
+//! the corners, the structure and the geometry they imply when a file is opened (see
+//! [`check`]).
 //!
 //! Locating is O(1) in practice ([`locate`]): a cube-map *guide* (the 2K faces of the cube
-//! [-1, 1]^K, each cut into a grid) maps any direction in O(K) to a cell close to it, and a
-//! visibility walk over facet adjacency (step to the neighbour opposite the most negative
-//! weight) finishes in a few solves. A brute-force search over all cells stays available as the
-//! reference and as the fallback should a walk ever exceed its step budget.
+//! [-1, 1]^K, each cut into a grid) maps any direction in O(K) to a cell close to it; the ray
+//! through `u` leaves the hull through the facet that maximises `y . u`, a linear objective
+//! over the vertices of the polar polytope, so a greedy walk to the best neighbour cannot stop
+//! early (the simplex method's argument) and costs K dot products per step. The final cell's
+//! weights come from the normals the walk already read (row `j` of `A^-1` is
+//! `(y_f - y_g) / (1 - y_g . c_j)` for the neighbour `g` across corner `j`), refined to f64
+//! precision against the exact corner directions. Should rounding leave any doubt, an exact
+//! visibility walk (Gaussian elimination per cell) takes over; a brute-force search over all
+//! cells stays available as the reference and the last fallback.
 //!
 //! Degeneracy: the Lovisolo lattice has many co-hyperplanar directions, so the exact hull has
 //! non-simplicial facets whose triangulation contains zero-volume simplices. Such sets are
@@ -38,7 +44,7 @@ pub mod locate;
 pub use hull::{corner_matrix, jitter_value, HULL_JITTER};
 pub use locate::{guide_len, Location};
 
-use crate::lattice::{self, DirectionSet, MAX_DIMS};
+use crate::lattice::{self, DirectionSet, MAX_DIMS, MIN_DIMS};
 
 /// A weight above `-WEIGHT_TOLERANCE` counts as non-negative: the direction is in the cell.
 /// Directions exactly on a shared face give weights that are zero up to rounding.
@@ -114,6 +120,56 @@ pub enum CellsError {
     Zero,
 }
 
+/// 32-bit words in a cell's record in K dimensions: the facet normal (K f32 bit patterns), the
+/// neighbours (K u32) and the corners (K u16, two per word, the lower half first; a last odd
+/// one in the low half of a zero-padded word). 15 words (60 bytes) in 6D, 8 in 3D.
+pub const fn record_words(dims: usize) -> usize {
+    2 * dims + dims.div_ceil(2)
+}
+
+/// Corner `j` of a record in K dimensions.
+#[inline(always)]
+pub(crate) fn corner_of(record: &[u32], dims: usize, j: usize) -> u16 {
+    (record[2 * dims + j / 2] >> (16 * (j % 2))) as u16
+}
+
+/// Packs per-cell arrays (`C * K` each) into records (see [`record_words`]).
+pub(crate) fn pack_records(
+    dims: usize,
+    corners: &[u16],
+    neighbours: &[u32],
+    normals: &[f32],
+) -> Vec<u32> {
+    let count = corners.len() / dims;
+    let words = record_words(dims);
+    let mut records = vec![0u32; count * words];
+    for (cell, record) in records.chunks_exact_mut(words).enumerate() {
+        let range = cell * dims..(cell + 1) * dims;
+        for (out, y) in record[..dims].iter_mut().zip(&normals[range.clone()]) {
+            *out = y.to_bits();
+        }
+        record[dims..2 * dims].copy_from_slice(&neighbours[range.clone()]);
+        for (j, &c) in corners[range].iter().enumerate() {
+            record[2 * dims + j / 2] |= (c as u32) << (16 * (j % 2));
+        }
+    }
+    records
+}
+
+/// The corner indices of one cell, by value (they are packed two per word in its record).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CornerIndices {
+    indices: [u16; MAX_DIMS],
+    len: u8,
+}
+
+impl std::ops::Deref for CornerIndices {
+    type Target = [u16];
+    fn deref(&self) -> &[u16] {
+        &self.indices[..self.len as usize]
+    }
+}
+
 /// The triangulated lattice, owned. Every array is flat and fixed-width so that it can be
 /// written to and mapped from the database file unchanged; [`CellsRef`] is the borrowed view the
 /// queries run on.
@@ -124,10 +180,8 @@ pub struct Cells {
     jitter: f64,
     /// The directions the cells are built on (the lattice after [`HULL_JITTER`]), row-major.
     directions: Vec<f64>,
-    /// `cells * K` corner direction indices.
-    corners: Vec<u16>,
-    /// `cells * K`: the cell across the face opposite corner `j`.
-    neighbours: Vec<u32>,
+    /// `cells * record_words(K)`: each cell's record (see [`record_words`]).
+    records: Vec<u32>,
     /// For each direction, one cell that has it as a corner.
     start: Vec<u32>,
     /// Cube-map guide resolution (grid cells per face edge).
@@ -143,10 +197,8 @@ pub struct CellsRef<'a> {
     pub dims: usize,
     /// Directions, row-major, `N * K`.
     pub directions: &'a [f64],
-    /// Corner indices, `C * K`.
-    pub corners: &'a [u16],
-    /// Neighbours opposite each corner, `C * K`.
-    pub neighbours: &'a [u32],
+    /// Cell records, `C * record_words(K)` (see [`record_words`]).
+    pub records: &'a [u32],
     /// One cell per direction, `N`.
     pub start: &'a [u32],
     /// Guide grid resolution.
@@ -170,8 +222,8 @@ impl Cells {
         hull::build_in_place(set)
     }
 
-    /// Cells from a stored triangulation (directions, corners, neighbours, start cells), with a
-    /// freshly built guide; checked as a file's cells are ([`check`]).
+    /// Cells from a stored triangulation (directions, corners, neighbours, start cells), with
+    /// freshly computed normals and guide; checked as a file's cells are ([`check`]).
     pub fn from_triangulation(
         dims: usize,
         jitter: f64,
@@ -180,21 +232,60 @@ impl Cells {
         neighbours: Vec<u32>,
         start: Vec<u32>,
     ) -> Result<Cells, String> {
+        let k = dims.clamp(MIN_DIMS, MAX_DIMS);
+        if dims != k || corners.len() % k != 0 || neighbours.len() != corners.len() {
+            return Err(format!(
+                "{} corner indices and {} neighbours do not make cells of {dims}",
+                corners.len(),
+                neighbours.len()
+            ));
+        }
+        let cells = Cells::with_normals(dims, jitter, directions, &corners, &neighbours, start)
+            .map_err(|cell| format!("cell {cell} is degenerate"))?;
+        cells.as_ref().validate()?;
+        Ok(cells.with_guide())
+    }
+
+    /// Packs a triangulation into records, with each facet's normal solved from its corners
+    /// (the same elimination whichever way the cells came, so a rebuilt file is bit for bit
+    /// the built one), and a placeholder guide. Fails with the first cell whose corner matrix
+    /// is singular.
+    pub(crate) fn with_normals(
+        dims: usize,
+        jitter: f64,
+        directions: Vec<f64>,
+        corners: &[u16],
+        neighbours: &[u32],
+        start: Vec<u32>,
+    ) -> Result<Cells, usize> {
+        let count = corners.len() / dims;
+        // Normals are filled in below, once the corners can be read back from the records.
         let mut cells = Cells {
             dims,
             jitter,
             directions,
-            corners,
-            neighbours,
+            records: pack_records(dims, corners, neighbours, &vec![0.0; corners.len()]),
             start,
             guide_resolution: 1,
-            guide: vec![0; guide_len(dims.clamp(2, MAX_DIMS), 1)],
+            guide: vec![0; guide_len(dims, 1)],
         };
-        cells.as_ref().validate()?;
-        let resolution = locate::choose_guide_resolution(dims, cells.len());
-        cells.guide = locate::build_guide(&cells.as_ref(), resolution);
-        cells.guide_resolution = resolution;
+        let mut normals = vec![0.0f32; count * dims];
+        for cell in 0..count {
+            let y = cells.as_ref().facet_normal(cell).ok_or(cell)?;
+            for (out, v) in normals[cell * dims..(cell + 1) * dims].iter_mut().zip(&y) {
+                *out = *v as f32;
+            }
+        }
+        cells.records = pack_records(dims, corners, neighbours, &normals);
         Ok(cells)
+    }
+
+    /// The cells with their guide built (see [`locate`]).
+    pub(crate) fn with_guide(mut self) -> Cells {
+        let resolution = locate::choose_guide_resolution(self.dims, self.len());
+        self.guide = locate::build_guide(&self.as_ref(), resolution);
+        self.guide_resolution = resolution;
+        self
     }
 
     /// An owned copy of borrowed cells (e.g. of a mapped database, to write a new generation
@@ -204,8 +295,7 @@ impl Cells {
             dims: cells.dims,
             jitter,
             directions: cells.directions.to_vec(),
-            corners: cells.corners.to_vec(),
-            neighbours: cells.neighbours.to_vec(),
+            records: cells.records.to_vec(),
             start: cells.start.to_vec(),
             guide_resolution: cells.guide_resolution,
             guide: cells.guide.to_vec(),
@@ -222,8 +312,7 @@ impl Cells {
         CellsRef {
             dims: self.dims,
             directions: &self.directions,
-            corners: &self.corners,
-            neighbours: &self.neighbours,
+            records: &self.records,
             start: &self.start,
             guide_resolution: self.guide_resolution,
             guide: &self.guide,
@@ -232,12 +321,12 @@ impl Cells {
 
     /// Number of cells.
     pub fn len(&self) -> usize {
-        self.corners.len() / self.dims
+        self.records.len() / record_words(self.dims)
     }
 
     /// Whether there are no cells (never true for a built triangulation).
     pub fn is_empty(&self) -> bool {
-        self.corners.is_empty()
+        self.records.is_empty()
     }
 
     /// Dimension K.
@@ -264,12 +353,12 @@ impl Cells {
 impl<'a> CellsRef<'a> {
     /// Number of cells.
     pub fn len(&self) -> usize {
-        self.corners.len() / self.dims
+        self.records.len() / record_words(self.dims)
     }
 
     /// Whether there are no cells.
     pub fn is_empty(&self) -> bool {
-        self.corners.is_empty()
+        self.records.len() < record_words(self.dims)
     }
 
     /// Number of directions.
@@ -283,16 +372,42 @@ impl<'a> CellsRef<'a> {
         &self.directions[i * self.dims..(i + 1) * self.dims]
     }
 
+    /// The record of `cell` (see [`record_words`]).
+    #[inline]
+    fn record(&self, cell: usize) -> &'a [u32] {
+        let words = record_words(self.dims);
+        &self.records[cell * words..(cell + 1) * words]
+    }
+
     /// The corner indices of `cell`.
     #[inline]
-    pub fn cell_corners(&self, cell: usize) -> &'a [u16] {
-        &self.corners[cell * self.dims..(cell + 1) * self.dims]
+    pub fn cell_corners(&self, cell: usize) -> CornerIndices {
+        let record = self.record(cell);
+        let k = self.dims;
+        let mut indices = [0u16; MAX_DIMS];
+        for (j, out) in indices[..k].iter_mut().enumerate() {
+            *out = corner_of(record, k, j);
+        }
+        CornerIndices {
+            indices,
+            len: k as u8,
+        }
     }
 
     /// The neighbours of `cell` (across the face opposite each corner).
     #[inline]
     pub fn cell_neighbours(&self, cell: usize) -> &'a [u32] {
-        &self.neighbours[cell * self.dims..(cell + 1) * self.dims]
+        &self.record(cell)[self.dims..2 * self.dims]
+    }
+
+    /// The stored f32 scaled normal of `cell`'s facet (first K entries).
+    #[inline]
+    pub fn stored_normal(&self, cell: usize) -> [f32; MAX_DIMS] {
+        let mut y = [0.0f32; MAX_DIMS];
+        for (out, &bits) in y.iter_mut().zip(&self.record(cell)[..self.dims]) {
+            *out = f32::from_bits(bits);
+        }
+        y
     }
 
     /// The direction closest to `u` (O(N K); for set-up, not for queries).
@@ -316,7 +431,7 @@ impl<'a> CellsRef<'a> {
     /// `|det A|` of the cell's corner matrix: proportional to its solid angle for small cells.
     pub fn corner_determinant(&self, cell: usize) -> f64 {
         let corners = self.cell_corners(cell);
-        corner_matrix(self.dims, self.directions, corners)
+        corner_matrix(self.dims, self.directions, &corners)
             .determinant()
             .abs()
     }

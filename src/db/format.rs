@@ -1,4 +1,4 @@
-//! The bytes of a `.ldb` file, format version 2: the fixed header, the section table, the
+//! The bytes of a `.ldb` file, format version 3: the fixed header, the section table, the
 //! sections, and their checksums.
 //!
 //! ```text
@@ -7,8 +7,8 @@
 //!             header and section table
 //! offset 128  section table: one 32-byte entry per section (kind, CRC-32, offset, length)
 //! ...         sections, each starting on a 64-byte boundary:
-//!             directions f64[N K] | corners u16[C K] | neighbours u32[C K] | start u32[N]
-//!             | guide u32[2K g^(K-1)] | scales f64[K] | flags u32[S] | outputs f64[S M]
+//!             directions f64[N K] | cell records u32[C W] (W = 2K + ceil(K/2): normal,
+//!             neighbours, corners) | start u32[N] | guide u32[2K g^(K-1)] | scales f64[K] | flags u32[S] | outputs f64[S M]
 //!             | ray offsets u32[N + 1] | boundaries (f64, f64)[B] | metadata (JSON)
 //! ```
 //!
@@ -27,7 +27,7 @@ use std::path::Path;
 /// The first eight bytes of every database file.
 pub const MAGIC: [u8; 8] = *b"LATTICDB";
 /// The format version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 2;
+pub const FORMAT_VERSION: u32 = 3;
 /// Alignment of every section: a cache line, and more than any element type needs.
 pub const SECTION_ALIGN: usize = 64;
 /// Largest metadata record read (a JSON object of a few kilobytes in practice).
@@ -82,35 +82,32 @@ pub(super) const ENTRY_BYTES: usize = std::mem::size_of::<SectionEntry>();
 pub enum Section {
     /// Unit directions, f64.
     Directions = 1,
-    /// Cell corner indices, u16.
-    Corners = 2,
-    /// Facet adjacency, u32.
-    Neighbours = 3,
+    /// Cell records (normal, neighbours, corners), u32 words.
+    Cells = 2,
     /// A start cell per direction, u32.
-    Start = 4,
+    Start = 3,
     /// Cube-map guide, u32.
-    Guide = 5,
+    Guide = 4,
     /// Physical units per lattice unit of each error coordinate, f64.
-    Scales = 6,
+    Scales = 5,
     /// Status flags per sample, u32.
-    Flags = 7,
+    Flags = 6,
     /// Output error per sample, f64.
-    Outputs = 8,
+    Outputs = 7,
     /// Where each ray's boundaries start, u32.
-    RayOffsets = 9,
+    RayOffsets = 8,
     /// Every ray's success boundaries (bracket pairs), f64.
-    Boundaries = 10,
+    Boundaries = 9,
     /// The metadata record, JSON.
-    Metadata = 11,
+    Metadata = 10,
 }
 
 /// Number of sections.
-pub(super) const SECTION_COUNT: usize = 11;
+pub(super) const SECTION_COUNT: usize = 10;
 
 pub(super) const SECTIONS: [Section; SECTION_COUNT] = [
     Section::Directions,
-    Section::Corners,
-    Section::Neighbours,
+    Section::Cells,
     Section::Start,
     Section::Guide,
     Section::Scales,
@@ -126,8 +123,7 @@ impl Section {
     pub fn name(self) -> &'static str {
         match self {
             Section::Directions => "directions",
-            Section::Corners => "corners",
-            Section::Neighbours => "neighbours",
+            Section::Cells => "cell records",
             Section::Start => "start cells",
             Section::Guide => "guide",
             Section::Scales => "scales",
@@ -216,8 +212,7 @@ pub fn encode(contents: &Contents) -> Result<Vec<u8>, DbError> {
 
     let payloads: [&[u8]; SECTION_COUNT] = [
         bytemuck::cast_slice(view.directions),
-        bytemuck::cast_slice(view.corners),
-        bytemuck::cast_slice(view.neighbours),
+        bytemuck::cast_slice(view.records),
         bytemuck::cast_slice(view.start),
         bytemuck::cast_slice(view.guide),
         bytemuck::cast_slice(&scales),
@@ -396,8 +391,7 @@ pub(super) fn plan(path: &Path, prefix: &[u8], len: u64) -> Result<Plan, DbError
     }
     let expected: [Option<u64>; SECTION_COUNT] = [
         Some(n * k * 8),
-        Some(c * k * 2),
-        Some(c * k * 4),
+        Some(c * crate::cells::record_words(k as usize) as u64 * 4),
         Some(n * 4),
         Some(guide * 4),
         Some(k * 8),

@@ -1,7 +1,7 @@
 //! The `.ldb` file: a lattice outcome database that is written once, atomically, and then read
 //! into a private, read-only snapshot and used in place by every reader.
 //!
-//! The bytes are described in [`format`] (format version 2); the metadata record in
+//! The bytes are described in [`format`] (format version 3); the metadata record in
 //! [`metadata`]; files of version 1 are read only by [`upgrade`] (`latticedb upgrade FILE`).
 //!
 //! Reading ([`Database::open`]) never trusts the file:
@@ -142,9 +142,9 @@ pub enum DbError {
 }
 
 fn version_advice(found: u32) -> String {
-    if found == 1 {
+    if (1..FORMAT_VERSION).contains(&found) {
         format!(
-            "written in format version 1 (this build reads version {FORMAT_VERSION}); convert it \
+            "written in format version {found} (this build reads version {FORMAT_VERSION}); convert it \
              with `latticedb upgrade FILE` (rewrites it in place, atomically) or rebuild it"
         )
     } else {
@@ -221,6 +221,18 @@ fn simulations(flags: &[u32], refinement: Option<&Refinement>) -> u64 {
             .filter(|&&f| f & StatusFlags::UNSIMULATED.0 == 0)
             .count() as u64,
     }
+}
+
+/// Asks for transparent huge pages on a snapshot before it is filled: a 6D database spans
+/// thousands of 4 KiB pages, more than the TLB holds, and every walk step lands on a random
+/// one. Only advice: where the kernel says no (THP disabled, other systems) nothing changes.
+fn advise_huge_pages(map: &MmapMut) {
+    #[cfg(target_os = "linux")]
+    {
+        let _ = map.advise(memmap2::Advice::HugePage);
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = map;
 }
 
 /// Writes `contents` to `path` atomically: a temporary file in the same directory, fsync, rename
@@ -373,6 +385,7 @@ impl Database {
         let plan = format::plan(&path, &prefix, len)?;
         // The private copy: anonymous memory, filled from the file, then read-only.
         let mut map = MmapMut::map_anon(len as usize).map_err(io)?;
+        advise_huge_pages(&map);
         map[..prefix.len()].copy_from_slice(&prefix);
         file.read_exact(&mut map[prefix.len()..])
             .map_err(|e| match e.kind() {
@@ -402,6 +415,7 @@ impl Database {
         let prefix = &bytes[..bytes.len().min(format::first_section())];
         let plan = format::plan(&path, prefix, bytes.len() as u64)?;
         let mut map = MmapMut::map_anon(bytes.len()).map_err(io)?;
+        advise_huge_pages(&map);
         map.copy_from_slice(bytes);
         let map = map.make_read_only().map_err(io)?;
         format::check_sections(&path, &plan, &map)?;
@@ -467,7 +481,7 @@ impl Database {
         }
         self.cells()
             .validate()
-            .map_err(|detail| self.bad(Section::Corners, detail))?;
+            .map_err(|detail| self.bad(Section::Cells, detail))?;
         if let Some(i) = self.outputs().iter().position(|x| !x.is_finite()) {
             return Err(self.bad(
                 Section::Outputs,
@@ -554,8 +568,7 @@ impl Database {
         CellsRef {
             dims: self.dims(),
             directions: self.slice(Section::Directions),
-            corners: self.slice(Section::Corners),
-            neighbours: self.slice(Section::Neighbours),
+            records: self.slice(Section::Cells),
             start: self.slice(Section::Start),
             guide_resolution: self.plan.header.guide_resolution,
             guide: self.slice(Section::Guide),

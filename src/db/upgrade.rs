@@ -1,12 +1,19 @@
-//! Converting files of format version 1 to the current version (`latticedb upgrade FILE`).
+//! Converting files of older format versions to the current one (`latticedb upgrade FILE`).
 //!
-//! Version 1 stored every cell's inverse corner matrix (288 bytes per cell in 6D) and one
-//! success radius per ray; version 2 stores the cells as corners and neighbours only and every
-//! success boundary of every ray. Everything version 2 holds follows from what version 1 held:
-//! the rays' boundaries come from the simulated samples plus, for refined rays, the bisected
-//! bracket the version-1 metadata kept (`radii` as the last success, `failure_radii` as the
-//! first failure); the guide is rebuilt. Nothing is simulated again. The version-1 file is
-//! checked as strictly as its own reader did (header and section checksums, lengths).
+//! - Version 1 stored every cell's inverse corner matrix (288 bytes per cell in 6D) and one
+//!   success radius per ray.
+//! - Version 2 stored the cells as separate corner and neighbour tables and every success
+//!   boundary of every ray.
+//! - Version 3 (current) stores each cell as one record: its facet normal in f32, its
+//!   neighbours and its corners (60 bytes in 6D), so that a walk step reads one place.
+//!
+//! Everything the current version holds follows from what either older one held: the cells
+//! from the corners and neighbours (normals and guide are recomputed); for version 1, the rays'
+//! boundaries from the simulated samples plus, for refined rays, the bisected bracket its
+//! metadata kept (`radii` as the last success, `failure_radii` as the first failure). Nothing
+//! is simulated again. An old file is checked as strictly as its own reader did (header and
+//! section checksums, lengths), and the converted file is read back with every check of
+//! [`super::Database::open`] before it replaces the old one.
 
 use std::io::Read;
 use std::path::Path;
@@ -60,10 +67,16 @@ pub fn upgrade_file(path: &Path) -> Result<Upgrade, DbError> {
             super::Database::open(path)?;
             Ok(Upgrade::AlreadyCurrent)
         }
-        1 => {
-            let contents = read_v1(path, &bytes)?;
-            super::write_atomic(path, &contents)?;
-            Ok(Upgrade::Converted { from: 1 })
+        from @ (1 | 2) => {
+            let contents = if from == 1 {
+                read_v1(path, &bytes)?
+            } else {
+                read_v2(path, &bytes)?
+            };
+            let encoded = super::encode(&contents)?;
+            super::Database::from_bytes(path, &encoded)?;
+            super::write_bytes_atomic(path, &encoded)?;
+            Ok(Upgrade::Converted { from })
         }
         found => Err(DbError::UnsupportedVersion {
             path: path.to_path_buf(),
@@ -177,51 +190,9 @@ fn read_v1(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
         samples * m * 8,
         n * 8,
     ];
-    let mut payloads: Vec<&[u8]> = Vec::with_capacity(SECTIONS_V1);
-    let mut next = first;
-    for i in 0..SECTIONS_V1 {
-        let at = header_len + i * std::mem::size_of::<EntryV1>();
-        let e: EntryV1 = bytemuck::pod_read_unaligned(&bytes[at..at + 32]);
-        let length = e.length as usize;
-        if e.kind as usize != i + 1 || e.offset as usize != next {
-            return Err(bad(format!("section {i} out of place")));
-        }
-        if i < expected.len() && length != expected[i] {
-            return Err(bad(format!(
-                "section {i} has {length} bytes, the header implies {}",
-                expected[i]
-            )));
-        }
-        if i == SECTIONS_V1 - 1 && length as u64 > super::format::MAX_METADATA_BYTES {
-            return Err(bad(format!("metadata of {length} bytes")));
-        }
-        let end = next
-            .checked_add(length)
-            .filter(|&e| e <= bytes.len())
-            .ok_or_else(|| DbError::Truncated {
-                path: path.to_path_buf(),
-                section: "version-1 section",
-                offset: next as u64,
-                end: (next + length) as u64,
-                len: bytes.len() as u64,
-            })?;
-        let padded = (end + super::format::padding(end)).min(bytes.len());
-        if crc32fast::hash(&bytes[next..padded]) != e.checksum {
-            return Err(DbError::Checksum {
-                path: path.to_path_buf(),
-                section: "version-1 section",
-                offset: next as u64,
-            });
-        }
-        payloads.push(&bytes[next..end]);
-        next = padded;
-    }
-    if next != bytes.len() {
-        return Err(bad("bytes after the last section".into()));
-    }
-    fn read<T: Pod>(b: &[u8]) -> Vec<T> {
-        bytemuck::pod_collect_to_vec(b)
-    }
+    let mut expected: Vec<Option<usize>> = expected.iter().map(|&e| Some(e)).collect();
+    expected.push(None);
+    let payloads = read_sections(path, bytes, header_len, &expected, "version-1 section")?;
     let directions: Vec<f64> = read(payloads[0]);
     let corners32: Vec<u32> = read(payloads[1]);
     let neighbours: Vec<u32> = read(payloads[3]);
@@ -293,5 +264,165 @@ fn read_v1(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
         flags,
         outputs,
         rays,
+    })
+}
+
+fn read<T: Pod>(b: &[u8]) -> Vec<T> {
+    bytemuck::pod_collect_to_vec(b)
+}
+
+/// Reads the sections of an old file: a table of 32-byte entries after a header of
+/// `header_len` bytes, one entry per `expected` length (`None`: the metadata, bounded), kinds
+/// numbered from 1, contiguous, each followed by padding to 64 bytes, each with the CRC-32 of
+/// payload and padding. Returns the payloads.
+fn read_sections<'b>(
+    path: &Path,
+    bytes: &'b [u8],
+    header_len: usize,
+    expected: &[Option<usize>],
+    label: &'static str,
+) -> Result<Vec<&'b [u8]>, DbError> {
+    let bad = |detail: String| DbError::BadHeader {
+        path: path.to_path_buf(),
+        detail,
+    };
+    let table_end = header_len + 32 * expected.len();
+    let first = table_end + super::format::padding(table_end);
+    let mut payloads = Vec::with_capacity(expected.len());
+    let mut next = first;
+    for (i, want) in expected.iter().enumerate() {
+        let at = header_len + i * 32;
+        let e: EntryV1 = bytemuck::pod_read_unaligned(&bytes[at..at + 32]);
+        let length = usize::try_from(e.length).unwrap_or(usize::MAX);
+        if e.kind as usize != i + 1 || e.offset != next as u64 {
+            return Err(bad(format!("section {i} out of place")));
+        }
+        match want {
+            Some(want) if length != *want => {
+                return Err(bad(format!(
+                    "section {i} has {length} bytes, the header implies {want}"
+                )))
+            }
+            None if e.length > super::format::MAX_METADATA_BYTES => {
+                return Err(bad(format!("metadata of {length} bytes")))
+            }
+            _ => {}
+        }
+        let end = next
+            .checked_add(length)
+            .filter(|&e| e <= bytes.len())
+            .ok_or_else(|| DbError::Truncated {
+                path: path.to_path_buf(),
+                section: label,
+                offset: next as u64,
+                end: (next as u64).saturating_add(e.length),
+                len: bytes.len() as u64,
+            })?;
+        let padded = (end + super::format::padding(end)).min(bytes.len());
+        if crc32fast::hash(&bytes[next..padded]) != e.checksum {
+            return Err(DbError::Checksum {
+                path: path.to_path_buf(),
+                section: label,
+                offset: next as u64,
+            });
+        }
+        payloads.push(&bytes[next..end]);
+        next = padded;
+    }
+    if next != bytes.len() {
+        return Err(bad("bytes after the last section".into()));
+    }
+    Ok(payloads)
+}
+
+/// Sections of a version-2 file.
+const SECTIONS_V2: usize = 11;
+
+/// Parses and checks a version-2 file (the current header, cells as corner and neighbour
+/// tables) and converts it to current [`Contents`].
+fn read_v2(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
+    let bad = |detail: String| DbError::BadHeader {
+        path: path.to_path_buf(),
+        detail,
+    };
+    let header_len = std::mem::size_of::<super::format::Header>();
+    let table_end = header_len + 32 * SECTIONS_V2;
+    let first = table_end + super::format::padding(table_end);
+    if bytes.len() < first {
+        return Err(DbError::TooShort {
+            path: path.to_path_buf(),
+            len: bytes.len() as u64,
+        });
+    }
+    let header: super::format::Header = bytemuck::pod_read_unaligned(&bytes[..header_len]);
+    if header.section_count as usize != SECTIONS_V2 || header.header_bytes as usize != table_end {
+        return Err(bad("not a version-2 section table".into()));
+    }
+    if super::format::header_checksum(&header, &bytes[header_len..first]) != header.checksum {
+        return Err(bad("header checksum mismatch".into()));
+    }
+    let (k, m, n, c, steps) = (
+        header.dims as usize,
+        header.outputs as usize,
+        header.directions as usize,
+        header.cells as usize,
+        header.radial_steps as usize,
+    );
+    if !(crate::lattice::MIN_DIMS..=crate::lattice::MAX_DIMS).contains(&k)
+        || m as u64 > super::format::MAX_OUTPUTS
+        || n <= k
+        || n > crate::cells::MAX_CELL_DIRECTIONS
+        || c == 0
+        || c > u32::MAX as usize / 16
+        || steps == 0
+        || steps > crate::radial::MAX_STEPS
+        || !(1..=64).contains(&header.guide_resolution)
+    {
+        return Err(bad(format!(
+            "implausible sizes: K={k}, M={m}, N={n}, cells={c}, steps={steps}"
+        )));
+    }
+    let samples = 1 + n * steps;
+    let guide = crate::cells::guide_len(k, header.guide_resolution);
+    let expected = [
+        Some(n * k * 8),
+        Some(c * k * 2),
+        Some(c * k * 4),
+        Some(n * 4),
+        Some(guide * 4),
+        Some(k * 8),
+        Some(samples * 4),
+        Some(samples * m * 8),
+        Some((n + 1) * 4),
+        Some(header.boundaries as usize * 16),
+        None,
+    ];
+    let payloads = read_sections(path, bytes, header_len, &expected, "version-2 section")?;
+    let content = |detail: String| DbError::BadContent {
+        path: path.to_path_buf(),
+        section: "version-2 content",
+        detail,
+    };
+    let metadata: Metadata =
+        serde_json::from_slice(payloads[10]).map_err(|e| content(e.to_string()))?;
+    let cells = Cells::from_triangulation(
+        k,
+        metadata.hull_jitter,
+        read(payloads[0]),
+        read(payloads[1]),
+        read(payloads[2]),
+        read(payloads[3]),
+    )
+    .map_err(content)?;
+    Ok(Contents {
+        metadata,
+        cells,
+        radial_steps: steps as u32,
+        flags: read(payloads[6]),
+        outputs: read(payloads[7]),
+        rays: Rays {
+            offsets: read(payloads[8]),
+            boundaries: read(payloads[9]),
+        },
     })
 }
