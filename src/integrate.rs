@@ -29,6 +29,7 @@
 use rayon::prelude::*;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
+use crate::cells::GROUP;
 use crate::lattice::MAX_DIMS;
 pub use crate::predict::Verdict;
 use crate::predict::{PredictError, Predictor, Verdicts};
@@ -704,8 +705,9 @@ where
             let (r, c) = (task / chunks, task % chunks);
             let seed = replicate_seed(params.seed, r);
             let mut u = [0.0; MAX_DIMS];
-            // The chunk's points, sorted by direction so that each cell search starts next to
-            // the previous point's cell (the order does not change a count).
+            // The chunk's points, sorted by direction so that neighbouring points share cells
+            // and cache lines (the order does not change a count), then judged a group at a
+            // time with their cell searches interleaved.
             let range = c * CHUNK..((c + 1) * CHUNK).min(per);
             let mut points = [[0.0f64; MAX_DIMS]; CHUNK];
             let mut order = [(0u64, 0u16); CHUNK];
@@ -717,12 +719,19 @@ where
             }
             order[..len].sort_unstable();
             let mut tally = Tally::default();
-            let mut hint = None;
-            for &(_, slot) in &order[..len] {
-                let (state, cell) =
-                    judge(predictor, &points[slot as usize][..k], params.verdict, hint)?;
-                hint = Some(cell);
-                tally.add(state, 1.0);
+            let mut group = [[0.0f64; MAX_DIMS]; GROUP];
+            let mut answers: [Result<(Verdicts, u32), PredictError>; GROUP] =
+                std::array::from_fn(|_| Err(PredictError::NonFinite { index: 0 }));
+            for members in order[..len].chunks(GROUP) {
+                for (q, &(_, slot)) in members.iter().enumerate() {
+                    group[q] = points[slot as usize];
+                }
+                let n = members.len();
+                predictor.verdicts_group(&group[..n], &mut answers[..n]);
+                for answer in &answers[..n] {
+                    let (v, _) = answer.clone()?;
+                    tally.add(State::of(&v, params.verdict), 1.0);
+                }
             }
             Ok((r, tally))
         })

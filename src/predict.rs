@@ -44,7 +44,7 @@
 //!
 //! The prediction path does not allocate: the output error is written into a caller's buffer.
 
-use crate::cells::{CellsError, CellsRef, Location};
+use crate::cells::{CellsError, CellsRef, Location, GROUP};
 use crate::criterion::SuccessTable;
 use crate::db::{Contents, Database};
 use crate::lattice::MAX_DIMS;
@@ -241,6 +241,8 @@ pub enum PredictError {
 pub struct Predictor<'a> {
     cells: CellsRef<'a>,
     scales: &'a [f64],
+    /// `1 / scales`: a query multiplies rather than divides.
+    inverse_scales: [f64; MAX_DIMS],
     flags: &'a [u32],
     outputs: &'a [f64],
     rays: RaysRef<'a>,
@@ -297,9 +299,14 @@ impl<'a> Predictor<'a> {
         layout: SampleLayout,
         schedule: RadialSchedule,
     ) -> Self {
+        let mut inverse_scales = [0.0; MAX_DIMS];
+        for (out, s) in inverse_scales.iter_mut().zip(scales) {
+            *out = 1.0 / s;
+        }
         Predictor {
             cells,
             scales,
+            inverse_scales,
             flags,
             outputs,
             rays,
@@ -402,7 +409,7 @@ impl<'a> Predictor<'a> {
             if !error[i].is_finite() {
                 return Err(PredictError::NonFinite { index: i });
             }
-            s[i] = error[i] / self.scales[i];
+            s[i] = error[i] * self.inverse_scales[i];
             r2 += s[i] * s[i];
         }
         let r = r2.sqrt();
@@ -447,18 +454,24 @@ impl<'a> Predictor<'a> {
             return Ok(self.at_origin(e_y));
         }
         let location = self.locate(&s[..self.cells.dims], hint)?;
-        let (prediction, corner_radius) = self.judge(&location, r);
+        Ok(self.predict_at(&location, r, e_y))
+    }
+
+    /// The prediction of a located error at scaled radius `r`, its output error into `e_y`.
+    #[inline]
+    fn predict_at(&self, location: &Location, r: f64, e_y: &mut [f64]) -> Prediction {
+        let (prediction, corner_radius) = self.judge(location, r);
         if prediction.status == Status::Ok {
             let radius = if self.outputs_at_own_radius {
                 r
             } else {
                 corner_radius
             };
-            self.interpolate_outputs(&location, radius, e_y);
+            self.interpolate_outputs(location, radius, e_y);
         } else {
             e_y.fill(f64::NAN);
         }
-        Ok(prediction)
+        prediction
     }
 
     /// The verdicts of `error` (physical units) without its output error, and its cell.
@@ -469,32 +482,131 @@ impl<'a> Predictor<'a> {
     ) -> Result<(Verdicts, u32), PredictError> {
         let (s, r) = self.scale(error)?;
         if r == 0.0 {
-            let ok = self.origin_success;
-            return Ok((
-                Verdicts {
-                    beyond: false,
-                    cautious: ok,
-                    boundary: ok,
-                    conservative: ok && self.min_success_radius() > 0.0,
-                    interpolated: ok,
-                    optimistic: ok,
-                },
-                0,
-            ));
+            return Ok((self.origin_verdicts(), 0));
         }
         let location = self.locate(&s[..self.cells.dims], hint)?;
-        let (p, _) = self.judge(&location, r);
-        Ok((
-            Verdicts {
-                beyond: p.status == Status::Unknown,
-                cautious: p.verdict(Verdict::Cautious),
-                boundary: p.verdict(Verdict::Boundary),
-                conservative: p.verdict(Verdict::Conservative),
-                interpolated: p.verdict(Verdict::Interpolated),
-                optimistic: p.verdict(Verdict::Optimistic),
-            },
-            location.cell,
-        ))
+        Ok((self.verdicts_at(&location, r), location.cell))
+    }
+
+    /// [`Self::verdicts`] of up to [`GROUP`] errors together (rows of `errors`, first K
+    /// coordinates, physical units), their cell searches interleaved
+    /// ([`CellsRef::locate_group`]): the same answers, faster per error. `out[i]` gets row
+    /// `i`'s answer; rows beyond `out` or [`GROUP`] are not looked at.
+    pub fn verdicts_group(
+        &self,
+        errors: &[[f64; MAX_DIMS]],
+        out: &mut [Result<(Verdicts, u32), PredictError>],
+    ) {
+        let n = errors.len().min(out.len()).min(GROUP);
+        let k = self.cells.dims;
+        let mut scaled = [[0.0f64; MAX_DIMS]; GROUP];
+        let mut radii = [0.0f64; GROUP];
+        let mut valid = [false; GROUP];
+        let mut located: [Result<Location, CellsError>; GROUP] =
+            std::array::from_fn(|_| Err(CellsError::Zero));
+        for q in 0..n {
+            match self.scale(&errors[q][..k]) {
+                Ok((s, r)) => {
+                    scaled[q] = s;
+                    radii[q] = r;
+                    valid[q] = true;
+                }
+                Err(e) => out[q] = Err(e),
+            }
+        }
+        self.cells.locate_group(&scaled[..n], &mut located[..n]);
+        for q in 0..n {
+            if !valid[q] {
+                continue;
+            }
+            if radii[q] == 0.0 {
+                out[q] = Ok((self.origin_verdicts(), 0));
+                continue;
+            }
+            out[q] = match &located[q] {
+                Ok(location) => Ok((self.verdicts_at(location, radii[q]), location.cell)),
+                Err(e) => Err(PredictError::from(e.clone())),
+            };
+        }
+    }
+
+    /// [`Self::predict_into`] of up to [`GROUP`] errors together (rows of `errors`, first K
+    /// coordinates, physical units), their cell searches interleaved: the same answers, faster
+    /// per error. Row `i`'s output error goes to `e_y[i * M..(i + 1) * M]`.
+    pub fn predict_group(
+        &self,
+        errors: &[[f64; MAX_DIMS]],
+        e_y: &mut [f64],
+        out: &mut [Result<Prediction, PredictError>],
+    ) {
+        let m = self.output_dims;
+        let n = errors.len().min(out.len()).min(GROUP);
+        if e_y.len() < n * m {
+            for slot in out[..n].iter_mut() {
+                *slot = Err(PredictError::WrongOutputDims {
+                    expected: n * m,
+                    got: e_y.len(),
+                });
+            }
+            return;
+        }
+        let k = self.cells.dims;
+        let mut scaled = [[0.0f64; MAX_DIMS]; GROUP];
+        let mut radii = [0.0f64; GROUP];
+        let mut valid = [false; GROUP];
+        let mut located: [Result<Location, CellsError>; GROUP] =
+            std::array::from_fn(|_| Err(CellsError::Zero));
+        for q in 0..n {
+            match self.scale(&errors[q][..k]) {
+                Ok((s, r)) => {
+                    scaled[q] = s;
+                    radii[q] = r;
+                    valid[q] = true;
+                }
+                Err(e) => out[q] = Err(e),
+            }
+        }
+        self.cells.locate_group(&scaled[..n], &mut located[..n]);
+        for q in 0..n {
+            if !valid[q] {
+                continue;
+            }
+            let e_y = &mut e_y[q * m..(q + 1) * m];
+            if radii[q] == 0.0 {
+                out[q] = Ok(self.at_origin(e_y));
+                continue;
+            }
+            out[q] = match &located[q] {
+                Ok(location) => Ok(self.predict_at(location, radii[q], e_y)),
+                Err(e) => Err(PredictError::from(e.clone())),
+            };
+        }
+    }
+
+    /// The verdicts at the exact origin.
+    fn origin_verdicts(&self) -> Verdicts {
+        let ok = self.origin_success;
+        Verdicts {
+            beyond: false,
+            cautious: ok,
+            boundary: ok,
+            conservative: ok && self.min_success_radius() > 0.0,
+            interpolated: ok,
+            optimistic: ok,
+        }
+    }
+
+    /// The verdicts of a located error at scaled radius `r`.
+    fn verdicts_at(&self, location: &Location, r: f64) -> Verdicts {
+        let (p, _) = self.judge(location, r);
+        Verdicts {
+            beyond: p.status == Status::Unknown,
+            cautious: p.verdict(Verdict::Cautious),
+            boundary: p.verdict(Verdict::Boundary),
+            conservative: p.verdict(Verdict::Conservative),
+            interpolated: p.verdict(Verdict::Interpolated),
+            optimistic: p.verdict(Verdict::Optimistic),
+        }
     }
 
     /// [`Self::predict_into`] with a freshly allocated output vector, for convenience.
@@ -541,15 +653,15 @@ impl<'a> Predictor<'a> {
         let k = self.cells.dims;
         let d = self.max_radius();
         // `location` is of the scaled error, whose raw weights are r times those of `u`.
-        let mut weight_sum = 0.0;
-        for j in 0..k {
-            weight_sum += location.raw_weights[j] / r;
-        }
-        let corner_radius = r * weight_sum;
-        let rho = if self.corner_exponent == 0.0 {
-            r
+        // Divisions are few and independent of each other: they dominate this function.
+        let weight_sum = location.weight_sum / r;
+        let corner_radius = location.weight_sum;
+        // The unbiased boundary reads the corners at rho = r stretch (stretch 1, unless
+        // measuring another reading), the cautious one at r sqrt(sum(w)).
+        let unbiased_stretch = if self.corner_exponent == 0.0 {
+            1.0
         } else {
-            r * weight_sum.powf(self.corner_exponent)
+            weight_sum.powf(self.corner_exponent)
         };
         let mut inverse_conservative = 0.0;
         let mut inverse_boundary = 0.0;
@@ -558,8 +670,8 @@ impl<'a> Predictor<'a> {
         for j in 0..k {
             let corner = location.corners[j] as usize;
             let ray = self.rays.ray(corner);
-            let w = location.raw_weights[j] / r;
             let lambda = location.weights[j];
+            let w = lambda * weight_sum;
             let d_k = success_radius(self.origin_success, ray, d);
             if w > 0.0 {
                 // A corner with d_k = 0 makes the boundary 0 (inverse infinite), as it should.
@@ -574,15 +686,18 @@ impl<'a> Predictor<'a> {
             }
         }
         let conservative_boundary = 1.0 / inverse_conservative;
-        // The unbiased boundary reads the corners at rho (r, unless measuring another reading),
-        // the cautious one at r sqrt(sum(w)).
-        let unbiased_stretch = rho / r;
         let cautious_stretch = weight_sum.sqrt();
         let ((unbiased, unbiased_boundary), (success, boundary)) = if simple {
             let b = 1.0 / inverse_boundary;
+            let unbiased_b = if unbiased_stretch == 1.0 {
+                b
+            } else {
+                b / unbiased_stretch
+            };
+            let cautious_b = b / cautious_stretch;
             (
-                (r * unbiased_stretch <= b, (b / unbiased_stretch).min(d)),
-                (r * cautious_stretch <= b, (b / cautious_stretch).min(d)),
+                (r <= unbiased_b, unbiased_b.min(d)),
+                (r <= cautious_b, cautious_b.min(d)),
             )
         } else {
             (
@@ -724,7 +839,8 @@ impl<'a> Predictor<'a> {
     fn bracket(&self, radius: f64) -> (usize, f64) {
         let steps = self.layout.steps;
         let position = radius / self.schedule.epsilon;
-        let lower = position.floor() as usize;
+        // Truncation is the floor of a non-negative radius (and a libm call cheaper).
+        let lower = position as usize;
         if lower >= steps {
             (steps - 1, 1.0)
         } else {

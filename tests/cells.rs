@@ -10,6 +10,7 @@ use latticedb::lattice::{self, DirectionSet};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
 use rayon::prelude::*;
 
 fn cells_6d_1004() -> &'static Cells {
@@ -38,14 +39,9 @@ fn small_sets() -> Vec<DirectionSet> {
     ]
 }
 
-/// A uniformly random unit direction (normalised Gaussian, Box-Muller).
+/// A uniformly random unit direction (a normalised standard normal vector).
 fn random_direction(rng: &mut impl Rng, dims: usize) -> Vec<f64> {
-    let mut u: Vec<f64> = (0..dims)
-        .map(|_| {
-            let (a, b): (f64, f64) = (rng.gen::<f64>().max(1e-300), rng.gen());
-            (-2.0 * a.ln()).sqrt() * (2.0 * PI * b).cos()
-        })
-        .collect();
+    let mut u: Vec<f64> = (0..dims).map(|_| rng.sample(StandardNormal)).collect();
     lattice::normalise(&mut u);
     u
 }
@@ -65,7 +61,10 @@ fn check_location(cells: &CellsRef<'_>, u: &[f64], loc: &Location) {
         assert!(w >= -1e-9, "negative weight {w} for {u:?}");
     }
     let mut rebuilt = vec![0.0; k];
-    for (&c, &w) in loc.corners().iter().zip(loc.raw_weights()) {
+    let raw: Vec<f64> = (0..loc.corners().len())
+        .map(|j| loc.raw_weight(j))
+        .collect();
+    for (&c, &w) in loc.corners().iter().zip(&raw) {
         for (r, d) in rebuilt.iter_mut().zip(cells.direction(c as usize)) {
             *r += w * d;
         }
@@ -306,6 +305,55 @@ fn walk_equals_brute_force_on_100k_random_6d_directions() {
         .sum();
     // Random directions never fall on a shared face: the cells themselves must be identical.
     assert_eq!(disagreements, 0);
+}
+
+#[test]
+fn group_search_answers_exactly_as_single_searches() {
+    // Random, special (lattice vectors, shared edges and faces) and invalid rows, in groups of
+    // every size from 1 to GROUP: the interleaved walks must give the very same locations.
+    use latticedb::cells::GROUP;
+    use latticedb::lattice::MAX_DIMS;
+    let mut all: Vec<Cells> = vec![
+        Cells::build(&lattice::geodesic(2).unwrap()).unwrap(),
+        cells_6d_98().clone(),
+        cells_6d_1004().clone(),
+    ];
+    all.push(Cells::build(&lattice::circle(12).unwrap()).unwrap());
+    let mut rng = ChaCha8Rng::seed_from_u64(17);
+    for cells in &all {
+        let view = cells.as_ref();
+        let k = view.dims;
+        let mut rows: Vec<[f64; MAX_DIMS]> = Vec::new();
+        let mut push = |u: &[f64]| {
+            let mut row = [0.0; MAX_DIMS];
+            row[..k].copy_from_slice(u);
+            rows.push(row);
+        };
+        for _ in 0..4000 {
+            push(&random_direction(&mut rng, k));
+        }
+        for u in special_directions(&view, 200) {
+            push(&u);
+        }
+        let mut bad = vec![0.0; k];
+        push(&bad);
+        bad[0] = f64::NAN;
+        push(&bad);
+        bad[0] = f64::INFINITY;
+        push(&bad);
+        let mut out: Vec<Result<Location, CellsError>> =
+            (0..GROUP).map(|_| Err(CellsError::Zero)).collect();
+        let (mut at, mut size) = (0, 1);
+        while at < rows.len() {
+            let end = (at + size).min(rows.len());
+            view.locate_group(&rows[at..end], &mut out[..end - at]);
+            for (row, got) in rows[at..end].iter().zip(&out) {
+                assert_eq!(got, &view.locate(&row[..k]), "{k}D {:?}", &row[..k]);
+            }
+            at = end;
+            size = size % GROUP + 1;
+        }
+    }
 }
 
 #[test]

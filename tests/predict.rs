@@ -24,10 +24,7 @@ fn scales(contents: &Contents) -> Vec<f64> {
 /// is tested as often in 6D as in 2D).
 fn random_scaled(rng: &mut impl Rng, dims: usize, max_r: f64) -> Vec<f64> {
     let mut v: Vec<f64> = (0..dims)
-        .map(|_| {
-            let (a, b): (f64, f64) = (rng.gen::<f64>().max(1e-300), rng.gen());
-            (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
-        })
+        .map(|_| rng.sample::<f64, _>(rand_distr::StandardNormal))
         .collect();
     lattice::normalise(&mut v);
     let r = rng.gen_range(0.0..max_r);
@@ -338,4 +335,82 @@ fn points_behind_a_hole_are_predicted_successes_and_integration_counts_them() {
     assert!((estimate.probability - truth).abs() < 0.05);
     assert!(estimate.probability_conservative < 0.01);
     assert!(estimate.probability_optimistic >= truth - 0.01);
+}
+
+#[test]
+fn group_answers_are_the_single_answers_bit_for_bit() {
+    // predict_group and verdicts_group interleave the cell searches of up to GROUP errors; the
+    // answers must not depend on which errors share a group: random errors, the origin, NaN,
+    // errors beyond D, and a partial last group.
+    use latticedb::cells::GROUP;
+    use latticedb::lattice::MAX_DIMS;
+    for (task, set) in [
+        (Star::standard(3).unwrap(), lattice::geodesic(1).unwrap()),
+        (
+            Star::standard(6).unwrap(),
+            lattice::lovisolo_with_count(6, 98).unwrap(),
+        ),
+    ] {
+        let dims = task.error_axes().len();
+        let contents = build(
+            &task,
+            &set,
+            RadialSchedule {
+                epsilon: 0.1,
+                max_radius: 2.0,
+            },
+        )
+        .unwrap();
+        let sc = scales(&contents);
+        let predictor = Predictor::from_contents(&contents, &sc);
+        let m = contents.metadata.output_axes.len();
+        let mut rng = ChaCha8Rng::seed_from_u64(41);
+        let mut rows: Vec<[f64; MAX_DIMS]> = (0..203)
+            .map(|_| {
+                let x = to_physical(&task, &random_scaled(&mut rng, dims, 2.4));
+                let mut row = [0.0; MAX_DIMS];
+                row[..dims].copy_from_slice(&x);
+                row
+            })
+            .collect();
+        rows[3] = [0.0; MAX_DIMS];
+        rows[10][dims - 1] = f64::NAN;
+        rows[17][0] = f64::INFINITY;
+        for chunk in rows.chunks(GROUP) {
+            let mut e_y = vec![0.0; GROUP * m];
+            let mut out: Vec<_> = (0..GROUP)
+                .map(|_| Err(PredictError::NonFinite { index: 99 }))
+                .collect();
+            predictor.predict_group(chunk, &mut e_y, &mut out);
+            let mut verdicts: Vec<_> = (0..GROUP)
+                .map(|_| Err(PredictError::NonFinite { index: 99 }))
+                .collect();
+            predictor.verdicts_group(chunk, &mut verdicts);
+            for (i, row) in chunk.iter().enumerate() {
+                let mut single = vec![0.0; m];
+                let expected = predictor.predict_into(&row[..dims], &mut single);
+                assert_eq!(format!("{:?}", out[i]), format!("{expected:?}"));
+                if expected.is_ok() {
+                    assert_eq!(
+                        e_y[i * m..(i + 1) * m]
+                            .iter()
+                            .map(|v| v.to_bits())
+                            .collect::<Vec<_>>(),
+                        single.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+                    );
+                }
+                let expected = predictor.verdicts(&row[..dims], None);
+                assert_eq!(format!("{:?}", verdicts[i]), format!("{expected:?}"));
+            }
+        }
+        // Too small an output buffer is an error for every row, not a short write.
+        let mut short = vec![0.0; m];
+        let mut out: Vec<_> = (0..2)
+            .map(|_| Err(PredictError::NonFinite { index: 99 }))
+            .collect();
+        predictor.predict_group(&rows[..2], &mut short, &mut out);
+        assert!(out
+            .iter()
+            .all(|o| matches!(o, Err(PredictError::WrongOutputDims { .. }))));
+    }
 }

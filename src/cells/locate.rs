@@ -31,11 +31,13 @@ pub struct Location {
     pub steps: u16,
     /// The cell's corner direction indices.
     pub corners: [u32; MAX_DIMS],
-    /// Unnormalised weights `w = A^-1 u`: `u = sum_k w_k c_k`. The conservative boundary
-    /// `1 / sum(w_k / d_k)` of the paper needs these, not the normalised ones.
-    pub raw_weights: [f64; MAX_DIMS],
-    /// Barycentric weights `w / sum(w)`: non-negative, summing to one.
+    /// Barycentric weights `w / sum(w)` of the unnormalised weights `w = A^-1 u`
+    /// (`u = sum_k w_k c_k`): non-negative, summing to one.
     pub weights: [f64; MAX_DIMS],
+    /// `sum(w)`: the raw weights are `weights * weight_sum` (the conservative boundary
+    /// `1 / sum(w_k / d_k)` of the paper needs those). Kept as one number rather than a second
+    /// array so that a location stays small enough to be moved in registers.
+    pub weight_sum: f64,
 }
 
 impl Location {
@@ -47,13 +49,14 @@ impl Location {
     pub fn weights(&self) -> &[f64] {
         &self.weights[..self.dims as usize]
     }
-    /// The unnormalised weights as a slice of length K.
-    pub fn raw_weights(&self) -> &[f64] {
-        &self.raw_weights[..self.dims as usize]
+    /// The unnormalised weight of corner `j`: `weights[j] * weight_sum`.
+    #[inline]
+    pub fn raw_weight(&self, j: usize) -> f64 {
+        self.weights[j] * self.weight_sum
     }
     /// `sum(w)` of the raw weights.
     pub fn raw_weight_sum(&self) -> f64 {
-        self.raw_weights().iter().sum()
+        self.weight_sum
     }
 }
 
@@ -391,7 +394,7 @@ fn walk_k<const K: usize>(cells: &CellsRef<'_>, u: &[f64; K], from: u32) -> Opti
             }
         }
         if best.1 == usize::MAX || steps >= budget {
-            if let Some(w) = dual_weights_k::<K>(cells, record, &theirs, u) {
+            if let Some(w) = final_weights_k::<K>(cells, record, &theirs, u) {
                 if w.iter().all(|&x| x >= -WEIGHT_TOLERANCE) {
                     return Some(location(cells, cell, &w, steps));
                 }
@@ -402,6 +405,172 @@ fn walk_k<const K: usize>(cells: &CellsRef<'_>, u: &[f64; K], from: u32) -> Opti
         (here, record) = (best.0, theirs[best.1]);
         steps += 1;
     }
+}
+
+/// Most directions [`locate_group`] searches together: enough to keep several walks' memory
+/// reads in flight at once, few enough that their state stays in registers and L1.
+pub const GROUP: usize = 8;
+
+/// Locates up to [`GROUP`] directions together (the first K coordinates of each row of `us`),
+/// each starting from its guide bucket, with the same answers as [`locate`]. The walks advance
+/// in lockstep, one step of each in turn: a 6D walk spends most of its time waiting for the
+/// records of the next cells, and independent walks side by side let the processor wait for
+/// all of them at once. Rows that fail [`locate`]'s checks get its error.
+pub fn locate_group(
+    cells: &CellsRef<'_>,
+    us: &[[f64; MAX_DIMS]],
+    out: &mut [Result<Location, CellsError>],
+) {
+    fn group<const K: usize>(
+        cells: &CellsRef<'_>,
+        us: &[[f64; MAX_DIMS]],
+        out: &mut [Result<Location, CellsError>],
+    ) -> Option<()> {
+        locate_group_k::<K>(cells, us, out);
+        Some(())
+    }
+    let n = us.len().min(out.len()).min(GROUP);
+    for (u, slot) in us[..n].iter().zip(out.iter_mut()) {
+        *slot = check(cells, &u[..cells.dims.min(MAX_DIMS)]).map(|()| EMPTY_LOCATION);
+    }
+    if by_dims!(cells.dims, group(cells, &us[..n], &mut out[..n])).is_none() {
+        for (u, slot) in us[..n].iter().zip(out.iter_mut()) {
+            if slot.is_ok() {
+                *slot = locate(cells, &u[..cells.dims.min(MAX_DIMS)]);
+            }
+        }
+    }
+}
+
+/// A placeholder for a slot the group search fills in.
+const EMPTY_LOCATION: Location = Location {
+    cell: 0,
+    dims: 0,
+    steps: 0,
+    corners: [0; MAX_DIMS],
+    weights: [0.0; MAX_DIMS],
+    weight_sum: 0.0,
+};
+
+/// [`locate_group`] for a dimension fixed at compile time; slots already holding an error are
+/// skipped.
+fn locate_group_k<const K: usize>(
+    cells: &CellsRef<'_>,
+    us: &[[f64; MAX_DIMS]],
+    out: &mut [Result<Location, CellsError>],
+) {
+    let n = us.len();
+    let budget = step_budget(cells);
+    let mut u32s = [[0.0f32; K]; GROUP];
+    let mut cell = [0usize; GROUP];
+    let mut here = [0.0f32; GROUP];
+    let mut steps = [0usize; GROUP];
+    let mut active = [false; GROUP];
+    for q in 0..n {
+        if out[q].is_err() {
+            continue;
+        }
+        let u: &[f64; K] = us[q][..K].try_into().expect("K <= MAX_DIMS");
+        let largest = u.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        for i in 0..K {
+            u32s[q][i] = (u[i] / largest) as f32;
+        }
+        cell[q] = cells
+            .guide
+            .get(guide_bucket(u, cells.guide_resolution))
+            .map_or(0, |&c| c as usize);
+        active[q] = true;
+    }
+    for q in 0..n {
+        if active[q] {
+            match record_k::<K>(cells, cell[q]) {
+                Some(record) => here[q] = objective32(record, &u32s[q]),
+                None => active[q] = false,
+            }
+        }
+    }
+    // One greedy step of every walk still going, until none is.
+    let mut going = active;
+    loop {
+        let mut any = false;
+        for q in 0..n {
+            if !going[q] {
+                continue;
+            }
+            let Some(record) = record_k::<K>(cells, cell[q]) else {
+                going[q] = false;
+                continue;
+            };
+            // Branch-free choice of the best neighbour: a mispredicted comparison would throw
+            // away the other walks' reads already in flight.
+            let mut best = (here[q], K);
+            for j in 0..K {
+                let o = record_k::<K>(cells, record[K + j] as usize)
+                    .map_or(f32::NEG_INFINITY, |theirs| objective32(theirs, &u32s[q]));
+                let better = o > best.0;
+                best.0 = if better { o } else { best.0 };
+                best.1 = if better { j } else { best.1 };
+            }
+            if best.1 == K || steps[q] >= budget {
+                going[q] = false;
+            } else {
+                cell[q] = record[K + best.1] as usize;
+                here[q] = best.0;
+                steps[q] += 1;
+                any = true;
+            }
+        }
+        if !any {
+            break;
+        }
+    }
+    for q in 0..n {
+        if out[q].is_err() {
+            continue;
+        }
+        let u: &[f64; K] = us[q][..K].try_into().expect("K <= MAX_DIMS");
+        let found = if active[q] {
+            finish_k::<K>(cells, u, cell[q], steps[q])
+        } else {
+            None
+        };
+        out[q] = Ok(found.unwrap_or_else(|| locate_brute(cells, &u[..])));
+    }
+}
+
+/// The end of a greedy walk at `cell`: its exact weights from the normals, or the exact walk
+/// from there where those say the cell does not contain `u`.
+#[inline(always)]
+fn finish_k<const K: usize>(
+    cells: &CellsRef<'_>,
+    u: &[f64; K],
+    cell: usize,
+    steps: usize,
+) -> Option<Location> {
+    let record = record_k::<K>(cells, cell)?;
+    let mut theirs: [&[u32]; K] = [&[]; K];
+    for j in 0..K {
+        theirs[j] = record_k::<K>(cells, record[K + j] as usize)?;
+    }
+    if let Some(w) = final_weights_k::<K>(cells, record, &theirs, u) {
+        if w.iter().all(|&x| x >= -WEIGHT_TOLERANCE) {
+            return Some(location(cells, cell, &w, steps));
+        }
+    }
+    exact_walk_k::<K>(cells, u, cell as u32, steps)
+}
+
+/// The exact weights of `u` in the cell of `record` at the end of a walk: the dual rows and
+/// their refinement ([`dual_weights_k`]), measured faster than an elimination with pivoting on
+/// the corners in 3D and 6D alike.
+#[inline(always)]
+fn final_weights_k<const K: usize>(
+    cells: &CellsRef<'_>,
+    record: &[u32],
+    theirs: &[&[u32]; K],
+    u: &[f64; K],
+) -> Option<[f64; K]> {
+    dual_weights_k::<K>(cells, record, theirs, u)
 }
 
 /// The exact visibility walk from cell `from`: Gaussian elimination in every cell visited,
@@ -441,11 +610,12 @@ fn location(cells: &CellsRef<'_>, cell: usize, w: &[f64], steps: usize) -> Locat
         dims: k as u8,
         steps: steps.min(u16::MAX as usize) as u16,
         corners: [0; MAX_DIMS],
-        raw_weights: [0.0; MAX_DIMS],
         weights: [0.0; MAX_DIMS],
+        weight_sum: 0.0,
     };
+    let mut raw = [0.0f64; MAX_DIMS];
     let mut sum = 0.0;
-    for (raw, wi) in location.raw_weights.iter_mut().zip(&w[..k]) {
+    for (raw, wi) in raw.iter_mut().zip(&w[..k]) {
         // Clamp the rounding-level negatives the tolerance let through.
         *raw = wi.max(0.0);
         sum += *raw;
@@ -457,9 +627,11 @@ fn location(cells: &CellsRef<'_>, cell: usize, w: &[f64], steps: usize) -> Locat
     {
         *out = c as u32;
     }
-    for (out, raw) in location.weights.iter_mut().zip(&location.raw_weights[..k]) {
-        *out = raw / sum;
+    let inverse = 1.0 / sum;
+    for (out, raw) in location.weights.iter_mut().zip(&raw[..k]) {
+        *out = raw * inverse;
     }
+    location.weight_sum = sum;
     location
 }
 

@@ -42,7 +42,7 @@ mod hull;
 pub mod locate;
 
 pub use hull::{corner_matrix, jitter_value, HULL_JITTER};
-pub use locate::{guide_len, Location};
+pub use locate::{guide_len, Location, GROUP};
 
 use crate::lattice::{self, DirectionSet, MAX_DIMS, MIN_DIMS};
 
@@ -479,6 +479,13 @@ impl<'a> CellsRef<'a> {
     /// [`locate`].
     pub fn locate(&self, u: &[f64]) -> Result<Location, CellsError> {
         locate::locate(self, u)
+    }
+
+    /// [`Self::locate`] of up to [`GROUP`] directions together (rows of `us`, first K
+    /// coordinates), their walks interleaved so that their memory reads overlap; see
+    /// [`locate::locate_group`]. Same answers, more of them per second.
+    pub fn locate_group(&self, us: &[[f64; MAX_DIMS]], out: &mut [Result<Location, CellsError>]) {
+        locate::locate_group(self, us, out)
     }
 
     /// [`Self::locate`] starting from a cell known to be close (the previous query's, along a

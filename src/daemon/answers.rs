@@ -12,10 +12,11 @@ use latticedb_ipc_types as wire;
 use rayon::prelude::*;
 use tracing::warn;
 
+use crate::cells::GROUP;
 use crate::criterion::{Criterion, CriterionCache};
 use crate::db::Database;
 use crate::integrate;
-use crate::predict::{PredictError, Predictor};
+use crate::predict::{PredictError, Prediction, Predictor};
 
 /// A database as currently served, with its criterion cache.
 pub struct Loaded {
@@ -58,17 +59,8 @@ pub fn predict(db: &Database, request: &wire::PredictRequest) -> wire::PredictRe
     }
     let predictor = Predictor::new(db);
     let mut e_y = [0.0; wire::MAX_OUTPUTS];
-    match predictor.predict_into(&request.error[..k], &mut e_y[..m]) {
-        Ok(p) => crate::wire::predict_response(&p, &e_y[..m], generation),
-        Err(PredictError::NonFinite { .. }) => error(wire::Status::NonFinite),
-        Err(PredictError::WrongDims { .. } | PredictError::WrongOutputDims { .. }) => {
-            error(wire::Status::BadDimension)
-        }
-        Err(e) => {
-            warn!("predict failed: {e}");
-            error(wire::Status::Internal)
-        }
-    }
+    let answer = predictor.predict_into(&request.error[..k], &mut e_y[..m]);
+    response(&answer, &e_y[..m], generation)
 }
 
 /// Batches at least this long are predicted on the rayon pool (in chunks of this size): below
@@ -108,17 +100,76 @@ pub fn batch(
         wire::PredictResponse::error(wire::Status::Ok, generation),
     );
     if count < PARALLEL_BATCH {
-        for (slot, r) in out.iter_mut().zip(requests) {
-            *slot = predict(db, r);
-        }
+        predict_many(db, requests, out);
     } else {
         out.par_chunks_mut(PARALLEL_BATCH)
             .zip(requests.par_chunks(PARALLEL_BATCH))
-            .for_each(|(slots, requests)| {
-                for (slot, r) in slots.iter_mut().zip(requests) {
-                    *slot = predict(db, r);
-                }
-            });
+            .for_each(|(slots, requests)| predict_many(db, requests, slots));
+    }
+}
+
+/// The answers of `requests` into `slots`, [`GROUP`] at a time through
+/// [`Predictor::predict_group`] (the same answers as [`predict`], their cell searches
+/// interleaved); a request with a wrong layout or dimension gets its error status.
+fn predict_many(
+    db: &Database,
+    requests: &[wire::PredictRequest],
+    slots: &mut [wire::PredictResponse],
+) {
+    let generation = db.generation();
+    let (k, m) = (db.dims(), db.output_dims());
+    if m > wire::MAX_OUTPUTS {
+        slots.fill(wire::PredictResponse::error(
+            wire::Status::BadDimension,
+            generation,
+        ));
+        return;
+    }
+    let predictor = Predictor::new(db);
+    let mut errors = [[0.0f64; wire::MAX_DIMS]; GROUP];
+    let mut e_y = [0.0f64; GROUP * wire::MAX_OUTPUTS];
+    let mut answers: [Result<Prediction, PredictError>; GROUP] =
+        std::array::from_fn(|_| Err(PredictError::NonFinite { index: 0 }));
+    for (requests, slots) in requests.chunks(GROUP).zip(slots.chunks_mut(GROUP)) {
+        // Requests that pass the checks `predict` makes go into the group; the rest are
+        // answered with their status and left out.
+        let mut members = [0usize; GROUP];
+        let mut n = 0;
+        for (i, r) in requests.iter().enumerate() {
+            if r.layout_version != wire::LAYOUT_VERSION {
+                slots[i] = wire::PredictResponse::error(wire::Status::BadLayout, generation);
+            } else if r.dims as usize != k {
+                slots[i] = wire::PredictResponse::error(wire::Status::BadDimension, generation);
+            } else {
+                errors[n] = r.error;
+                members[n] = i;
+                n += 1;
+            }
+        }
+        predictor.predict_group(&errors[..n], &mut e_y[..n * m], &mut answers[..n]);
+        for (q, &i) in members[..n].iter().enumerate() {
+            slots[i] = response(&answers[q], &e_y[q * m..(q + 1) * m], generation);
+        }
+    }
+}
+
+/// The wire answer of one prediction (or of its error).
+fn response(
+    answer: &Result<Prediction, PredictError>,
+    e_y: &[f64],
+    generation: u64,
+) -> wire::PredictResponse {
+    let error = |status| wire::PredictResponse::error(status, generation);
+    match answer {
+        Ok(p) => crate::wire::predict_response(p, e_y, generation),
+        Err(PredictError::NonFinite { .. }) => error(wire::Status::NonFinite),
+        Err(PredictError::WrongDims { .. } | PredictError::WrongOutputDims { .. }) => {
+            error(wire::Status::BadDimension)
+        }
+        Err(e) => {
+            warn!("predict failed: {e}");
+            error(wire::Status::Internal)
+        }
     }
 }
 
