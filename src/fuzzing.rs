@@ -4,7 +4,7 @@
 //! return normally for any input: a panic is the finding.
 //!
 //! What each checks beyond "no panic":
-//! - [`file`]: the bytes as a file, and resealed (every checksum recomputed, so the content
+//! - [`file`](fn@file): the bytes as a file, and resealed (every checksum recomputed, so the content
 //!   checks behind the checksums see the mutation); a database that opens answers a prediction
 //!   for every one of its directions and the origin without error.
 //! - [`requests`]: the bytes as each request type; every answer carries a known status, a batch

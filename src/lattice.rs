@@ -283,7 +283,7 @@ fn check_delta(delta: f64) -> Result<(), LatticeError> {
 /// range, and samples sit at half-step offsets (`t = d/2, 3d/2, ...` while `t < range`), so there
 /// are no poles and no duplicates. This is the one reading of the paper's rule, among hundreds
 /// tried, that reproduces its 6D counts (98 directions at delta 0.8, 1004 at 0.5); see
-/// `shared/notes/lattice.md`.
+/// docs/method.md, "The lattice".
 pub fn lovisolo(dims: usize, delta_rad: f64) -> Result<DirectionSet, LatticeError> {
     let count = lovisolo_count(dims, delta_rad)?;
     if count > MAX_DIRECTIONS {

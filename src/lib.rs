@@ -1,20 +1,30 @@
 //! latticedb: reuse simulated robot subtask executions through a hyperspherical lattice of
-//! input-error directions (Buch et al., "Reusing simulated robot subtask executions", ICINCO 2016).
+//! input-error directions (Buch, Sørensen, Kraft and Petersen, "Facilitating Robotic Subtask
+//! Reuse by a New Representation of Parametrized Solutions", ICINCO 2016; docs/method.md).
 //!
-//! The concepts, each in its module (see ARCHITECTURE.md for the bird's-eye view):
+//! The concepts, each in its module, lowest layer first (ARCHITECTURE.md has the bird's-eye
+//! view and the layers; `tests/architecture.rs` keeps them one-way):
 //! - [`lattice`]: direction sets on the unit sphere (the paper's Lovisolo-da Silva construction,
 //!   the circle, the icosahedron and its geodesic subdivisions);
-//! - [`cells`]: their triangulation into spherical simplices, and O(1) location of any direction
+//! - [`cells`]: their triangulation into spherical simplices, and the location of any direction
 //!   in its cell with barycentric weights;
-//! - [`subtask`]: the `Subtask` trait (a deterministic action mapping input error to outcome) and
-//!   analytic subtasks with exact ground truth;
-//! - [`build`] and [`db`]: simulating every radial sample of every direction, and the `.ldb`
-//!   file that stores them (memory-mapped, validated, replaced atomically);
-//! - [`predict`]: interpolated output error and success for any input error;
+//! - [`subtask`]: the `Subtask` trait (a deterministic action mapping input error to outcome),
+//!   the two Rapier scenes, and analytic subtasks with exact ground truth;
+//! - [`radial`]: the radial schedule, where each sample lives (the sample layout), and every
+//!   success boundary along a ray;
+//! - [`db`]: the `.ldb` file (written atomically, read into a private validated snapshot,
+//!   upgraded from older formats);
+//! - [`build`] and [`plan`]: simulating every radial sample of every direction, or planning
+//!   sample points for outcomes measured elsewhere and importing them;
 //! - [`criterion`]: a user's own success criterion `S_Y` over the stored outcomes;
-//! - [`integrate`]: the success probability for an error density (paper eq. 5);
-//! - [`plan`]: sample points for outcomes measured elsewhere, and their import;
-//! - [`validate`] and [`plot`]: the paper's validation against real simulations, with pictures.
+//! - [`predict`]: the success verdicts and the output error for any input error;
+//! - [`integrate`]: the success probability for an error density (paper eq. 5), with its
+//!   standard error and bracket;
+//! - [`sampler`]: refinement with more simulations where they change answers most;
+//! - [`validate`] and [`plot`]: the paper's validation against real simulations, with pictures;
+//! - [`wire`]: conversions between the library's types and the daemon's wire types;
+//! - [`daemon`]: serving databases over iceoryx2 shared memory;
+//! - [`fuzzing`]: entry points for the fuzz harness (cargo-fuzz targets and `tests/fuzz.rs`).
 
 #![warn(missing_docs)]
 

@@ -520,3 +520,55 @@ proptest! {
         check_location(&view, &u, &loc);
     }
 }
+
+#[test]
+fn walk_equals_brute_force_on_refined_lattices() {
+    // Refinement appends directions at (jittered) cell centroids and triangulates again, so a
+    // refined lattice is denser in some regions than in others: the walk must still find the
+    // exit cell everywhere, in 3D and in 6D.
+    use latticedb::build::build;
+    use latticedb::db::{self, Database};
+    use latticedb::radial::RadialSchedule;
+    use latticedb::sampler::{refine_file, RefineParams};
+    use latticedb::subtask::analytic::Star;
+    let dir = tempfile::tempdir().unwrap();
+    for (dims, set, budget) in [
+        (3, lattice::geodesic(1).unwrap(), 400),
+        (6, lattice::lovisolo_with_count(6, 98).unwrap(), 1200),
+    ] {
+        let star = Star::standard(dims).unwrap();
+        let schedule = RadialSchedule {
+            epsilon: 0.1,
+            max_radius: 2.0,
+        };
+        let path = dir.path().join(format!("star-{dims}.ldb"));
+        db::write_atomic(&path, &build(&star, &set, schedule).unwrap()).unwrap();
+        let params = RefineParams {
+            max_simulations: budget,
+            ..RefineParams::default()
+        };
+        refine_file(&path, &star, &params, &mut |_, _| {}, &|| {}).unwrap();
+        let database = Database::open(&path).unwrap();
+        let cells = database.cells();
+        assert!(
+            cells.directions.len() / dims > set.len() * 3 / 2,
+            "refinement added only {} directions",
+            cells.directions.len() / dims - set.len()
+        );
+        let reference = Reference::new(&cells);
+        let disagreements: usize = (0..5_000u64)
+            .into_par_iter()
+            .map(|i| {
+                let mut rng = ChaCha8Rng::seed_from_u64(77_000 + i);
+                let u = random_direction(&mut rng, dims);
+                usize::from(!assert_agree(&cells, &reference, &u))
+            })
+            .sum();
+        assert_eq!(disagreements, 0, "{dims}D refined");
+        // The lattice's own directions (shared corners of many cells) too.
+        for d in 0..cells.directions.len() / dims {
+            let u = &cells.directions[d * dims..(d + 1) * dims];
+            assert_agree(&cells, &reference, u);
+        }
+    }
+}

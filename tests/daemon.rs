@@ -6,7 +6,8 @@
 //! Every test serves its own copy of a shipped database under a unique name, so parallel tests
 //! and leftovers of crashed runs cannot collide in /dev/shm.
 
-use std::path::{Path, PathBuf};
+mod common;
+
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -18,71 +19,7 @@ use latticedb_ipc_types as wire;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-struct Daemon {
-    child: Child,
-    name: String,
-    path: PathBuf,
-    _dir: tempfile::TempDir,
-}
-
-impl Daemon {
-    fn start(source: &str, test: &str, extra: &[&str]) -> Daemon {
-        let dir = tempfile::tempdir().unwrap();
-        let name = format!("t{}-{test}", std::process::id());
-        let path = dir.path().join(format!("{name}.ldb"));
-        let src = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("data")
-            .join(source);
-        std::fs::copy(src, &path).unwrap();
-        let child = Daemon::spawn(&path, extra);
-        Daemon {
-            child,
-            name,
-            path,
-            _dir: dir,
-        }
-    }
-
-    fn spawn(path: &Path, extra: &[&str]) -> Child {
-        Command::new(env!("CARGO_BIN_EXE_latticedb"))
-            .arg("serve")
-            .arg(path)
-            .args(extra)
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::null())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap()
-    }
-
-    fn connect(&self) -> Client {
-        Client::connect_with_timeout(&self.name, Duration::from_secs(20)).unwrap()
-    }
-
-    fn terminate(mut self) {
-        let pid = self.child.id().to_string();
-        Command::new("kill").args(["-TERM", &pid]).status().unwrap();
-        let started = Instant::now();
-        loop {
-            if let Some(status) = self.child.try_wait().unwrap() {
-                assert!(status.success(), "daemon exited with {status} on SIGTERM");
-                return;
-            }
-            assert!(
-                started.elapsed() < Duration::from_secs(20),
-                "daemon ignores SIGTERM"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
-
-impl Drop for Daemon {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
-    }
-}
+use common::Daemon;
 
 fn random_errors(db: &Database, n: usize, seed: u64) -> Vec<Vec<f64>> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);

@@ -29,8 +29,7 @@ fn scales(contents: &Contents) -> Vec<f64> {
 }
 
 fn normal(rng: &mut impl Rng) -> f64 {
-    let (a, b): (f64, f64) = (rng.gen::<f64>().max(1e-300), rng.gen());
-    (-2.0 * a.ln()).sqrt() * (2.0 * std::f64::consts::PI * b).cos()
+    rng.sample(rand_distr::StandardNormal)
 }
 
 /// Plain Monte Carlo of `P(success)` under N(mean, L L^T) by running the subtask itself: the

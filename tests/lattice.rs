@@ -5,7 +5,7 @@ use std::f64::consts::PI;
 use latticedb::lattice::{self, DirectionSet, Family, LatticeError};
 use proptest::prelude::*;
 
-/// The counts table of shared/notes/lattice.md (K = 2, 3, 6).
+/// The counts table of docs/method.md, "The lattice" (K = 2, 3, 6).
 const DELTAS: [f64; 10] = [1.2, 1.1, 1.0, 0.9, 0.8, 0.7, 0.6, 0.55, 0.5, 0.4];
 const COUNTS: [(usize, [usize; 10]); 3] = [
     (2, [5, 6, 6, 7, 8, 9, 10, 11, 13, 16]),

@@ -5,6 +5,8 @@
 //! error density steers splitting to where its mass meets the boundary, and a refinement killed with SIGKILL leaves the last generation intact (and served) and is
 //! continued by a rerun.
 
+mod common;
+
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -258,12 +260,8 @@ fn a_refinement_killed_with_sigkill_leaves_the_last_generation_intact_and_a_reru
         &lattice::geodesic(1).unwrap(),
     );
     let bin = env!("CARGO_BIN_EXE_latticedb");
-    let mut daemon = Command::new(bin)
-        .args(["serve", path.to_str().unwrap(), "--watch-interval-ms", "50"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+    // Killed when dropped, also when an assertion fails.
+    let _daemon = common::Daemon::serving(dir, path.clone(), &["--watch-interval-ms", "50"]);
     let refine = |budget: &str| {
         let mut c = Command::new(bin);
         c.args([
@@ -314,8 +312,6 @@ fn a_refinement_killed_with_sigkill_leaves_the_last_generation_intact_and_a_reru
     let db = Database::open(&path).unwrap();
     assert!(db.metadata().generation > killed_at);
     assert_eq!(db.metadata().refinement.as_ref().unwrap().simulations, 3000);
-    let _ = daemon.kill();
-    let _ = daemon.wait();
 }
 
 #[test]
@@ -328,20 +324,17 @@ fn a_daemon_refining_in_the_background_serves_each_new_generation() {
         &lattice::geodesic(0).unwrap(),
     );
     let initial = Database::open(&path).unwrap().sample_count() as u64;
-    let bin = env!("CARGO_BIN_EXE_latticedb");
-    let mut daemon = Command::new(bin)
-        .args([
-            "serve",
-            path.to_str().unwrap(),
+    let _daemon = common::Daemon::serving(
+        dir,
+        path.clone(),
+        &[
             "--watch-interval-ms",
             "50",
             "--refine",
-        ])
-        .args(["--refine-max-simulations", "300"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
+            "--refine-max-simulations",
+            "300",
+        ],
+    );
     let client =
         latticedb_client::Client::connect_with_timeout(&name, Duration::from_secs(20)).unwrap();
     let started = Instant::now();
@@ -377,8 +370,6 @@ fn a_daemon_refining_in_the_background_serves_each_new_generation() {
         on_disk.metadata().refinement.as_ref().unwrap().simulations,
         300
     );
-    let _ = daemon.kill();
-    let _ = daemon.wait();
 }
 
 /// Probability, under the zero-mean Gaussian `sigma`, that the conservative verdict of `db`

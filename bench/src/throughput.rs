@@ -341,7 +341,7 @@ fn probability_rates(db: &Database, quick: bool, threads: usize) -> Result<Value
 /// predict request per control period. All 32 connect first and stay connected; each level
 /// runs the first N of them. (Connecting and disconnecting is not what is measured: iceoryx2
 /// 0.10 makes the daemon pay ~10 ms per service for each disconnecting client, see
-/// ../shared/notes/iceoryx2.md, which would land in the next level's figures.)
+/// docs/method.md, "iceoryx2", which would land in the next level's figures.)
 fn concurrent_clients(db: &Database, name: &str, quick: bool, period_us: u64) -> Result<Value> {
     const LEVELS: [usize; 4] = [1, 4, 16, 32];
     let duration = Duration::from_millis(if quick { 600 } else { 4000 });

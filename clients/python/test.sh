@@ -8,4 +8,5 @@ cargo test --workspace --no-run --quiet
 venv=target/pyvenv
 [ -x "$venv/bin/python" ] || python3 -m venv "$venv"
 "$venv/bin/pip" install --quiet --disable-pip-version-check "./clients/python[test]"
-LATTICEDB_BIN="$PWD/target/debug/latticedb" "$venv/bin/python" -m pytest -q clients/python/tests
+target_dir=${CARGO_TARGET_DIR:-$PWD/target}
+LATTICEDB_BIN="$target_dir/debug/latticedb" "$venv/bin/python" -m pytest -q clients/python/tests

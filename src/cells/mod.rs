@@ -32,7 +32,7 @@
 //! Degeneracy: the Lovisolo lattice has many co-hyperplanar directions, so the exact hull has
 //! non-simplicial facets whose triangulation contains zero-volume simplices. Such sets are
 //! therefore perturbed by a tiny deterministic jitter (see [`HULL_JITTER`]) before the hull is
-//! built ([`hull`]); the cells are then those of the perturbed directions, which the `Cells`
+//! built (`hull.rs`); the cells are then those of the perturbed directions, which the `Cells`
 //! keep as *the* directions (every ray sampled later uses them), so the geometry is exactly
 //! consistent and no zero-volume cell remains. Sets whose exact hull is fine are used
 //! unchanged.

@@ -7,8 +7,8 @@
 //! (`.../doorbell` for the cheap kinds, `.../doorbell-probability`), so that in the default wait
 //! mode the daemon sleeps until there is work.
 //!
-//! Parts: [`answers`] turns a request into its response (pure, unit-tested), [`ports`] moves them
-//! through iceoryx2, [`refiner`] refines the served files in the background; this module starts
+//! Parts: [`answers`] turns a request into its response (pure, unit-tested), `ports` moves them
+//! through iceoryx2, `refiner` refines the served files in the background; this module starts
 //! and stops the threads and watches the files.
 //!
 //! Threads: one answers info, predict and batch requests of every database; another answers

@@ -1,7 +1,7 @@
 //! The `.ldb` file: a lattice outcome database that is written once, atomically, and then read
 //! into a private, read-only snapshot and used in place by every reader.
 //!
-//! The bytes are described in [`format`] (format version 3); the metadata record in
+//! The bytes are described in [`format`](mod@format) (format version 3); the metadata record in
 //! [`metadata`]; files of version 1 are read only by [`upgrade`] (`latticedb upgrade FILE`).
 //!
 //! Reading ([`Database::open`]) never trusts the file:

@@ -115,8 +115,8 @@ struct Episode {
 }
 
 /// During the approach, a gripper collider this close to the part (cm) counts as touching it:
-/// the descent is aborted rather than driving the gripper into the part (shared/notes/rapier.md,
-/// pitfall 6).
+/// the descent is aborted rather than driving the gripper into the part (docs/method.md, "Rapier",
+/// item 6).
 const APPROACH_CONTACT_CM: f32 = 0.01;
 
 const FIXTURE: Group = Group::GROUP_1;

@@ -4,7 +4,7 @@
 //!
 //! Conventions shared by both scenes:
 //! - **Centimetres inside.** parry3d's contact generation misjudges millimetre features in a
-//!   metre-scaled world (shared/notes/rapier.md, pitfall 1), so the scenes are built in
+//!   metre-scaled world (docs/method.md, "Rapier", item 1), so the scenes are built in
 //!   centimetres: lengths and gravity x100, forces in kg cm / s^2 (x100), torques and rotational
 //!   stiffness x100^2, masses in kg. The [`Subtask`](super::Subtask) API stays in metres and
 //!   radians; conversion happens here, at the edge.
@@ -83,7 +83,7 @@ impl ErrorSpace {
 }
 
 /// Rapier settings of a scene. Each value departs from Rapier's default for a measured reason
-/// (shared/notes/rapier.md), and `tests/rapier.rs` shows each scene's choice converged: its
+/// (docs/method.md, "Rapier"), and `tests/rapier.rs` shows each scene's choice converged: its
 /// success boundaries stay within 1 mm when the time step is halved, the solver iterations are
 /// doubled or the contacts are made twice as stiff.
 ///
