@@ -22,6 +22,8 @@
 //!   standard error and bracket;
 //! - [`sampler`]: refinement with more simulations where they change answers most;
 //! - [`validate`] and [`plot`]: the paper's validation against real simulations, with pictures;
+//! - [`external`]: refinement by any simulator: ask/tell files and the JSON-lines simulator
+//!   protocol;
 //! - [`wire`]: conversions between the library's types and the daemon's wire types;
 //! - [`daemon`]: serving databases over iceoryx2 shared memory;
 //! - [`fuzzing`]: entry points for the fuzz harness (cargo-fuzz targets and `tests/fuzz.rs`).
@@ -33,6 +35,7 @@ pub mod cells;
 pub mod criterion;
 pub mod daemon;
 pub mod db;
+pub mod external;
 pub mod fuzzing;
 pub mod integrate;
 pub mod lattice;

@@ -85,6 +85,11 @@ pub struct OutcomeLine {
     pub success: Option<bool>,
     /// Output error.
     pub e_y: Vec<f64>,
+    /// The plan's identity (its header's `directions_crc` and sample count as
+    /// `"CRC-SAMPLES"`, see [`Plan::identity`]); optional, but checked when given, so that
+    /// outcomes computed for another plan are refused. `latticedb simulate` writes it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plan: Option<String>,
 }
 
 /// Why a plan or an import failed.
@@ -269,13 +274,44 @@ impl Plan {
         out.flush()
     }
 
+    /// What identifies this plan in outcome lines: `"CRC-SAMPLES"` (the directions' checksum in
+    /// hex and the sample count, both from the header).
+    pub fn identity(&self) -> String {
+        format!("{:08x}-{}", self.header.directions_crc, self.header.samples)
+    }
+
     /// Builds the database contents from an outcomes file for this plan. `output_axes`: names
-    /// and units of `e_y` (default `y1..yM`, dimensionless).
+    /// and units of `e_y` (default: the built-in subtask's when the plan names one, else
+    /// `y1..yM`, dimensionless).
     pub fn import(
         self,
         outcomes: &Path,
         output_axes: Option<Vec<OutputAxis>>,
     ) -> Result<Contents, PlanError> {
+        let ones = vec![1.0; output_axes.as_ref().map_or(0, |a| a.len())];
+        self.import_converted(outcomes, output_axes, &ones)
+    }
+
+    /// [`Self::import`] with each output value multiplied by `to_si[j]` (outcomes given in mm
+    /// are stored in metres). `to_si` has one factor per output axis (ignored without axes).
+    pub fn import_converted(
+        self,
+        outcomes: &Path,
+        output_axes: Option<Vec<OutputAxis>>,
+        to_si: &[f64],
+    ) -> Result<Contents, PlanError> {
+        // A plan made for a built-in subtask imports into the very database `build` writes.
+        let builtin =
+            crate::subtask::builtin_for(&self.header.subtask, &self.header.subtask_parameters)
+                .ok()
+                .filter(|t| {
+                    t.parameters() == self.header.subtask_parameters
+                        && t.error_axes() == self.header.error_axes.as_slice()
+                });
+        let given_outputs = output_axes.is_some();
+        let output_axes =
+            output_axes.or_else(|| builtin.as_ref().map(|t| t.output_axes().to_vec()));
+        let identity = self.identity();
         let path = outcomes.display().to_string();
         let file = std::fs::File::open(outcomes).map_err(|error| PlanError::Io {
             path: path.clone(),
@@ -300,8 +336,22 @@ impl Plan {
             if line.trim().is_empty() {
                 continue;
             }
-            let o: OutcomeLine =
-                serde_json::from_str(&line).map_err(|e| bad(number, e.to_string()))?;
+            let o: OutcomeLine = serde_json::from_str(&line).map_err(|e| {
+                bad(
+                    number,
+                    format!(
+                        "{e} (an outcome line is {{\"id\": .., \"flags\": .. or \"success\": true|false, \"e_y\": [..]}}, optionally \"plan\"; NaN and infinity are not JSON: report a failed execution with its flags)"
+                    ),
+                )
+            })?;
+            if let Some(p) = &o.plan {
+                if *p != identity {
+                    return Err(bad(
+                        number,
+                        format!("the outcome is for plan {p}, this plan is {identity}"),
+                    ));
+                }
+            }
             let id = o.id as usize;
             if id >= samples {
                 return Err(bad(
@@ -326,9 +376,16 @@ impl Plan {
             };
             let m = *m.get_or_insert(o.e_y.len());
             if m == 0 || o.e_y.len() != m {
+                let expected = if given_outputs {
+                    format!("--outputs names {m} axes")
+                } else if builtin.is_some() {
+                    format!("the subtask {} has {m} outputs", self.header.subtask)
+                } else {
+                    format!("the first outcome line has {m}")
+                };
                 return Err(bad(
                     number,
-                    format!("e_y has {} values, expected {m}", o.e_y.len()),
+                    format!("e_y has {} values, but {expected}", o.e_y.len()),
                 ));
             }
             if let Some(i) = o.e_y.iter().position(|v| !v.is_finite()) {
@@ -339,7 +396,9 @@ impl Plan {
             }
             seen_at[id] = number;
             flags[id] = f;
-            outputs[id * m..(id + 1) * m].copy_from_slice(&o.e_y);
+            for (j, v) in o.e_y.iter().enumerate() {
+                outputs[id * m + j] = v * to_si.get(j).copied().unwrap_or(1.0);
+            }
         }
         if let Some(id) = seen_at.iter().position(|&s| s == 0) {
             return Err(PlanError::Missing {
@@ -365,7 +424,12 @@ impl Plan {
             hull_jitter: self.cells.jitter(),
             epsilon: self.header.epsilon,
             max_radius: self.header.max_radius,
-            simulator: serde_json::json!({ "imported_from": outcomes.file_name().map(|n| n.to_string_lossy().into_owned()) }),
+            simulator: match &builtin {
+                Some(task) => task.simulator(),
+                None => {
+                    serde_json::json!({ "imported_from": outcomes.file_name().map(|n| n.to_string_lossy().into_owned()) })
+                }
+            },
             samples: samples as u64,
             created_unix_s: creation_time(),
             generation: 1,

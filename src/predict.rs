@@ -498,23 +498,8 @@ impl<'a> Predictor<'a> {
         out: &mut [Result<(Verdicts, u32), PredictError>],
     ) {
         let n = errors.len().min(out.len()).min(GROUP);
-        let k = self.cells.dims;
-        let mut scaled = [[0.0f64; MAX_DIMS]; GROUP];
-        let mut radii = [0.0f64; GROUP];
-        let mut valid = [false; GROUP];
-        let mut located: [Result<Location, CellsError>; GROUP] =
-            std::array::from_fn(|_| Err(CellsError::Zero));
-        for q in 0..n {
-            match self.scale(&errors[q][..k]) {
-                Ok((s, r)) => {
-                    scaled[q] = s;
-                    radii[q] = r;
-                    valid[q] = true;
-                }
-                Err(e) => out[q] = Err(e),
-            }
-        }
-        self.cells.locate_group(&scaled[..n], &mut located[..n]);
+        let group = self.locate_rows(&errors[..n], |q, e| out[q] = Err(e));
+        let (radii, valid, located) = (&group.radii, &group.valid, &group.located);
         for q in 0..n {
             if !valid[q] {
                 continue;
@@ -550,23 +535,8 @@ impl<'a> Predictor<'a> {
             }
             return;
         }
-        let k = self.cells.dims;
-        let mut scaled = [[0.0f64; MAX_DIMS]; GROUP];
-        let mut radii = [0.0f64; GROUP];
-        let mut valid = [false; GROUP];
-        let mut located: [Result<Location, CellsError>; GROUP] =
-            std::array::from_fn(|_| Err(CellsError::Zero));
-        for q in 0..n {
-            match self.scale(&errors[q][..k]) {
-                Ok((s, r)) => {
-                    scaled[q] = s;
-                    radii[q] = r;
-                    valid[q] = true;
-                }
-                Err(e) => out[q] = Err(e),
-            }
-        }
-        self.cells.locate_group(&scaled[..n], &mut located[..n]);
+        let group = self.locate_rows(&errors[..n], |q, e| out[q] = Err(e));
+        let (radii, valid, located) = (&group.radii, &group.valid, &group.located);
         for q in 0..n {
             if !valid[q] {
                 continue;
@@ -581,6 +551,37 @@ impl<'a> Predictor<'a> {
                 Err(e) => Err(PredictError::from(e.clone())),
             };
         }
+    }
+
+    /// Scales up to [`GROUP`] rows and locates them together; a row that cannot be scaled is
+    /// reported to `refuse` (and marked invalid).
+    #[inline]
+    fn locate_rows(
+        &self,
+        errors: &[[f64; MAX_DIMS]],
+        mut refuse: impl FnMut(usize, PredictError),
+    ) -> LocatedRows {
+        let n = errors.len().min(GROUP);
+        let k = self.cells.dims;
+        let mut scaled = [[0.0f64; MAX_DIMS]; GROUP];
+        let mut rows = LocatedRows {
+            radii: [0.0; GROUP],
+            valid: [false; GROUP],
+            located: std::array::from_fn(|_| Err(CellsError::Zero)),
+        };
+        for q in 0..n {
+            match self.scale(&errors[q][..k]) {
+                Ok((s, r)) => {
+                    scaled[q] = s;
+                    rows.radii[q] = r;
+                    rows.valid[q] = true;
+                }
+                Err(e) => refuse(q, e),
+            }
+        }
+        self.cells
+            .locate_group(&scaled[..n], &mut rows.located[..n]);
+        rows
     }
 
     /// The verdicts at the exact origin.
@@ -913,4 +914,11 @@ fn signed_distance(origin_success: bool, ray: &[Boundary], max_radius: f64, rho:
     } else {
         -distance
     }
+}
+
+/// Up to [`GROUP`] rows scaled and located together ([`Predictor::locate_rows`]).
+struct LocatedRows {
+    radii: [f64; GROUP],
+    valid: [bool; GROUP],
+    located: [Result<Location, CellsError>; GROUP],
 }

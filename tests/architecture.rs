@@ -16,7 +16,7 @@ const LAYERS: &[&[&str]] = &[
     &["predict"],
     &["integrate"],
     &["sampler", "validate"],
-    &["plot", "wire"],
+    &["plot", "wire", "external"],
     &["daemon"],
     &["fuzzing"],
 ];

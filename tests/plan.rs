@@ -164,7 +164,7 @@ fn sharded_simulate_then_import_equals_a_direct_build() {
     // The wrong subtask for a plan is refused.
     let wrong = latticedb(&["simulate", "--plan", p(&plan), "--subtask", "ellipsoid"]);
     assert!(!wrong.status.success());
-    assert!(String::from_utf8_lossy(&wrong.stderr).contains("plan was made for"));
+    assert!(String::from_utf8_lossy(&wrong.stderr).contains("file was made for"));
 }
 
 #[test]
@@ -200,7 +200,7 @@ fn bad_outcome_files_name_the_first_bad_line() {
                 })
                 .collect::<Vec<_>>()
                 .join("\n"),
-            "line 5: e_y has 2 values, expected 3",
+            "line 5: e_y has 2 values, but the subtask star-3d has 3 outputs",
         ),
         (
             format!(

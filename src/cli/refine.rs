@@ -1,4 +1,6 @@
-//! The `refine` command: the background sampler, standalone, with a progress bar.
+//! The `refine` command: the background sampler, standalone, with a progress bar; by a
+//! persistent external simulator (`--simulator`); or one step at a time for any simulator or a
+//! cluster (`--ask`, `--tell`).
 
 use anyhow::{bail, Result};
 use latticedb::db::Database;
@@ -12,8 +14,24 @@ use super::{per_coordinate, print_report};
 
 #[derive(clap::Args)]
 pub(crate) struct RefineArgs {
-    /// The database file (built from a built-in subtask); replaced after every round.
+    /// The database file; replaced atomically after every step.
     pub(crate) file: PathBuf,
+    /// Write the next step's points (physical units, JSON lines) to `--out` instead of
+    /// simulating them; tell their outcomes back with `--tell`. Prints what was asked.
+    #[arg(long, requires = "out", conflicts_with_all = ["tell", "simulator"])]
+    pub(crate) ask: bool,
+    /// The ask file to write (with `--ask`).
+    #[arg(long, requires = "ask")]
+    pub(crate) out: Option<PathBuf>,
+    /// Apply the outcomes of an asked step (lines {"id", "step", "flags" or "success", "e_y"},
+    /// any order) as the next generation. Give the same refinement options as the ask.
+    #[arg(long, value_name = "OUTCOMES", conflicts_with = "simulator")]
+    pub(crate) tell: Option<PathBuf>,
+    /// Simulate with this command (run once with `sh -c`) speaking the JSON-lines simulator
+    /// protocol on its standard input and output (docs/cluster.md), instead of a built-in
+    /// subtask.
+    #[arg(long, value_name = "CMD")]
+    pub(crate) simulator: Option<String>,
     /// Refinement simulations the file may record in total (reruns continue towards it).
     #[arg(long, default_value_t = 10_000)]
     pub(crate) max_simulations: usize,
@@ -48,19 +66,11 @@ pub(crate) struct RefineArgs {
 
 pub(crate) fn refine_command(args: &RefineArgs) -> Result<()> {
     use indicatif::{ProgressBar, ProgressStyle};
+    use latticedb::external::{self, Asked, ExternalSimulator, Told};
     use latticedb::sampler::{refine_file, RefineParams};
     let database = Database::open(&args.file)?;
     let meta = database.metadata().clone();
     drop(database);
-    let task = subtask::builtin_for(&meta.subtask, &meta.subtask_parameters)?;
-    let task: Box<dyn Subtask> = if args.emulated_cost_ms == 0 {
-        task
-    } else {
-        Box::new(Costly::new(
-            task,
-            Duration::from_millis(args.emulated_cost_ms),
-        ))
-    };
     if !(args.growth.is_finite() && args.growth > 0.0) {
         bail!("--growth must be a positive fraction");
     }
@@ -75,6 +85,54 @@ pub(crate) fn refine_command(args: &RefineArgs) -> Result<()> {
         growth: args.growth,
         max_rounds: args.max_rounds,
         sigma: per_coordinate(&args.sigma, meta.error_axes.len())?,
+    };
+    if args.ask {
+        let out = args.out.as_ref().expect("clap requires --out");
+        let report = match external::ask(&args.file, &params, out)? {
+            Asked::Step { id, points } => json!({
+                "status": "asked", "step": id, "points": points,
+                "out": out.display().to_string(), "generation": meta.generation,
+            }),
+            Asked::Converged => json!({"status": "converged", "generation": meta.generation}),
+            Asked::BudgetSpent => json!({"status": "budget spent", "generation": meta.generation}),
+        };
+        return print_report(&report, args.json);
+    }
+    if let Some(outcomes) = &args.tell {
+        let report = match external::tell(&args.file, &params, outcomes)? {
+            Told::Applied {
+                generation,
+                outcomes,
+                missing,
+                round_finished,
+            } => json!({
+                "status": "applied", "generation": generation, "outcomes": outcomes,
+                "missing": missing, "round_finished": round_finished,
+            }),
+            Told::AlreadyApplied { generation } => {
+                json!({"status": "already applied, nothing changed", "generation": generation})
+            }
+        };
+        return print_report(&report, args.json);
+    }
+    let task: Box<dyn Subtask> = match &args.simulator {
+        Some(command) => Box::new(ExternalSimulator::start(command, &meta)?),
+        None => subtask::builtin_for(&meta.subtask, &meta.subtask_parameters).map_err(|e| {
+            anyhow::anyhow!(
+                "{e}: the database's subtask {:?} is not built into latticedb; refine it with \
+                 --simulator 'CMD' (a simulator speaking the JSON-lines protocol) or step by \
+                 step with --ask and --tell",
+                meta.subtask
+            )
+        })?,
+    };
+    let task: Box<dyn Subtask> = if args.emulated_cost_ms == 0 {
+        task
+    } else {
+        Box::new(Costly::new(
+            task,
+            Duration::from_millis(args.emulated_cost_ms),
+        ))
     };
     let already = meta.refinement.as_ref().map(|r| r.simulations).unwrap_or(0);
     let bar = if args.quiet {

@@ -12,8 +12,13 @@ use super::{database_name, per_coordinate};
 
 #[derive(clap::Args)]
 pub(crate) struct ValidateArgs {
-    /// The database file (built from a built-in subtask).
+    /// The database file.
     pub(crate) file: PathBuf,
+    /// Simulate the perturbations with this command (run once with `sh -c`, speaking the
+    /// JSON-lines simulator protocol of docs/cluster.md) instead of the built-in subtask: how a
+    /// database of another simulator is validated.
+    #[arg(long, value_name = "CMD")]
+    pub(crate) simulator: Option<String>,
     /// Number of perturbations to simulate.
     #[arg(long, default_value_t = 4000)]
     pub(crate) perturbations: usize,
@@ -54,7 +59,18 @@ pub(crate) struct ValidateArgs {
 pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
     let database = Database::open(&args.file)?;
     let meta = database.metadata();
-    let task = subtask::builtin_for(&meta.subtask, &meta.subtask_parameters)?;
+    let task: Box<dyn subtask::Subtask> = match &args.simulator {
+        Some(command) => Box::new(latticedb::external::ExternalSimulator::start(
+            command, meta,
+        )?),
+        None => subtask::builtin_for(&meta.subtask, &meta.subtask_parameters).map_err(|e| {
+            anyhow::anyhow!(
+                "{e}: the database's subtask {:?} is not built into latticedb; validate it with \
+                 --simulator 'CMD' (a simulator speaking the JSON-lines protocol)",
+                meta.subtask
+            )
+        })?,
+    };
     let k = database.dims();
     let sigma = match per_coordinate(&args.sigma, k)? {
         None => database

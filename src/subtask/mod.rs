@@ -166,6 +166,9 @@ pub enum SubtaskError {
     /// Parameters that make no sense (a negative radius, an unsupported dimension).
     #[error("invalid subtask parameters: {0}")]
     InvalidParameters(String),
+    /// An external simulator failed or broke its protocol.
+    #[error("{0}")]
+    Failed(String),
 }
 
 /// A deterministic robot action with an input error space and an outcome.
