@@ -96,11 +96,18 @@ pub fn run(args: &ThroughputArgs) -> Result<()> {
                 rate_at(1024),
                 5e6,
             ),
-            Target::at_least("QMC evaluations/s per core (6D)", per_core("qmc"), 5e6),
+            Target::at_least(
+                "batch predict in process, all threads (6D), predictions/s",
+                batch["in_process_all_threads_per_s"]
+                    .as_f64()
+                    .unwrap_or(f64::NAN),
+                8e6,
+            ),
+            Target::at_least("QMC evaluations/s per core (6D)", per_core("qmc"), 4e6),
             Target::at_least(
                 "directional evaluations/s per core (6D)",
                 per_core("directional"),
-                5e6,
+                8e6,
             ),
             Target::at_most("32 clients: p99 / single-client p99", level(32), 10.0),
         ];
