@@ -1,6 +1,8 @@
 //! Resumable builds: a build killed with SIGKILL resumes to a byte-identical file; torn,
 //! damaged and foreign checkpoints.
 
+mod common;
+
 use std::io::Write;
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -43,10 +45,11 @@ fn build_args(out: &Path, cost_ms: u64) -> Vec<String> {
     .collect()
 }
 
+/// The binary with a fixed creation time (the reproducible-builds convention the builder
+/// honours).
 fn latticedb(args: &[String]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_latticedb"));
-    // Fixed creation time: the reproducible-builds convention the builder honours.
-    c.args(args).env("SOURCE_DATE_EPOCH", "1765000000");
+    let mut c = common::command(args);
+    c.env("SOURCE_DATE_EPOCH", "1765000000");
     c
 }
 

@@ -1,13 +1,8 @@
 //! The `latticedb` binary, run as a user would.
 
-use std::process::Command;
+mod common;
 
-fn latticedb(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_latticedb"))
-        .args(args)
-        .output()
-        .expect("binary runs")
-}
+use common::run as latticedb;
 
 #[test]
 fn lattice_json_reports_the_papers_6d_lattice() {

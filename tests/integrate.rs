@@ -2,8 +2,10 @@
 //! analytic subtask itself (10^6 samples) and against closed-form truth, for isotropic,
 //! anisotropic and off-centre Gaussians in 2D, 3D and 6D; bad densities.
 
+mod common;
+
+use common::scales;
 use latticedb::build::build;
-use latticedb::db::Contents;
 use latticedb::integrate::{
     integrate, Density, Estimator, Gaussian, Integral, IntegrateError, IntegrationParams, Verdict,
 };
@@ -18,15 +20,6 @@ use rayon::prelude::*;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 const MC_SAMPLES: usize = 1_000_000;
-
-fn scales(contents: &Contents) -> Vec<f64> {
-    contents
-        .metadata
-        .error_axes
-        .iter()
-        .map(|a| a.physical_per_lattice_unit)
-        .collect()
-}
 
 fn normal(rng: &mut impl Rng) -> f64 {
     rng.sample(rand_distr::StandardNormal)

@@ -1,6 +1,9 @@
 //! Prediction on analytic subtasks: exactness where e_y is linear, the conservative verdict's
 //! zero false positives on a convex region, unknown beyond D, bad input.
 
+mod common;
+
+use common::scales;
 use latticedb::build::build;
 use latticedb::db::{self, Contents, Database};
 use latticedb::lattice::{self, DirectionSet};
@@ -10,15 +13,6 @@ use latticedb::subtask::analytic::{Ellipsoid, GroundTruth, Star};
 use latticedb::subtask::Subtask;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-
-fn scales(contents: &Contents) -> Vec<f64> {
-    contents
-        .metadata
-        .error_axes
-        .iter()
-        .map(|a| a.physical_per_lattice_unit)
-        .collect()
-}
 
 /// A random scaled error: uniform direction, radius uniform in [0, max_r] (so that every radius
 /// is tested as often in 6D as in 2D).

@@ -380,14 +380,7 @@ fn misclassified(db: &Database, star: &Star, sigma: &[f64]) -> f64 {
     let n = 40_000;
     let mut wrong = 0usize;
     for _ in 0..n {
-        let e: Vec<f64> = sigma
-            .iter()
-            .map(|s| {
-                // Box-Muller.
-                let (a, b): (f64, f64) = (rng.gen_range(1e-12..1.0), rng.gen_range(0.0..1.0));
-                s * (-2.0 * a.ln()).sqrt() * (std::f64::consts::TAU * b).cos()
-            })
-            .collect();
+        let e: Vec<f64> = sigma.iter().map(|s| s * common::normal(&mut rng)).collect();
         let r = e.iter().map(|x| x * x).sum::<f64>().sqrt();
         let u: Vec<f64> = e.iter().map(|x| x / r).collect();
         let truth = r <= star.boundary_radius(&u);
