@@ -1,0 +1,53 @@
+// The C++ client: connects, predicts a batch of the errors given on the command line, then the
+// success probability of a Gaussian of 1 cm / 0.1 rad per axis; prints like predict.c.
+//   predict_cpp NAME e1,e2,... [...]
+#include <cstdio>
+#include <cstdlib>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "latticedb.hpp"
+
+int main(int argc, char** argv) {
+    if (argc < 3) {
+        std::fprintf(stderr, "usage: %s NAME e1,e2,... [...]\n", argv[0]);
+        return 2;
+    }
+    try {
+        latticedb::Client client(argv[1], std::chrono::seconds(20));
+        const auto info = client.info();
+        std::printf("database %s dims %u outputs %u generation %llu\n", info.subtask, info.dims,
+                    info.output_dims, static_cast<unsigned long long>(info.generation));
+        std::vector<double> errors;
+        for (int a = 2; a < argc; a++) {
+            std::stringstream text(argv[a]);
+            std::string part;
+            while (std::getline(text, part, ',')) errors.push_back(std::strtod(part.c_str(), nullptr));
+        }
+        const std::size_t dims = info.dims;
+        for (const auto& p : client.predict_batch(errors.data(), errors.size() / dims, dims)) {
+            std::printf("known %u success %u conservative %u cell %u margin %a e_y", p.known,
+                        p.success, p.success_conservative, p.cell, p.margin_lattice_units);
+            for (double v : latticedb::output_error(p)) std::printf(" %a", v);
+            std::printf("\n");
+        }
+        std::vector<double> mean(dims, 0.0), covariance(dims * dims, 0.0);
+        for (std::size_t i = 0; i < dims; i++) covariance[i * dims + i] = 1e-4;
+        const auto probability = client.success_probability(mean.data(), covariance.data(), dims, 4096);
+        std::printf("probability %a standard_error %a bracket %a %a\n", probability.probability,
+                    probability.standard_error, probability.probability_conservative,
+                    probability.probability_optimistic);
+        // A wrong dimension is an exception with the library's message.
+        try {
+            client.predict(errors.data(), dims + 1);
+            return 1;
+        } catch (const latticedb::Error& e) {
+            std::printf("refused %d: %s\n", e.code(), e.what());
+        }
+    } catch (const latticedb::Error& e) {
+        std::fprintf(stderr, "latticedb: %s\n", e.what());
+        return 1;
+    }
+    return 0;
+}

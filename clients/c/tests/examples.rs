@@ -1,0 +1,198 @@
+//! The C and C++ examples, built with the system's compilers through the CMake example project
+//! (against the shared and the static library), run against a real daemon: every prediction
+//! equals the in-process one bit for bit, the C++ batch too, errors come back as codes and
+//! exceptions with the library's message. Needs cmake, cc and c++ (.ci/run installs them) and
+//! the `latticedb` binary of the same build (`cargo test --workspace` builds it).
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+
+use latticedb::db::Database;
+use latticedb::predict::{Predictor, Status};
+
+/// The folder cargo built this test into (target/debug or wherever CARGO_TARGET_DIR points).
+fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    exe.parent().unwrap().parent().unwrap().to_path_buf()
+}
+
+/// Where `cargo test` leaves this crate's cdylib and staticlib (`cargo build` copies them up
+/// into the profile folder; a test build does not).
+fn lib_dir() -> PathBuf {
+    profile_dir().join("deps")
+}
+
+struct Daemon(Child);
+
+impl Drop for Daemon {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn ok(command: &mut Command) -> String {
+    let out = command.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{command:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+/// Parses C's `%a` output.
+fn hex_float(text: &str) -> f64 {
+    let (negative, t) = match text.strip_prefix('-') {
+        Some(t) => (true, t),
+        None => (false, text),
+    };
+    let v = if t == "inf" {
+        f64::INFINITY
+    } else if t == "nan" {
+        f64::NAN
+    } else {
+        let t = t.strip_prefix("0x").expect("a hex float");
+        let (mantissa, exponent) = t.split_once('p').expect("an exponent");
+        let (int, frac) = mantissa.split_once('.').unwrap_or((mantissa, ""));
+        let mut value = u64::from_str_radix(int, 16).unwrap() as f64;
+        let mut scale = 1.0 / 16.0;
+        for c in frac.chars() {
+            value += c.to_digit(16).unwrap() as f64 * scale;
+            scale /= 16.0;
+        }
+        value * 2f64.powi(exponent.parse().unwrap())
+    };
+    if negative {
+        -v
+    } else {
+        v
+    }
+}
+
+fn build_examples(dir: &Path, static_lib: bool) -> PathBuf {
+    let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("examples");
+    let build = dir.join(if static_lib { "static" } else { "shared" });
+    ok(Command::new("cmake")
+        .arg("-S")
+        .arg(&source)
+        .arg("-B")
+        .arg(&build)
+        .arg(format!("-DLATTICEDB_LIB_DIR={}", lib_dir().display()))
+        .arg(format!(
+            "-DLATTICEDB_STATIC={}",
+            if static_lib { "ON" } else { "OFF" }
+        ))
+        .arg("-DCMAKE_BUILD_TYPE=Release"));
+    ok(Command::new("cmake").arg("--build").arg(&build));
+    build
+}
+
+#[test]
+fn c_and_cpp_examples_answer_as_the_library_does() {
+    let profile = profile_dir();
+    let latticedb = profile.join("latticedb");
+    assert!(
+        latticedb.exists() && lib_dir().join("liblatticedb_c.so").exists(),
+        "{} or liblatticedb_c.so missing: run `cargo test --workspace`",
+        latticedb.display()
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let name = format!("t{}-c-client", std::process::id());
+    let db_path = dir.path().join(format!("{name}.ldb"));
+    std::fs::copy(
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/grasp-2d-12.ldb"),
+        &db_path,
+    )
+    .unwrap();
+    let _daemon = Daemon(
+        Command::new(&latticedb)
+            .arg("serve")
+            .arg(&db_path)
+            .env("RUST_LOG", "warn")
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap(),
+    );
+    let database = Database::open(&db_path).unwrap();
+    let predictor = Predictor::new(&database);
+    // Inside, on the boundary's two sides, beyond D, and the origin.
+    let errors = ["0.01,0.002", "-0.017,0.02", "0.025,-0.03", "0.2,0.1", "0,0"];
+    let check = |stdout: &str| {
+        let lines: Vec<&str> = stdout.lines().filter(|l| l.starts_with("known")).collect();
+        assert_eq!(lines.len(), errors.len(), "{stdout}");
+        for (line, text) in lines.iter().zip(errors) {
+            let e: Vec<f64> = text.split(',').map(|v| v.parse().unwrap()).collect();
+            let (p, e_y) = predictor.predict(&e).unwrap();
+            let fields: Vec<&str> = line.split_whitespace().collect();
+            assert_eq!(
+                fields[1],
+                if p.status == Status::Ok { "1" } else { "0" },
+                "{line}"
+            );
+            assert_eq!(fields[3], if p.success { "1" } else { "0" }, "{line}");
+            assert_eq!(
+                fields[5],
+                if p.success_conservative { "1" } else { "0" },
+                "{line}"
+            );
+            assert_eq!(fields[7], p.cell.to_string(), "{line}");
+            let margin = hex_float(fields[9]);
+            assert!(
+                margin.to_bits() == p.margin_lattice_units.to_bits()
+                    || (margin.is_nan() && p.margin_lattice_units.is_nan()),
+                "{line}: margin {margin} against {}",
+                p.margin_lattice_units
+            );
+            let got: Vec<f64> = fields[11..].iter().map(|v| hex_float(v)).collect();
+            if p.status == Status::Ok {
+                assert_eq!(
+                    got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    e_y.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    "{line}"
+                );
+            }
+        }
+    };
+    for static_lib in [false, true] {
+        let build = build_examples(dir.path(), static_lib);
+        let run = |program: &str| {
+            ok(Command::new(build.join(program))
+                .arg(&name)
+                .args(errors)
+                .env("LD_LIBRARY_PATH", lib_dir()))
+        };
+        let c = run("predict");
+        assert!(c.starts_with("database grasp-2d dims 2 outputs"), "{c}");
+        check(&c);
+        for program in ["predict_cpp", "predict_cpp20"] {
+            if !build.join(program).exists() {
+                continue;
+            }
+            let cpp = run(program);
+            check(&cpp);
+            let probability = cpp.lines().find(|l| l.starts_with("probability")).unwrap();
+            let f: Vec<f64> = probability
+                .split_whitespace()
+                .skip(1)
+                .step_by(2)
+                .map(hex_float)
+                .collect();
+            assert!((0.0..=1.0).contains(&f[0]), "{probability}");
+            let refused = cpp.lines().find(|l| l.starts_with("refused")).unwrap();
+            assert!(refused.starts_with("refused 6:"), "{refused}");
+        }
+    }
+    // No daemon: a clear code and message, within the timeout.
+    let build = dir.path().join("shared");
+    let out = Command::new(build.join("predict"))
+        .args(["no-such-database-here", "0,0"])
+        .env("LD_LIBRARY_PATH", lib_dir())
+        .env("LATTICEDB_TIMEOUT_MS", "1000")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("no daemon serves"), "{stderr}");
+}
