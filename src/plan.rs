@@ -123,6 +123,14 @@ pub enum PlanError {
         /// Total samples.
         samples: u64,
     },
+    /// A sample before its ray's first failure has no outcome (rays may stop at a failure).
+    #[error("{path}: no outcome for sample {id}, which lies before its ray's first failure (a ray may stop only after a failure)")]
+    MissingBeforeFailure {
+        /// The outcomes file.
+        path: String,
+        /// First such id.
+        id: u64,
+    },
     /// The plan's lattice cannot be rebuilt here.
     #[error("the plan's lattice: {0}")]
     Lattice(String),
@@ -137,6 +145,7 @@ pub struct Plan {
     /// The header.
     pub header: PlanHeader,
     cells: Cells,
+    rays_may_stop: bool,
 }
 
 impl Plan {
@@ -160,6 +169,7 @@ impl Plan {
         let cells = Cells::build(set).map_err(|e| PlanError::Lattice(e.to_string()))?;
         let samples = 1 + set.len() as u64 * schedule.steps() as u64;
         Ok(Plan {
+            rays_may_stop: false,
             header: PlanHeader {
                 format: PLAN_FORMAT.into(),
                 version: PLAN_VERSION,
@@ -196,7 +206,11 @@ impl Plan {
                     .into(),
             ));
         }
-        Ok(Plan { header, cells })
+        Ok(Plan {
+            header,
+            cells,
+            rays_may_stop: false,
+        })
     }
 
     /// Reads the header line of a plan file and rebuilds the plan.
@@ -272,6 +286,17 @@ impl Plan {
             out.write_all(b"\n")?;
         }
         out.flush()
+    }
+
+    /// Lets a ray's outcomes stop at its first failure: the samples beyond it may be left
+    /// out (an experiment that ends a ray once it fails, as refinement does), and are
+    /// recorded as failures not simulated (`UNSIMULATED`, with the failure's output), so that
+    /// the ray's first boundary is known and refinement can fill the rest. Right for a success
+    /// region that is star-shaped along each ray; a ray that could succeed again beyond a
+    /// failure needs every sample.
+    pub fn rays_may_stop_at_first_failure(mut self, allow: bool) -> Plan {
+        self.rays_may_stop = allow;
+        self
     }
 
     /// What identifies this plan in outcome lines: `"CRC-SAMPLES"` (the directions' checksum in
@@ -400,7 +425,36 @@ impl Plan {
                 outputs[id * m + j] = v * to_si.get(j).copied().unwrap_or(1.0);
             }
         }
+        if self.rays_may_stop && m.is_some() && seen_at[0] != 0 {
+            // Fill each ray beyond its first observed failure.
+            let m = m.unwrap_or(0);
+            let layout = self.layout();
+            for k in 0..layout.directions {
+                // A failed origin ends every ray at once.
+                let mut failed_at = (flags[0] & StatusFlags::SUCCESS.0 == 0).then_some(0);
+                for i in layout.ray(k) {
+                    match (seen_at[i] != 0, failed_at) {
+                        (true, None) if flags[i] & StatusFlags::SUCCESS.0 == 0 => {
+                            failed_at = Some(i)
+                        }
+                        (false, Some(f)) => {
+                            seen_at[i] = usize::MAX;
+                            flags[i] = StatusFlags::UNSIMULATED.0;
+                            let failure = outputs[f * m..(f + 1) * m].to_vec();
+                            outputs[i * m..(i + 1) * m].copy_from_slice(&failure);
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
         if let Some(id) = seen_at.iter().position(|&s| s == 0) {
+            if self.rays_may_stop {
+                return Err(PlanError::MissingBeforeFailure {
+                    path,
+                    id: id as u64,
+                });
+            }
             return Err(PlanError::Missing {
                 path,
                 id: id as u64,

@@ -716,3 +716,149 @@ fn slurm_job_arrays_build_and_refine_as_a_local_run_does() {
     );
     eprintln!("slurm test: {:.1} s", started.elapsed().as_secs_f64());
 }
+
+#[test]
+fn rays_may_stop_at_their_first_failure_and_query_reads_errors_from_a_file() {
+    use latticedb::db::Database;
+    use latticedb::predict::Predictor;
+    use rand::{Rng, SeedableRng};
+    let dir = tempfile::tempdir().unwrap();
+    let plan = dir.path().join("plan.jsonl");
+    let outcomes = dir.path().join("outcomes.jsonl");
+    ok(run(&[
+        "plan",
+        "--subtask",
+        "star",
+        "--dims",
+        "2",
+        "--family",
+        "circle",
+        "--count",
+        "12",
+        "--epsilon",
+        "0.1",
+        "--max-radius",
+        "3",
+        "--out",
+        s(&plan),
+    ]));
+    ok(run(&[
+        "simulate",
+        "--plan",
+        s(&plan),
+        "--out",
+        s(&outcomes),
+    ]));
+    let full = dir.path().join("full.ldb");
+    ok(run(&[
+        "import",
+        "--plan",
+        s(&plan),
+        "--outcomes",
+        s(&outcomes),
+        "--out",
+        s(&full),
+    ]));
+    // The experimenter stops each ray at its first failure.
+    let plan_text = std::fs::read_to_string(&plan).unwrap();
+    let ray_of: Vec<(u64, u64)> = plan_text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let v: Value = serde_json::from_str(l).unwrap();
+            (
+                v["direction"].as_u64().unwrap_or(u64::MAX),
+                v["step"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    let mut first_failure = std::collections::HashMap::new();
+    let lines: Vec<String> = std::fs::read_to_string(&outcomes)
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect();
+    for l in &lines {
+        let v: Value = serde_json::from_str(l).unwrap();
+        let (ray, step) = ray_of[v["id"].as_u64().unwrap() as usize];
+        if v["flags"].as_u64().unwrap() & 1 == 0 {
+            let f = first_failure.entry(ray).or_insert(step);
+            *f = (*f).min(step);
+        }
+    }
+    let kept: Vec<&String> = lines
+        .iter()
+        .filter(|l| {
+            let v: Value = serde_json::from_str(l).unwrap();
+            let (ray, step) = ray_of[v["id"].as_u64().unwrap() as usize];
+            first_failure.get(&ray).is_none_or(|&f| step <= f)
+        })
+        .collect();
+    assert!(kept.len() * 10 < lines.len() * 9, "the rays hardly stopped");
+    let stopped = dir.path().join("stopped.jsonl");
+    std::fs::write(
+        &stopped,
+        kept.iter().map(|l| format!("{l}\n")).collect::<String>(),
+    )
+    .unwrap();
+    let truncated = dir.path().join("truncated.ldb");
+    let import = |extra: &[&str]| {
+        run(&[
+            &[
+                "import",
+                "--plan",
+                s(&plan),
+                "--outcomes",
+                s(&stopped),
+                "--out",
+                s(&truncated),
+            ][..],
+            extra,
+        ]
+        .concat())
+    };
+    let err = failed(import(&[]));
+    assert!(err.contains("no outcome for sample"), "{err}");
+    ok(import(&["--rays-stop-at-first-failure"]));
+    // Every verdict is the full import's: the rays' first boundaries are the same.
+    let (a, b) = (
+        Database::open(&full).unwrap(),
+        Database::open(&truncated).unwrap(),
+    );
+    let (pa, pb) = (Predictor::new(&a), Predictor::new(&b));
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let mut errors = String::new();
+    for _ in 0..300 {
+        let e = [rng.gen_range(-3.2..3.2), rng.gen_range(-3.2..3.2)];
+        let (x, _) = pa.predict(&e).unwrap();
+        let (y, _) = pb.predict(&e).unwrap();
+        assert_eq!(
+            (x.success, x.success_boundary, x.success_conservative),
+            (y.success, y.success_boundary, y.success_conservative),
+            "{e:?}"
+        );
+        errors.push_str(&format!("{},{}\n", e[0], e[1]));
+    }
+    // A batch from a file: JSON lines, and CSV, each in order and as `query --error` answers.
+    let file = dir.path().join("errors.csv");
+    std::fs::write(&file, format!("x,y\n{errors}")).unwrap();
+    let jsonl =
+        String::from_utf8(ok(run(&["query", s(&full), "--errors", s(&file)])).stdout).unwrap();
+    let csv =
+        String::from_utf8(ok(run(&["query", s(&full), "--errors", s(&file), "--csv"])).stdout)
+            .unwrap();
+    let answers: Vec<Value> = jsonl
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(answers.len(), 300);
+    assert_eq!(csv.lines().count(), 301);
+    for (i, line) in errors.lines().enumerate().step_by(37) {
+        let single = json(run(&["query", s(&full), "--error", line, "--json"]));
+        assert_eq!(answers[i], single, "line {i}");
+        let row: Vec<&str> = csv.lines().nth(i + 1).unwrap().split(',').collect();
+        assert_eq!(row[0], single["status"].as_str().unwrap());
+    }
+    let err = failed(run(&["query", s(&full), "--errors", s(&plan)]));
+    assert!(err.contains("line 1"), "{err}");
+}

@@ -69,6 +69,11 @@ pub(crate) struct ImportArgs {
     /// The database file to write (atomically).
     #[arg(long)]
     pub(crate) out: PathBuf,
+    /// Accept rays whose outcomes stop at their first failure (the samples beyond it are
+    /// recorded as failures not simulated, for refinement to fill): for success regions that
+    /// do not succeed again beyond a failure along a ray.
+    #[arg(long)]
+    pub(crate) rays_stop_at_first_failure: bool,
 }
 
 /// A unit as written on the command line: the SI unit it is stored in and the factor that
@@ -296,7 +301,8 @@ fn is_ask_file(path: &std::path::Path) -> Result<bool> {
 }
 
 pub(crate) fn import_command(args: &ImportArgs) -> Result<()> {
-    let plan = Plan::read(&args.plan)?;
+    let plan =
+        Plan::read(&args.plan)?.rays_may_stop_at_first_failure(args.rays_stop_at_first_failure);
     let outputs = if args.outputs.is_empty() {
         None
     } else {

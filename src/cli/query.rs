@@ -30,9 +30,18 @@ pub(crate) struct QueryArgs {
         long,
         value_delimiter = ',',
         allow_hyphen_values = true,
-        required = true
+        required_unless_present = "errors",
+        conflicts_with = "errors"
     )]
     pub(crate) error: Vec<f64>,
+    /// Predict every error of this file (`-`: standard input) instead: one error per line, as a
+    /// JSON array, a JSON object with `e_x`, or comma-separated numbers (a CSV header line is
+    /// skipped). Prints one JSON object per line, in order, or CSV with `--csv`.
+    #[arg(long, value_name = "FILE")]
+    pub(crate) errors: Option<PathBuf>,
+    /// With `--errors`: print CSV (a header line, then one row per error) instead of JSON lines.
+    #[arg(long, requires = "errors")]
+    pub(crate) csv: bool,
     /// Judge by this success criterion (JSON or @FILE; see `probability --help`).
     #[arg(long)]
     pub(crate) criterion: Option<String>,
@@ -92,6 +101,9 @@ pub(crate) fn query_command(args: &QueryArgs) -> Result<()> {
         }
         None => base,
     };
+    if let Some(path) = &args.errors {
+        return query_many(&predictor, database.generation(), path, args.csv);
+    }
     let (p, e_y) = predictor.predict(&args.error)?;
     let out = report(&Answer {
         known: p.status == Status::Ok,
@@ -113,6 +125,123 @@ pub(crate) fn query_command(args: &QueryArgs) -> Result<()> {
 }
 
 /// One answer, from a file or a daemon, as the report prints it.
+/// One error of an `--errors` line: a JSON array, `{"e_x": [..]}`, or comma-separated numbers;
+/// `None` for a blank line or a CSV header.
+fn parse_error_line(line: &str) -> Result<Option<Vec<f64>>, String> {
+    let t = line.trim();
+    if t.is_empty() {
+        return Ok(None);
+    }
+    if t.starts_with('[') {
+        return serde_json::from_str(t).map(Some).map_err(|e| e.to_string());
+    }
+    if t.starts_with('{') {
+        #[derive(serde::Deserialize)]
+        struct Line {
+            e_x: Vec<f64>,
+        }
+        return serde_json::from_str::<Line>(t)
+            .map(|l| Some(l.e_x))
+            .map_err(|e| e.to_string());
+    }
+    let parsed: Result<Vec<f64>, _> = t.split(',').map(|v| v.trim().parse::<f64>()).collect();
+    match parsed {
+        Ok(v) => Ok(Some(v)),
+        // A header row names the columns: nothing of it parses as a number.
+        Err(_) if t.split(',').all(|v| v.trim().parse::<f64>().is_err()) => Ok(None),
+        Err(e) => Err(format!("not a number: {e}")),
+    }
+}
+
+/// Predicts every error of `path` (`-`: stdin), printing JSON lines or CSV in order.
+fn query_many(
+    predictor: &Predictor<'_>,
+    generation: u64,
+    path: &std::path::Path,
+    csv: bool,
+) -> Result<()> {
+    use std::io::{BufRead, Write};
+    let input: Box<dyn BufRead> = if path.as_os_str() == "-" {
+        Box::new(std::io::stdin().lock())
+    } else {
+        let file =
+            std::fs::File::open(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        Box::new(std::io::BufReader::new(file))
+    };
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let m = predictor.output_dims();
+    if csv {
+        let mut header = String::from(
+            "status,success,success_boundary,success_conservative,success_optimistic,radius,margin,cell",
+        );
+        for j in 0..m {
+            header.push_str(&format!(",e_y{j}"));
+        }
+        writeln!(out, "{header}")?;
+    }
+    for (n, line) in input.lines().enumerate() {
+        let line = line.map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let error = match parse_error_line(&line) {
+            Ok(Some(e)) => e,
+            Ok(None) => continue,
+            Err(detail) => bail!("{} line {}: {detail}", path.display(), n + 1),
+        };
+        let (p, e_y) = predictor
+            .predict(&error)
+            .map_err(|e| anyhow::anyhow!("{} line {}: {e}", path.display(), n + 1))?;
+        let known = p.status == Status::Ok;
+        let text = if csv {
+            let b = |v: bool| {
+                if known {
+                    u8::from(v).to_string()
+                } else {
+                    String::new()
+                }
+            };
+            let mut row = format!(
+                "{},{},{},{},{},{},{},{}",
+                if known { "ok" } else { "unknown" },
+                b(p.success),
+                b(p.success_boundary),
+                u8::from(p.success_conservative),
+                b(p.success_optimistic),
+                p.radius_lattice_units,
+                p.margin_lattice_units,
+                p.cell
+            );
+            for v in &e_y {
+                row.push(',');
+                if known {
+                    row.push_str(&v.to_string());
+                }
+            }
+            row
+        } else {
+            report(&Answer {
+                known,
+                success: p.success,
+                success_boundary: p.success_boundary,
+                success_conservative: p.success_conservative,
+                success_optimistic: p.success_optimistic,
+                success_interpolated: p.success_interpolated,
+                radius: p.radius_lattice_units,
+                boundary_radius: p.boundary_radius_lattice_units,
+                margin: p.margin_lattice_units,
+                unbiased_boundary_radius: p.unbiased_boundary_radius_lattice_units,
+                conservative_boundary_radius: p.conservative_boundary_radius_lattice_units,
+                e_y: &e_y,
+                cell: p.cell,
+                generation,
+            })
+            .to_string()
+        };
+        writeln!(out, "{text}")?;
+    }
+    out.flush()?;
+    Ok(())
+}
+
 struct Answer<'a> {
     known: bool,
     success: bool,
@@ -154,6 +283,9 @@ fn report(a: &Answer<'_>) -> serde_json::Value {
 }
 
 pub(crate) fn query_served(name: &str, args: &QueryArgs) -> Result<()> {
+    if args.errors.is_some() {
+        bail!("--errors reads a database file; for a served database give its file instead");
+    }
     if args.criterion.is_some() {
         bail!(
             "--criterion is not supported over IPC for single predictions; give the file instead"
