@@ -105,26 +105,12 @@ pub(crate) fn query_command(args: &QueryArgs) -> Result<()> {
         return query_many(&predictor, database.generation(), path, args.csv);
     }
     let (p, e_y) = predictor.predict(&args.error)?;
-    let out = report(&Answer {
-        known: p.status == Status::Ok,
-        success: p.success,
-        success_boundary: p.success_boundary,
-        success_conservative: p.success_conservative,
-        success_optimistic: p.success_optimistic,
-        success_interpolated: p.success_interpolated,
-        radius: p.radius_lattice_units,
-        boundary_radius: p.boundary_radius_lattice_units,
-        margin: p.margin_lattice_units,
-        unbiased_boundary_radius: p.unbiased_boundary_radius_lattice_units,
-        conservative_boundary_radius: p.conservative_boundary_radius_lattice_units,
-        e_y: &e_y,
-        cell: p.cell,
-        generation: database.generation(),
-    });
-    print_report(&out, args.json)
+    print_report(
+        &report(&Answer::local(&p, &e_y, database.generation())),
+        args.json,
+    )
 }
 
-/// One answer, from a file or a daemon, as the report prints it.
 /// One error of an `--errors` line: a JSON array, `{"e_x": [..]}`, or comma-separated numbers;
 /// `None` for a blank line or a CSV header.
 fn parse_error_line(line: &str) -> Result<Option<Vec<f64>>, String> {
@@ -218,23 +204,7 @@ fn query_many(
             }
             row
         } else {
-            report(&Answer {
-                known,
-                success: p.success,
-                success_boundary: p.success_boundary,
-                success_conservative: p.success_conservative,
-                success_optimistic: p.success_optimistic,
-                success_interpolated: p.success_interpolated,
-                radius: p.radius_lattice_units,
-                boundary_radius: p.boundary_radius_lattice_units,
-                margin: p.margin_lattice_units,
-                unbiased_boundary_radius: p.unbiased_boundary_radius_lattice_units,
-                conservative_boundary_radius: p.conservative_boundary_radius_lattice_units,
-                e_y: &e_y,
-                cell: p.cell,
-                generation,
-            })
-            .to_string()
+            report(&Answer::local(&p, &e_y, generation)).to_string()
         };
         writeln!(out, "{text}")?;
     }
@@ -242,6 +212,7 @@ fn query_many(
     Ok(())
 }
 
+/// One answer, from a file or a daemon, as the report prints it.
 struct Answer<'a> {
     known: bool,
     success: bool,
@@ -261,6 +232,28 @@ struct Answer<'a> {
 
 /// The report of one answer (lattice units; `e_y` in the output axes' units); verdicts and
 /// outputs are null when the error lies beyond the sampled radius.
+impl<'a> Answer<'a> {
+    /// The answer of a prediction made in this process.
+    fn local(p: &latticedb::predict::Prediction, e_y: &'a [f64], generation: u64) -> Answer<'a> {
+        Answer {
+            known: p.status == Status::Ok,
+            success: p.success,
+            success_boundary: p.success_boundary,
+            success_conservative: p.success_conservative,
+            success_optimistic: p.success_optimistic,
+            success_interpolated: p.success_interpolated,
+            radius: p.radius_lattice_units,
+            boundary_radius: p.boundary_radius_lattice_units,
+            margin: p.margin_lattice_units,
+            unbiased_boundary_radius: p.unbiased_boundary_radius_lattice_units,
+            conservative_boundary_radius: p.conservative_boundary_radius_lattice_units,
+            e_y,
+            cell: p.cell,
+            generation,
+        }
+    }
+}
+
 fn report(a: &Answer<'_>) -> serde_json::Value {
     let known = |v: serde_json::Value| if a.known { v } else { json!(null) };
     json!({
