@@ -334,13 +334,9 @@ fn outcome_of(
     e_y: Vec<f64>,
     m: usize,
 ) -> Result<Outcome, String> {
-    let flags = match (flags, success) {
-        (Some(f), None) => StatusFlags(f & !StatusFlags::UNSIMULATED.0),
-        (None, Some(true)) => StatusFlags::SUCCESS,
-        (None, Some(false)) => StatusFlags(0),
-        (None, None) => return Err("give \"flags\" or \"success\"".into()),
-        (Some(_), Some(_)) => return Err("give \"flags\" or \"success\", not both".into()),
-    };
+    // An outcome is simulated by definition, whatever bits the simulator sent.
+    let flags =
+        StatusFlags(crate::plan::outcome_flags(flags, success)? & !StatusFlags::UNSIMULATED.0);
     if e_y.len() != m {
         return Err(format!(
             "e_y has {} values; the database has {m} outputs",
@@ -374,84 +370,82 @@ pub enum Told {
     },
 }
 
-/// Reads outcome lines for the step `id` from `outcomes` (any order; blank lines ignored).
-fn read_tell(
-    outcomes: &Path,
-    points: usize,
-    m: usize,
-    id: Option<&str>,
-) -> Result<(String, Vec<Option<Outcome>>), ExternalError> {
+/// The non-blank lines of an outcome file, with their 1-based numbers.
+fn outcome_lines(outcomes: &Path) -> Result<Vec<(usize, String)>, ExternalError> {
     let io = |error| ExternalError::Io {
         path: outcomes.to_path_buf(),
         error,
     };
+    let file = std::fs::File::open(outcomes).map_err(io)?;
+    let mut lines = Vec::new();
+    for (n, line) in BufReader::new(file).lines().enumerate() {
+        let line = line.map_err(io)?;
+        if !line.trim().is_empty() {
+            lines.push((n + 1, line));
+        }
+    }
+    Ok(lines)
+}
+
+/// The step id the first outcome line names.
+fn first_step_id(outcomes: &Path, lines: &[(usize, String)]) -> Result<String, ExternalError> {
+    let Some((n, line)) = lines.first() else {
+        return Err(ExternalError::BadLine {
+            path: outcomes.to_path_buf(),
+            line: 1,
+            detail: "no outcome lines".into(),
+        });
+    };
+    #[derive(Deserialize)]
+    struct Id {
+        step: String,
+    }
+    serde_json::from_str::<Id>(line)
+        .map(|i| i.step)
+        .map_err(|e| ExternalError::BadLine {
+            path: outcomes.to_path_buf(),
+            line: *n,
+            detail: format!("{e} {TELL_LINE_HINT}"),
+        })
+}
+
+/// The outcomes of `lines` for the step `step` of `points` points with `m` outputs, by point.
+fn read_tell(
+    outcomes: &Path,
+    lines: &[(usize, String)],
+    step: &str,
+    points: usize,
+    m: usize,
+) -> Result<Vec<Option<Outcome>>, ExternalError> {
     let bad = |line: usize, detail: String| ExternalError::BadLine {
         path: outcomes.to_path_buf(),
         line,
         detail,
     };
-    let file = std::fs::File::open(outcomes).map_err(io)?;
-    let mut told: Option<String> = id.map(str::to_string);
     let mut out: Vec<Option<Outcome>> = vec![None; points];
     let mut seen = HashSet::new();
-    for (n, line) in BufReader::new(file).lines().enumerate() {
-        let line = line.map_err(io)?;
-        if line.trim().is_empty() {
-            continue;
-        }
+    for (n, line) in lines {
+        let n = *n;
         let t: TellLine =
-            serde_json::from_str(&line).map_err(|e| bad(n + 1, format!("{e} {TELL_LINE_HINT}")))?;
-        match &told {
-            None => told = Some(t.step.clone()),
-            Some(s) if *s != t.step => {
-                return Err(bad(
-                    n + 1,
-                    format!("step {} among outcomes of step {s}", t.step),
-                ))
-            }
-            Some(_) => {}
+            serde_json::from_str(line).map_err(|e| bad(n, format!("{e} {TELL_LINE_HINT}")))?;
+        if t.step != step {
+            return Err(bad(
+                n,
+                format!("step {} among outcomes of step {step}", t.step),
+            ));
         }
         if t.id as usize >= points {
             return Err(bad(
-                n + 1,
+                n,
                 format!("id {} is not a point of the step (0..{points})", t.id),
             ));
         }
         if !seen.insert(t.id) {
-            return Err(bad(n + 1, format!("a second outcome for id {}", t.id)));
+            return Err(bad(n, format!("a second outcome for id {}", t.id)));
         }
-        out[t.id as usize] =
-            Some(outcome_of(t.flags, t.success, t.e_y, m).map_err(|d| bad(n + 1, d))?);
+        out[t.id as usize] = Some(outcome_of(t.flags, t.success, t.e_y, m).map_err(|d| bad(n, d))?);
     }
-    let told = told.ok_or_else(|| bad(1, "no outcome lines".into()))?;
-    Ok((told, out))
-}
-
-/// The step id the first outcome line of `outcomes` names.
-fn first_step_id(outcomes: &Path) -> Result<Option<String>, ExternalError> {
-    let io = |error| ExternalError::Io {
-        path: outcomes.to_path_buf(),
-        error,
-    };
-    let file = std::fs::File::open(outcomes).map_err(io)?;
-    for (n, line) in BufReader::new(file).lines().enumerate() {
-        let line = line.map_err(io)?;
-        if line.trim().is_empty() {
-            continue;
-        }
-        #[derive(Deserialize)]
-        struct Id {
-            step: String,
-        }
-        return serde_json::from_str::<Id>(&line)
-            .map(|i| Some(i.step))
-            .map_err(|e| ExternalError::BadLine {
-                path: outcomes.to_path_buf(),
-                line: n + 1,
-                detail: format!("{e} {TELL_LINE_HINT}"),
-            });
-    }
-    Ok(None)
+    Ok(out)
 }
 
 /// Applies the outcomes in `outcomes` to the database at `path` (refined with `params`, the
@@ -459,11 +453,8 @@ fn first_step_id(outcomes: &Path) -> Result<Option<String>, ExternalError> {
 pub fn tell(path: &Path, params: &RefineParams, outcomes: &Path) -> Result<Told, ExternalError> {
     let contents = Contents::from_database(&Database::open(path)?);
     let meta = &contents.metadata;
-    let told = first_step_id(outcomes)?.ok_or_else(|| ExternalError::BadLine {
-        path: outcomes.to_path_buf(),
-        line: 1,
-        detail: "no outcome lines".into(),
-    })?;
+    let lines = outcome_lines(outcomes)?;
+    let told = first_step_id(outcomes, &lines)?;
     if let Some(last) = meta.refinement.as_ref().and_then(|r| r.last_step) {
         if format!("{}-{:08x}", last.generation, last.digest) == told {
             return Ok(Told::AlreadyApplied {
@@ -504,11 +495,12 @@ pub fn tell(path: &Path, params: &RefineParams, outcomes: &Path) -> Result<Told,
             why,
         });
     }
-    let (_, outcomes_read) = read_tell(
+    let outcomes_read = read_tell(
         outcomes,
+        &lines,
+        &next,
         step.probes.len(),
         meta.output_axes.len(),
-        Some(&next),
     )?;
     let applied = outcomes_read.iter().filter(|o| o.is_some()).count();
     if applied == 0 {

@@ -92,6 +92,18 @@ pub struct OutcomeLine {
     pub plan: Option<String>,
 }
 
+/// The status flags of an outcome given as `flags` or as a boolean `success` (exactly one of
+/// them): the rule of import's outcome lines, and of ask/tell and external simulators.
+pub fn outcome_flags(flags: Option<u32>, success: Option<bool>) -> Result<u32, String> {
+    match (flags, success) {
+        (Some(f), None) => Ok(f),
+        (None, Some(true)) => Ok(StatusFlags::SUCCESS.0),
+        (None, Some(false)) => Ok(0),
+        (Some(_), Some(_)) => Err("give flags or success, not both".into()),
+        (None, None) => Err("missing flags (or success)".into()),
+    }
+}
+
 /// Why a plan or an import failed.
 #[derive(Debug, thiserror::Error)]
 pub enum PlanError {
@@ -390,15 +402,7 @@ impl Plan {
                     format!("sample {id} again (first on line {})", seen_at[id]),
                 ));
             }
-            let f = match (o.flags, o.success) {
-                (Some(f), None) => f,
-                (None, Some(true)) => StatusFlags::SUCCESS.0,
-                (None, Some(false)) => 0,
-                (Some(_), Some(_)) => {
-                    return Err(bad(number, "give flags or success, not both".into()))
-                }
-                (None, None) => return Err(bad(number, "missing flags (or success)".into())),
-            };
+            let f = outcome_flags(o.flags, o.success).map_err(|d| bad(number, d))?;
             let m = *m.get_or_insert(o.e_y.len());
             if m == 0 || o.e_y.len() != m {
                 let expected = if given_outputs {
