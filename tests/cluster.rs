@@ -256,27 +256,42 @@ fn stale_foreign_and_malformed_outcomes_are_refused() {
     let err = failed(run(&args));
     assert!(err.contains("stale ask"), "{err}");
     // A database with no built-in subtask says how to refine it.
-    let plan = dir.path().join("plan.jsonl");
-    ok(run(&[
-        "plan",
-        "--dims",
-        "2",
-        "--family",
-        "circle",
-        "--count",
-        "6",
-        "--epsilon",
-        "0.5",
-        "--max-radius",
-        "2",
-        "--axes",
-        "x:m:0.01,y:m:0.01",
-        "--name",
-        "my-rig",
-        "--out",
-        s(&plan),
-    ]));
-    let outcomes = dir.path().join("o.jsonl");
+    let external = python_database(
+        dir.path(),
+        "rig",
+        &[
+            "--dims",
+            "2",
+            "--family",
+            "circle",
+            "--count",
+            "6",
+            "--epsilon",
+            "0.5",
+            "--max-radius",
+            "2",
+            "--axes",
+            "x:m:0.01,y:m:0.01",
+            "--name",
+            "my-rig",
+        ],
+    );
+    let err = failed(run(&["refine", s(&external), "--quiet"]));
+    assert!(
+        err.contains("--simulator") && err.contains("--ask"),
+        "{err}"
+    );
+}
+
+/// A database as a user of another simulator makes one: `plan` with `plan_args`, the plan's
+/// points simulated by the example simulator in Python, `import` into `dir/NAME.ldb`.
+fn python_database(dir: &Path, name: &str, plan_args: &[&str]) -> PathBuf {
+    let plan = dir.join(format!("{name}.plan.jsonl"));
+    let outcomes = dir.join(format!("{name}.outcomes.jsonl"));
+    let db = dir.join(format!("{name}.ldb"));
+    ok(run(
+        &[&["plan"][..], plan_args, &["--out", s(&plan)]].concat()
+    ));
     ok(Command::new(python())
         .args([
             s(&example_simulator()),
@@ -287,7 +302,6 @@ fn stale_foreign_and_malformed_outcomes_are_refused() {
         ])
         .output()
         .unwrap());
-    let external = dir.path().join("rig.ldb");
     ok(run(&[
         "import",
         "--plan",
@@ -295,13 +309,9 @@ fn stale_foreign_and_malformed_outcomes_are_refused() {
         "--outcomes",
         s(&outcomes),
         "--out",
-        s(&external),
+        s(&db),
     ]));
-    let err = failed(run(&["refine", s(&external), "--quiet"]));
-    assert!(
-        err.contains("--simulator") && err.contains("--ask"),
-        "{err}"
-    );
+    db
 }
 
 /// Conservative verdict's false negatives among true successes and false positives among true
@@ -340,48 +350,26 @@ fn ask_tell_refinement_for_a_density_halves_the_false_negatives_of_another_simul
     let dir = tempfile::tempdir().unwrap();
     let sim = format!("{} {}", python(), s(&example_simulator()));
     let import = |count: &str, name: &str| {
-        let plan = dir.path().join(format!("{name}.plan.jsonl"));
-        let outcomes = dir.path().join(format!("{name}.outcomes.jsonl"));
-        let db = dir.path().join(format!("{name}.ldb"));
-        ok(run(&[
-            "plan",
-            "--dims",
-            "3",
-            "--family",
-            "geodesic",
-            "--count",
-            count,
-            "--epsilon",
-            "0.1",
-            "--max-radius",
-            "4",
-            "--axes",
-            "a1:cm:1,a2:mm:10,a3:m:0.01",
-            "--name",
-            "rounded-box",
-            "--out",
-            s(&plan),
-        ]));
-        ok(Command::new(python())
-            .args([
-                s(&example_simulator()),
-                "--plan",
-                s(&plan),
-                "--out",
-                s(&outcomes),
-            ])
-            .output()
-            .unwrap());
-        ok(run(&[
-            "import",
-            "--plan",
-            s(&plan),
-            "--outcomes",
-            s(&outcomes),
-            "--out",
-            s(&db),
-        ]));
-        db
+        python_database(
+            dir.path(),
+            name,
+            &[
+                "--dims",
+                "3",
+                "--family",
+                "geodesic",
+                "--count",
+                count,
+                "--epsilon",
+                "0.1",
+                "--max-radius",
+                "4",
+                "--axes",
+                "a1:cm:1,a2:mm:10,a3:m:0.01",
+                "--name",
+                "rounded-box",
+            ],
+        )
     };
     let uniform = import("42", "uniform");
     let refined = import("12", "refined");
