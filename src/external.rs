@@ -227,10 +227,10 @@ pub enum Asked {
     BudgetSpent,
 }
 
-/// Plans the next step of refining the database at `path` and writes its points to `out`
-/// (atomically). Nothing is written when there is nothing to ask.
-pub fn ask(path: &Path, params: &RefineParams, out: &Path) -> Result<Asked, ExternalError> {
-    let contents = Contents::from_database(&Database::open(path)?);
+/// Plans the next step of refining `database` and writes its points to `out` (atomically).
+/// Nothing is written when there is nothing to ask.
+pub fn ask(database: &Database, params: &RefineParams, out: &Path) -> Result<Asked, ExternalError> {
+    let contents = Contents::from_database(database);
     let step = match plan_step(&contents, params, budget_left(&contents, params))? {
         Planned::Step(step) => step,
         Planned::Converged => return Ok(Asked::Converged),
@@ -448,10 +448,14 @@ fn read_tell(
     Ok(out)
 }
 
-/// Applies the outcomes in `outcomes` to the database at `path` (refined with `params`, the
-/// options of the ask) and replaces the file atomically with the next generation.
-pub fn tell(path: &Path, params: &RefineParams, outcomes: &Path) -> Result<Told, ExternalError> {
-    let contents = Contents::from_database(&Database::open(path)?);
+/// Applies the outcomes in `outcomes` to `database` (refined with `params`, the options of the
+/// ask) and replaces its file atomically with the next generation.
+pub fn tell(
+    database: &Database,
+    params: &RefineParams,
+    outcomes: &Path,
+) -> Result<Told, ExternalError> {
+    let contents = Contents::from_database(database);
     let meta = &contents.metadata;
     let lines = outcome_lines(outcomes)?;
     let told = first_step_id(outcomes, &lines)?;
@@ -511,7 +515,7 @@ pub fn tell(path: &Path, params: &RefineParams, outcomes: &Path) -> Result<Told,
         });
     }
     let (next_contents, record) = apply_step(&contents, &step, &outcomes_read)?;
-    db::write_atomic(path, &next_contents)?;
+    db::write_atomic(database.path(), &next_contents)?;
     Ok(Told::Applied {
         generation: next_contents.metadata.generation,
         outcomes: applied,

@@ -70,7 +70,6 @@ pub(crate) fn refine_command(args: &RefineArgs) -> Result<()> {
     use latticedb::sampler::{refine_file, RefineParams};
     let database = Database::open(&args.file)?;
     let meta = database.metadata().clone();
-    drop(database);
     if !(args.growth.is_finite() && args.growth > 0.0) {
         bail!("--growth must be a positive fraction");
     }
@@ -88,7 +87,7 @@ pub(crate) fn refine_command(args: &RefineArgs) -> Result<()> {
     };
     if args.ask {
         let out = args.out.as_ref().expect("clap requires --out");
-        let report = match external::ask(&args.file, &params, out)? {
+        let report = match external::ask(&database, &params, out)? {
             Asked::Step { id, points } => json!({
                 "status": "asked", "step": id, "points": points,
                 "out": out.display().to_string(), "generation": meta.generation,
@@ -99,7 +98,7 @@ pub(crate) fn refine_command(args: &RefineArgs) -> Result<()> {
         return print_report(&report, args.json);
     }
     if let Some(outcomes) = &args.tell {
-        let report = match external::tell(&args.file, &params, outcomes)? {
+        let report = match external::tell(&database, &params, outcomes)? {
             Told::Applied {
                 generation,
                 outcomes,
@@ -115,6 +114,8 @@ pub(crate) fn refine_command(args: &RefineArgs) -> Result<()> {
         };
         return print_report(&report, args.json);
     }
+    // refine_file reads the file itself, step by step.
+    drop(database);
     let task: Box<dyn Subtask> = match &args.simulator {
         Some(command) => Box::new(ExternalSimulator::start(command, &meta)?),
         None => subtask::builtin_for(&meta.subtask, &meta.subtask_parameters).map_err(|e| {
