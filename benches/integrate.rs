@@ -4,35 +4,23 @@
 //!
 //! Run with `cargo bench --bench integrate`.
 
+mod common;
+
 use std::hint::black_box;
 use std::time::Duration;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use latticedb::build::build;
-use latticedb::db::{self, Database};
+use latticedb::db::Database;
 use latticedb::integrate::{integrate, Density, Estimator, Gaussian, IntegrationParams};
 use latticedb::lattice;
 use latticedb::predict::Predictor;
-use latticedb::radial::RadialSchedule;
-use latticedb::subtask::analytic::Star;
 
 fn bench_integrate(c: &mut Criterion) {
     let dir =
         std::env::temp_dir().join(format!("latticedb-bench-integrate-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let set = lattice::lovisolo(6, 0.5).unwrap();
-    let task = Star::standard(6).unwrap();
-    let contents = build(
-        &task,
-        &set,
-        RadialSchedule {
-            epsilon: 0.1,
-            max_radius: 3.0,
-        },
-    )
-    .unwrap();
-    let path = dir.join("star-6d-1004.ldb");
-    db::write_atomic(&path, &contents).unwrap();
+    let path = common::star_file(&dir, "star-6d-1004", &set);
     let database = Database::open(&path).unwrap();
     let predictor = Predictor::new(&database);
     let density = Density::Gaussian(Gaussian::diagonal(&[0.1; 6], &[0.5; 6]).unwrap());

@@ -11,15 +11,14 @@
 //!
 //! Run with `cargo bench --bench open`.
 
+mod common;
+
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use latticedb::build::build;
 use latticedb::cells::check;
-use latticedb::db::{self, Database};
+use latticedb::db::Database;
 use latticedb::lattice;
-use latticedb::radial::RadialSchedule;
-use latticedb::subtask::analytic::Star;
 
 fn bench_open(c: &mut Criterion) {
     let dir = tempfile::tempdir().unwrap();
@@ -29,18 +28,7 @@ fn bench_open(c: &mut Criterion) {
         ("3d-geodesic-42", lattice::geodesic(1).unwrap()),
         ("6d-lovisolo-1004", lattice::lovisolo(6, 0.5).unwrap()),
     ] {
-        let task = Star::standard(set.dims()).unwrap();
-        let contents = build(
-            &task,
-            &set,
-            RadialSchedule {
-                epsilon: 0.1,
-                max_radius: 3.0,
-            },
-        )
-        .unwrap();
-        let path = dir.path().join(format!("{name}.ldb"));
-        db::write_atomic(&path, &contents).unwrap();
+        let path = common::star_file(dir.path(), name, &set);
         let bytes = std::fs::metadata(&path).unwrap().len();
         eprintln!("{name}: {bytes} bytes");
         group.bench_function(BenchmarkId::new("open", name), |b| {

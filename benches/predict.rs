@@ -3,14 +3,14 @@
 //!
 //! Run with `cargo bench --bench predict`.
 
+mod common;
+
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
-use latticedb::build::build;
-use latticedb::db::{self, Database};
+use latticedb::db::Database;
 use latticedb::lattice;
 use latticedb::predict::Predictor;
-use latticedb::radial::RadialSchedule;
 use latticedb::subtask::analytic::Star;
 use latticedb::subtask::Subtask;
 
@@ -23,17 +23,7 @@ fn bench_predict(c: &mut Criterion) {
         ("6d-lovisolo-1004", lattice::lovisolo(6, 0.5).unwrap()),
     ] {
         let task = Star::standard(set.dims()).unwrap();
-        let contents = build(
-            &task,
-            &set,
-            RadialSchedule {
-                epsilon: 0.1,
-                max_radius: 3.0,
-            },
-        )
-        .unwrap();
-        let path = dir.join(format!("{name}.ldb"));
-        db::write_atomic(&path, &contents).unwrap();
+        let path = common::star_file(&dir, name, &set);
         let database = Database::open(&path).unwrap();
         let predictor = Predictor::new(&database);
         // 4096 deterministic errors inside the sampled region, in physical units.
