@@ -350,3 +350,37 @@ pub fn info_response(db: &Database) -> wire::InfoResponse {
     response.subtask[..n].copy_from_slice(&name[..n]);
     response
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::subtask::StatusFlags;
+
+    /// The contract's code sets are what this adapter converts: every listed verdict and
+    /// estimator code maps to a library value and back, every unit has its code, and the
+    /// outcome flag bits are the library's.
+    #[test]
+    fn the_contract_codes_are_the_libraries_values() {
+        for c in wire::verdict::codes() {
+            assert_eq!(verdict_code(verdict_from_code(c.value).unwrap()), c.value);
+        }
+        assert!(verdict_from_code(wire::verdict::codes().len() as u32).is_none());
+        for c in wire::estimator::codes() {
+            assert_eq!(
+                estimator_code(estimator_from_code(c.value).unwrap()),
+                c.value
+            );
+        }
+        let units = [Unit::Dimensionless, Unit::Metre, Unit::Radian, Unit::Newton];
+        let codes: Vec<u32> = units.iter().map(|&u| unit_code(u)).collect();
+        let listed: Vec<u32> = wire::unit::codes().iter().map(|c| c.value).collect();
+        assert_eq!(codes, listed);
+        assert_eq!(wire::flag::SUCCESS, StatusFlags::SUCCESS.0);
+        assert_eq!(
+            wire::flag::SIMULATION_FAILED,
+            StatusFlags::SIMULATION_FAILED.0
+        );
+        assert_eq!(wire::flag::UNSIMULATED, StatusFlags::UNSIMULATED.0);
+        assert_eq!(StatusFlags::FIRST_SUBTASK_BIT, 8);
+    }
+}

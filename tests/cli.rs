@@ -197,3 +197,24 @@ fn info_on_a_damaged_file_exits_non_zero_with_the_reason() {
     assert!(err.contains("truncated") && err.contains("e2.ldb"), "{err}");
     assert!(!err.contains("panicked"));
 }
+
+#[test]
+fn ipc_layout_prints_the_checked_in_contract() {
+    let out = common::ok(latticedb(&["ipc-layout", "--json"]));
+    let checked_in = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/ipc-types/contract.json"
+    ))
+    .unwrap();
+    assert_eq!(String::from_utf8(out.stdout).unwrap(), checked_in);
+    let text = String::from_utf8(common::ok(latticedb(&["ipc-layout"])).stdout).unwrap();
+    for needle in [
+        "latticedb/{database}/batch",
+        "BatchRequest -> [PredictResponse], then ring doorbell",
+        "doorbell-probability",
+        "bad_layout",
+        "PredictRequest[512]",
+    ] {
+        assert!(text.contains(needle), "{needle} missing from:\n{text}");
+    }
+}

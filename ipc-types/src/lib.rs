@@ -4,8 +4,9 @@
 //! Every type has an explicit `type_name` (`latticedb/<Type>/v<LAYOUT_VERSION>`) so that Rust,
 //! Python and C peers that define the types separately agree on them, and every request carries
 //! [`LAYOUT_VERSION`] so that a stale client gets [`Status::BadLayout`] instead of garbage.
-//! `latticedb ipc-layout --json` prints the size, alignment and field offsets of every type for
-//! other languages to check against.
+//! [`contract()`] is the whole wire contract as data (every service, type, field, code and
+//! convention; `latticedb ipc-layout --json` prints it, `contract.json` beside this crate is
+//! its checked-in copy): a client in another language needs nothing else.
 //!
 //! Services, one set per database: `latticedb/<name>/info`, `.../predict`, `.../batch` (a
 //! [`BatchRequest`] of up to [`BATCH_CAPACITY`] errors in, a slice of as many
@@ -22,6 +23,11 @@
 
 #![warn(missing_docs)]
 
+#[macro_use]
+mod macros;
+pub mod contract;
+
+pub use contract::{contract, Contract};
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of the layout of every type here; bumped on any change.
@@ -43,73 +49,42 @@ pub const BATCH_CAPACITY: usize = 512;
 /// coordinates (a client sends larger sets in chunks).
 pub const EMPIRICAL_CAPACITY: usize = 4096;
 
-/// The status of every response.
-#[repr(u32)]
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Status {
-    /// Answered.
-    Ok = 0,
-    /// The request's `dims` (or a vector length) does not match the database.
-    BadDimension = 1,
-    /// NaN or infinity in the input.
-    NonFinite = 2,
-    /// The covariance is not symmetric positive definite.
-    NotPositiveDefinite = 3,
-    /// The success criterion is malformed (unknown kind, bad bounds, contradictory flags).
-    UnknownCriterion = 4,
-    /// A count is zero or beyond the daemon's limits (samples, batch length).
-    OverLimit = 5,
-    /// Another malformed field (unknown density, estimator or verdict code, flat box, ...).
-    BadRequest = 6,
-    /// The client was built against another layout version.
-    BadLayout = 7,
-    /// The daemon failed internally; the message is in its log.
-    Internal = 8,
-}
-
-impl Status {
-    /// The status of a wire code (unknown codes are [`Status::Internal`]).
-    pub fn from_code(code: u32) -> Status {
-        match code {
-            0 => Status::Ok,
-            1 => Status::BadDimension,
-            2 => Status::NonFinite,
-            3 => Status::NotPositiveDefinite,
-            4 => Status::UnknownCriterion,
-            5 => Status::OverLimit,
-            6 => Status::BadRequest,
-            7 => Status::BadLayout,
-            _ => Status::Internal,
-        }
-    }
-
-    /// A short description for error messages.
-    pub fn describe(self) -> &'static str {
-        match self {
-            Status::Ok => "ok",
-            Status::BadDimension => "wrong dimension",
-            Status::NonFinite => "non-finite input",
-            Status::NotPositiveDefinite => "covariance not positive definite",
-            Status::UnknownCriterion => "invalid success criterion",
-            Status::OverLimit => "count beyond the daemon's limits",
-            Status::BadRequest => "malformed request",
-            Status::BadLayout => "client and daemon disagree on the wire layout version",
-            Status::Internal => "internal daemon error",
-        }
+wire_status! {
+    /// The status of every response.
+    pub enum Status {
+        /// Answered.
+        Ok = 0 => "ok",
+        /// The request's `dims` (or a vector length) does not match the database.
+        BadDimension = 1 => "wrong dimension",
+        /// NaN or infinity in the input.
+        NonFinite = 2 => "non-finite input",
+        /// The covariance is not symmetric positive definite.
+        NotPositiveDefinite = 3 => "covariance not positive definite",
+        /// The success criterion is malformed (unknown kind, bad bounds, contradictory flags).
+        UnknownCriterion = 4 => "invalid success criterion",
+        /// A count is zero or beyond the daemon's limits (samples, batch length).
+        OverLimit = 5 => "count beyond the daemon's limits",
+        /// Another malformed field (unknown density, estimator or verdict code, flat box, ...).
+        BadRequest = 6 => "malformed request",
+        /// The client was built against another layout version.
+        BadLayout = 7 => "client and daemon disagree on the wire layout version",
+        /// The daemon failed internally (a bug, never the answer to a request's content); the
+        /// message is in its log.
+        Internal = 8 => "internal daemon error",
     }
 }
 
-/// The common head of every response.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/ResponseHeader/v2")]
-pub struct ResponseHeader {
-    /// A [`Status`] code.
-    pub status: u32,
-    /// [`LAYOUT_VERSION`] of the daemon.
-    pub layout_version: u32,
-    /// The generation of the database that answered (changes when the file is replaced).
-    pub generation: u64,
+wire_struct! {
+    /// The common head of every response.
+    #[type_name("latticedb/ResponseHeader/v2")]
+    pub struct ResponseHeader {
+        /// A [`Status`] code.
+        pub status: u32,
+        /// [`LAYOUT_VERSION`] of the daemon.
+        pub layout_version: u32,
+        /// The generation of the database that answered (changes when the file is replaced).
+        pub generation: u64,
+    }
 }
 
 impl ResponseHeader {
@@ -123,94 +98,98 @@ impl ResponseHeader {
     }
 }
 
-/// Ask for a database's description.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/InfoRequest/v2")]
-pub struct InfoRequest {
-    /// [`LAYOUT_VERSION`] of the client.
-    pub layout_version: u32,
-    /// Zero.
-    pub reserved: u32,
+wire_struct! {
+    /// Ask for a database's description.
+    #[type_name("latticedb/InfoRequest/v2")]
+    pub struct InfoRequest {
+        /// [`LAYOUT_VERSION`] of the client.
+        pub layout_version: u32,
+        /// Zero.
+        pub reserved: u32,
+    }
 }
 
-/// A database's description.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/InfoResponse/v2")]
-pub struct InfoResponse {
-    /// Status and generation.
-    pub header: ResponseHeader,
-    /// Error dimension K.
-    pub dims: u32,
-    /// Output dimension M.
-    pub output_dims: u32,
-    /// Lattice directions.
-    pub directions: u32,
-    /// Radial steps per direction.
-    pub radial_steps: u32,
-    /// Stored samples.
-    pub samples: u64,
-    /// Simulations behind the database (the build's plus a refinement's); grows while
-    /// `latticedb serve --refine` works on it.
-    pub simulations: u64,
-    /// Radial step, lattice units.
-    pub epsilon_lattice_units: f64,
-    /// Maximal sampled radius D, lattice units.
-    pub max_radius_lattice_units: f64,
-    /// Physical amount per lattice unit of each error coordinate (first `dims` used).
-    pub scales: [f64; MAX_DIMS],
-    /// Unit code of each error coordinate (see [`unit`]).
-    pub units: [u32; MAX_DIMS],
-    /// The [`verdict`] code of the verdict `success` fields carry.
-    pub default_verdict: u32,
-    /// The [`verdict`] code probabilities are integrated with by default.
-    pub default_probability_verdict: u32,
-    /// Subtask name, UTF-8, zero-padded.
-    pub subtask: [u8; NAME_BYTES],
+wire_struct! {
+    /// A database's description.
+    #[type_name("latticedb/InfoResponse/v2")]
+    pub struct InfoResponse {
+        /// Status and generation.
+        pub header: ResponseHeader,
+        /// Error dimension K.
+        pub dims: u32,
+        /// Output dimension M.
+        pub output_dims: u32,
+        /// Lattice directions.
+        pub directions: u32,
+        /// Radial steps per direction.
+        pub radial_steps: u32,
+        /// Stored samples.
+        pub samples: u64,
+        /// Simulations behind the database (the build's plus a refinement's); grows while
+        /// `latticedb serve --refine` works on it.
+        pub simulations: u64,
+        /// Radial step, lattice units.
+        pub epsilon_lattice_units: f64,
+        /// Maximal sampled radius D, lattice units.
+        pub max_radius_lattice_units: f64,
+        /// Physical amount per lattice unit of each error coordinate (first `dims` used).
+        pub scales: [f64; MAX_DIMS],
+        /// Unit code of each error coordinate (see [`unit`]).
+        pub units: [u32; MAX_DIMS],
+        /// The [`verdict`] code of the verdict `success` fields carry.
+        pub default_verdict: u32,
+        /// The [`verdict`] code probabilities are integrated with by default.
+        pub default_probability_verdict: u32,
+        /// Subtask name, UTF-8, zero-padded.
+        pub subtask: [u8; NAME_BYTES],
+    }
 }
 
-/// Unit codes of [`InfoResponse::units`].
-pub mod unit {
-    /// A pure number.
-    pub const DIMENSIONLESS: u32 = 0;
-    /// Length, metre.
-    pub const METRE: u32 = 1;
-    /// Angle, radian.
-    pub const RADIAN: u32 = 2;
-    /// Force, newton.
-    pub const NEWTON: u32 = 3;
+wire_codes! {
+    /// Unit codes of [`InfoResponse::units`].
+    pub mod unit {
+        /// A pure number.
+        DIMENSIONLESS = 0,
+        /// Length, metre.
+        METRE = 1,
+        /// Angle, radian.
+        RADIAN = 2,
+        /// Force, newton.
+        NEWTON = 3,
+    }
 }
 
-/// Criterion kind codes of [`Criterion::kind`].
-pub mod criterion {
-    /// The criterion recorded at build time (every other field ignored).
-    pub const RECORDED: u32 = 0;
-    /// Status flags only.
-    pub const FLAGS: u32 = 1;
-    /// Flags and a box on `e_y` (`a` lower, `b` upper bounds).
-    pub const BOX: u32 = 2;
-    /// Flags and an axis-aligned ellipsoid on `e_y` (`a` centre, `b` semi-axes).
-    pub const ELLIPSOID: u32 = 3;
+wire_codes! {
+    /// Criterion kind codes of [`Criterion::kind`].
+    pub mod criterion {
+        /// The criterion recorded at build time (every other field ignored).
+        RECORDED = 0,
+        /// Status flags only.
+        FLAGS = 1,
+        /// Flags and a box on `e_y` (`a` lower, `b` upper bounds).
+        BOX = 2,
+        /// Flags and an axis-aligned ellipsoid on `e_y` (`a` centre, `b` semi-axes).
+        ELLIPSOID = 3,
+    }
 }
 
-/// A success criterion `S_Y` over the stored outcomes, inline in a request.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/Criterion/v2")]
-pub struct Criterion {
-    /// A [`criterion`] kind code.
-    pub kind: u32,
-    /// Status bits a success must carry.
-    pub required_flags: u32,
-    /// Status bits a success must not carry.
-    pub forbidden_flags: u32,
-    /// Zero.
-    pub reserved: u32,
-    /// Box: lower bounds; ellipsoid: centre (first M used).
-    pub a: [f64; MAX_OUTPUTS],
-    /// Box: upper bounds; ellipsoid: semi-axes (first M used).
-    pub b: [f64; MAX_OUTPUTS],
+wire_struct! {
+    /// A success criterion `S_Y` over the stored outcomes, inline in a request.
+    #[type_name("latticedb/Criterion/v2")]
+    pub struct Criterion {
+        /// A [`criterion`] kind code.
+        pub kind: u32,
+        /// Status bits a success must carry.
+        pub required_flags: u32,
+        /// Status bits a success must not carry.
+        pub forbidden_flags: u32,
+        /// Zero.
+        pub reserved: u32,
+        /// Box: lower bounds; ellipsoid: centre (first M used).
+        pub a: [f64; MAX_OUTPUTS],
+        /// Box: upper bounds; ellipsoid: semi-axes (first M used).
+        pub b: [f64; MAX_OUTPUTS],
+    }
 }
 
 impl Criterion {
@@ -225,62 +204,62 @@ impl Criterion {
     };
 }
 
-/// Predict the outcome of one input error.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/PredictRequest/v2")]
-pub struct PredictRequest {
-    /// [`LAYOUT_VERSION`] of the client.
-    pub layout_version: u32,
-    /// Number of error coordinates given (must equal the database's K).
-    pub dims: u32,
-    /// The input error, physical units (first `dims` used).
-    pub error: [f64; MAX_DIMS],
+wire_struct! {
+    /// Predict the outcome of one input error.
+    #[type_name("latticedb/PredictRequest/v2")]
+    pub struct PredictRequest {
+        /// [`LAYOUT_VERSION`] of the client.
+        pub layout_version: u32,
+        /// Number of error coordinates given (must equal the database's K).
+        pub dims: u32,
+        /// The input error, physical units (first `dims` used).
+        pub error: [f64; MAX_DIMS],
+    }
 }
 
-/// The prediction for one input error.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/PredictResponse/v2")]
-pub struct PredictResponse {
-    /// Status and generation.
-    pub header: ResponseHeader,
-    /// 1: inside the sampled ball; 0: beyond D ("unknown": only the radius and the
-    /// boundaries are meaningful, every verdict is 0).
-    pub known: u32,
-    /// 1 if the default verdict (the cautious verdict, [`verdict::CAUTIOUS`]) is success.
-    pub success: u32,
-    /// 1 if the paper's conservative polyhedral verdict holds.
-    pub success_conservative: u32,
-    /// 1 if the optimistic verdict holds (some corner succeeds at the error's radius).
-    pub success_optimistic: u32,
-    /// 1 if `e_y` is extrapolated (the error lies between the hull's facets scaled to D and the
-    /// ball of radius D: the rays' outermost samples stand in).
-    pub e_y_extrapolated: u32,
-    /// The cell the direction fell in.
-    pub cell: u32,
-    /// Number of output coordinates filled in `e_y`.
-    pub output_dims: u32,
-    /// 1 if the unbiased boundary verdict ([`verdict::BOUNDARY`]) is success.
-    pub success_boundary: u32,
-    /// Success indicator interpolated at the corner radius, in [0, 1] (NaN beyond the sampled
-    /// ball); at least 0.5 is [`verdict::INTERPOLATED`].
-    pub success_interpolated: f64,
-    /// Scaled radius of the input error, lattice units.
-    pub radius_lattice_units: f64,
-    /// Where the default verdict changes along the input's direction, nearest to its radius,
-    /// lattice units.
-    pub boundary_radius_lattice_units: f64,
-    /// Signed distance to that boundary, lattice units (positive where the verdict is
-    /// success).
-    pub margin_lattice_units: f64,
-    /// Where the unbiased boundary verdict changes along the input's direction, nearest to its
-    /// radius, lattice units.
-    pub unbiased_boundary_radius_lattice_units: f64,
-    /// The conservative boundary radius along the input's direction, lattice units.
-    pub conservative_boundary_radius_lattice_units: f64,
-    /// Interpolated output error, the subtask's physical units (NaN when unknown).
-    pub e_y: [f64; MAX_OUTPUTS],
+wire_struct! {
+    /// The prediction for one input error.
+    #[type_name("latticedb/PredictResponse/v2")]
+    pub struct PredictResponse {
+        /// Status and generation.
+        pub header: ResponseHeader,
+        /// 1: inside the sampled ball; 0: beyond D ("unknown": only the radius and the
+        /// boundaries are meaningful, every verdict is 0).
+        pub known: u32,
+        /// 1 if the default verdict (the cautious verdict, [`verdict::CAUTIOUS`]) is success.
+        pub success: u32,
+        /// 1 if the paper's conservative polyhedral verdict holds.
+        pub success_conservative: u32,
+        /// 1 if the optimistic verdict holds (some corner succeeds at the error's radius).
+        pub success_optimistic: u32,
+        /// 1 if `e_y` is extrapolated (the error lies between the hull's facets scaled to D and the
+        /// ball of radius D: the rays' outermost samples stand in).
+        pub e_y_extrapolated: u32,
+        /// The cell the direction fell in.
+        pub cell: u32,
+        /// Number of output coordinates filled in `e_y`.
+        pub output_dims: u32,
+        /// 1 if the unbiased boundary verdict ([`verdict::BOUNDARY`]) is success.
+        pub success_boundary: u32,
+        /// Success indicator interpolated at the corner radius, in [0, 1] (NaN beyond the sampled
+        /// ball); at least 0.5 is [`verdict::INTERPOLATED`].
+        pub success_interpolated: f64,
+        /// Scaled radius of the input error, lattice units.
+        pub radius_lattice_units: f64,
+        /// Where the default verdict changes along the input's direction, nearest to its radius,
+        /// lattice units.
+        pub boundary_radius_lattice_units: f64,
+        /// Signed distance to that boundary, lattice units (positive where the verdict is
+        /// success).
+        pub margin_lattice_units: f64,
+        /// Where the unbiased boundary verdict changes along the input's direction, nearest to its
+        /// radius, lattice units.
+        pub unbiased_boundary_radius_lattice_units: f64,
+        /// The conservative boundary radius along the input's direction, lattice units.
+        pub conservative_boundary_radius_lattice_units: f64,
+        /// Interpolated output error, the subtask's physical units (NaN when unknown).
+        pub e_y: [f64; MAX_OUTPUTS],
+    }
 }
 
 impl PredictResponse {
@@ -307,133 +286,139 @@ impl PredictResponse {
     }
 }
 
-/// Density codes of [`ProbabilityRequest::density`].
-pub mod density {
-    /// Gaussian with `mean` and full `covariance`.
-    pub const GAUSSIAN: u32 = 0;
-    /// Uniform box between `lower` and `upper`.
-    pub const UNIFORM_BOX: u32 = 1;
+wire_codes! {
+    /// Density codes of [`ProbabilityRequest::density`].
+    pub mod density {
+        /// Gaussian with `mean` and full `covariance`.
+        GAUSSIAN = 0,
+        /// Uniform box between `lower` and `upper`.
+        UNIFORM_BOX = 1,
+    }
 }
 
-/// Estimator codes of [`ProbabilityRequest::estimator`].
-pub mod estimator {
-    /// Scrambled Sobol quasi-Monte Carlo.
-    pub const QUASI_MONTE_CARLO: u32 = 0;
-    /// Whitened directions with exact radial chi-square mass (Gaussians only).
-    pub const DIRECTIONAL: u32 = 1;
+wire_codes! {
+    /// Estimator codes of [`ProbabilityRequest::estimator`].
+    pub mod estimator {
+        /// Scrambled Sobol quasi-Monte Carlo.
+        QUASI_MONTE_CARLO = 0,
+        /// Whitened directions with exact radial chi-square mass (Gaussians only).
+        DIRECTIONAL = 1,
+    }
 }
 
-/// Verdict codes of [`ProbabilityRequest::verdict`], [`EmpiricalRequest::verdict`] and
-/// [`InfoResponse::default_verdict`].
-pub mod verdict {
-    /// The boundary interpolated over the corners read at `r sqrt(sum w)` (the default
-    /// verdict of predictions).
-    pub const CAUTIOUS: u32 = 0;
-    /// The boundary interpolated over the corners at the error's own size: the unbiased
-    /// estimate (the default of probabilities).
-    pub const BOUNDARY: u32 = 1;
-    /// The paper's conservative polyhedral verdict.
-    pub const CONSERVATIVE: u32 = 2;
-    /// The success indicator interpolated at the corner radius, thresholded at 1/2.
-    pub const INTERPOLATED: u32 = 3;
-    /// Some corner succeeds at the error's radius (every boundary at the far end of its
-    /// bracket).
-    pub const OPTIMISTIC: u32 = 4;
+wire_codes! {
+    /// Verdict codes of [`ProbabilityRequest::verdict`], [`EmpiricalRequest::verdict`] and
+    /// [`InfoResponse::default_verdict`].
+    pub mod verdict {
+        /// The boundary interpolated over the corners read at `r sqrt(sum w)` (the default
+        /// verdict of predictions).
+        CAUTIOUS = 0,
+        /// The boundary interpolated over the corners at the error's own size: the unbiased
+        /// estimate (the default of probabilities).
+        BOUNDARY = 1,
+        /// The paper's conservative polyhedral verdict.
+        CONSERVATIVE = 2,
+        /// The success indicator interpolated at the corner radius, thresholded at 1/2.
+        INTERPOLATED = 3,
+        /// Some corner succeeds at the error's radius (every boundary at the far end of its
+        /// bracket).
+        OPTIMISTIC = 4,
+    }
 }
 
-/// Success probability (paper eq. 5) for an error density and a success criterion.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/ProbabilityRequest/v2")]
-pub struct ProbabilityRequest {
-    /// [`LAYOUT_VERSION`] of the client.
-    pub layout_version: u32,
-    /// Number of error coordinates (must equal the database's K).
-    pub dims: u32,
-    /// A [`density`] code.
-    pub density: u32,
-    /// An [`estimator`] code.
-    pub estimator: u32,
-    /// A [`verdict`] code.
-    pub verdict: u32,
-    /// Seed of the scrambling.
-    pub seed: u32,
-    /// Points (QMC) or directions (directional).
-    pub samples: u64,
-    /// Gaussian mean, physical units.
-    pub mean: [f64; MAX_DIMS],
-    /// Gaussian covariance, `dims x dims` row-major (stride `dims`), physical units squared.
-    pub covariance: [f64; MAX_DIMS * MAX_DIMS],
-    /// Box lower corner.
-    pub lower: [f64; MAX_DIMS],
-    /// Box upper corner.
-    pub upper: [f64; MAX_DIMS],
-    /// The success criterion.
-    pub criterion: Criterion,
+wire_struct! {
+    /// Success probability (paper eq. 5) for an error density and a success criterion.
+    #[type_name("latticedb/ProbabilityRequest/v2")]
+    pub struct ProbabilityRequest {
+        /// [`LAYOUT_VERSION`] of the client.
+        pub layout_version: u32,
+        /// Number of error coordinates (must equal the database's K).
+        pub dims: u32,
+        /// A [`density`] code.
+        pub density: u32,
+        /// An [`estimator`] code.
+        pub estimator: u32,
+        /// A [`verdict`] code.
+        pub verdict: u32,
+        /// Seed of the scrambling.
+        pub seed: u32,
+        /// Points (QMC) or directions (directional).
+        pub samples: u64,
+        /// Gaussian mean, physical units.
+        pub mean: [f64; MAX_DIMS],
+        /// Gaussian covariance, `dims x dims` row-major (stride `dims`), physical units squared.
+        pub covariance: [f64; MAX_DIMS * MAX_DIMS],
+        /// Box lower corner.
+        pub lower: [f64; MAX_DIMS],
+        /// Box upper corner.
+        pub upper: [f64; MAX_DIMS],
+        /// The success criterion.
+        pub criterion: Criterion,
+    }
 }
 
-/// Predict the outcomes of up to [`BATCH_CAPACITY`] input errors in one round trip; the response
-/// is a slice of `count` [`PredictResponse`]s in the same order (a single element carrying the
-/// status when the request as a whole is refused).
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/BatchRequest/v2")]
-pub struct BatchRequest {
-    /// [`LAYOUT_VERSION`] of the client.
-    pub layout_version: u32,
-    /// Errors used, from the start of `requests` (1 to [`BATCH_CAPACITY`]).
-    pub count: u32,
-    /// The errors, each a [`PredictRequest`].
-    pub requests: [PredictRequest; BATCH_CAPACITY],
+wire_struct! {
+    /// Predict the outcomes of up to [`BATCH_CAPACITY`] input errors in one round trip; the response
+    /// is a slice of `count` [`PredictResponse`]s in the same order (a single element carrying the
+    /// status when the request as a whole is refused).
+    #[type_name("latticedb/BatchRequest/v2")]
+    pub struct BatchRequest {
+        /// [`LAYOUT_VERSION`] of the client.
+        pub layout_version: u32,
+        /// Errors used, from the start of `requests` (1 to [`BATCH_CAPACITY`]).
+        pub count: u32,
+        /// The errors, each a [`PredictRequest`].
+        pub requests: [PredictRequest; BATCH_CAPACITY],
+    }
 }
 
-/// A `probability-empirical` request: a chunk of an empirical error set, `samples` rows of
-/// `dims` coordinates, row-major, physical units, in `values`. The answer is the fraction of the
-/// chunk's samples predicted successful (samples beyond the sampled radius D are reported in
-/// `mass_beyond`, never counted as successes), over `samples` samples: the answers of several
-/// chunks combine by weighting with their sample counts.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/EmpiricalRequest/v2")]
-pub struct EmpiricalRequest {
-    /// [`LAYOUT_VERSION`] of the client.
-    pub layout_version: u32,
-    /// Coordinates per sample (must equal the database's K).
-    pub dims: u32,
-    /// A [`verdict`] code.
-    pub verdict: u32,
-    /// Samples in `values` (1 to `EMPIRICAL_CAPACITY / dims`).
-    pub samples: u32,
-    /// The success criterion.
-    pub criterion: Criterion,
-    /// The samples' coordinates.
-    pub values: [f64; EMPIRICAL_CAPACITY],
+wire_struct! {
+    /// A `probability-empirical` request: a chunk of an empirical error set, `samples` rows of
+    /// `dims` coordinates, row-major, physical units, in `values`. The answer is the fraction of the
+    /// chunk's samples predicted successful (samples beyond the sampled radius D are reported in
+    /// `mass_beyond`, never counted as successes), over `samples` samples: the answers of several
+    /// chunks combine by weighting with their sample counts.
+    #[type_name("latticedb/EmpiricalRequest/v2")]
+    pub struct EmpiricalRequest {
+        /// [`LAYOUT_VERSION`] of the client.
+        pub layout_version: u32,
+        /// Coordinates per sample (must equal the database's K).
+        pub dims: u32,
+        /// A [`verdict`] code.
+        pub verdict: u32,
+        /// Samples in `values` (1 to `EMPIRICAL_CAPACITY / dims`).
+        pub samples: u32,
+        /// The success criterion.
+        pub criterion: Criterion,
+        /// The samples' coordinates.
+        pub values: [f64; EMPIRICAL_CAPACITY],
+    }
 }
 
-/// A success probability.
-#[repr(C)]
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("latticedb/ProbabilityResponse/v2")]
-pub struct ProbabilityResponse {
-    /// Status and generation.
-    pub header: ResponseHeader,
-    /// Estimated success probability (mass beyond D excluded).
-    pub probability: f64,
-    /// Its standard error (of the estimator).
-    pub standard_error: f64,
-    /// The probability under the conservative verdict: the low end of the bracket the
-    /// database's representation allows.
-    pub probability_conservative: f64,
-    /// The probability under the optimistic verdict: the high end of the bracket.
-    pub probability_optimistic: f64,
-    /// Probability mass beyond the sampled radius D.
-    pub mass_beyond: f64,
-    /// Points or directions evaluated.
-    pub samples: u64,
-    /// Independent scramblings behind the standard error.
-    pub replicates: u32,
-    /// The [`estimator`] code used.
-    pub estimator: u32,
+wire_struct! {
+    /// A success probability.
+    #[type_name("latticedb/ProbabilityResponse/v2")]
+    pub struct ProbabilityResponse {
+        /// Status and generation.
+        pub header: ResponseHeader,
+        /// Estimated success probability (mass beyond D excluded).
+        pub probability: f64,
+        /// Its standard error (of the estimator).
+        pub standard_error: f64,
+        /// The probability under the conservative verdict: the low end of the bracket the
+        /// database's representation allows.
+        pub probability_conservative: f64,
+        /// The probability under the optimistic verdict: the high end of the bracket.
+        pub probability_optimistic: f64,
+        /// Probability mass beyond the sampled radius D.
+        pub mass_beyond: f64,
+        /// Points or directions evaluated.
+        pub samples: u64,
+        /// Independent scramblings behind the standard error.
+        pub replicates: u32,
+        /// The [`estimator`] code used.
+        pub estimator: u32,
+    }
 }
 
 impl ProbabilityResponse {
@@ -453,156 +438,57 @@ impl ProbabilityResponse {
     }
 }
 
-/// One field of a type's layout.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Field {
-    /// Field name.
-    pub name: &'static str,
-    /// Byte offset.
-    pub offset: usize,
-    /// Byte size.
-    pub size: usize,
+wire_codes! {
+    /// Outcome status bits, tested by [`Criterion::required_flags`] and
+    /// [`Criterion::forbidden_flags`] against each stored sample (bits from 8 up are the
+    /// subtask's own failure reasons).
+    pub mod flag {
+        /// The subtask's own success criterion held.
+        SUCCESS = 1,
+        /// The simulation itself failed (diverged, non-finite state); the outcome is meaningless.
+        SIMULATION_FAILED = 2,
+        /// Not simulated: a refinement placed the sample by a boundary search alone (its output
+        /// is an estimate); user criteria count it as a failure.
+        UNSIMULATED = 4,
+    }
 }
 
-/// The layout of one wire type, for other languages to check against.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Layout {
-    /// The iceoryx2 type name.
-    pub type_name: &'static str,
-    /// Size in bytes.
-    pub size: usize,
-    /// Alignment in bytes.
-    pub align: usize,
-    /// Every field.
-    pub fields: Vec<Field>,
-}
-
-macro_rules! layout {
-    ($t:ty, $name:literal, [$($f:ident),* $(,)?]) => {{
-        fn size_of_field<T, F>(_: fn(&T) -> &F) -> usize {
-            core::mem::size_of::<F>()
-        }
-        Layout {
-            type_name: $name,
-            size: core::mem::size_of::<$t>(),
-            align: core::mem::align_of::<$t>(),
-            fields: vec![$(Field {
-                name: stringify!($f),
-                offset: core::mem::offset_of!($t, $f),
-                size: size_of_field::<$t, _>(|v: &$t| &v.$f),
-            }),*],
-        }
-    }};
+/// The limits `latticedb serve` creates its services with unless told otherwise (`--max-clients`
+/// and the options beside it); a client opens the services and never creates them.
+pub mod daemon_defaults {
+    /// Clients per request-response service (`serve --max-clients`).
+    pub const MAX_CLIENTS: usize = 64;
+    /// Nodes (processes) per service: twice the clients.
+    pub const MAX_NODES: usize = 2 * MAX_CLIENTS;
+    /// Servers per request-response service (a daemon and the one replacing it).
+    pub const MAX_SERVERS: usize = 2;
+    /// Requests a client may have in flight per service (`serve --max-active-requests`).
+    pub const MAX_ACTIVE_REQUESTS: usize = 4;
+    /// Notifiers per doorbell: two per client.
+    pub const DOORBELL_MAX_NOTIFIERS: usize = 2 * MAX_CLIENTS;
+    /// Listeners per doorbell.
+    pub const DOORBELL_MAX_LISTENERS: usize = 4;
+    /// Errors in one batch request, whatever the capacity (`serve --max-batch`).
+    pub const MAX_BATCH: usize = 65_536;
+    /// Points or directions in one probability request (`serve --max-samples`).
+    pub const MAX_SAMPLES: usize = 1 << 24;
+    /// How long an event-mode daemon sleeps between looks at requests nobody rang for, ms.
+    pub const UNRUNG_WAIT_MS: u64 = 50;
 }
 
 /// The layout of every wire type.
-pub fn layouts() -> Vec<Layout> {
+pub fn layouts() -> Vec<contract::Layout> {
     vec![
-        layout!(
-            ResponseHeader,
-            "latticedb/ResponseHeader/v2",
-            [status, layout_version, generation]
-        ),
-        layout!(
-            InfoRequest,
-            "latticedb/InfoRequest/v2",
-            [layout_version, reserved]
-        ),
-        layout!(
-            InfoResponse,
-            "latticedb/InfoResponse/v2",
-            [
-                header,
-                dims,
-                output_dims,
-                directions,
-                radial_steps,
-                samples,
-                simulations,
-                epsilon_lattice_units,
-                max_radius_lattice_units,
-                scales,
-                units,
-                default_verdict,
-                default_probability_verdict,
-                subtask
-            ]
-        ),
-        layout!(
-            Criterion,
-            "latticedb/Criterion/v2",
-            [kind, required_flags, forbidden_flags, reserved, a, b]
-        ),
-        layout!(
-            PredictRequest,
-            "latticedb/PredictRequest/v2",
-            [layout_version, dims, error]
-        ),
-        layout!(
-            PredictResponse,
-            "latticedb/PredictResponse/v2",
-            [
-                header,
-                known,
-                success,
-                success_conservative,
-                success_optimistic,
-                e_y_extrapolated,
-                cell,
-                output_dims,
-                success_boundary,
-                success_interpolated,
-                radius_lattice_units,
-                boundary_radius_lattice_units,
-                margin_lattice_units,
-                unbiased_boundary_radius_lattice_units,
-                conservative_boundary_radius_lattice_units,
-                e_y
-            ]
-        ),
-        layout!(
-            ProbabilityRequest,
-            "latticedb/ProbabilityRequest/v2",
-            [
-                layout_version,
-                dims,
-                density,
-                estimator,
-                verdict,
-                seed,
-                samples,
-                mean,
-                covariance,
-                lower,
-                upper,
-                criterion
-            ]
-        ),
-        layout!(
-            BatchRequest,
-            "latticedb/BatchRequest/v2",
-            [layout_version, count, requests]
-        ),
-        layout!(
-            EmpiricalRequest,
-            "latticedb/EmpiricalRequest/v2",
-            [layout_version, dims, verdict, samples, criterion, values]
-        ),
-        layout!(
-            ProbabilityResponse,
-            "latticedb/ProbabilityResponse/v2",
-            [
-                header,
-                probability,
-                standard_error,
-                probability_conservative,
-                probability_optimistic,
-                mass_beyond,
-                samples,
-                replicates,
-                estimator
-            ]
-        ),
+        ResponseHeader::layout(),
+        InfoRequest::layout(),
+        InfoResponse::layout(),
+        Criterion::layout(),
+        PredictRequest::layout(),
+        PredictResponse::layout(),
+        ProbabilityRequest::layout(),
+        BatchRequest::layout(),
+        EmpiricalRequest::layout(),
+        ProbabilityResponse::layout(),
     ]
 }
 

@@ -3,7 +3,6 @@
 use anyhow::{bail, Context, Result};
 use clap::ValueEnum;
 use latticedb::daemon::{self, DaemonConfig, Limits, WaitMode};
-use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -134,36 +133,52 @@ pub(crate) fn serve_command(args: &ServeArgs) -> Result<()> {
 }
 
 pub(crate) fn ipc_layout_command(args: &IpcLayoutArgs) -> Result<()> {
-    let layouts: Vec<serde_json::Value> = latticedb_ipc_types::layouts()
-        .iter()
-        .map(|l| {
-            json!({
-                "type_name": l.type_name,
-                "size": l.size,
-                "align": l.align,
-                "fields": l.fields.iter().map(|f| json!({"name": f.name, "offset": f.offset, "size": f.size})).collect::<Vec<_>>(),
-            })
-        })
-        .collect();
+    let contract = latticedb_ipc_types::contract();
     if args.json {
-        outln!(
-            "{}",
-            serde_json::to_string_pretty(&json!({
-                "layout_version": latticedb_ipc_types::LAYOUT_VERSION,
-                "types": layouts
-            }))?
-        );
-    } else {
-        for l in latticedb_ipc_types::layouts() {
-            outln!("{} (size {}, align {})", l.type_name, l.size, l.align);
-            for f in &l.fields {
-                outln!(
-                    "  {:<32} offset {:>4}  size {:>4}",
-                    f.name,
-                    f.offset,
-                    f.size
-                );
-            }
+        outln!("{}", serde_json::to_string_pretty(&contract)?);
+        return Ok(());
+    }
+    outln!(
+        "latticedb wire contract, layout version {} (--json for all of it)",
+        contract.layout_version
+    );
+    outln!("\nservices:");
+    for s in &contract.services {
+        let payload = |p: &Option<latticedb_ipc_types::contract::Payload>| {
+            p.as_ref().map_or(String::new(), |p| {
+                if p.slice {
+                    format!("[{}]", p.ty)
+                } else {
+                    p.ty.to_string()
+                }
+            })
+        };
+        match s.doorbell {
+            Some(bell) => outln!(
+                "  {:<44} {} -> {}, then ring {bell}",
+                s.name,
+                payload(&s.request),
+                payload(&s.response)
+            ),
+            None => outln!("  {:<44} event (doorbell)", s.name),
+        }
+    }
+    for set in &contract.codes {
+        outln!("\n{} ({}):", set.name, set.fields.join(", "));
+        for c in &set.codes {
+            outln!("  {:>3}  {:<22} {}", c.value, c.name, c.meaning);
+        }
+    }
+    for l in &contract.types {
+        outln!("\n{} (size {}, align {})", l.type_name, l.size, l.align);
+        for f in &l.fields {
+            outln!(
+                "  {:<44} {:<20} offset {:>5}  size {:>5}",
+                f.name,
+                f.ty,
+                f.offset,
+                f.size
+            );
         }
     }
     Ok(())

@@ -29,6 +29,7 @@ use std::sync::{Arc, RwLock};
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
+use latticedb_ipc_types::daemon_defaults as wire_defaults;
 use tracing::{info, warn};
 
 pub mod answers;
@@ -67,14 +68,15 @@ pub struct Limits {
     pub max_nodes: usize,
 }
 
+/// The defaults are the wire contract's (`latticedb_ipc_types::daemon_defaults`).
 impl Default for Limits {
     fn default() -> Self {
         Limits {
-            max_clients: 64,
-            max_active_requests: 4,
-            max_batch: 65_536,
-            max_samples: 1 << 24,
-            max_nodes: 128,
+            max_clients: wire_defaults::MAX_CLIENTS,
+            max_active_requests: wire_defaults::MAX_ACTIVE_REQUESTS,
+            max_batch: wire_defaults::MAX_BATCH,
+            max_samples: wire_defaults::MAX_SAMPLES,
+            max_nodes: wire_defaults::MAX_NODES,
         }
     }
 }

@@ -43,7 +43,7 @@ macro_rules! server {
             .service_builder(&service_name(&name)?)
             .request_response::<$req, $resp>()
             .max_clients($limits.max_clients)
-            .max_servers(2)
+            .max_servers(wire::daemon_defaults::MAX_SERVERS)
             .max_nodes($limits.max_nodes)
             .max_active_requests_per_client($limits.max_active_requests)
             .open_or_create()
@@ -60,7 +60,7 @@ fn doorbell(
     node.service_builder(&service_name(name)?)
         .event()
         .max_notifiers(limits.max_clients * 2)
-        .max_listeners(4)
+        .max_listeners(wire::daemon_defaults::DOORBELL_MAX_LISTENERS)
         .max_nodes(limits.max_nodes)
         .open_or_create()
         .map_err(ipc(name))?
@@ -278,7 +278,7 @@ pub(super) fn serve_role(
                 waitset
                     .wait_and_process_once_with_timeout(
                         |_| CallbackProgression::Continue,
-                        Duration::from_millis(50),
+                        Duration::from_millis(wire::daemon_defaults::UNRUNG_WAIT_MS),
                     )
                     .map_err(ipc("waiting"))?;
                 for l in &listeners {

@@ -50,6 +50,54 @@ def test_every_mirrored_type_matches_the_rust_layout():
         for fname, ftype in cls._fields_:
             assert getattr(cls, fname).offset == fields[fname]["offset"], (cls, fname)
             assert ctypes.sizeof(ftype) == fields[fname]["size"], (cls, fname)
+            assert _contract_type(ftype) == fields[fname]["type"], (cls, fname)
+
+
+_PRIMITIVE = {ctypes.c_uint8: "u8", ctypes.c_uint32: "u32", ctypes.c_uint64: "u64", ctypes.c_double: "f64"}
+
+
+def _contract_type(ftype):
+    """A ctypes field type as the contract writes it (`u32`, `f64[8]`, `PredictRequest[512]`)."""
+    if hasattr(ftype, "_length_"):
+        return f"{_contract_type(ftype._type_)}[{ftype._length_}]"
+    return _PRIMITIVE.get(ftype) or ftype.__name__
+
+
+def test_every_mirrored_code_and_constant_matches_the_contract():
+    out = subprocess.run([BIN, "ipc-layout", "--json"], check=True, capture_output=True)
+    contract = json.loads(out.stdout)
+    codes = {s["name"]: {c["name"]: c["value"] for c in s["codes"]} for s in contract["codes"]}
+    status = next(s for s in contract["codes"] if s["name"] == "status")
+    assert wire.STATUS == {c["value"]: c["message"] for c in status["codes"]}
+    assert wire.VERDICT == codes["verdict"]
+    assert wire.DENSITY == codes["density"]
+    assert wire.CRITERION == codes["criterion"]
+    # The client's estimator names are its API's ("qmc"); the values are the contract's.
+    assert wire.ESTIMATOR == {"qmc": codes["estimator"]["quasi_monte_carlo"], "directional": codes["estimator"]["directional"]}
+    assert len(wire.ESTIMATOR) == len(codes["estimator"])
+    symbols = {"dimensionless": "1", "metre": "m", "radian": "rad", "newton": "N"}
+    assert wire.UNIT == {v: symbols[k] for k, v in codes["unit"].items()}
+    constants = {c["name"]: c["value"] for c in contract["constants"]}
+    for name in ("LAYOUT_VERSION", "MAX_DIMS", "MAX_OUTPUTS", "NAME_BYTES", "BATCH_CAPACITY", "EMPIRICAL_CAPACITY"):
+        assert getattr(wire, name) == constants[name], name
+    services = {s["kind"]: s for s in contract["services"]}
+    # What the client opens: each kind with the types (and slice flag) it uses.
+    used = {
+        "info": (wire.InfoRequest, wire.InfoResponse, False),
+        "predict": (wire.PredictRequest, wire.PredictResponse, False),
+        "batch": (wire.BatchRequest, wire.PredictResponse, True),
+        "probability": (wire.ProbabilityRequest, wire.ProbabilityResponse, False),
+        "probability-empirical": (wire.EmpiricalRequest, wire.ProbabilityResponse, False),
+    }
+    for kind, (request, response, slice_) in used.items():
+        s = services[kind]
+        assert s["name"] == f"latticedb/{{database}}/{kind}"
+        assert (s["request"]["type_name"], s["request"]["slice"]) == (request.type_name(), False)
+        assert (s["response"]["type_name"], s["response"]["slice"]) == (response.type_name(), slice_)
+        assert s["request"]["user_header"] is None and s["response"]["user_header"] is None
+    bells = {s["doorbell"] for s in services.values() if "doorbell" in s}
+    assert bells == {"doorbell", "doorbell-probability"}
+    assert all(services[b]["pattern"] == "event" for b in bells)
 
 
 def test_predictions_equal_the_rust_ones_bit_for_bit(served):

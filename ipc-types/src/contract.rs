@@ -1,0 +1,567 @@
+//! The wire contract as data: every service a database is served on, with its request and
+//! response types; every type with each field's offset, size, type and meaning; every code with
+//! its value and meaning; the doorbell protocol, the daemon's limits and the conventions a
+//! client must follow. `latticedb ipc-layout --json` prints it and `contract.json` beside this
+//! crate is its checked-in copy (tests/contract.rs keeps it current), so a client written in any
+//! language from that file alone talks to the daemon.
+//!
+//! The descriptions are the doc comments of the Rust items (the `wire_struct!`, `wire_codes!`
+//! and `wire_status!` macros carry them over), so the contract and the code cannot drift apart.
+
+use serde::Serialize;
+
+use crate::{
+    criterion, daemon_defaults, density, estimator, flag, unit, verdict, Status, BATCH_CAPACITY,
+    EMPIRICAL_CAPACITY, LAYOUT_VERSION, MAX_DIMS, MAX_OUTPUTS, NAME_BYTES,
+};
+
+/// The whole contract.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Contract {
+    /// [`LAYOUT_VERSION`]: every request carries it, every response answers with it.
+    pub layout_version: u32,
+    /// How the pieces fit together, in a sentence.
+    pub summary: &'static str,
+    /// Capacities and versions the types are built from.
+    pub constants: Vec<Constant>,
+    /// Every service of one database; `{database}` in a name is the served file's stem.
+    pub services: Vec<Service>,
+    /// What a client does, step by step.
+    pub protocol: Vec<Rule>,
+    /// The limits a daemon creates its services with by default.
+    pub daemon_defaults: DaemonDefaults,
+    /// Units, encodings and edge cases every field follows.
+    pub conventions: Vec<Rule>,
+    /// Every enumeration and bit set, with the fields that carry it.
+    pub codes: Vec<CodeSet>,
+    /// Every payload type.
+    pub types: Vec<Layout>,
+}
+
+/// A named constant.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Constant {
+    /// Its name in the Rust crate.
+    pub name: &'static str,
+    /// Its value.
+    pub value: u64,
+    /// What it bounds.
+    pub doc: &'static str,
+}
+
+/// One iceoryx2 service of a database.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Service {
+    /// Short name (`predict`).
+    pub kind: &'static str,
+    /// Full iceoryx2 service name, `{database}` standing for the served name.
+    pub name: &'static str,
+    /// `request-response` or `event`.
+    pub pattern: &'static str,
+    /// The request payload (request-response only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub request: Option<Payload>,
+    /// The response payload (request-response only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub response: Option<Payload>,
+    /// The event service to notify after sending a request (request-response only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub doorbell: Option<&'static str>,
+    /// What it answers.
+    pub doc: &'static str,
+}
+
+/// A request or response payload of a service.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Payload {
+    /// The type (an entry of [`Contract::types`]).
+    #[serde(rename = "type")]
+    pub ty: &'static str,
+    /// Its iceoryx2 type name.
+    pub type_name: &'static str,
+    /// Whether the payload is a slice of `type` (iceoryx2 `[T]`, a dynamic type) rather than one
+    /// value.
+    pub slice: bool,
+    /// The longest slice the daemon allocates (slices only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_slice_len: Option<usize>,
+    /// The user header: none of the services has one (iceoryx2's `()`).
+    pub user_header: Option<&'static str>,
+}
+
+impl Payload {
+    fn one(layout: Layout) -> Payload {
+        Payload {
+            ty: layout.name,
+            type_name: layout.type_name,
+            slice: false,
+            max_slice_len: None,
+            user_header: None,
+        }
+    }
+
+    fn slice(layout: Layout, max_len: usize) -> Payload {
+        Payload {
+            slice: true,
+            max_slice_len: Some(max_len),
+            ..Payload::one(layout)
+        }
+    }
+}
+
+/// A named rule of the protocol or the conventions.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Rule {
+    /// Short name.
+    pub name: &'static str,
+    /// The rule.
+    pub rule: &'static str,
+}
+
+/// The limits of [`daemon_defaults`], as numbers.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DaemonDefaults {
+    /// Clients per request-response service.
+    pub max_clients: usize,
+    /// Nodes per service.
+    pub max_nodes: usize,
+    /// Servers per request-response service.
+    pub max_servers: usize,
+    /// Requests in flight per client and service.
+    pub max_active_requests_per_client: usize,
+    /// Notifiers per doorbell.
+    pub doorbell_max_notifiers: usize,
+    /// Listeners per doorbell.
+    pub doorbell_max_listeners: usize,
+    /// Errors in one batch request.
+    pub max_batch: usize,
+    /// Points or directions in one probability request.
+    pub max_samples: usize,
+    /// Delay of a request whose doorbell was not rung, ms (event mode).
+    pub unrung_wait_ms: u64,
+}
+
+/// An enumeration or bit set.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct CodeSet {
+    /// Its name (the Rust module or enum).
+    pub name: &'static str,
+    /// `enum` (one value) or `bits` (a union of values).
+    pub kind: &'static str,
+    /// The fields that carry it, `Type.field`.
+    pub fields: Vec<&'static str>,
+    /// What happens to a value not listed.
+    pub otherwise: &'static str,
+    /// Every value.
+    pub codes: Vec<Code>,
+}
+
+/// One value of a [`CodeSet`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Code {
+    /// Its name (lower snake case).
+    pub name: String,
+    /// Its value.
+    pub value: u32,
+    /// What it means.
+    pub meaning: String,
+    /// The short message clients print (statuses only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub message: Option<&'static str>,
+}
+
+/// The layout of one wire type.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Layout {
+    /// The Rust type's name.
+    pub name: &'static str,
+    /// The iceoryx2 type name.
+    pub type_name: &'static str,
+    /// Size in bytes.
+    pub size: usize,
+    /// Alignment in bytes.
+    pub align: usize,
+    /// What it is.
+    pub doc: String,
+    /// Every field, in memory order.
+    pub fields: Vec<Field>,
+}
+
+/// One field of a type.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Field {
+    /// Field name.
+    pub name: &'static str,
+    /// Byte offset.
+    pub offset: usize,
+    /// Byte size.
+    pub size: usize,
+    /// Its type: `u8`, `u32`, `u64` or `f64` (native byte order), `T[N]` an array of N, or
+    /// another type of the contract by name.
+    #[serde(rename = "type")]
+    pub ty: String,
+    /// What it holds.
+    pub doc: String,
+}
+
+/// A type's name in the contract.
+pub trait WireType {
+    /// `u32`, `f64[8]`, `PredictRequest`, ...
+    fn wire_type() -> String;
+}
+
+macro_rules! primitive {
+    ($($t:ty),*) => {$(
+        impl WireType for $t {
+            fn wire_type() -> String {
+                stringify!($t).to_string()
+            }
+        }
+    )*};
+}
+primitive!(u8, u32, u64, f64);
+
+impl<T: WireType, const N: usize> WireType for [T; N] {
+    fn wire_type() -> String {
+        format!("{}[{N}]", T::wire_type())
+    }
+}
+
+/// A doc comment's lines as one paragraph, without rustdoc's link brackets.
+pub fn doc_text(lines: &[&str]) -> String {
+    let joined = lines.iter().map(|l| l.trim()).collect::<Vec<_>>().join(" ");
+    joined.replace("[`", "`").replace("`]", "`")
+}
+
+/// `BadDimension` -> `bad_dimension`.
+pub fn snake_case(camel: &str) -> String {
+    let mut out = String::new();
+    for (i, c) in camel.chars().enumerate() {
+        if c.is_uppercase() && i > 0 {
+            out.push('_');
+        }
+        out.extend(c.to_lowercase());
+    }
+    out
+}
+
+const PROTOCOL: &[Rule] = &[
+    Rule {
+        name: "open",
+        rule: "Open every service with iceoryx2's open (never open_or_create: the daemon creates \
+               them with its limits) and the request and response types listed, a slice type \
+               where `slice` is true. One client port per service; the info service is the \
+               connection's admission ticket (a daemon at its client limit refuses the port).",
+    },
+    Rule {
+        name: "doorbell",
+        rule: "After every request sent, notify the service's doorbell (an event service, any \
+               event id): `doorbell` for info, predict and batch, `doorbell-probability` for \
+               probability and probability-empirical. A daemon waiting on events sleeps up to \
+               `daemon_defaults.unrung_wait_ms` before it looks at a request nobody rang for; a \
+               spinning daemon (`serve --wait spin`) answers either way.",
+    },
+    Rule {
+        name: "requests",
+        rule: "Loan the request, write every field (zero what is unused: reserved fields, \
+               coordinates beyond `dims`), set `layout_version` to the contract's, send, ring, \
+               and wait for the one response of that request. A client has at most \
+               `daemon_defaults.max_active_requests_per_client` requests in flight per service.",
+    },
+    Rule {
+        name: "status",
+        rule: "Read `header.status` first: 0 is an answer, any other value is a refusal (see the \
+               `status` codes) and the other fields carry nothing (NaN and zeros). \
+               `header.layout_version` is the daemon's layout version; 7 (bad_layout) means the \
+               client's differs.",
+    },
+    Rule {
+        name: "restart",
+        rule: "A daemon that is replaced (a restart, or a file swapped under it) answers with a \
+               new `header.generation`; a request left unanswered for a while (the clients use \
+               1.5 s) is sent again on freshly opened ports, once.",
+    },
+    Rule {
+        name: "trust",
+        rule: "The daemon reads exactly a request's own bytes and bounds every count by the \
+               request type's capacity and its limits; a client must likewise not trust a \
+               response's counts beyond the type's capacities (`output_dims` <= MAX_OUTPUTS, a \
+               batch slice's length <= BATCH_CAPACITY).",
+    },
+];
+
+const CONVENTIONS: &[Rule] = &[
+    Rule {
+        name: "physical units",
+        rule: "Input errors, means, covariances, box corners and empirical samples are in the \
+               database's physical units: `InfoResponse.units` names each error coordinate's unit \
+               (metres and radians for the shipped subtasks) and `InfoResponse.scales` its amount \
+               per lattice unit. `e_y` is in the subtask's own output units.",
+    },
+    Rule {
+        name: "lattice units",
+        rule: "Fields named `*_lattice_units` are in lattice units: a coordinate divided by its \
+               scale, so a radius there is the Euclidean norm of the scaled error.",
+    },
+    Rule {
+        name: "vectors",
+        rule: "Fixed arrays hold `dims` (K) or `output_dims` (M) values from the start; the rest \
+               is ignored in requests and NaN or zero in responses. `dims` must equal the \
+               database's K (status 1 otherwise).",
+    },
+    Rule {
+        name: "covariance",
+        rule: "`ProbabilityRequest.covariance` is the K x K matrix packed row-major at the start \
+               of the array (element (i, j) at index i * K + j, stride K, not MAX_DIMS), \
+               symmetric positive definite (status 3 otherwise); a K x K matrix placed in an \
+               8 x 8 grid is refused.",
+    },
+    Rule {
+        name: "booleans",
+        rule: "Flags (`known`, `success*`, `e_y_extrapolated`) are u32, 1 for true and 0 for \
+               false.",
+    },
+    Rule {
+        name: "strings",
+        rule: "`InfoResponse.subtask` is UTF-8, zero-padded to NAME_BYTES (no terminator when it \
+               fills them).",
+    },
+    Rule {
+        name: "unknown",
+        rule: "An error beyond the sampled radius D is answered with status 0 and `known` = 0: \
+               every verdict 0, `e_y` and `success_interpolated` NaN; the radius, boundary \
+               radii and margin are still given.",
+    },
+    Rule {
+        name: "counts",
+        rule: "`samples` = 0 (probability, empirical) and `count` = 0 (batch) are refused with \
+               status 5, as are counts beyond the capacities or the daemon's limits.",
+    },
+    Rule {
+        name: "batch",
+        rule: "The batch response is a slice of `count` PredictResponses in request order, each \
+               with its own status; a request refused as a whole (layout, count) is answered by \
+               a slice of one element carrying the status.",
+    },
+    Rule {
+        name: "empirical",
+        rule: "An empirical error set of more than EMPIRICAL_CAPACITY / K samples is sent in \
+               chunks; each answer is the chunk's fraction of predicted successes over its \
+               `samples`, so the chunks' probabilities (and `mass_beyond`) combine by weighting \
+               with their sample counts. `standard_error` is the binomial one of the chunk.",
+    },
+    Rule {
+        name: "criterion",
+        rule: "Kind 0 (recorded) uses the criterion the database was built with and ignores the \
+               other fields. Otherwise a stored sample succeeds iff it has every bit of \
+               `required_flags`, none of `forbidden_flags` (sharing a bit is refused) and, for \
+               box and ellipsoid, its output lies within the bounds over the first M values \
+               (lower <= upper, semi-axes > 0).",
+    },
+    Rule {
+        name: "byte order",
+        rule: "Native byte order and C layout (the peers share one machine's memory); the \
+               offsets listed include every padding.",
+    },
+];
+
+fn code_sets() -> Vec<CodeSet> {
+    vec![
+        CodeSet {
+            name: "status",
+            kind: "enum",
+            fields: vec!["ResponseHeader.status"],
+            otherwise: "Never sent; a client treats it as internal (8).",
+            codes: Status::codes(),
+        },
+        CodeSet {
+            name: "density",
+            kind: "enum",
+            fields: vec!["ProbabilityRequest.density"],
+            otherwise: "Refused with status 6 (bad_request).",
+            codes: density::codes(),
+        },
+        CodeSet {
+            name: "estimator",
+            kind: "enum",
+            fields: vec![
+                "ProbabilityRequest.estimator",
+                "ProbabilityResponse.estimator",
+            ],
+            otherwise: "Refused with status 6 (bad_request).",
+            codes: estimator::codes(),
+        },
+        CodeSet {
+            name: "verdict",
+            kind: "enum",
+            fields: vec![
+                "ProbabilityRequest.verdict",
+                "EmpiricalRequest.verdict",
+                "InfoResponse.default_verdict",
+                "InfoResponse.default_probability_verdict",
+            ],
+            otherwise: "Refused with status 6 (bad_request).",
+            codes: verdict::codes(),
+        },
+        CodeSet {
+            name: "criterion",
+            kind: "enum",
+            fields: vec!["Criterion.kind"],
+            otherwise: "Refused with status 4 (unknown_criterion).",
+            codes: criterion::codes(),
+        },
+        CodeSet {
+            name: "flag",
+            kind: "bits",
+            fields: vec!["Criterion.required_flags", "Criterion.forbidden_flags"],
+            otherwise: "Bits 8 to 31 are the subtask's own failure reasons; bits 3 to 7 are \
+                        never set.",
+            codes: flag::codes(),
+        },
+        CodeSet {
+            name: "unit",
+            kind: "enum",
+            fields: vec!["InfoResponse.units"],
+            otherwise: "Never sent by this layout version.",
+            codes: unit::codes(),
+        },
+    ]
+}
+
+fn services() -> Vec<Service> {
+    use crate::*;
+    let rr = |kind, name, request, response, doorbell, doc| Service {
+        kind,
+        name,
+        pattern: "request-response",
+        request: Some(request),
+        response: Some(response),
+        doorbell: Some(doorbell),
+        doc,
+    };
+    let event = |kind, name, doc| Service {
+        kind,
+        name,
+        pattern: "event",
+        request: None,
+        response: None,
+        doorbell: None,
+        doc,
+    };
+    vec![
+        rr(
+            "info",
+            "latticedb/{database}/info",
+            Payload::one(InfoRequest::layout()),
+            Payload::one(InfoResponse::layout()),
+            "doorbell",
+            "The database's description: dimensions, units, scales, default verdicts.",
+        ),
+        rr(
+            "predict",
+            "latticedb/{database}/predict",
+            Payload::one(PredictRequest::layout()),
+            Payload::one(PredictResponse::layout()),
+            "doorbell",
+            "The prediction for one input error.",
+        ),
+        rr(
+            "batch",
+            "latticedb/{database}/batch",
+            Payload::one(BatchRequest::layout()),
+            Payload::slice(PredictResponse::layout(), BATCH_CAPACITY),
+            "doorbell",
+            "Predictions for up to BATCH_CAPACITY errors in one round trip.",
+        ),
+        rr(
+            "probability",
+            "latticedb/{database}/probability",
+            Payload::one(ProbabilityRequest::layout()),
+            Payload::one(ProbabilityResponse::layout()),
+            "doorbell-probability",
+            "The success probability (paper eq. 5) for a Gaussian or uniform-box error density.",
+        ),
+        rr(
+            "probability-empirical",
+            "latticedb/{database}/probability-empirical",
+            Payload::one(EmpiricalRequest::layout()),
+            Payload::one(ProbabilityResponse::layout()),
+            "doorbell-probability",
+            "The fraction of a chunk of empirical error samples predicted successful.",
+        ),
+        event(
+            "doorbell",
+            "latticedb/{database}/doorbell",
+            "Rung after each info, predict and batch request.",
+        ),
+        event(
+            "doorbell-probability",
+            "latticedb/{database}/doorbell-probability",
+            "Rung after each probability and probability-empirical request.",
+        ),
+    ]
+}
+
+fn constants() -> Vec<Constant> {
+    vec![
+        Constant {
+            name: "LAYOUT_VERSION",
+            value: LAYOUT_VERSION as u64,
+            doc: "Version of every type's layout; bumped on any change.",
+        },
+        Constant {
+            name: "MAX_DIMS",
+            value: MAX_DIMS as u64,
+            doc: "Largest error dimension K a request can carry.",
+        },
+        Constant {
+            name: "MAX_OUTPUTS",
+            value: MAX_OUTPUTS as u64,
+            doc: "Largest output dimension M a response can carry.",
+        },
+        Constant {
+            name: "NAME_BYTES",
+            value: NAME_BYTES as u64,
+            doc: "Bytes of InfoResponse.subtask.",
+        },
+        Constant {
+            name: "BATCH_CAPACITY",
+            value: BATCH_CAPACITY as u64,
+            doc: "Errors one BatchRequest carries at most.",
+        },
+        Constant {
+            name: "EMPIRICAL_CAPACITY",
+            value: EMPIRICAL_CAPACITY as u64,
+            doc:
+                "Sample values (f64) one EmpiricalRequest carries at most: EMPIRICAL_CAPACITY / K \
+                  samples.",
+        },
+    ]
+}
+
+/// The wire contract of this layout version.
+pub fn contract() -> Contract {
+    Contract {
+        layout_version: LAYOUT_VERSION,
+        summary: "A latticedb daemon serves each database on five iceoryx2 request-response \
+                  services and two doorbell event services named latticedb/{database}/{kind}; \
+                  every payload is a fixed-size C struct listed in `types`.",
+        constants: constants(),
+        services: services(),
+        protocol: PROTOCOL.to_vec(),
+        daemon_defaults: DaemonDefaults {
+            max_clients: daemon_defaults::MAX_CLIENTS,
+            max_nodes: daemon_defaults::MAX_NODES,
+            max_servers: daemon_defaults::MAX_SERVERS,
+            max_active_requests_per_client: daemon_defaults::MAX_ACTIVE_REQUESTS,
+            doorbell_max_notifiers: daemon_defaults::DOORBELL_MAX_NOTIFIERS,
+            doorbell_max_listeners: daemon_defaults::DOORBELL_MAX_LISTENERS,
+            max_batch: daemon_defaults::MAX_BATCH,
+            max_samples: daemon_defaults::MAX_SAMPLES,
+            unrung_wait_ms: daemon_defaults::UNRUNG_WAIT_MS,
+        },
+        conventions: CONVENTIONS.to_vec(),
+        codes: code_sets(),
+        types: crate::layouts(),
+    }
+}
