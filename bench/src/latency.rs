@@ -13,6 +13,7 @@ use latticedb::predict::Predictor;
 use latticedb_ipc_types as wire;
 use serde_json::{json, Value};
 
+use crate::c_client::CClient;
 use crate::floor::FloorClient;
 use crate::report::{self, Curve, Summary, Target};
 use crate::setup::{self, Pinning, Server};
@@ -56,6 +57,8 @@ pub struct LatencyArgs {
 enum Transport {
     Floor,
     Daemon(usize),
+    /// The daemon through the C client's ABI.
+    CClient(usize),
     Uds(usize),
     InProcess(usize),
 }
@@ -66,6 +69,7 @@ impl Transport {
         match self {
             Transport::Floor => "floor".into(),
             Transport::Daemon(i) => format!("daemon_{}", d(i)),
+            Transport::CClient(i) => format!("c_client_{}", d(i)),
             Transport::Uds(i) => format!("uds_{}", d(i)),
             Transport::InProcess(i) => format!("in_process_{}", d(i)),
         }
@@ -221,6 +225,15 @@ pub fn run(args: &LatencyArgs) -> Result<()> {
             1.5,
         ));
     }
+    for mode in ["spin", "events"] {
+        if results.contains_key(mode) {
+            targets.push(Target::at_most(
+                &format!("{mode}: C client p50 / Rust client p50 (6D)"),
+                ratio(mode, "c_client_p50_ratio"),
+                1.1,
+            ));
+        }
+    }
     let out = json!({
         "command": "latency",
         "unix_time_s": std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
@@ -266,6 +279,11 @@ pub fn run(args: &LatencyArgs) -> Result<()> {
                 f(&m["2d"]["uds_p50_ratio"]),
                 f(&m["p999_ratio_to_p50"]),
                 f(&m["floor_p999_ratio_to_p50"]),
+            );
+            println!(
+                "  C client/Rust client p50 {:.3} (2D {:.3})",
+                f(&m["c_client_p50_ratio"]),
+                f(&m["2d"]["c_client_p50_ratio"]),
             );
         }
         report::print_targets(&targets);
@@ -340,6 +358,10 @@ fn measure_mode(
         latticedb_client::Client::connect_with_timeout(&links.names[0], timeout)?,
         latticedb_client::Client::connect_with_timeout(&links.names[1], timeout)?,
     ];
+    let c_clients = [
+        CClient::connect(&links.names[0], timeout)?,
+        CClient::connect(&links.names[1], timeout)?,
+    ];
     let floor_client = FloorClient::connect(&floor_name, wait)?;
     let mut uds_client = UdsClient::connect(&socket, wait)?;
     let predictors = [Predictor::new(&dbs[0]), Predictor::new(&dbs[1])];
@@ -380,12 +402,18 @@ fn measure_mode(
         for e in errors[i].iter().take(200) {
             let local = predictors[i].predict_into(e, &mut e_y)?;
             let served = clients[i].predict(e)?;
+            let over_c = c_clients[i].predict(e)?;
             let over_uds = uds_client.call(&uds::Request {
                 database: i as u32,
                 error: e.clone(),
             })?;
             if served.margin_lattice_units.to_bits() != local.margin_lattice_units.to_bits()
                 || over_uds.margin_lattice_units.to_bits() != local.margin_lattice_units.to_bits()
+                || over_c.margin_lattice_units.to_bits() != local.margin_lattice_units.to_bits()
+                || over_c.e_y[..e_y.len()]
+                    .iter()
+                    .zip(&e_y)
+                    .any(|(a, b)| a.to_bits() != b.to_bits())
             {
                 bail!("the transports disagree on the prediction for {e:?}");
             }
@@ -395,9 +423,11 @@ fn measure_mode(
     let transports = [
         Transport::Floor,
         Transport::Daemon(0),
+        Transport::CClient(0),
         Transport::Uds(0),
         Transport::InProcess(0),
         Transport::Daemon(1),
+        Transport::CClient(1),
         Transport::Uds(1),
         Transport::InProcess(1),
     ];
@@ -405,7 +435,7 @@ fn measure_mode(
         transports.iter().map(|_| report::histogram()).collect();
     let servers_of = |t: Transport| match t {
         Transport::Floor => Some(1),
-        Transport::Daemon(_) => Some(0),
+        Transport::Daemon(_) | Transport::CClient(_) => Some(0),
         Transport::Uds(_) => Some(2),
         Transport::InProcess(_) => None,
     };
@@ -437,6 +467,9 @@ fn measure_mode(
                     Transport::Daemon(i) => {
                         std::hint::black_box(clients[i].predict(&errors[i][j])?);
                     }
+                    Transport::CClient(i) => {
+                        std::hint::black_box(c_clients[i].predict(&errors[i][j])?);
+                    }
                     Transport::Uds(i) => {
                         std::hint::black_box(uds_client.call(&uds_requests[i][j])?);
                     }
@@ -464,6 +497,7 @@ fn measure_mode(
     floor.check_alive()?;
     uds_server.check_alive()?;
     drop(clients);
+    drop(c_clients);
 
     let summaries: Vec<Summary> = histograms.iter().map(Summary::of).collect();
     let by = |t: Transport| summaries[transports.iter().position(|&x| x == t).unwrap()];
@@ -476,6 +510,7 @@ fn measure_mode(
             "p50_ratio_to_floor": by(Transport::Daemon(i)).p50_us / by(Transport::Floor).p50_us,
             "uds_p50_ratio": by(Transport::Uds(i)).p50_us / by(Transport::Daemon(i)).p50_us,
             "p999_ratio_to_p50": by(Transport::Daemon(i)).p999_us / by(Transport::Daemon(i)).p50_us,
+            "c_client_p50_ratio": by(Transport::CClient(i)).p50_us / by(Transport::Daemon(i)).p50_us,
             // What the daemon adds beyond the prediction itself, relative to the floor.
             "overhead_p50_ratio_to_floor": (by(Transport::Daemon(i)).p50_us - by(Transport::InProcess(i)).p50_us) / by(Transport::Floor).p50_us,
         })
@@ -487,6 +522,7 @@ fn measure_mode(
         "uds_p50_ratio": r6["uds_p50_ratio"],
         "p999_ratio_to_p50": r6["p999_ratio_to_p50"],
         "overhead_p50_ratio_to_floor": r6["overhead_p50_ratio_to_floor"],
+        "c_client_p50_ratio": r6["c_client_p50_ratio"],
         "floor_p999_ratio_to_p50": by(Transport::Floor).p999_us / by(Transport::Floor).p50_us,
         "2d": ratios(1),
     });

@@ -10,6 +10,7 @@
 //! The servers it measures are child processes running this same binary with hidden
 //! subcommands (`serve-daemon`, `serve-floor`, `serve-uds`).
 
+mod c_client;
 mod floor;
 mod latency;
 mod refining;

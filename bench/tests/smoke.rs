@@ -27,13 +27,26 @@ fn latency_and_throughput_report_every_figure() {
     ]);
     for mode in ["spin", "events"] {
         let m = &latency["modes"][mode];
-        for key in ["p50_ratio_to_floor", "uds_p50_ratio", "p999_ratio_to_p50"] {
+        for key in [
+            "p50_ratio_to_floor",
+            "uds_p50_ratio",
+            "p999_ratio_to_p50",
+            "c_client_p50_ratio",
+        ] {
             let v = m[key]
                 .as_f64()
                 .unwrap_or_else(|| panic!("{mode}.{key} in {m}"));
             assert!(v.is_finite() && v > 0.0, "{mode}.{key} = {v}");
         }
-        for transport in ["floor", "daemon_6d", "uds_6d", "in_process_6d", "daemon_2d"] {
+        for transport in [
+            "floor",
+            "daemon_6d",
+            "c_client_6d",
+            "uds_6d",
+            "in_process_6d",
+            "daemon_2d",
+            "c_client_2d",
+        ] {
             let t = &m["transports"][transport];
             // 50 timed round trips per round, one measured round.
             assert_eq!(t["count"], 50, "{mode}.{transport}: {t}");

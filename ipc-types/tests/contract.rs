@@ -82,3 +82,31 @@ fn every_type_a_service_or_field_names_is_in_the_contract_and_fields_tile_their_
         assert_eq!(code.message, Some(s.describe()));
     }
 }
+
+#[test]
+fn docs_wire_md_names_every_service_type_and_code() {
+    let page = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/wire.md"))
+        .expect("docs/wire.md");
+    let c = contract();
+    let mut missing = Vec::new();
+    for s in &c.services {
+        if !page.contains(&format!("`{}`", s.name)) {
+            missing.push(s.name.to_string());
+        }
+    }
+    for t in &c.types {
+        if !page.contains(&format!("`{}`", t.name)) {
+            missing.push(t.name.to_string());
+        }
+    }
+    for set in &c.codes {
+        for code in &set.codes {
+            if !page.contains(&format!("{} `{}`", code.value, code.name))
+                && !page.contains(&format!("| {} | `{}` |", code.value, code.name))
+            {
+                missing.push(format!("{} {} {}", set.name, code.value, code.name));
+            }
+        }
+    }
+    assert!(missing.is_empty(), "docs/wire.md does not list {missing:?}");
+}

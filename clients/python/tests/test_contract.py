@@ -268,6 +268,8 @@ def test_probability_walks_every_density_estimator_verdict_and_criterion(daemon)
         box.lower[i], box.upper[i] = -0.5 * s, 0.5 * s
     r = walker.call("probability", box)  # the box lies inside the success ball
     assert r.header.status == ok and r.probability == 1.0
+    box.estimator = CODES["estimator"]["directional"]  # Gaussians only
+    assert walker.call("probability", box).header.status == STATUS["bad_request"]
     assert set(CODES["density"]) == {"gaussian", "uniform_box"}
 
     def criterion(kind, required=0, forbidden=0, a=(), b=()):
