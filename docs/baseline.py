@@ -25,7 +25,7 @@ import numpy as np
 from sklearn.model_selection import GridSearchCV
 from sklearn.svm import SVC
 
-VERDICTS = ["cautious", "boundary", "conservative", "interpolated", "optimistic"]
+VERDICTS = ["cautious", "boundary", "conservative", "interpolated", "optimistic", "smooth"]
 
 
 def load(path):

@@ -364,6 +364,9 @@ pub enum IntegrateError {
     /// A prediction failed (e.g. an error vector overflowed to infinity).
     #[error(transparent)]
     Predict(#[from] PredictError),
+    /// The smooth boundary model could not be fitted.
+    #[error(transparent)]
+    Smooth(#[from] crate::smooth::SmoothError),
 }
 
 /// Success probability of an empirical error set given as a borrowed slice (`dims` coordinates
@@ -382,11 +385,36 @@ pub fn integrate_empirical(
             density: dims,
         });
     }
-    empirical(predictor, dims, samples, verdict)
+    with_model(predictor, verdict, |p| empirical(p, dims, samples, verdict))
+}
+
+/// Runs `f` with `predictor`, the smooth boundary model fitted and attached first when
+/// `verdict` needs it and the caller did not attach one (a daemon keeps its own).
+fn with_model<R>(
+    predictor: &Predictor<'_>,
+    verdict: Verdict,
+    f: impl FnOnce(&Predictor<'_>) -> Result<R, IntegrateError>,
+) -> Result<R, IntegrateError> {
+    if verdict == Verdict::Smooth && !predictor.has_smooth() {
+        let model = predictor.fit_smooth()?;
+        f(&predictor.with_smooth(&model))
+    } else {
+        f(predictor)
+    }
 }
 
 /// Success probability of `density` through `predictor` (see the module documentation).
 pub fn integrate(
+    predictor: &Predictor<'_>,
+    density: &Density,
+    params: &IntegrationParams,
+) -> Result<Integral, IntegrateError> {
+    with_model(predictor, params.verdict, |p| {
+        integrate_with(p, density, params)
+    })
+}
+
+fn integrate_with(
     predictor: &Predictor<'_>,
     density: &Density,
     params: &IntegrationParams,

@@ -44,6 +44,7 @@ pub mod plot;
 pub mod predict;
 pub mod radial;
 pub mod sampler;
+pub mod smooth;
 pub mod subtask;
 pub mod validate;
 pub mod wire;

@@ -83,6 +83,8 @@ pub struct Perturbation {
     pub predicted_interpolated: bool,
     /// The optimistic verdict.
     pub predicted_optimistic: bool,
+    /// The smooth verdict.
+    pub predicted_smooth: bool,
     /// Whether the error lies beyond the sampled radius D (prediction "unknown").
     pub beyond: bool,
     /// Signed distance to the estimated (conservative) boundary along the error's direction,
@@ -99,6 +101,7 @@ impl Perturbation {
             Verdict::Conservative => self.predicted_conservative,
             Verdict::Interpolated => self.predicted_interpolated,
             Verdict::Optimistic => self.predicted_optimistic,
+            Verdict::Smooth => self.predicted_smooth,
         }
     }
 }
@@ -231,6 +234,8 @@ pub struct Validation {
     pub interpolated: Confusion,
     /// Confusion matrix of the optimistic verdict.
     pub optimistic: Confusion,
+    /// Confusion matrix of the smooth verdict.
+    pub smooth: Confusion,
     /// The accuracy of the predicted output error (`None` when the ground truth was read from
     /// a file without outputs).
     pub outputs: Option<OutputAccuracy>,
@@ -337,10 +342,14 @@ pub fn validate(
     };
     bar.finish_and_clear();
     let simulation_seconds = started.elapsed().as_secs_f64();
-    let predictor = Predictor::new(db).with_corner_exponent(params.corner_exponent);
-    let at_own_radius = predictor.with_outputs_at_own_radius(true);
+    let base = Predictor::new(db).with_corner_exponent(params.corner_exponent);
+    let model = base
+        .fit_smooth()
+        .map_err(|e| ValidateError::BadParams(format!("the smooth boundary: {e}")))?;
+    let predictor = base.with_smooth(&model);
+    let at_own_radius = base.with_outputs_at_own_radius(true);
     let mut perturbations = Vec::with_capacity(errors.len());
-    let mut confusions = [Confusion::default(); 5];
+    let mut confusions = [Confusion::default(); Verdict::ALL.len()];
     let mut beyond = 0;
     let m = db.output_dims();
     let mut squares = (vec![0.0; m], vec![0.0; m], vec![0.0; m]);
@@ -370,6 +379,7 @@ pub fn validate(
             predicted_conservative: p.verdict(Verdict::Conservative),
             predicted_interpolated: p.verdict(Verdict::Interpolated),
             predicted_optimistic: p.verdict(Verdict::Optimistic),
+            predicted_smooth: p.verdict(Verdict::Smooth),
             beyond: is_beyond,
             distance_lattice_units: -p.conservative_margin_lattice_units(),
         });
@@ -389,7 +399,7 @@ pub fn validate(
         compared,
     });
     let histogram = histogram(&perturbations, 40);
-    let [cautious, boundary, conservative, interpolated, optimistic] = confusions;
+    let [cautious, boundary, conservative, interpolated, optimistic, smooth] = confusions;
     Ok(Validation {
         subtask: subtask.name().to_string(),
         directions: db.direction_count(),
@@ -401,6 +411,7 @@ pub fn validate(
         conservative,
         interpolated,
         optimistic,
+        smooth,
         outputs,
         beyond,
         histogram,

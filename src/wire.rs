@@ -33,6 +33,7 @@ pub fn verdict_code(v: Verdict) -> u32 {
         Verdict::Conservative => wire::verdict::CONSERVATIVE,
         Verdict::Interpolated => wire::verdict::INTERPOLATED,
         Verdict::Optimistic => wire::verdict::OPTIMISTIC,
+        Verdict::Smooth => wire::verdict::SMOOTH,
     }
 }
 
@@ -44,6 +45,7 @@ pub fn verdict_from_code(code: u32) -> Option<Verdict> {
         wire::verdict::CONSERVATIVE => Verdict::Conservative,
         wire::verdict::INTERPOLATED => Verdict::Interpolated,
         wire::verdict::OPTIMISTIC => Verdict::Optimistic,
+        wire::verdict::SMOOTH => Verdict::Smooth,
         _ => return None,
     })
 }
@@ -291,7 +293,7 @@ pub fn integrate_status(e: &IntegrateError) -> wire::Status {
         }
         IntegrateError::WrongDims { .. } => wire::Status::BadDimension,
         IntegrateError::Predict(PredictError::NonFinite { .. }) => wire::Status::NonFinite,
-        IntegrateError::Predict(_) => wire::Status::Internal,
+        IntegrateError::Predict(_) | IntegrateError::Smooth(_) => wire::Status::Internal,
     }
 }
 

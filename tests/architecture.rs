@@ -12,7 +12,7 @@ const LAYERS: &[&[&str]] = &[
     &["radial"],
     &["db"],
     &["build", "plan"],
-    &["criterion"],
+    &["criterion", "smooth"],
     &["predict"],
     &["integrate"],
     &["sampler", "validate"],

@@ -313,8 +313,8 @@ wire_codes! {
         /// The boundary interpolated over the corners read at `r sqrt(sum w)` (the default
         /// verdict of predictions).
         CAUTIOUS = 0,
-        /// The boundary interpolated over the corners at the error's own size: the unbiased
-        /// estimate (the default of probabilities).
+        /// The boundary interpolated over the corners at the error's own size: unbiased for a
+        /// ball, first-order between corners.
         BOUNDARY = 1,
         /// The paper's conservative polyhedral verdict.
         CONSERVATIVE = 2,
@@ -323,6 +323,10 @@ wire_codes! {
         /// Some corner succeeds at the error's radius (every boundary at the far end of its
         /// bracket).
         OPTIMISTIC = 4,
+        /// The boundary radius of a smooth model fitted over every ray (compactly supported
+        /// radial basis functions on the sphere of directions), at the error's own size: the
+        /// most accurate estimate on curved boundaries (the default of probabilities).
+        SMOOTH = 5,
     }
 }
 

@@ -64,7 +64,7 @@ pub(crate) struct ProbabilityArgs {
     #[arg(long, value_enum, default_value = "qmc")]
     pub(crate) estimator: EstimatorArg,
     /// Which verdict counts as success.
-    #[arg(long, value_enum, default_value = "boundary")]
+    #[arg(long, value_enum, default_value = "smooth")]
     pub(crate) verdict: VerdictArg,
     /// Points (qmc) or directions (directional).
     #[arg(long)]
@@ -87,7 +87,10 @@ pub(crate) enum EstimatorArg {
 
 #[derive(Clone, Copy, ValueEnum)]
 pub(crate) enum VerdictArg {
-    /// The boundary radius interpolated at the error's own size: unbiased (the default).
+    /// The boundary radius of the smooth model fitted over every ray, at the error's own size:
+    /// the most accurate on curved boundaries (the default).
+    Smooth,
+    /// The boundary radius interpolated over the cell's corners at the error's own size.
     Boundary,
     /// The boundary read at r sqrt(sum w): the default verdict of predictions.
     Cautious,
@@ -107,6 +110,7 @@ impl VerdictArg {
             VerdictArg::Conservative => Verdict::Conservative,
             VerdictArg::Interpolated => Verdict::Interpolated,
             VerdictArg::Optimistic => Verdict::Optimistic,
+            VerdictArg::Smooth => Verdict::Smooth,
         }
     }
 }

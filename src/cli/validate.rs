@@ -141,6 +141,7 @@ pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
         "conservative": validation.conservative.summary(),
         "interpolated": validation.interpolated.summary(),
         "optimistic": validation.optimistic.summary(),
+        "smooth": validation.smooth.summary(),
         "outputs": validation.outputs,
         "beyond_max_radius": validation.beyond,
         "simulation_seconds": validation.simulation_seconds,
@@ -169,6 +170,7 @@ pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
             ("conservative", &validation.conservative),
             ("interpolated", &validation.interpolated),
             ("optimistic", &validation.optimistic),
+            ("smooth", &validation.smooth),
         ] {
             outln!(
                 "{name:<19} correct {:6.2} %  successes found {:6.2} %  FP among failures {:5.2} %",

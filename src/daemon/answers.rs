@@ -16,7 +16,9 @@ use crate::cells::GROUP;
 use crate::criterion::{Criterion, CriterionCache};
 use crate::db::Database;
 use crate::integrate;
-use crate::predict::{PredictError, Prediction, Predictor};
+use crate::predict::{PredictError, Prediction, Predictor, Verdict};
+use crate::smooth::SmoothBoundary;
+use std::sync::OnceLock;
 
 /// A database as currently served, with its criterion cache.
 pub struct Loaded {
@@ -24,6 +26,9 @@ pub struct Loaded {
     pub db: Database,
     /// Success tables of the criteria asked for.
     pub criteria: CriterionCache,
+    /// The smooth boundary model of the recorded criterion, fitted on first use (tens of
+    /// milliseconds in 6D/1004; a user criterion's is fitted per request).
+    smooth: OnceLock<Option<SmoothBoundary>>,
 }
 
 impl Loaded {
@@ -32,7 +37,16 @@ impl Loaded {
         Loaded {
             db,
             criteria: CriterionCache::new(64),
+            smooth: OnceLock::new(),
         }
+    }
+
+    /// The recorded criterion's smooth model (`None` if it cannot be fitted: integration then
+    /// reports the error).
+    fn smooth(&self) -> Option<&SmoothBoundary> {
+        self.smooth
+            .get_or_init(|| Predictor::new(&self.db).fit_smooth().ok())
+            .as_ref()
     }
 }
 
@@ -173,16 +187,22 @@ fn response(
     }
 }
 
-/// Runs `f` with a predictor for `criterion` (the recorded one, or a cached table).
+/// Runs `f` with a predictor for `criterion` (the recorded one, or a cached table), with the
+/// cached smooth model attached when `verdict` is the smooth one and the criterion the recorded
+/// one.
 fn with_predictor<R>(
     loaded: &Loaded,
     criterion: Option<&Criterion>,
+    verdict: Verdict,
     f: impl FnOnce(&Predictor<'_>) -> R,
 ) -> Result<R, wire::Status> {
     let db = &loaded.db;
     let base = Predictor::new(db);
     match criterion {
-        None => Ok(f(&base)),
+        None => match loaded.smooth().filter(|_| verdict == Verdict::Smooth) {
+            Some(model) => Ok(f(&base.with_smooth(model))),
+            None => Ok(f(&base)),
+        },
         Some(c) => {
             let table = loaded
                 .criteria
@@ -205,9 +225,12 @@ pub fn probability(
     let db = &loaded.db;
     let result = crate::wire::probability_query(request, db.dims(), db.output_dims(), max_samples)
         .and_then(|query| {
-            with_predictor(loaded, query.criterion.as_ref(), |predictor| {
-                integrate::integrate(predictor, &query.density, &query.params)
-            })
+            with_predictor(
+                loaded,
+                query.criterion.as_ref(),
+                query.params.verdict,
+                |predictor| integrate::integrate(predictor, &query.density, &query.params),
+            )
         });
     crate::wire::probability_response(result, db.generation())
 }
@@ -237,7 +260,7 @@ pub fn empirical(loaded: &Loaded, request: &wire::EmpiricalRequest) -> wire::Pro
     };
     let result = crate::wire::criterion_from_wire(&request.criterion, db.output_dims()).and_then(
         |criterion| {
-            with_predictor(loaded, criterion.as_ref(), |predictor| {
+            with_predictor(loaded, criterion.as_ref(), verdict, |predictor| {
                 integrate::integrate_empirical(predictor, k, values, verdict)
             })
         },

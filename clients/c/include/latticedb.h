@@ -97,6 +97,11 @@
 #define LDB_VERDICT_OPTIMISTIC 4
 
 /**
+ * The smooth boundary verdict (the default of probabilities).
+ */
+#define LDB_VERDICT_SMOOTH 5
+
+/**
  * A connection to the daemon serving one database.
  */
 typedef struct ldb_client ldb_client;
@@ -308,7 +313,8 @@ int32_t ldb_predict_batch(const ldb_client *client,
 /**
  * The success probability for a Gaussian error density: `mean` (`dims` values) and covariance
  * (`dims` x `dims`, row-major), physical units, by quasi-Monte Carlo with `samples` points,
- * under the recorded success criterion and the unbiased boundary verdict.
+ * under the recorded success criterion and the smooth boundary verdict (the default of
+ * probabilities).
  */
 int32_t ldb_success_probability(const ldb_client *client,
                                 const double *mean,

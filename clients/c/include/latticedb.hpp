@@ -110,7 +110,7 @@ public:
     /// The success probability of `count` measured errors of `dims` coordinates (row-major).
     Probability success_probability_empirical(const double* samples, std::size_t count,
                                               std::size_t dims,
-                                              uint32_t verdict = LDB_VERDICT_BOUNDARY) const {
+                                              uint32_t verdict = LDB_VERDICT_SMOOTH) const {
         Probability out{};
         detail::check(
             ldb_success_probability_empirical(handle_, samples, count, dims, verdict, &out));

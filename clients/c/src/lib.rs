@@ -53,6 +53,8 @@ pub const LDB_VERDICT_CONSERVATIVE: u32 = 2;
 pub const LDB_VERDICT_INTERPOLATED: u32 = 3;
 /// The optimistic verdict.
 pub const LDB_VERDICT_OPTIMISTIC: u32 = 4;
+/// The smooth boundary verdict (the default of probabilities).
+pub const LDB_VERDICT_SMOOTH: u32 = 5;
 
 // The header needs literals; these are the wire's values.
 const _: () = {
@@ -63,6 +65,7 @@ const _: () = {
     assert!(LDB_VERDICT_CONSERVATIVE == wire::verdict::CONSERVATIVE);
     assert!(LDB_VERDICT_INTERPOLATED == wire::verdict::INTERPOLATED);
     assert!(LDB_VERDICT_OPTIMISTIC == wire::verdict::OPTIMISTIC);
+    assert!(LDB_VERDICT_SMOOTH == wire::verdict::SMOOTH);
 };
 
 /// A connection to the daemon serving one database.
@@ -374,7 +377,8 @@ pub unsafe extern "C" fn ldb_predict_batch(
 
 /// The success probability for a Gaussian error density: `mean` (`dims` values) and covariance
 /// (`dims` x `dims`, row-major), physical units, by quasi-Monte Carlo with `samples` points,
-/// under the recorded success criterion and the unbiased boundary verdict.
+/// under the recorded success criterion and the smooth boundary verdict (the default of
+/// probabilities).
 #[no_mangle]
 pub unsafe extern "C" fn ldb_success_probability(
     client: *const ldb_client,

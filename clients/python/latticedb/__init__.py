@@ -89,7 +89,7 @@ class Info:
     epsilon_lattice_units: float
     max_radius_lattice_units: float
     default_verdict: str  # the verdict `Prediction.success` carries ("cautious")
-    default_probability_verdict: str  # what probabilities integrate by default ("boundary")
+    default_probability_verdict: str  # what probabilities integrate by default ("smooth")
     generation: int
 
 
@@ -423,7 +423,7 @@ class Client:
             generation=int(r["header"]["generation"][-1]),
         )
 
-    def success_probability_empirical(self, samples, verdict="boundary", criterion=None):
+    def success_probability_empirical(self, samples, verdict="smooth", criterion=None):
         """Success probability of an empirical error set: an (n, K) array (physical units),
         e.g. measured pose errors. The fraction predicted successful under `verdict` (a key of
         `wire.VERDICT`); samples beyond the sampled radius are reported in `mass_beyond`.
@@ -488,7 +488,7 @@ class Client:
         )
 
     def success_probability(
-        self, mean, covariance, samples=1 << 16, directional=False, seed=0, verdict="boundary"
+        self, mean, covariance, samples=1 << 16, directional=False, seed=0, verdict="smooth"
     ):
         """Success probability for a Gaussian error density (physical units), with the
         bracket the representation allows (`probability_conservative`,

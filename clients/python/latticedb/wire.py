@@ -29,7 +29,14 @@ STATUS = {
 
 # Verdict codes (`ProbabilityRequest.verdict`, `EmpiricalRequest.verdict`,
 # `InfoResponse.default_verdict`).
-VERDICT = {"cautious": 0, "boundary": 1, "conservative": 2, "interpolated": 3, "optimistic": 4}
+VERDICT = {
+    "cautious": 0,
+    "boundary": 1,
+    "conservative": 2,
+    "interpolated": 3,
+    "optimistic": 4,
+    "smooth": 5,
+}
 # Density codes (`ProbabilityRequest.density`).
 DENSITY = {"gaussian": 0, "uniform_box": 1}
 # Estimator codes (`ProbabilityRequest.estimator`).

@@ -118,7 +118,7 @@ def test_predictions_equal_the_rust_ones_bit_for_bit(served):
         assert p.margin_lattice_units == want["margin"]
         assert p.cell == want["cell"]
         assert info.default_verdict == want["verdict"] == "cautious"
-        assert info.default_probability_verdict == "boundary"
+        assert info.default_probability_verdict == "smooth"
         if p.known:
             assert p.success == want["success"]
             assert p.success_boundary == want["success_boundary"]

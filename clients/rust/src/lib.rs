@@ -940,7 +940,7 @@ fn empty_request() -> wire::PredictRequest {
 
 /// A probability request for a Gaussian error density (mean, full covariance K x K row-major,
 /// physical units) under the recorded success criterion, by quasi-Monte Carlo, with the
-/// unbiased boundary verdict.
+/// smooth boundary verdict (the daemon's default of probabilities).
 pub fn gaussian(
     mean: &[f64],
     covariance: &[f64],
@@ -958,7 +958,7 @@ pub fn gaussian(
         dims: k as u32,
         density: wire::density::GAUSSIAN,
         estimator: wire::estimator::QUASI_MONTE_CARLO,
-        verdict: wire::verdict::BOUNDARY,
+        verdict: wire::verdict::SMOOTH,
         seed: 0,
         samples,
         mean: [0.0; wire::MAX_DIMS],
