@@ -13,7 +13,7 @@ use criterion::{criterion_group, criterion_main, Criterion};
 use latticedb::db::Database;
 use latticedb::integrate::{integrate, Density, Estimator, Gaussian, IntegrationParams};
 use latticedb::lattice;
-use latticedb::predict::Predictor;
+use latticedb::predict::{Predictor, Verdict};
 
 fn bench_integrate(c: &mut Criterion) {
     let dir =
@@ -28,13 +28,36 @@ fn bench_integrate(c: &mut Criterion) {
     let mut group = c.benchmark_group("integrate-6d-1004");
     group.sample_size(10);
     group.measurement_time(Duration::from_secs(25));
-    for (name, estimator, samples) in [
-        ("qmc-1e6", Estimator::QuasiMonteCarlo, 1_000_000),
-        ("directional-4096", Estimator::Directional, 4096),
+    for (name, estimator, samples, verdict) in [
+        (
+            "qmc-1e6",
+            Estimator::QuasiMonteCarlo,
+            1_000_000,
+            Verdict::Boundary,
+        ),
+        (
+            "directional-4096",
+            Estimator::Directional,
+            4096,
+            Verdict::Boundary,
+        ),
+        (
+            "qmc-1e6-smooth",
+            Estimator::QuasiMonteCarlo,
+            1_000_000,
+            Verdict::Smooth,
+        ),
+        (
+            "directional-4096-smooth",
+            Estimator::Directional,
+            4096,
+            Verdict::Smooth,
+        ),
     ] {
         let params = IntegrationParams {
             samples,
             estimator,
+            verdict,
             ..Default::default()
         };
         let once = integrate(&predictor, &density, &params).unwrap();

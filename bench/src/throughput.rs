@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use latticedb::db::Database;
 use latticedb::integrate::{self, Density, Estimator, Gaussian, IntegrationParams};
-use latticedb::predict::Predictor;
+use latticedb::predict::{Predictor, Verdict};
 use latticedb::subtask::rapier::grasp::Grasp;
 use latticedb::subtask::rapier::place::Place;
 use latticedb::subtask::rapier::ErrorSpace;
@@ -300,21 +300,38 @@ fn probability_rates(db: &Database, quick: bool, threads: usize) -> Result<Value
         .collect();
     let density = Density::Gaussian(Gaussian::new(&vec![0.0; k], &cov)?);
     let mut out = serde_json::Map::new();
-    for (name, estimator, samples) in [
+    // The corner interpolation (`boundary`) measures the interpolant itself; `smooth`, the
+    // default of probabilities, adds the smooth model's kernel sums.
+    for (name, estimator, samples, verdict) in [
         (
             "qmc",
             Estimator::QuasiMonteCarlo,
             if quick { 1 << 16 } else { 1 << 20 },
+            Verdict::Boundary,
         ),
         (
             "directional",
             Estimator::Directional,
             if quick { 1 << 10 } else { 1 << 13 },
+            Verdict::Boundary,
+        ),
+        (
+            "qmc_smooth",
+            Estimator::QuasiMonteCarlo,
+            if quick { 1 << 16 } else { 1 << 20 },
+            Verdict::Smooth,
+        ),
+        (
+            "directional_smooth",
+            Estimator::Directional,
+            if quick { 1 << 10 } else { 1 << 13 },
+            Verdict::Smooth,
         ),
     ] {
         let params = IntegrationParams {
             samples,
             estimator,
+            verdict,
             ..Default::default()
         };
         integrate::integrate(
