@@ -16,9 +16,9 @@
 //! lattice directions (Wendland's C2 kernel `phi(t) = (1 - t)^4 (4 t + 1)` of the chordal
 //! distance over a support radius of three covering radii), exact at every direction, smooth in
 //! between, around the mean of the `g_k`. Its weights solve one dense symmetric positive
-//! definite system (N x N, Cholesky with faer; about 15 ms for N = 1004); an evaluation sums
-//! the kernels of the directions within the support (O(N) dot products, about 1 µs for
-//! N = 1004 in 6D). Measured (docs/validation.md) it brings the 6D success probability within
+//! definite system (N x N, factorised in place by faer's Cholesky: about 0.1 s and 8 MB for
+//! N = 1004, 3 s and 245 MB for N = 5 537); an evaluation sums the kernels of every direction
+//! without branches (O(N K) operations, about 1 µs for N = 1004 in 6D). Measured (docs/validation.md) it brings the 6D success probability within
 //! 0.005 of the truth and finds as many successes as the classifier with fewer false positives
 //! on refined lattices.
 //!
@@ -120,30 +120,47 @@ impl SmoothBoundary {
                 .sum::<f64>()
                 .sqrt()
         };
-        let matrix = faer::Mat::<f64>::from_fn(n, n, |i, j| {
-            let t = chord(i, j) / support;
-            if t >= 1.0 {
-                0.0
-            } else {
-                kernel(t)
-            }
-        });
-        let rhs = faer::Mat::<f64>::from_fn(n, 1, |i, _| g[i] - mean);
-        // Close directions (refined lattices) make the matrix nearly singular: a small ridge on
-        // the diagonal keeps the factorisation stable at the cost of interpolating within it.
+        // The kernel matrix is factorised in place (one N x N matrix at peak: 245 MB for the
+        // 5 537 directions of a refined 6D lattice); close directions (refined lattices) can
+        // make it numerically singular, so a failed factorisation is retried with a small
+        // ridge on the diagonal, at the cost of interpolating within it.
+        let kernel_matrix = |ridge: f64| {
+            faer::Mat::<f64>::from_fn(n, n, |i, j| {
+                let t = chord(i, j) / support;
+                let v = if t >= 1.0 { 0.0 } else { kernel(t) };
+                if i == j {
+                    v + ridge
+                } else {
+                    v
+                }
+            })
+        };
+        use faer::dyn_stack::{MemBuffer, MemStack};
+        use faer::linalg::cholesky::llt;
+        let par = faer::Par::Seq;
+        let mut scratch = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(
+            n,
+            par,
+            Default::default(),
+        ));
         let mut solved = None;
         for ridge in [0.0, 1e-10, 1e-8, 1e-6] {
-            let mut m = matrix.clone();
-            for i in 0..n {
-                m[(i, i)] += ridge;
+            let mut m = kernel_matrix(ridge);
+            let factored = llt::factor::cholesky_in_place(
+                m.as_mut(),
+                Default::default(),
+                par,
+                MemStack::new(&mut scratch),
+                Default::default(),
+            );
+            if factored.is_err() {
+                continue;
             }
-            if let Ok(llt) = m.llt(faer::Side::Lower) {
-                use faer::linalg::solvers::Solve;
-                let x = llt.solve(&rhs);
-                if (0..n).all(|i| x[(i, 0)].is_finite()) {
-                    solved = Some(x);
-                    break;
-                }
+            let mut x = faer::Mat::<f64>::from_fn(n, 1, |i, _| g[i] - mean);
+            llt::solve::solve_in_place(m.as_ref(), x.as_mut(), par, MemStack::new(&mut []));
+            if (0..n).all(|i| x[(i, 0)].is_finite()) {
+                solved = Some(x);
+                break;
             }
         }
         let x = solved.ok_or(SmoothError::NotPositiveDefinite { directions: n })?;

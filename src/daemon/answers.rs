@@ -18,7 +18,8 @@ use crate::db::Database;
 use crate::integrate;
 use crate::predict::{PredictError, Prediction, Predictor, Verdict};
 use crate::smooth::SmoothBoundary;
-use std::sync::OnceLock;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, OnceLock};
 
 /// A database as currently served, with its criterion cache.
 pub struct Loaded {
@@ -26,10 +27,17 @@ pub struct Loaded {
     pub db: Database,
     /// Success tables of the criteria asked for.
     pub criteria: CriterionCache,
-    /// The smooth boundary model of the recorded criterion, fitted on first use (tens of
-    /// milliseconds in 6D/1004; a user criterion's is fitted per request).
+    /// The smooth boundary model of the recorded criterion, fitted on first use (about 0.1 s
+    /// in 6D/1004, seconds for a refined lattice of several thousand directions).
     smooth: OnceLock<Option<SmoothBoundary>>,
+    /// The smooth models of user criteria, by criterion (at most [`SMOOTH_MODELS`]; the cache
+    /// is emptied when full), so a repeated request does not refit.
+    smooth_by_criterion: Mutex<HashMap<String, Arc<SmoothBoundary>>>,
 }
+
+/// User criteria whose smooth models a served database keeps (each N x N doubles while it is
+/// fitted, N doubles kept).
+const SMOOTH_MODELS: usize = 16;
 
 impl Loaded {
     /// A database with an empty cache (at most 64 criteria).
@@ -38,7 +46,33 @@ impl Loaded {
             db,
             criteria: CriterionCache::new(64),
             smooth: OnceLock::new(),
+            smooth_by_criterion: Mutex::new(HashMap::new()),
         }
+    }
+
+    /// The smooth model of a user criterion's predictor, fitted on first use.
+    fn smooth_for(
+        &self,
+        criterion: &Criterion,
+        predictor: &Predictor<'_>,
+    ) -> Option<Arc<SmoothBoundary>> {
+        let key = criterion.key();
+        let lock = || {
+            self.smooth_by_criterion
+                .lock()
+                .unwrap_or_else(|poisoned| poisoned.into_inner())
+        };
+        if let Some(model) = lock().get(&key) {
+            return Some(Arc::clone(model));
+        }
+        // Fitted outside the lock, as the criterion tables are.
+        let model = Arc::new(predictor.fit_smooth().ok()?);
+        let mut models = lock();
+        if models.len() >= SMOOTH_MODELS {
+            models.clear();
+        }
+        models.insert(key, Arc::clone(&model));
+        Some(model)
     }
 
     /// The recorded criterion's smooth model (`None` if it cannot be fitted: integration then
@@ -188,8 +222,7 @@ fn response(
 }
 
 /// Runs `f` with a predictor for `criterion` (the recorded one, or a cached table), with the
-/// cached smooth model attached when `verdict` is the smooth one and the criterion the recorded
-/// one.
+/// cached smooth model of that criterion attached when `verdict` is the smooth one.
 fn with_predictor<R>(
     loaded: &Loaded,
     criterion: Option<&Criterion>,
@@ -211,7 +244,13 @@ fn with_predictor<R>(
             let predictor = base
                 .with_criterion(&table)
                 .map_err(|_| wire::Status::Internal)?;
-            Ok(f(&predictor))
+            match (verdict == Verdict::Smooth)
+                .then(|| loaded.smooth_for(c, &predictor))
+                .flatten()
+            {
+                Some(model) => Ok(f(&predictor.with_smooth(&model))),
+                None => Ok(f(&predictor)),
+            }
         }
     }
 }
@@ -381,6 +420,51 @@ mod tests {
             empirical(&loaded, &request).header.status,
             wire::Status::BadRequest as u32
         );
+    }
+
+    #[test]
+    fn the_smooth_verdict_through_the_daemon_equals_the_library_and_its_models_are_reused() {
+        let (_dir, loaded) = star();
+        let mut q = wire::ProbabilityRequest {
+            layout_version: wire::LAYOUT_VERSION,
+            dims: 3,
+            density: wire::density::GAUSSIAN,
+            estimator: wire::estimator::QUASI_MONTE_CARLO,
+            verdict: wire::verdict::SMOOTH,
+            seed: 0,
+            samples: 1 << 12,
+            mean: [0.0; wire::MAX_DIMS],
+            covariance: [0.0; wire::MAX_DIMS * wire::MAX_DIMS],
+            lower: [0.0; wire::MAX_DIMS],
+            upper: [0.0; wire::MAX_DIMS],
+            criterion: wire::Criterion::RECORDED,
+        };
+        for i in 0..3 {
+            q.covariance[i * 3 + i] = 0.5;
+        }
+        let query =
+            crate::wire::probability_query(&q, 3, loaded.db.output_dims(), 1 << 20).unwrap();
+        assert_eq!(query.params.verdict, Verdict::Smooth);
+        let library =
+            integrate::integrate(&Predictor::new(&loaded.db), &query.density, &query.params)
+                .unwrap()
+                .probability;
+        for _ in 0..2 {
+            assert_eq!(probability(&loaded, &q, 1 << 20).probability, library);
+        }
+        // A user criterion (flags only, the recorded rule): its own model, fitted once.
+        q.criterion.kind = wire::criterion::FLAGS;
+        q.criterion.required_flags = wire::flag::SUCCESS;
+        q.criterion.forbidden_flags = wire::flag::SIMULATION_FAILED;
+        let first = probability(&loaded, &q, 1 << 20);
+        assert_eq!(first.header.status, wire::Status::Ok as u32);
+        assert_eq!(loaded.smooth_by_criterion.lock().unwrap().len(), 1);
+        assert_eq!(
+            probability(&loaded, &q, 1 << 20).probability,
+            first.probability
+        );
+        assert_eq!(loaded.smooth_by_criterion.lock().unwrap().len(), 1);
+        assert_eq!(first.probability, library);
     }
 
     #[test]
