@@ -278,17 +278,18 @@ impl SuccessTable {
     }
 }
 
-/// Success tables per criterion for one database, so that a repeated criterion costs a hash
-/// lookup instead of a pass over every sample. Bounded: beyond `capacity` entries the whole
-/// cache is cleared (criteria are few in practice; a hostile client cannot grow memory).
+/// Values per criterion for one database (success tables, and the daemon's smooth boundary
+/// models of them), so that a repeated criterion costs a hash lookup instead of a pass over
+/// every sample. Bounded: beyond `capacity` entries the whole cache is cleared (criteria are
+/// few in practice; a hostile client cannot grow memory).
 #[derive(Debug)]
-pub struct CriterionCache {
+pub struct CriterionCache<V = SuccessTable> {
     capacity: usize,
-    tables: Mutex<HashMap<String, Arc<SuccessTable>>>,
+    tables: Mutex<HashMap<String, Arc<V>>>,
 }
 
-impl CriterionCache {
-    /// A cache holding at most `capacity` tables.
+impl<V> CriterionCache<V> {
+    /// A cache holding at most `capacity` values.
     pub fn new(capacity: usize) -> Self {
         CriterionCache {
             capacity: capacity.max(1),
@@ -296,27 +297,27 @@ impl CriterionCache {
         }
     }
 
-    /// The table of `criterion` over `db`, computed on first use.
-    pub fn get(
+    /// The value of `criterion`, computed by `compute` on first use (outside the lock: a slow
+    /// computation must not block other criteria).
+    pub fn get_or_compute<E>(
         &self,
         criterion: &Criterion,
-        db: &crate::db::Database,
-    ) -> Result<Arc<SuccessTable>, CriterionError> {
+        compute: impl FnOnce() -> Result<V, E>,
+    ) -> Result<Arc<V>, E> {
         let key = criterion.key();
         if let Some(t) = self.lock().get(&key) {
             return Ok(Arc::clone(t));
         }
-        // Computed outside the lock: a slow evaluation must not block other criteria.
-        let table = Arc::new(SuccessTable::for_database(criterion, db)?);
+        let value = Arc::new(compute()?);
         let mut tables = self.lock();
         if tables.len() >= self.capacity {
             tables.clear();
         }
-        tables.insert(key, Arc::clone(&table));
-        Ok(table)
+        tables.insert(key, Arc::clone(&value));
+        Ok(value)
     }
 
-    /// Number of cached tables.
+    /// Number of cached values.
     pub fn len(&self) -> usize {
         self.lock().len()
     }
@@ -326,8 +327,19 @@ impl CriterionCache {
         self.len() == 0
     }
 
-    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<SuccessTable>>> {
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<V>>> {
         // A panic while holding the lock leaves a consistent map (inserts are atomic).
         self.tables.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+impl CriterionCache<SuccessTable> {
+    /// The table of `criterion` over `db`, computed on first use.
+    pub fn get(
+        &self,
+        criterion: &Criterion,
+        db: &crate::db::Database,
+    ) -> Result<Arc<SuccessTable>, CriterionError> {
+        self.get_or_compute(criterion, || SuccessTable::for_database(criterion, db))
     }
 }

@@ -78,10 +78,11 @@ pub struct SmoothBoundary {
 /// Directions evaluated together (a multiple of the vector width).
 const CHUNK: usize = 16;
 
-/// Wendland's C2 kernel of `t = chord / support` in [0, 1] (for the fit; evaluations inline
-/// it).
+/// Wendland's C2 kernel of `t = chord / support`: `(1 - t)^4 (4 t + 1)` up to `t = 1`, 0
+/// beyond (without a branch, so that evaluations vectorise).
+#[inline]
 fn kernel(t: f64) -> f64 {
-    let s = 1.0 - t;
+    let s = (1.0 - t).max(0.0);
     let s2 = s * s;
     s2 * s2 * (4.0 * t + 1.0)
 }
@@ -108,7 +109,7 @@ impl SmoothBoundary {
         let mean = g.iter().sum::<f64>() / n as f64;
         let covering = cells.covering_radius_rad();
         let support = (SUPPORT_IN_COVERING_RADII * 2.0 * (0.5 * covering).sin()).max(1e-6);
-        let directions = cells.directions[..n * k].to_vec();
+        let directions = &cells.directions[..n * k];
         let chord = |i: usize, j: usize| -> f64 {
             let (a, b) = (
                 &directions[i * k..(i + 1) * k],
@@ -126,8 +127,7 @@ impl SmoothBoundary {
         // ridge on the diagonal, at the cost of interpolating within it.
         let kernel_matrix = |ridge: f64| {
             faer::Mat::<f64>::from_fn(n, n, |i, j| {
-                let t = chord(i, j) / support;
-                let v = if t >= 1.0 { 0.0 } else { kernel(t) };
+                let v = kernel(chord(i, j) / support);
                 if i == j {
                     v + ridge
                 } else {
@@ -203,11 +203,8 @@ impl SmoothBoundary {
             }
             let weights = &self.weights[start..start + CHUNK];
             for ((sum, &dot), &w) in total.iter_mut().zip(&dots).zip(weights) {
-                // Chord |u - c| = sqrt(2 - 2 u.c); beyond the support the kernel is 0.
-                let t = (2.0 - 2.0 * dot).max(0.0).sqrt() * inverse_support;
-                let s = (1.0 - t).max(0.0);
-                let s2 = s * s;
-                *sum += w * s2 * s2 * (4.0 * t + 1.0);
+                // Chord |u - c| = sqrt(2 - 2 u.c).
+                *sum += w * kernel((2.0 - 2.0 * dot).max(0.0).sqrt() * inverse_support);
             }
         }
         self.mean + total.iter().sum::<f64>()

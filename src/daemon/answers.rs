@@ -18,8 +18,7 @@ use crate::db::Database;
 use crate::integrate;
 use crate::predict::{PredictError, Prediction, Predictor, Verdict};
 use crate::smooth::SmoothBoundary;
-use std::collections::HashMap;
-use std::sync::{Arc, Mutex, OnceLock};
+use std::sync::{Arc, OnceLock};
 
 /// A database as currently served, with its criterion cache.
 pub struct Loaded {
@@ -30,9 +29,9 @@ pub struct Loaded {
     /// The smooth boundary model of the recorded criterion, fitted on first use (about 0.1 s
     /// in 6D/1004, seconds for a refined lattice of several thousand directions).
     smooth: OnceLock<Option<SmoothBoundary>>,
-    /// The smooth models of user criteria, by criterion (at most [`SMOOTH_MODELS`]; the cache
-    /// is emptied when full), so a repeated request does not refit.
-    smooth_by_criterion: Mutex<HashMap<String, Arc<SmoothBoundary>>>,
+    /// The smooth models of user criteria (at most [`SMOOTH_MODELS`]), so a repeated request
+    /// does not refit.
+    smooth_by_criterion: CriterionCache<SmoothBoundary>,
 }
 
 /// User criteria whose smooth models a served database keeps (each N x N doubles while it is
@@ -46,7 +45,7 @@ impl Loaded {
             db,
             criteria: CriterionCache::new(64),
             smooth: OnceLock::new(),
-            smooth_by_criterion: Mutex::new(HashMap::new()),
+            smooth_by_criterion: CriterionCache::new(SMOOTH_MODELS),
         }
     }
 
@@ -56,23 +55,9 @@ impl Loaded {
         criterion: &Criterion,
         predictor: &Predictor<'_>,
     ) -> Option<Arc<SmoothBoundary>> {
-        let key = criterion.key();
-        let lock = || {
-            self.smooth_by_criterion
-                .lock()
-                .unwrap_or_else(|poisoned| poisoned.into_inner())
-        };
-        if let Some(model) = lock().get(&key) {
-            return Some(Arc::clone(model));
-        }
-        // Fitted outside the lock, as the criterion tables are.
-        let model = Arc::new(predictor.fit_smooth().ok()?);
-        let mut models = lock();
-        if models.len() >= SMOOTH_MODELS {
-            models.clear();
-        }
-        models.insert(key, Arc::clone(&model));
-        Some(model)
+        self.smooth_by_criterion
+            .get_or_compute(criterion, || predictor.fit_smooth())
+            .ok()
     }
 
     /// The recorded criterion's smooth model (`None` if it cannot be fitted: integration then
@@ -330,6 +315,28 @@ mod tests {
         (dir, Loaded::new(Database::open(&path).unwrap()))
     }
 
+    /// A QMC request of 4096 points for a centred 3D Gaussian of `variance` per axis.
+    fn gaussian_request(verdict: u32, variance: f64) -> wire::ProbabilityRequest {
+        let mut q = wire::ProbabilityRequest {
+            layout_version: wire::LAYOUT_VERSION,
+            dims: 3,
+            density: wire::density::GAUSSIAN,
+            estimator: wire::estimator::QUASI_MONTE_CARLO,
+            verdict,
+            seed: 0,
+            samples: 1 << 12,
+            mean: [0.0; wire::MAX_DIMS],
+            covariance: [0.0; wire::MAX_DIMS * wire::MAX_DIMS],
+            lower: [0.0; wire::MAX_DIMS],
+            upper: [0.0; wire::MAX_DIMS],
+            criterion: wire::Criterion::RECORDED,
+        };
+        for i in 0..3 {
+            q.covariance[i * 3 + i] = variance;
+        }
+        q
+    }
+
     fn predict_request(error: [f64; 3]) -> wire::PredictRequest {
         let mut r = wire::PredictRequest {
             layout_version: wire::LAYOUT_VERSION,
@@ -425,23 +432,7 @@ mod tests {
     #[test]
     fn the_smooth_verdict_through_the_daemon_equals_the_library_and_its_models_are_reused() {
         let (_dir, loaded) = star();
-        let mut q = wire::ProbabilityRequest {
-            layout_version: wire::LAYOUT_VERSION,
-            dims: 3,
-            density: wire::density::GAUSSIAN,
-            estimator: wire::estimator::QUASI_MONTE_CARLO,
-            verdict: wire::verdict::SMOOTH,
-            seed: 0,
-            samples: 1 << 12,
-            mean: [0.0; wire::MAX_DIMS],
-            covariance: [0.0; wire::MAX_DIMS * wire::MAX_DIMS],
-            lower: [0.0; wire::MAX_DIMS],
-            upper: [0.0; wire::MAX_DIMS],
-            criterion: wire::Criterion::RECORDED,
-        };
-        for i in 0..3 {
-            q.covariance[i * 3 + i] = 0.5;
-        }
+        let mut q = gaussian_request(wire::verdict::SMOOTH, 0.5);
         let query =
             crate::wire::probability_query(&q, 3, loaded.db.output_dims(), 1 << 20).unwrap();
         assert_eq!(query.params.verdict, Verdict::Smooth);
@@ -458,12 +449,12 @@ mod tests {
         q.criterion.forbidden_flags = wire::flag::SIMULATION_FAILED;
         let first = probability(&loaded, &q, 1 << 20);
         assert_eq!(first.header.status, wire::Status::Ok as u32);
-        assert_eq!(loaded.smooth_by_criterion.lock().unwrap().len(), 1);
+        assert_eq!(loaded.smooth_by_criterion.len(), 1);
         assert_eq!(
             probability(&loaded, &q, 1 << 20).probability,
             first.probability
         );
-        assert_eq!(loaded.smooth_by_criterion.lock().unwrap().len(), 1);
+        assert_eq!(loaded.smooth_by_criterion.len(), 1);
         assert_eq!(first.probability, library);
     }
 
@@ -483,23 +474,7 @@ mod tests {
             predict(db, &r).header.status,
             wire::Status::NonFinite as u32
         );
-        let mut q = wire::ProbabilityRequest {
-            layout_version: wire::LAYOUT_VERSION,
-            dims: 3,
-            density: wire::density::GAUSSIAN,
-            estimator: wire::estimator::QUASI_MONTE_CARLO,
-            verdict: wire::verdict::BOUNDARY,
-            seed: 0,
-            samples: 1 << 12,
-            mean: [0.0; wire::MAX_DIMS],
-            covariance: [0.0; wire::MAX_DIMS * wire::MAX_DIMS],
-            lower: [0.0; wire::MAX_DIMS],
-            upper: [0.0; wire::MAX_DIMS],
-            criterion: wire::Criterion::RECORDED,
-        };
-        for i in 0..3 {
-            q.covariance[i * 3 + i] = 0.25;
-        }
+        let q = gaussian_request(wire::verdict::BOUNDARY, 0.25);
         assert_eq!(
             probability(&loaded, &q, 1 << 20).header.status,
             wire::Status::Ok as u32
