@@ -11,8 +11,7 @@
 use serde::Serialize;
 
 use crate::{
-    criterion, daemon_defaults, density, estimator, flag, unit, verdict, Status, BATCH_CAPACITY,
-    EMPIRICAL_CAPACITY, LAYOUT_VERSION, MAX_DIMS, MAX_OUTPUTS, NAME_BYTES,
+    criterion, daemon_defaults, density, estimator, flag, unit, verdict, Status, LAYOUT_VERSION,
 };
 
 /// The whole contract.
@@ -29,7 +28,7 @@ pub struct Contract {
     /// What a client does, step by step.
     pub protocol: Vec<Rule>,
     /// The limits a daemon creates its services with by default.
-    pub daemon_defaults: DaemonDefaults,
+    pub daemon_defaults: Vec<Constant>,
     /// Units, encodings and edge cases every field follows.
     pub conventions: Vec<Rule>,
     /// Every enumeration and bit set, with the fields that carry it.
@@ -45,8 +44,8 @@ pub struct Constant {
     pub name: &'static str,
     /// Its value.
     pub value: u64,
-    /// What it bounds.
-    pub doc: &'static str,
+    /// What it bounds (its doc comment).
+    pub doc: String,
 }
 
 /// One iceoryx2 service of a database.
@@ -116,29 +115,6 @@ pub struct Rule {
     pub name: &'static str,
     /// The rule.
     pub rule: &'static str,
-}
-
-/// The limits of [`daemon_defaults`], as numbers.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct DaemonDefaults {
-    /// Clients per request-response service.
-    pub max_clients: usize,
-    /// Nodes per service.
-    pub max_nodes: usize,
-    /// Servers per request-response service.
-    pub max_servers: usize,
-    /// Requests in flight per client and service.
-    pub max_active_requests_per_client: usize,
-    /// Notifiers per doorbell.
-    pub doorbell_max_notifiers: usize,
-    /// Listeners per doorbell.
-    pub doorbell_max_listeners: usize,
-    /// Errors in one batch request.
-    pub max_batch: usize,
-    /// Points or directions in one probability request.
-    pub max_samples: usize,
-    /// Delay of a request whose doorbell was not rung, ms (event mode).
-    pub unrung_wait_ms: u64,
 }
 
 /// An enumeration or bit set.
@@ -258,7 +234,7 @@ const PROTOCOL: &[Rule] = &[
         rule: "After every request sent, notify the service's doorbell (an event service, any \
                event id): `doorbell` for info, predict and batch, `doorbell-probability` for \
                probability and probability-empirical. A daemon waiting on events sleeps up to \
-               `daemon_defaults.unrung_wait_ms` before it looks at a request nobody rang for; a \
+               `UNRUNG_WAIT_MS` (`daemon_defaults`) before it looks at a request nobody rang for; a \
                spinning daemon (`serve --wait spin`) answers either way.",
     },
     Rule {
@@ -266,7 +242,7 @@ const PROTOCOL: &[Rule] = &[
         rule: "Loan the request, write every field (zero what is unused: reserved fields, \
                coordinates beyond `dims`), set `layout_version` to the contract's, send, ring, \
                and wait for the one response of that request. A client has at most \
-               `daemon_defaults.max_active_requests_per_client` requests in flight per service.",
+               `MAX_ACTIVE_REQUESTS` (`daemon_defaults`) requests in flight per service.",
     },
     Rule {
         name: "status",
@@ -502,43 +478,6 @@ fn services() -> Vec<Service> {
     ]
 }
 
-fn constants() -> Vec<Constant> {
-    vec![
-        Constant {
-            name: "LAYOUT_VERSION",
-            value: LAYOUT_VERSION as u64,
-            doc: "Version of every type's layout; bumped on any change.",
-        },
-        Constant {
-            name: "MAX_DIMS",
-            value: MAX_DIMS as u64,
-            doc: "Largest error dimension K a request can carry.",
-        },
-        Constant {
-            name: "MAX_OUTPUTS",
-            value: MAX_OUTPUTS as u64,
-            doc: "Largest output dimension M a response can carry.",
-        },
-        Constant {
-            name: "NAME_BYTES",
-            value: NAME_BYTES as u64,
-            doc: "Bytes of InfoResponse.subtask.",
-        },
-        Constant {
-            name: "BATCH_CAPACITY",
-            value: BATCH_CAPACITY as u64,
-            doc: "Errors one BatchRequest carries at most.",
-        },
-        Constant {
-            name: "EMPIRICAL_CAPACITY",
-            value: EMPIRICAL_CAPACITY as u64,
-            doc:
-                "Sample values (f64) one EmpiricalRequest carries at most: EMPIRICAL_CAPACITY / K \
-                  samples.",
-        },
-    ]
-}
-
 /// The wire contract of this layout version.
 pub fn contract() -> Contract {
     Contract {
@@ -546,20 +485,10 @@ pub fn contract() -> Contract {
         summary: "A latticedb daemon serves each database on five iceoryx2 request-response \
                   services and two doorbell event services named latticedb/{database}/{kind}; \
                   every payload is a fixed-size C struct listed in `types`.",
-        constants: constants(),
+        constants: crate::constants(),
         services: services(),
         protocol: PROTOCOL.to_vec(),
-        daemon_defaults: DaemonDefaults {
-            max_clients: daemon_defaults::MAX_CLIENTS,
-            max_nodes: daemon_defaults::MAX_NODES,
-            max_servers: daemon_defaults::MAX_SERVERS,
-            max_active_requests_per_client: daemon_defaults::MAX_ACTIVE_REQUESTS,
-            doorbell_max_notifiers: daemon_defaults::DOORBELL_MAX_NOTIFIERS,
-            doorbell_max_listeners: daemon_defaults::DOORBELL_MAX_LISTENERS,
-            max_batch: daemon_defaults::MAX_BATCH,
-            max_samples: daemon_defaults::MAX_SAMPLES,
-            unrung_wait_ms: daemon_defaults::UNRUNG_WAIT_MS,
-        },
+        daemon_defaults: daemon_defaults::constants(),
         conventions: CONVENTIONS.to_vec(),
         codes: code_sets(),
         types: crate::layouts(),

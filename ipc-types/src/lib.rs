@@ -30,24 +30,26 @@ pub mod contract;
 pub use contract::{contract, Contract};
 use iceoryx2::prelude::ZeroCopySend;
 
-/// Version of the layout of every type here; bumped on any change.
-pub const LAYOUT_VERSION: u32 = 2;
+wire_constants! {
+    /// Version of the layout of every type here; bumped on any change.
+    pub const LAYOUT_VERSION: u32 = 2;
 
-/// Largest error dimension K a request can carry.
-pub const MAX_DIMS: usize = 8;
+    /// Largest error dimension K a request can carry.
+    pub const MAX_DIMS: usize = 8;
 
-/// Largest output dimension M a response can carry.
-pub const MAX_OUTPUTS: usize = 16;
+    /// Largest output dimension M a response can carry.
+    pub const MAX_OUTPUTS: usize = 16;
 
-/// Bytes of the subtask name in [`InfoResponse`] (UTF-8, zero-padded).
-pub const NAME_BYTES: usize = 64;
+    /// Bytes of the subtask name in [`InfoResponse`] (UTF-8, zero-padded).
+    pub const NAME_BYTES: usize = 64;
 
-/// Errors one [`BatchRequest`] carries at most (a client splits larger batches).
-pub const BATCH_CAPACITY: usize = 512;
+    /// Errors one [`BatchRequest`] carries at most (a client splits larger batches).
+    pub const BATCH_CAPACITY: usize = 512;
 
-/// Sample values (`f64`) one [`EmpiricalRequest`] carries at most: 4096 / K samples of K
-/// coordinates (a client sends larger sets in chunks).
-pub const EMPIRICAL_CAPACITY: usize = 4096;
+    /// Sample values (`f64`) one [`EmpiricalRequest`] carries at most: 4096 / K samples of K
+    /// coordinates (a client sends larger sets in chunks).
+    pub const EMPIRICAL_CAPACITY: usize = 4096;
+}
 
 wire_status! {
     /// The status of every response.
@@ -460,24 +462,26 @@ wire_codes! {
 /// The limits `latticedb serve` creates its services with unless told otherwise (`--max-clients`
 /// and the options beside it); a client opens the services and never creates them.
 pub mod daemon_defaults {
-    /// Clients per request-response service (`serve --max-clients`).
-    pub const MAX_CLIENTS: usize = 64;
-    /// Nodes (processes) per service: twice the clients.
-    pub const MAX_NODES: usize = 2 * MAX_CLIENTS;
-    /// Servers per request-response service (a daemon and the one replacing it).
-    pub const MAX_SERVERS: usize = 2;
-    /// Requests a client may have in flight per service (`serve --max-active-requests`).
-    pub const MAX_ACTIVE_REQUESTS: usize = 4;
-    /// Notifiers per doorbell: two per client.
-    pub const DOORBELL_MAX_NOTIFIERS: usize = 2 * MAX_CLIENTS;
-    /// Listeners per doorbell.
-    pub const DOORBELL_MAX_LISTENERS: usize = 4;
-    /// Errors in one batch request, whatever the capacity (`serve --max-batch`).
-    pub const MAX_BATCH: usize = 65_536;
-    /// Points or directions in one probability request (`serve --max-samples`).
-    pub const MAX_SAMPLES: usize = 1 << 24;
-    /// How long an event-mode daemon sleeps between looks at requests nobody rang for, ms.
-    pub const UNRUNG_WAIT_MS: u64 = 50;
+    wire_constants! {
+        /// Clients per request-response service (`serve --max-clients`).
+        pub const MAX_CLIENTS: usize = 64;
+        /// Nodes (processes) per service: twice the clients.
+        pub const MAX_NODES: usize = 2 * MAX_CLIENTS;
+        /// Servers per request-response service (a daemon and the one replacing it).
+        pub const MAX_SERVERS: usize = 2;
+        /// Requests a client may have in flight per service (`serve --max-active-requests`).
+        pub const MAX_ACTIVE_REQUESTS: usize = 4;
+        /// Notifiers per doorbell: two per client.
+        pub const DOORBELL_MAX_NOTIFIERS: usize = 2 * MAX_CLIENTS;
+        /// Listeners per doorbell.
+        pub const DOORBELL_MAX_LISTENERS: usize = 4;
+        /// Errors in one batch request, whatever the capacity (`serve --max-batch`).
+        pub const MAX_BATCH: usize = 65_536;
+        /// Points or directions in one probability request (`serve --max-samples`).
+        pub const MAX_SAMPLES: usize = 1 << 24;
+        /// How long an event-mode daemon sleeps between looks at requests nobody rang for, ms.
+        pub const UNRUNG_WAIT_MS: u64 = 50;
+    }
 }
 
 /// The layout of every wire type.

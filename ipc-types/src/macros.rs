@@ -144,3 +144,30 @@ macro_rules! wire_status {
         }
     };
 }
+
+/// Constants with a contract entry each: the constants themselves and a `constants()` listing
+/// them (value and doc comment) for the contract.
+macro_rules! wire_constants {
+    (
+        $(
+            $(#[doc = $doc:literal])*
+            pub const $name:ident : $t:ty = $value:expr;
+        )*
+    ) => {
+        $(
+            $(#[doc = $doc])*
+            pub const $name: $t = $value;
+        )*
+
+        /// Every constant declared beside this function, for the contract.
+        pub fn constants() -> Vec<$crate::contract::Constant> {
+            vec![$(
+                $crate::contract::Constant {
+                    name: stringify!($name),
+                    value: $name as u64,
+                    doc: $crate::contract::doc_text(&[$($doc),*]),
+                }
+            ),*]
+        }
+    };
+}
