@@ -137,6 +137,32 @@ fn predictions_over_ipc_equal_in_process_ones_bit_for_bit() {
     daemon.terminate();
 }
 
+#[test]
+fn a_spinning_daemon_answers_every_service() {
+    // In spin mode the daemon busy-polls its services instead of sleeping on the doorbells
+    // (the other tests serve in events mode): every service must be answered, interleaved.
+    let daemon = Daemon::start("grasp-3d-42.ldb", "spin", &["--wait", "spin"]);
+    let db = Database::open(&daemon.path).unwrap();
+    let client = daemon.connect();
+    let errors = random_errors(&db, 64, 5);
+    for (i, e) in errors.iter().enumerate() {
+        assert_same(&db, e, &client.predict(e).unwrap());
+        if i % 8 == 0 {
+            assert_eq!(client.info().unwrap().directions, 42);
+            let batch = client.predict_batch(&errors[i..i + 8].concat()).unwrap();
+            for (e, p) in errors[i..i + 8].iter().zip(&batch) {
+                assert_same(&db, e, p);
+            }
+            let cov = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4];
+            let p = client
+                .success_probability(&gaussian(&[0.0; 3], &cov, 1 << 10).unwrap())
+                .unwrap();
+            assert!((0.0..=1.0).contains(&p.probability));
+        }
+    }
+    daemon.terminate();
+}
+
 /// The in-process criterion the wire criterion of kind 2 stands for (3D grasp: 6 outputs).
 fn latticedb_criterion_of(c: &wire::Criterion) -> latticedb::criterion::Criterion {
     latticedb::wire::criterion_from_wire(c, 6)
