@@ -388,18 +388,20 @@ pub fn integrate_empirical(
     with_model(predictor, verdict, |p| empirical(p, dims, samples, verdict))
 }
 
-/// Runs `f` with `predictor`, the smooth boundary model fitted and attached first when
-/// `verdict` needs it and the caller did not attach one (a daemon keeps its own).
+/// Runs `f` with `predictor` judging by `verdict` ([`Predictor::judging_by`]), the smooth
+/// boundary model fitted and attached first when `verdict` needs it and the caller did not
+/// attach one (a daemon keeps its own).
 fn with_model<R>(
     predictor: &Predictor<'_>,
     verdict: Verdict,
     f: impl FnOnce(&Predictor<'_>) -> Result<R, IntegrateError>,
 ) -> Result<R, IntegrateError> {
+    let predictor = predictor.judging_by(verdict);
     if verdict == Verdict::Smooth && !predictor.has_smooth() {
         let model = predictor.fit_smooth()?;
         f(&predictor.with_smooth(&model))
     } else {
-        f(predictor)
+        f(&predictor)
     }
 }
 
@@ -659,12 +661,17 @@ fn judge(
 }
 
 /// Scrambled Sobol point `index` of replicate `seed`, each coordinate strictly inside (0, 1).
+/// Four dimensions at a time (`sample_4d`: the same values as one at a time, a quarter of the
+/// work).
 #[inline]
 fn sobol_point(index: usize, seed: u32, u: &mut [f64]) {
-    for (d, ui) in u.iter_mut().enumerate() {
-        // sobol_burley returns multiples of 2^-23; the half-step offset keeps 0 out (the normal
-        // quantile of 0 is -infinity) and centres each point in its stratum.
-        *ui = sobol_burley::sample(index as u32, d as u32, seed) as f64 + 0.5 / (1u64 << 23) as f64;
+    for (set, chunk) in u.chunks_mut(4).enumerate() {
+        let values = sobol_burley::sample_4d(index as u32, set as u32, seed);
+        for (ui, v) in chunk.iter_mut().zip(values) {
+            // sobol_burley returns multiples of 2^-23; the half-step offset keeps 0 out (the
+            // normal quantile of 0 is -infinity) and centres each point in its stratum.
+            *ui = v as f64 + 0.5 / (1u64 << 23) as f64;
+        }
     }
 }
 
@@ -691,29 +698,37 @@ fn mean_and_error(values: &[f64]) -> (f64, f64) {
 }
 
 /// A spatial key for ordering points so that consecutive ones tend to share a cell: the
-/// octant of the scaled error and its largest coordinate's index and sign, then its rounded
-/// coordinates.
+/// largest scaled coordinate's index, the octant of the scaled error, then 4 bits of each of the
+/// first 8 coordinates of its direction (divided by the largest); the low [`SLOT_BITS`] bits
+/// are left for the point's slot in its chunk, so that sorting plain `u64`s sorts the points.
 #[inline]
-fn locality_key(x: &[f64], scales: &[f64]) -> u64 {
+fn locality_key(x: &[f64], inverse_scales: &[f64; MAX_DIMS]) -> u64 {
+    let mut y = [0.0f64; MAX_DIMS];
     let mut major = 0;
     let mut best = 0.0f64;
     let mut signs = 0u64;
-    for (i, (v, s)) in x.iter().zip(scales).enumerate() {
-        let y = v / s;
-        if y.abs() > best {
-            best = y.abs();
+    for (i, v) in x.iter().enumerate() {
+        y[i] = v * inverse_scales[i];
+        if y[i].abs() > best {
+            best = y[i].abs();
             major = i;
         }
-        signs = (signs << 1) | u64::from(y < 0.0);
+        signs = (signs << 1) | u64::from(y[i] < 0.0);
     }
-    let mut key = (major as u64) << 60 | signs << 48;
-    // 4 bits per coordinate of the direction, for the first 12 coordinates at most.
-    for (i, (v, s)) in x.iter().zip(scales).enumerate().take(12) {
-        let q = ((v / s / best.max(1e-300) + 1.0) * 7.99) as u64 & 0xF;
-        key |= q << (44 - 4 * i as u32).min(44);
+    // Index (4 bits) and octant (at most 12 signs) in bits 48-63, the coordinates below.
+    let mut key = (major as u64) << 60 | (signs & 0xFFF) << 48;
+    let scale = 7.99 / best.max(1e-300);
+    for (i, yi) in y.iter().enumerate().take(x.len().min(8)) {
+        // (y / best + 1) * 7.99 is in [0, 16): a 4-bit bin.
+        let q = ((yi * scale + 7.99) as u64) & 0xF;
+        key |= q << (44 - 4 * i as u32);
     }
     key
 }
+
+/// Bits of a [`locality_key`] left for the slot of a point in its chunk.
+const SLOT_BITS: u32 = 12;
+const _: () = assert!(CHUNK <= 1 << SLOT_BITS && 44 - 4 * 7 >= SLOT_BITS);
 
 fn qmc<F>(
     predictor: &Predictor<'_>,
@@ -724,7 +739,10 @@ where
     F: Fn(&[f64], &mut [f64]) + Sync,
 {
     let k = predictor.dims();
-    let scales = predictor.scales();
+    let mut inverse_scales = [0.0f64; MAX_DIMS];
+    for (inverse, scale) in inverse_scales.iter_mut().zip(predictor.scales()) {
+        *inverse = 1.0 / scale;
+    }
     let (replicates, per) = replicate_layout(params.samples);
     let chunks = per.div_ceil(CHUNK);
     let counts: Vec<(usize, Tally)> = (0..replicates * chunks)
@@ -738,21 +756,22 @@ where
             // time with their cell searches interleaved.
             let range = c * CHUNK..((c + 1) * CHUNK).min(per);
             let mut points = [[0.0f64; MAX_DIMS]; CHUNK];
-            let mut order = [(0u64, 0u16); CHUNK];
+            let mut order = [0u64; CHUNK];
             let len = range.len();
             for (slot, i) in range.enumerate() {
                 sobol_point(i, seed, &mut u[..k]);
                 map(&u[..k], &mut points[slot][..k]);
-                order[slot] = (locality_key(&points[slot][..k], scales), slot as u16);
+                order[slot] = locality_key(&points[slot][..k], &inverse_scales) | slot as u64;
             }
             order[..len].sort_unstable();
+            const SLOT: u64 = (1 << SLOT_BITS) - 1;
             let mut tally = Tally::default();
             let mut group = [[0.0f64; MAX_DIMS]; GROUP];
             let mut answers: [Result<(Verdicts, u32), PredictError>; GROUP] =
                 std::array::from_fn(|_| Err(PredictError::NonFinite { index: 0 }));
             for members in order[..len].chunks(GROUP) {
-                for (q, &(_, slot)) in members.iter().enumerate() {
-                    group[q] = points[slot as usize];
+                for (q, &key) in members.iter().enumerate() {
+                    group[q] = points[(key & SLOT) as usize];
                 }
                 let n = members.len();
                 predictor.verdicts_group(&group[..n], &mut answers[..n]);
@@ -847,7 +866,6 @@ fn directional(
             let mut u = [0.0; MAX_DIMS];
             let mut v = [0.0; MAX_DIMS];
             let mut step = [0.0; MAX_DIMS];
-            let mut x = [0.0; MAX_DIMS];
             let mut tally = Tally::default();
             let mut evaluations = 0usize;
             for i in c * CHUNK..((c + 1) * CHUNK).min(per) {
@@ -873,15 +891,11 @@ fn directional(
                     .sum::<f64>()
                     .sqrt();
                 let h = (0.25 * epsilon / speed).max(t_max / MAX_RAY_STEPS as f64);
-                let mut hint = None;
+                let mut line = predictor.line(&gaussian.mean[..k], &step[..k])?;
                 let mut state_at = |t: f64| -> Result<State, PredictError> {
                     evaluations += 1;
-                    for d in 0..k {
-                        x[d] = gaussian.mean[d] + t * step[d];
-                    }
-                    let (state, cell) = judge(predictor, &x[..k], params.verdict, hint)?;
-                    hint = Some(cell);
-                    Ok(state)
+                    let (v, _) = predictor.verdicts_on_line(&mut line, t)?;
+                    Ok(State::of(&v, params.verdict))
                 };
                 let mut ray = Tally::default();
                 let mut t0 = 0.0;

@@ -50,7 +50,7 @@
 //!
 //! The prediction path does not allocate: the output error is written into a caller's buffer.
 
-use crate::cells::{CellsError, CellsRef, Location, GROUP};
+use crate::cells::{CellsError, CellsRef, Location, GROUP, WEIGHT_TOLERANCE};
 use crate::criterion::SuccessTable;
 use crate::db::{Contents, Database};
 use crate::lattice::MAX_DIMS;
@@ -275,6 +275,9 @@ pub struct Predictor<'a> {
     corner_exponent: f64,
     outputs_at_own_radius: bool,
     smooth: Option<&'a SmoothBoundary>,
+    /// Whether [`Verdicts`] carry the interpolated verdict (false in integrations of another
+    /// verdict: reading the corners' flags costs a fifth of a 6D evaluation).
+    interpolated_verdicts: bool,
 }
 
 /// Stand-in for an infinite distance in the signed-distance sum (finite, so a zero weight
@@ -342,6 +345,17 @@ impl<'a> Predictor<'a> {
             corner_exponent: 0.0,
             outputs_at_own_radius: false,
             smooth: None,
+            interpolated_verdicts: true,
+        }
+    }
+
+    /// This predictor for judging by `verdict` alone (and the conservative and optimistic
+    /// bracket): the [`Verdicts`] it returns leave out the interpolated verdict (false) unless
+    /// `verdict` is that one. Predictions are unchanged.
+    pub(crate) fn judging_by(&self, verdict: Verdict) -> Predictor<'a> {
+        Predictor {
+            interpolated_verdicts: verdict == Verdict::Interpolated,
+            ..*self
         }
     }
 
@@ -507,14 +521,19 @@ impl<'a> Predictor<'a> {
     /// The prediction of a located error at scaled radius `r`, its output error into `e_y`.
     #[inline]
     fn predict_at(&self, location: &Location, r: f64, e_y: &mut [f64]) -> Prediction {
-        let (prediction, corner_radius) = self.judge(location, r);
+        let (mut prediction, corner_radius) = self.judge(location, r);
+        let samples = self.interpolated_indicator(&mut prediction, location, corner_radius);
         if prediction.status == Status::Ok {
             let radius = if self.outputs_at_own_radius {
                 r
             } else {
                 corner_radius
             };
-            self.interpolate_outputs(location, radius, e_y);
+            let samples = match samples {
+                Some(samples) if samples.radius == radius => samples,
+                _ => self.corner_samples(location, radius),
+            };
+            self.interpolate_outputs(&samples, e_y);
         } else {
             e_y.fill(f64::NAN);
         }
@@ -532,6 +551,82 @@ impl<'a> Predictor<'a> {
             return Ok((self.origin_verdicts(), 0));
         }
         let location = self.locate(&s[..self.cells.dims], hint)?;
+        Ok((self.verdicts_at(&location, r), location.cell))
+    }
+
+    /// A line of errors `start + t * velocity` (physical units) for [`Self::verdicts_on_line`].
+    pub fn line(&self, start: &[f64], velocity: &[f64]) -> Result<Line, PredictError> {
+        let (start, _) = self.scale(start)?;
+        let (velocity, _) = self.scale(velocity)?;
+        Ok(Line {
+            start,
+            velocity,
+            cell: None,
+        })
+    }
+
+    /// [`Self::verdicts`] of the error at `t` on `line`, and its cell. The weights of a point of
+    /// the line in a cell are linear in `t`, so the line keeps those of its start and its
+    /// velocity in the cell of its last point: a point in the same cell costs K multiply-adds
+    /// instead of a cell search (the directional estimator's bisections stay in one cell for
+    /// dozens of evaluations). Its answers are those of [`Self::verdicts`] but for rounding
+    /// (the weights are summed differently) and, for a point on a face shared by two cells,
+    /// which of the two judges it.
+    pub fn verdicts_on_line(
+        &self,
+        line: &mut Line,
+        t: f64,
+    ) -> Result<(Verdicts, u32), PredictError> {
+        let k = self.cells.dims;
+        if !t.is_finite() {
+            return Err(PredictError::NonFinite { index: 0 });
+        }
+        let mut s = [0.0f64; MAX_DIMS];
+        let mut r2 = 0.0;
+        for ((si, start), velocity) in s[..k].iter_mut().zip(&line.start).zip(&line.velocity) {
+            *si = start + t * velocity;
+            r2 += *si * *si;
+        }
+        let r = r2.sqrt();
+        if !r.is_finite() {
+            return Err(PredictError::NonFinite { index: 0 });
+        }
+        if r == 0.0 {
+            return Ok((self.origin_verdicts(), 0));
+        }
+        if let Some(cached) = &line.cell {
+            let mut w = [0.0f64; MAX_DIMS];
+            let mut inside = true;
+            let mut sum = 0.0;
+            let along = cached.start.iter().zip(&cached.velocity);
+            for (wj, (start, velocity)) in w[..k].iter_mut().zip(along) {
+                *wj = start + t * velocity;
+                inside &= *wj >= -WEIGHT_TOLERANCE;
+                sum += *wj;
+            }
+            let location = (inside && sum > 0.0)
+                .then(|| {
+                    self.cells
+                        .location_from_weights(cached.cell as usize, &w[..k])
+                })
+                .flatten();
+            if let Some(location) = location {
+                return Ok((self.verdicts_at(&location, r), cached.cell));
+            }
+        }
+        let location = self.locate(&s[..k], line.cell.map(|c| c.cell))?;
+        let cell = location.cell as usize;
+        line.cell = match (
+            self.cells.cell_weights(cell, &line.start[..k]),
+            self.cells.cell_weights(cell, &line.velocity[..k]),
+        ) {
+            (Some(start), Some(velocity)) => Some(LineCell {
+                cell: location.cell,
+                start,
+                velocity,
+            }),
+            _ => None,
+        };
         Ok((self.verdicts_at(&location, r), location.cell))
     }
 
@@ -647,7 +742,10 @@ impl<'a> Predictor<'a> {
 
     /// The verdicts of a located error at scaled radius `r`.
     fn verdicts_at(&self, location: &Location, r: f64) -> Verdicts {
-        let (p, _) = self.judge(location, r);
+        let (mut p, corner_radius) = self.judge(location, r);
+        if self.interpolated_verdicts {
+            self.interpolated_indicator(&mut p, location, corner_radius);
+        }
         Verdicts {
             beyond: p.status == Status::Unknown,
             cautious: p.verdict(Verdict::Cautious),
@@ -697,8 +795,9 @@ impl<'a> Predictor<'a> {
         }
     }
 
-    /// Every verdict and margin at radius `r` in the located cell; also returns the corner
-    /// radius `R = r sum(w)` at which the outputs are read.
+    /// Every verdict and margin at radius `r` in the located cell but the interpolated one
+    /// ([`Self::interpolated_indicator`]); also returns the corner radius `R = r sum(w)` at
+    /// which the outputs are read.
     #[inline]
     fn judge(&self, location: &Location, r: f64) -> (Prediction, f64) {
         let k = self.cells.dims;
@@ -807,10 +906,25 @@ impl<'a> Predictor<'a> {
             p.success_smooth = p.success_smooth.map(|_| false);
             return (p, corner_radius);
         }
-        if corner_radius <= self.schedule.outermost() {
-            p.success_interpolated = self.indicator_at(location, corner_radius);
-        }
         (p, corner_radius)
+    }
+
+    /// Completes a judged prediction with the interpolated indicator (read at the corner
+    /// radius when that is within the sampled rays and the status is known), and returns the
+    /// samples it read, which the outputs at that radius read too.
+    #[inline(always)]
+    fn interpolated_indicator(
+        &self,
+        p: &mut Prediction,
+        location: &Location,
+        corner_radius: f64,
+    ) -> Option<CornerSamples> {
+        if p.status != Status::Ok || corner_radius > self.schedule.outermost() {
+            return None;
+        }
+        let samples = self.corner_samples(location, corner_radius);
+        p.success_interpolated = self.indicator_at(&samples);
+        Some(samples)
     }
 
     /// The boundary verdict on cells with a corner of several boundaries (or a failing origin):
@@ -891,24 +1005,43 @@ impl<'a> Predictor<'a> {
         best
     }
 
-    /// The corners' success indicators interpolated at the corner radius `radius`.
+    /// The corners' success indicators interpolated at the corner radius of `samples`.
     #[inline]
-    fn indicator_at(&self, location: &Location, radius: f64) -> f64 {
-        let (lower, t) = self.bracket(radius);
+    fn indicator_at(&self, samples: &CornerSamples) -> f64 {
         let mut indicator = 0.0;
+        for (sample, weight) in samples.iter() {
+            if StatusFlags(self.flags[sample]).contains(StatusFlags::SUCCESS) {
+                indicator += weight;
+            }
+        }
+        indicator.clamp(0.0, 1.0)
+    }
+
+    /// The samples of the corners' rays bracketing `radius`, with their weights (the corner's
+    /// barycentric weight times the linear factor along the ray), in corner order, the lower
+    /// step first; terms of weight zero left out.
+    #[inline]
+    fn corner_samples(&self, location: &Location, radius: f64) -> CornerSamples {
+        let (lower, t) = self.bracket(radius);
+        let mut samples = CornerSamples {
+            index: [0; 2 * MAX_DIMS],
+            weight: [0.0; 2 * MAX_DIMS],
+            len: 0,
+            radius,
+        };
         for j in 0..self.cells.dims {
             let direction = location.corners[j] as usize;
             for (step, factor) in [(lower, 1.0 - t), (lower + 1, t)] {
                 let weight = location.weights[j] * factor;
-                if weight != 0.0
-                    && StatusFlags(self.flags[self.layout.index(direction, step)])
-                        .contains(StatusFlags::SUCCESS)
-                {
-                    indicator += weight;
+                if weight != 0.0 {
+                    // Sample indices fit in u32: the file's sample count does.
+                    samples.index[samples.len] = self.layout.index(direction, step) as u32;
+                    samples.weight[samples.len] = weight;
+                    samples.len += 1;
                 }
             }
         }
-        indicator.clamp(0.0, 1.0)
+        samples
     }
 
     /// The radial steps bracketing `radius` and the fraction of the way to the upper one (the
@@ -926,26 +1059,85 @@ impl<'a> Predictor<'a> {
         }
     }
 
-    /// `e_y` interpolated at the corner radius `radius` (see the module documentation).
+    /// `e_y` interpolated between `samples` (see the module documentation).
     #[inline]
-    fn interpolate_outputs(&self, location: &Location, radius: f64, e_y: &mut [f64]) {
-        let m = self.output_dims;
-        let (lower, t) = self.bracket(radius);
-        e_y.fill(0.0);
-        for j in 0..self.cells.dims {
-            let direction = location.corners[j] as usize;
-            for (step, factor) in [(lower, 1.0 - t), (lower + 1, t)] {
-                let weight = location.weights[j] * factor;
-                if weight == 0.0 {
-                    continue;
+    fn interpolate_outputs(&self, samples: &CornerSamples, e_y: &mut [f64]) {
+        /// The sum for M outputs known at compile time (the inner loop unrolls); the same
+        /// terms in the same order as the general loop, so the same bits.
+        #[inline(always)]
+        fn fixed<const M: usize>(outputs: &[f64], samples: &CornerSamples, e_y: &mut [f64]) {
+            let mut sum = [0.0f64; M];
+            for (sample, weight) in samples.iter() {
+                let y: &[f64; M] = outputs[sample * M..(sample + 1) * M]
+                    .try_into()
+                    .expect("a sample has M outputs");
+                for i in 0..M {
+                    sum[i] += weight * y[i];
                 }
-                let sample = self.layout.index(direction, step);
-                let y = &self.outputs[sample * m..(sample + 1) * m];
-                for (out, v) in e_y.iter_mut().zip(y) {
-                    *out += weight * v;
+            }
+            e_y.copy_from_slice(&sum);
+        }
+        let m = self.output_dims;
+        match m {
+            1 => fixed::<1>(self.outputs, samples, e_y),
+            2 => fixed::<2>(self.outputs, samples, e_y),
+            3 => fixed::<3>(self.outputs, samples, e_y),
+            4 => fixed::<4>(self.outputs, samples, e_y),
+            5 => fixed::<5>(self.outputs, samples, e_y),
+            6 => fixed::<6>(self.outputs, samples, e_y),
+            7 => fixed::<7>(self.outputs, samples, e_y),
+            8 => fixed::<8>(self.outputs, samples, e_y),
+            _ => {
+                e_y.fill(0.0);
+                for (sample, weight) in samples.iter() {
+                    let y = &self.outputs[sample * m..(sample + 1) * m];
+                    for (out, v) in e_y.iter_mut().zip(y) {
+                        *out += weight * v;
+                    }
                 }
             }
         }
+    }
+}
+
+/// A line of errors for [`Predictor::verdicts_on_line`]: its start and velocity in scaled
+/// units, and the raw weights of both in the cell of its last point.
+#[derive(Debug, Clone, Copy)]
+pub struct Line {
+    start: [f64; MAX_DIMS],
+    velocity: [f64; MAX_DIMS],
+    cell: Option<LineCell>,
+}
+
+/// A cell of a [`Line`] and the raw weights of the line's start and velocity in it.
+#[derive(Debug, Clone, Copy)]
+struct LineCell {
+    cell: u32,
+    start: [f64; MAX_DIMS],
+    velocity: [f64; MAX_DIMS],
+}
+
+/// The samples an interpolation at one radius reads ([`Predictor::corner_samples`]): at most
+/// two per corner, on the stack.
+#[derive(Debug, Clone, Copy)]
+struct CornerSamples {
+    /// Sample indices, `len` of them.
+    index: [u32; 2 * MAX_DIMS],
+    /// Their weights.
+    weight: [f64; 2 * MAX_DIMS],
+    len: usize,
+    /// The corner radius they were taken at.
+    radius: f64,
+}
+
+impl CornerSamples {
+    /// The (sample index, weight) pairs in order.
+    #[inline]
+    fn iter(&self) -> impl Iterator<Item = (usize, f64)> + '_ {
+        self.index[..self.len]
+            .iter()
+            .zip(&self.weight[..self.len])
+            .map(|(&i, &w)| (i as usize, w))
     }
 }
 

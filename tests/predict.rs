@@ -408,3 +408,98 @@ fn group_answers_are_the_single_answers_bit_for_bit() {
             .all(|o| matches!(o, Err(PredictError::WrongOutputDims { .. }))));
     }
 }
+
+#[test]
+fn verdicts_along_a_line_are_the_single_answers() {
+    // verdicts_on_line keeps the weights of the line's start and velocity in the cell of its
+    // last point instead of searching again; its verdicts must be those of `verdicts` at the
+    // same error (up to rounding, which random points do not meet), on lines through the
+    // origin and off it, marched forwards, bisected back and forth, and jumping across D.
+    for (task, set) in [
+        (Star::standard(3).unwrap(), lattice::geodesic(1).unwrap()),
+        (
+            Star::standard(6).unwrap(),
+            lattice::lovisolo_with_count(6, 98).unwrap(),
+        ),
+    ] {
+        let dims = task.error_axes().len();
+        let contents = build(
+            &task,
+            &set,
+            RadialSchedule {
+                epsilon: 0.1,
+                max_radius: 2.0,
+            },
+        )
+        .unwrap();
+        let sc = scales(&contents);
+        let predictor = Predictor::from_contents(&contents, &sc);
+        let mut rng = ChaCha8Rng::seed_from_u64(43);
+        let (mut cached, mut searched) = (0usize, 0usize);
+        for line_index in 0..60 {
+            let start = if line_index % 3 == 0 {
+                vec![0.0; dims]
+            } else {
+                to_physical(&task, &random_scaled(&mut rng, dims, 1.0))
+            };
+            let velocity = to_physical(&task, &random_scaled(&mut rng, dims, 0.5));
+            let mut line = predictor.line(&start, &velocity).unwrap();
+            let mut ts: Vec<f64> = (0..=40).map(|i| i as f64 * 0.15 - 1.0).collect();
+            let (mut lo, mut hi) = (0.3, 0.9);
+            for _ in 0..20 {
+                let mid = 0.5 * (lo + hi);
+                ts.push(mid);
+                if rng.gen_bool(0.5) {
+                    lo = mid
+                } else {
+                    hi = mid
+                }
+            }
+            ts.extend([0.0, 9.0, -9.0, 0.31]);
+            for t in ts {
+                let x: Vec<f64> = start
+                    .iter()
+                    .zip(&velocity)
+                    .map(|(s, v)| s + t * v)
+                    .collect();
+                let previous = line;
+                let (on_line, cell) = predictor.verdicts_on_line(&mut line, t).unwrap();
+                let (expected, _) = predictor.verdicts(&x, None).unwrap();
+                assert_eq!(on_line, expected, "line {line_index}, t = {t}");
+                if x.iter().any(|&v| v != 0.0) {
+                    // The cell answered contains the error.
+                    let s: Vec<f64> = x.iter().zip(&sc).map(|(v, s)| v / s).collect();
+                    let w = predictor.cells().cell_weights(cell as usize, &s).unwrap();
+                    assert!(w[..dims].iter().all(|&w| w >= -1e-9), "{w:?}");
+                }
+                if format!("{previous:?}") == format!("{line:?}") {
+                    cached += 1;
+                } else {
+                    searched += 1;
+                }
+            }
+        }
+        // Most points of a line reuse its cell (what the line is for).
+        assert!(
+            cached > 2 * searched,
+            "{cached} cached, {searched} searched"
+        );
+    }
+    // Bad input is an error, not a panic.
+    let (_, contents) = coarse_star_3d();
+    let sc = scales(&contents);
+    let predictor = Predictor::from_contents(&contents, &sc);
+    assert!(matches!(
+        predictor.line(&[0.0, 0.0], &[1.0, 0.0]),
+        Err(PredictError::WrongDims { .. })
+    ));
+    assert!(predictor
+        .line(&[0.0, f64::NAN, 0.0], &[1.0, 0.0, 0.0])
+        .is_err());
+    let mut line = predictor.line(&[0.0; 3], &[0.01, 0.0, 0.0]).unwrap();
+    assert!(predictor.verdicts_on_line(&mut line, f64::NAN).is_err());
+    assert!(predictor
+        .verdicts_on_line(&mut line, f64::INFINITY)
+        .is_err());
+    assert!(predictor.verdicts_on_line(&mut line, 1e308).is_err());
+}

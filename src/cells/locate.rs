@@ -289,7 +289,10 @@ fn objective32<const K: usize>(record: &[u32], u: &[f32; K]) -> f32 {
 /// once the error estimated from the last two corrections (`d_i^2 / d_(i-1)`, the contraction
 /// times the last correction) is below 1e-15 of the weights: after two steps in practice.
 /// `None` if a denominator is not safely positive (a nearly flat pair of cells) or the
-/// refinement does not converge in [`MAX_REFINEMENTS`]; the exact walk then decides.
+/// refinement does not converge in [`MAX_REFINEMENTS`]; the exact walk then decides. Measured
+/// faster than an elimination with pivoting on the corners in 3D and 6D alike; one refinement
+/// step is not enough (the f32 rows of adjacent cells' normals cancel: after one step the
+/// weights are still 1e-9 off on the jittered 6D lattices).
 #[inline(always)]
 fn dual_weights_k<const K: usize>(
     cells: &CellsRef<'_>,
@@ -394,9 +397,9 @@ fn walk_k<const K: usize>(cells: &CellsRef<'_>, u: &[f64; K], from: u32) -> Opti
             }
         }
         if best.1 == usize::MAX || steps >= budget {
-            if let Some(w) = final_weights_k::<K>(cells, record, &theirs, u) {
+            if let Some(w) = dual_weights_k::<K>(cells, record, &theirs, u) {
                 if w.iter().all(|&x| x >= -WEIGHT_TOLERANCE) {
-                    return Some(location(cells, cell, &w, steps));
+                    return Some(location_k::<K>(record, cell, &w, steps));
                 }
             }
             return exact_walk_k::<K>(cells, u, cell as u32, steps);
@@ -552,25 +555,12 @@ fn finish_k<const K: usize>(
     for j in 0..K {
         theirs[j] = record_k::<K>(cells, record[K + j] as usize)?;
     }
-    if let Some(w) = final_weights_k::<K>(cells, record, &theirs, u) {
+    if let Some(w) = dual_weights_k::<K>(cells, record, &theirs, u) {
         if w.iter().all(|&x| x >= -WEIGHT_TOLERANCE) {
-            return Some(location(cells, cell, &w, steps));
+            return Some(location_k::<K>(record, cell, &w, steps));
         }
     }
     exact_walk_k::<K>(cells, u, cell as u32, steps)
-}
-
-/// The exact weights of `u` in the cell of `record` at the end of a walk: the dual rows and
-/// their refinement ([`dual_weights_k`]), measured faster than an elimination with pivoting on
-/// the corners in 3D and 6D alike.
-#[inline(always)]
-fn final_weights_k<const K: usize>(
-    cells: &CellsRef<'_>,
-    record: &[u32],
-    theirs: &[&[u32]; K],
-    u: &[f64; K],
-) -> Option<[f64; K]> {
-    dual_weights_k::<K>(cells, record, theirs, u)
 }
 
 /// The exact visibility walk from cell `from`: Gaussian elimination in every cell visited,
@@ -599,6 +589,50 @@ fn exact_walk_k<const K: usize>(
         cell = *record_k::<K>(cells, cell)?.get(K + worst)? as usize;
     }
     None
+}
+
+/// [`location`] with the dimension fixed at compile time and the cell's record at hand.
+#[inline(always)]
+fn location_k<const K: usize>(record: &[u32], cell: usize, w: &[f64; K], steps: usize) -> Location {
+    let mut location = Location {
+        cell: cell as u32,
+        dims: K as u8,
+        steps: steps.min(u16::MAX as usize) as u16,
+        corners: [0; MAX_DIMS],
+        weights: [0.0; MAX_DIMS],
+        weight_sum: 0.0,
+    };
+    let mut raw = [0.0f64; K];
+    let mut sum = 0.0;
+    for j in 0..K {
+        // Clamp the rounding-level negatives the tolerance let through.
+        raw[j] = w[j].max(0.0);
+        sum += raw[j];
+        location.corners[j] = corner_of(record, K, j) as u32;
+    }
+    let inverse = 1.0 / sum;
+    for j in 0..K {
+        location.weights[j] = raw[j] * inverse;
+    }
+    location.weight_sum = sum;
+    location
+}
+
+/// [`location`] for a caller outside this module (no walk: `steps` is 0); `None` for a cell
+/// out of range. Missing weights count as 0.
+pub(super) fn location_from_weights(
+    cells: &CellsRef<'_>,
+    cell: usize,
+    w: &[f64],
+) -> Option<Location> {
+    if cell >= cells.len() {
+        return None;
+    }
+    let k = cells.dims.min(MAX_DIMS);
+    let mut padded = [0.0; MAX_DIMS];
+    let n = w.len().min(k);
+    padded[..n].copy_from_slice(&w[..n]);
+    Some(location(cells, cell, &padded[..k], 0))
 }
 
 /// Builds the returned value from the raw weights of the cell that contains the direction.

@@ -500,6 +500,14 @@ impl<'a> CellsRef<'a> {
         locate::walk_from(self, u, from)
     }
 
+    /// The location of a direction in `cell` given its raw weights `w = A^-1 u` there (first K
+    /// entries, each at least `-WEIGHT_TOLERANCE`: the caller knows the cell contains it), the
+    /// value [`Self::locate`] returns for that cell; `None` for a cell out of range. For
+    /// callers that update weights along a line instead of searching again.
+    pub fn location_from_weights(&self, cell: usize, w: &[f64]) -> Option<Location> {
+        locate::location_from_weights(self, cell, w)
+    }
+
     /// The reference search: tests every cell and returns the one whose smallest weight is
     /// largest (the containing cell; on a shared face, one of the containing cells). O(C K^3);
     /// for tests, benchmarks and as the walk's fallback.
