@@ -1034,8 +1034,7 @@ impl<'a> Predictor<'a> {
             for (step, factor) in [(lower, 1.0 - t), (lower + 1, t)] {
                 let weight = location.weights[j] * factor;
                 if weight != 0.0 {
-                    // Sample indices fit in u32: the file's sample count does.
-                    samples.index[samples.len] = self.layout.index(direction, step) as u32;
+                    samples.index[samples.len] = self.layout.index(direction, step);
                     samples.weight[samples.len] = weight;
                     samples.len += 1;
                 }
@@ -1101,7 +1100,9 @@ impl<'a> Predictor<'a> {
 }
 
 /// A line of errors for [`Predictor::verdicts_on_line`]: its start and velocity in scaled
-/// units, and the raw weights of both in the cell of its last point.
+/// units, and the raw weights of both in the cell of its last point. It belongs to the
+/// predictor that made it ([`Predictor::line`]); with another database's predictor its answers
+/// are wrong (never a panic).
 #[derive(Debug, Clone, Copy)]
 pub struct Line {
     start: [f64; MAX_DIMS],
@@ -1122,7 +1123,7 @@ struct LineCell {
 #[derive(Debug, Clone, Copy)]
 struct CornerSamples {
     /// Sample indices, `len` of them.
-    index: [u32; 2 * MAX_DIMS],
+    index: [usize; 2 * MAX_DIMS],
     /// Their weights.
     weight: [f64; 2 * MAX_DIMS],
     len: usize,
@@ -1137,7 +1138,7 @@ impl CornerSamples {
         self.index[..self.len]
             .iter()
             .zip(&self.weight[..self.len])
-            .map(|(&i, &w)| (i as usize, w))
+            .map(|(&i, &w)| (i, w))
     }
 }
 

@@ -629,9 +629,11 @@ pub(super) fn location_from_weights(
         return None;
     }
     let k = cells.dims.min(MAX_DIMS);
+    if w.len() >= k {
+        return Some(location(cells, cell, &w[..k], 0));
+    }
     let mut padded = [0.0; MAX_DIMS];
-    let n = w.len().min(k);
-    padded[..n].copy_from_slice(&w[..n]);
+    padded[..w.len()].copy_from_slice(w);
     Some(location(cells, cell, &padded[..k], 0))
 }
 
