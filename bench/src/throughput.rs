@@ -281,6 +281,9 @@ fn batch_rates(db: &Database, client: &latticedb_client::Client, quick: bool) ->
 
 /// Interpolant evaluations per second of both estimators, for a Gaussian that keeps most of
 /// its mass inside the sampled region.
+/// Timed runs of each success-probability estimate; the median is reported.
+const PROBABILITY_RUNS: usize = 5;
+
 fn probability_rates(db: &Database, quick: bool, threads: usize) -> Result<Value> {
     let k = db.dims();
     let predictor = Predictor::new(db);
@@ -342,15 +345,25 @@ fn probability_rates(db: &Database, quick: bool, threads: usize) -> Result<Value
                 ..params
             },
         )?;
-        let started = Instant::now();
-        let r = integrate::integrate(&predictor, &density, &params)?;
-        let s = started.elapsed().as_secs_f64();
+        // The median of a few timed runs: one run of the boundary verdict takes a tenth of a
+        // second, short enough for a host's hiccup to halve its rate.
+        let mut runs = Vec::with_capacity(PROBABILITY_RUNS);
+        let mut r = None;
+        for _ in 0..PROBABILITY_RUNS {
+            let started = Instant::now();
+            r = Some(integrate::integrate(&predictor, &density, &params)?);
+            runs.push(started.elapsed().as_secs_f64());
+        }
+        let r = r.expect("at least one run");
+        runs.sort_by(f64::total_cmp);
+        let s = runs[runs.len() / 2];
         out.insert(
             name.into(),
             json!({
                 "samples": r.samples,
                 "evaluations": r.evaluations,
                 "elapsed_s": s,
+                "elapsed_s_runs": runs,
                 "evaluations_per_s": r.evaluations as f64 / s,
                 "evaluations_per_s_per_core": r.evaluations as f64 / s / threads as f64,
                 "probability": r.probability,
