@@ -594,28 +594,11 @@ fn exact_walk_k<const K: usize>(
 /// [`location`] with the dimension fixed at compile time and the cell's record at hand.
 #[inline(always)]
 fn location_k<const K: usize>(record: &[u32], cell: usize, w: &[f64; K], steps: usize) -> Location {
-    let mut location = Location {
-        cell: cell as u32,
-        dims: K as u8,
-        steps: steps.min(u16::MAX as usize) as u16,
-        corners: [0; MAX_DIMS],
-        weights: [0.0; MAX_DIMS],
-        weight_sum: 0.0,
-    };
-    let mut raw = [0.0f64; K];
-    let mut sum = 0.0;
+    let mut corners = [0u32; MAX_DIMS];
     for j in 0..K {
-        // Clamp the rounding-level negatives the tolerance let through.
-        raw[j] = w[j].max(0.0);
-        sum += raw[j];
-        location.corners[j] = corner_of(record, K, j) as u32;
+        corners[j] = corner_of(record, K, j) as u32;
     }
-    let inverse = 1.0 / sum;
-    for j in 0..K {
-        location.weights[j] = raw[j] * inverse;
-    }
-    location.weight_sum = sum;
-    location
+    assemble(cell, corners, w, steps)
 }
 
 /// [`location`] for a caller outside this module (no walk: `steps` is 0); `None` for a cell
@@ -640,28 +623,31 @@ pub(super) fn location_from_weights(
 /// Builds the returned value from the raw weights of the cell that contains the direction.
 #[inline(always)]
 fn location(cells: &CellsRef<'_>, cell: usize, w: &[f64], steps: usize) -> Location {
-    let k = cells.dims;
+    let mut corners = [0u32; MAX_DIMS];
+    for (out, &c) in corners.iter_mut().zip(cells.cell_corners(cell).iter()) {
+        *out = c as u32;
+    }
+    assemble(cell, corners, &w[..cells.dims], steps)
+}
+
+/// The value a search returns: the cell, its corners, and the raw weights `w` (one per corner)
+/// clamped at 0 (the rounding-level negatives the tolerance let through) and normalised.
+#[inline(always)]
+fn assemble(cell: usize, corners: [u32; MAX_DIMS], w: &[f64], steps: usize) -> Location {
+    let k = w.len();
     let mut location = Location {
         cell: cell as u32,
         dims: k as u8,
         steps: steps.min(u16::MAX as usize) as u16,
-        corners: [0; MAX_DIMS],
+        corners,
         weights: [0.0; MAX_DIMS],
         weight_sum: 0.0,
     };
     let mut raw = [0.0f64; MAX_DIMS];
     let mut sum = 0.0;
-    for (raw, wi) in raw.iter_mut().zip(&w[..k]) {
-        // Clamp the rounding-level negatives the tolerance let through.
+    for (raw, wi) in raw.iter_mut().zip(w) {
         *raw = wi.max(0.0);
         sum += *raw;
-    }
-    for (out, &c) in location
-        .corners
-        .iter_mut()
-        .zip(cells.cell_corners(cell).iter())
-    {
-        *out = c as u32;
     }
     let inverse = 1.0 / sum;
     for (out, raw) in location.weights.iter_mut().zip(&raw[..k]) {
