@@ -331,6 +331,28 @@ fn points_behind_a_hole_are_predicted_successes_and_integration_counts_them() {
     assert!(estimate.probability_optimistic >= truth - 0.01);
 }
 
+/// The star on the 3D geodesic 42 and on the 6D Lovisolo 98 lattice (eps 0.1, D 2): the
+/// databases the group and line tests compare answers on.
+fn star_3d_and_6d() -> Vec<(Star, Contents)> {
+    [
+        (Star::standard(3).unwrap(), lattice::geodesic(1).unwrap()),
+        (
+            Star::standard(6).unwrap(),
+            lattice::lovisolo_with_count(6, 98).unwrap(),
+        ),
+    ]
+    .into_iter()
+    .map(|(task, set)| {
+        let schedule = RadialSchedule {
+            epsilon: 0.1,
+            max_radius: 2.0,
+        };
+        let contents = build(&task, &set, schedule).unwrap();
+        (task, contents)
+    })
+    .collect()
+}
+
 #[test]
 fn group_answers_are_the_single_answers_bit_for_bit() {
     // predict_group and verdicts_group interleave the cell searches of up to GROUP errors; the
@@ -338,23 +360,8 @@ fn group_answers_are_the_single_answers_bit_for_bit() {
     // errors beyond D, and a partial last group.
     use latticedb::cells::GROUP;
     use latticedb::lattice::MAX_DIMS;
-    for (task, set) in [
-        (Star::standard(3).unwrap(), lattice::geodesic(1).unwrap()),
-        (
-            Star::standard(6).unwrap(),
-            lattice::lovisolo_with_count(6, 98).unwrap(),
-        ),
-    ] {
+    for (task, contents) in star_3d_and_6d() {
         let dims = task.error_axes().len();
-        let contents = build(
-            &task,
-            &set,
-            RadialSchedule {
-                epsilon: 0.1,
-                max_radius: 2.0,
-            },
-        )
-        .unwrap();
         let sc = scales(&contents);
         let predictor = Predictor::from_contents(&contents, &sc);
         let m = contents.metadata.output_axes.len();
@@ -415,23 +422,8 @@ fn verdicts_along_a_line_are_the_single_answers() {
     // last point instead of searching again; its verdicts must be those of `verdicts` at the
     // same error (up to rounding, which random points do not meet), on lines through the
     // origin and off it, marched forwards, bisected back and forth, and jumping across D.
-    for (task, set) in [
-        (Star::standard(3).unwrap(), lattice::geodesic(1).unwrap()),
-        (
-            Star::standard(6).unwrap(),
-            lattice::lovisolo_with_count(6, 98).unwrap(),
-        ),
-    ] {
+    for (task, contents) in star_3d_and_6d() {
         let dims = task.error_axes().len();
-        let contents = build(
-            &task,
-            &set,
-            RadialSchedule {
-                epsilon: 0.1,
-                max_radius: 2.0,
-            },
-        )
-        .unwrap();
         let sc = scales(&contents);
         let predictor = Predictor::from_contents(&contents, &sc);
         let mut rng = ChaCha8Rng::seed_from_u64(43);
