@@ -495,3 +495,83 @@ fn verdicts_along_a_line_are_the_single_answers() {
         .is_err());
     assert!(predictor.verdicts_on_line(&mut line, 1e308).is_err());
 }
+
+#[test]
+fn outputs_beyond_eight_are_interpolated_like_the_first_eight() {
+    // Up to 8 outputs are summed by code specialised for their count, more by a general loop:
+    // both must give the same bits. A star database's outputs widened to 3M columns (each
+    // column, its double and its negation: exact in floating point), written and mapped.
+    use latticedb::subtask::OutputAxis;
+    let task = Star::standard(3).unwrap();
+    let narrow = build(
+        &task,
+        &lattice::geodesic(1).unwrap(),
+        RadialSchedule {
+            epsilon: 0.1,
+            max_radius: 2.0,
+        },
+    )
+    .unwrap();
+    let m = narrow.metadata.output_axes.len();
+    let wide_m = 3 * m;
+    assert!(
+        m <= 8 && wide_m > 8,
+        "the test needs the narrow database on the specialised path and the wide one beyond \
+         it: M = {m}"
+    );
+    let mut wide = narrow.clone();
+    wide.metadata.output_axes = (0..3)
+        .flat_map(|copy| {
+            narrow
+                .metadata
+                .output_axes
+                .iter()
+                .map(move |axis| OutputAxis::new(&format!("{}-{copy}", axis.name), axis.unit))
+        })
+        .collect();
+    wide.outputs = narrow
+        .outputs
+        .chunks(m)
+        .flat_map(|y| {
+            let doubled = y.iter().map(|v| 2.0 * v);
+            let negated = y.iter().map(|v| -v);
+            y.iter()
+                .copied()
+                .chain(doubled)
+                .chain(negated)
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("wide.ldb");
+    db::write_atomic(&path, &wide).unwrap();
+    let database = Database::open(&path).unwrap();
+    assert_eq!(database.output_dims(), wide_m);
+    let mapped = Predictor::new(&database);
+    let sc = scales(&narrow);
+    let reference = Predictor::from_contents(&narrow, &sc);
+    let mut rng = ChaCha8Rng::seed_from_u64(31);
+    let mut known = 0;
+    for _ in 0..2000 {
+        let x = to_physical(&task, &random_scaled(&mut rng, 3, 2.2));
+        let (a, ya) = reference.predict(&x).unwrap();
+        let (b, yb) = mapped.predict(&x).unwrap();
+        assert_eq!(format!("{a:?}"), format!("{b:?}"));
+        assert_eq!(yb.len(), wide_m);
+        // Bits of finite values; every NaN alike (an unknown output is NaN, negated or not).
+        let bits = |v: &[f64]| {
+            v.iter()
+                .map(|x| if x.is_nan() { u64::MAX } else { x.to_bits() })
+                .collect::<Vec<_>>()
+        };
+        let doubled: Vec<f64> = ya.iter().map(|v| 2.0 * v).collect();
+        let negated: Vec<f64> = ya.iter().map(|v| -v).collect();
+        assert_eq!(bits(&yb[..m]), bits(&ya), "at {x:?}");
+        assert_eq!(bits(&yb[m..2 * m]), bits(&doubled), "at {x:?}");
+        assert_eq!(bits(&yb[2 * m..]), bits(&negated), "at {x:?}");
+        if ya.iter().all(|v| v.is_finite()) {
+            known += 1;
+        }
+    }
+    assert!(known > 1000, "only {known} errors with known outputs");
+}
