@@ -252,6 +252,23 @@ pub enum PredictError {
         /// Directions of the database.
         directions: usize,
     },
+    /// A batch's buffers do not match its errors ([`Predictor::predict_batch`]).
+    #[error(
+        "a batch of {values} error values, {answers} answer slots and {outputs} output values does \
+         not fit the database's {dims} coordinates and {output_dims} outputs per error"
+    )]
+    BatchShape {
+        /// Error coordinates given (a whole number of K-coordinate rows expected).
+        values: usize,
+        /// Answer slots given (one per row expected).
+        answers: usize,
+        /// Output values given (M per row expected).
+        outputs: usize,
+        /// K.
+        dims: usize,
+        /// M.
+        output_dims: usize,
+    },
     /// Location failed (cannot happen for validated input; kept for completeness).
     #[error(transparent)]
     Cells(#[from] CellsError),
@@ -693,6 +710,49 @@ impl<'a> Predictor<'a> {
                 Err(e) => Err(PredictError::from(e.clone())),
             };
         }
+    }
+
+    /// Predicts many errors: `errors` holds K coordinates per error (physical units, row after
+    /// row), row `i`'s answer goes to `out[i]` and its output error to `e_y[i * M..(i + 1) * M]`.
+    /// The answers of [`Self::predict_into`] bit for bit, computed [`GROUP`] rows at a time
+    /// through [`Self::predict_group`]: a 6D cell search spends most of its time waiting for
+    /// memory, and interleaving several lets the waits overlap (10-20 % faster per error than
+    /// one call each on a 6D/1004 database, bench/README.md). A row that cannot be
+    /// predicted (NaN, say) gets its error in `out` and does not stop the others; buffers that
+    /// do not fit the rows are refused as a whole, before anything is written (the output
+    /// values of a row answered with an error are left as they were). Does not
+    /// allocate; for all cores, split the rows into chunks (e.g. rayon's `par_chunks`) and call
+    /// this on each.
+    pub fn predict_batch(
+        &self,
+        errors: &[f64],
+        e_y: &mut [f64],
+        out: &mut [Result<Prediction, PredictError>],
+    ) -> Result<(), PredictError> {
+        let (k, m) = (self.cells.dims, self.output_dims);
+        let rows = errors.len() / k.max(1);
+        if k == 0 || errors.len() % k != 0 || out.len() != rows || e_y.len() != rows * m {
+            return Err(PredictError::BatchShape {
+                values: errors.len(),
+                answers: out.len(),
+                outputs: e_y.len(),
+                dims: k,
+                output_dims: m,
+            });
+        }
+        let mut group = [[0.0f64; MAX_DIMS]; GROUP];
+        for (first, chunk) in (0..rows).step_by(GROUP).zip(errors.chunks(k * GROUP)) {
+            let n = chunk.len() / k;
+            for (row, error) in group.iter_mut().zip(chunk.chunks_exact(k)) {
+                row[..k].copy_from_slice(error);
+            }
+            self.predict_group(
+                &group[..n],
+                &mut e_y[first * m..(first + n) * m],
+                &mut out[first..first + n],
+            );
+        }
+        Ok(())
     }
 
     /// Scales up to [`GROUP`] rows and locates them together; a row that cannot be scaled is

@@ -404,6 +404,50 @@ fn group_answers_are_the_single_answers_bit_for_bit() {
                 assert_eq!(format!("{:?}", verdicts[i]), format!("{expected:?}"));
             }
         }
+        // predict_batch over flat rows, for batch lengths around multiples of GROUP: the same
+        // answers again; buffers that do not fit the rows are refused before anything is
+        // written.
+        let flat: Vec<f64> = rows.iter().flat_map(|r| r[..dims].to_vec()).collect();
+        let placeholder = || Err(PredictError::NonFinite { index: 99 });
+        for n in [1, GROUP - 1, GROUP, GROUP + 1, 2 * GROUP + 3, rows.len()] {
+            let mut e_y = vec![0.0; n * m];
+            let mut out: Vec<_> = (0..n).map(|_| placeholder()).collect();
+            predictor
+                .predict_batch(&flat[..n * dims], &mut e_y, &mut out)
+                .unwrap();
+            for (i, row) in rows[..n].iter().enumerate() {
+                let mut single = vec![0.0; m];
+                let expected = predictor.predict_into(&row[..dims], &mut single);
+                assert_eq!(
+                    format!("{:?}", out[i]),
+                    format!("{expected:?}"),
+                    "row {i} of {n}"
+                );
+                if expected.is_ok() {
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&e_y[i * m..(i + 1) * m]), bits(&single), "row {i}");
+                }
+            }
+        }
+        for (values, answers, outputs) in [
+            (3 * dims + 1, 3, 3 * m),
+            (3 * dims, 2, 3 * m),
+            (3 * dims, 4, 3 * m),
+            (3 * dims, 3, 3 * m - 1),
+            (3 * dims, 3, 3 * m + 1),
+        ] {
+            let mut e_y = vec![7.0; outputs];
+            let mut out: Vec<_> = (0..answers).map(|_| placeholder()).collect();
+            let refused = predictor.predict_batch(&flat[..values], &mut e_y, &mut out);
+            assert!(
+                matches!(refused, Err(PredictError::BatchShape { .. })),
+                "{values} values, {answers} answers, {outputs} outputs: {refused:?}"
+            );
+            assert!(e_y.iter().all(|&v| v == 7.0));
+            assert!(out.iter().all(|o| o == &placeholder()));
+        }
+        let mut none: Vec<Result<_, _>> = Vec::new();
+        predictor.predict_batch(&[], &mut [], &mut none).unwrap();
         // Too small an output buffer is an error for every row, not a short write.
         let mut short = vec![0.0; m];
         let mut out: Vec<_> = (0..2)

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use latticedb::db::Database;
 use latticedb::integrate::{self, Density, Estimator, Gaussian, IntegrationParams};
-use latticedb::predict::{Predictor, Verdict};
+use latticedb::predict::{PredictError, Prediction, Predictor, Verdict};
 use latticedb::subtask::rapier::grasp::Grasp;
 use latticedb::subtask::rapier::place::Place;
 use latticedb::subtask::rapier::ErrorSpace;
@@ -173,10 +173,14 @@ fn print_rates(out: &Value) {
     }
     let b = &out["batch_predict"];
     println!(
-        "  in process: {:.0}/s on 1 thread, {:.0}/s on {} threads",
+        "  in process (predict_batch): {:.0}/s on 1 thread, {:.0}/s on {} threads; one \
+         predict_into per error: {:.0}/s on 1 thread",
         b["in_process_1_thread_per_s"].as_f64().unwrap_or(0.0),
         b["in_process_all_threads_per_s"].as_f64().unwrap_or(0.0),
-        out["threads"]
+        out["threads"],
+        b["in_process_single_calls_1_thread_per_s"]
+            .as_f64()
+            .unwrap_or(0.0),
     );
     println!("\nsuccess probability (6D Gaussian, in process)");
     for (k, v) in out["success_probability"].as_object().into_iter().flatten() {
@@ -250,40 +254,70 @@ fn batch_rates(db: &Database, client: &latticedb_client::Client, quick: bool) ->
         }));
     }
     let predictor = Predictor::new(db);
-    let rows_in: Vec<&[f64]> = errors.chunks_exact(k).collect();
-    let timed = |parallel: bool| -> f64 {
+    let m = db.output_dims();
+    // In process, the rows of the 4096 errors through `predict_batch` (the daemon's path: cell
+    // searches interleaved a group at a time) in chunks of 256, on one thread or on all; and
+    // one `predict_into` call per error on one thread, for comparison.
+    const CHUNK: usize = 256;
+    let batch_chunk =
+        |chunk: &[f64], e_y: &mut Vec<f64>, out: &mut Vec<Result<Prediction, PredictError>>| {
+            let n = chunk.len() / k;
+            e_y.resize(n * m, 0.0);
+            out.resize_with(n, || Err(PredictError::NonFinite { index: 0 }));
+            predictor
+                .predict_batch(chunk, e_y, out)
+                .expect("buffers sized for the chunk");
+            std::hint::black_box(&out);
+        };
+    let timed = |how: InProcess| -> f64 {
         let started = Instant::now();
         let mut done = 0usize;
-        while done < 3 * rows_in.len() || started.elapsed() < window {
-            if parallel {
-                rows_in.par_chunks(256).for_each(|chunk| {
-                    let mut e_y = vec![0.0; db.output_dims()];
-                    for e in chunk {
+        while done < 3 * 4096 || started.elapsed() < window {
+            match how {
+                InProcess::AllThreads => errors.par_chunks(CHUNK * k).for_each(|chunk| {
+                    batch_chunk(chunk, &mut Vec::new(), &mut Vec::new());
+                }),
+                InProcess::OneThread => {
+                    let (mut e_y, mut out) = (Vec::new(), Vec::new());
+                    for chunk in errors.chunks(CHUNK * k) {
+                        batch_chunk(chunk, &mut e_y, &mut out);
+                    }
+                }
+                InProcess::SingleCalls => {
+                    let mut e_y = vec![0.0; m];
+                    for e in errors.chunks_exact(k) {
                         let _ = std::hint::black_box(predictor.predict_into(e, &mut e_y));
                     }
-                });
-            } else {
-                let mut e_y = vec![0.0; db.output_dims()];
-                for e in &rows_in {
-                    let _ = std::hint::black_box(predictor.predict_into(e, &mut e_y));
                 }
             }
-            done += rows_in.len();
+            done += errors.len() / k;
         }
         done as f64 / started.elapsed().as_secs_f64()
     };
     Ok(json!({
         "daemon": rows,
-        "in_process_1_thread_per_s": timed(false),
-        "in_process_all_threads_per_s": timed(true),
+        "in_process_1_thread_per_s": timed(InProcess::OneThread),
+        "in_process_all_threads_per_s": timed(InProcess::AllThreads),
+        "in_process_single_calls_1_thread_per_s": timed(InProcess::SingleCalls),
     }))
 }
 
-/// Interpolant evaluations per second of both estimators, for a Gaussian that keeps most of
-/// its mass inside the sampled region.
+/// How the in-process batch rate is measured.
+#[derive(Clone, Copy)]
+enum InProcess {
+    /// `predict_batch` on one thread.
+    OneThread,
+    /// `predict_batch` on chunks spread over the rayon pool.
+    AllThreads,
+    /// One `predict_into` per error, one thread.
+    SingleCalls,
+}
+
 /// Timed runs of each success-probability estimate; the median is reported.
 const PROBABILITY_RUNS: usize = 5;
 
+/// Interpolant evaluations per second of both estimators, for a Gaussian that keeps most of
+/// its mass inside the sampled region.
 fn probability_rates(db: &Database, quick: bool, threads: usize) -> Result<Value> {
     let k = db.dims();
     let predictor = Predictor::new(db);
