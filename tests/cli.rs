@@ -137,6 +137,25 @@ fn build_info_and_query_work_as_documented() {
     assert_eq!(v["directions"], 42);
     assert_eq!(v["samples"], 1 + 42 * 40);
     assert_eq!(v["generation"], 1);
+    // Where the size goes: 8 words per 3D cell record, M = 3 f64 outputs and one u32 flag per
+    // sample, and the sections (with the header and padding) make the whole file.
+    let file_bytes = std::fs::metadata(&file).unwrap().len();
+    assert_eq!(v["file_bytes"].as_u64(), Some(file_bytes));
+    let sections = v["section_bytes"].as_object().unwrap();
+    assert_eq!(sections.len(), 10);
+    let cells = v["cells"].as_u64().unwrap();
+    assert_eq!(sections["cell_records"].as_u64(), Some(cells * 8 * 4));
+    assert_eq!(
+        sections["sample_outputs"].as_u64(),
+        Some((1 + 42 * 40) * 3 * 8)
+    );
+    assert_eq!(sections["sample_flags"].as_u64(), Some((1 + 42 * 40) * 4));
+    assert_eq!(sections["directions"].as_u64(), Some(42 * 3 * 8));
+    let total: u64 = sections.values().map(|b| b.as_u64().unwrap()).sum();
+    assert!(
+        total < file_bytes && file_bytes - total < 128 + 10 * 32 + 10 * 64,
+        "{total} bytes of sections in a file of {file_bytes}"
+    );
 
     let out = latticedb(&["query", file_arg, "--error", "0.1,0,0", "--json"]);
     assert!(

@@ -83,6 +83,13 @@ pub(crate) fn info_command(args: &InfoArgs) -> Result<()> {
         "generation": database.generation(),
         "created_unix_s": meta.created_unix_s,
         "format_version": db::FORMAT_VERSION,
+        "file_bytes": database.file_bytes(),
+        // Where the size goes: each section's payload (names as in error messages, snake case).
+        "section_bytes": database
+            .section_bytes()
+            .into_iter()
+            .map(|(section, bytes)| (section.name().replace(' ', "_"), json!(bytes)))
+            .collect::<serde_json::Map<_, _>>(),
     });
     print_report(&out, args.json)
 }

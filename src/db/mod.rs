@@ -504,6 +504,19 @@ impl Database {
         bytemuck::cast_slice(&self.map[start..end])
     }
 
+    /// Payload bytes of each section, in file order (the header, the section table and the
+    /// padding to each section's alignment make up the rest of [`Self::file_bytes`]): where a
+    /// file's size goes.
+    pub fn section_bytes(&self) -> Vec<(Section, u64)> {
+        format::SECTIONS
+            .iter()
+            .map(|&section| {
+                let (start, end) = self.plan.range(section);
+                (section, (end - start) as u64)
+            })
+            .collect()
+    }
+
     /// The file this database was read from.
     pub fn path(&self) -> &Path {
         &self.path
