@@ -517,3 +517,39 @@ fn crafted_cells(
     };
     latticedb::cells::Cells::from_ref(&crafted, cells.jitter())
 }
+
+#[test]
+fn a_6d_database_of_1004_directions_fits_in_8_mb() {
+    // The size the daemon maps for the paper's main case: 60-byte cell records and a guide
+    // held to 4 buckets per cell once it outgrows 1 MB (8 below that, as on small lattices).
+    let contents = build(
+        &Star::standard(6).unwrap(),
+        &lattice::lovisolo_with_count(6, 1004).unwrap(),
+        RadialSchedule {
+            epsilon: 0.1,
+            max_radius: 2.0,
+        },
+    )
+    .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("star-6d-1004.ldb");
+    db::write_atomic(&path, &contents).unwrap();
+    let database = Database::open(&path).unwrap();
+    let cells = database.cells().len() as u64;
+    let bytes = |section| {
+        let sections = database.section_bytes();
+        sections
+            .iter()
+            .find(|(s, _)| *s == section)
+            .map(|&(_, b)| b)
+    };
+    assert_eq!(bytes(db::Section::Cells), Some(60 * cells));
+    let guide = bytes(db::Section::Guide).unwrap() / 4;
+    assert!(
+        guide <= 4 * cells && guide > (1 << 18) / 2,
+        "{guide} guide buckets for {cells} cells"
+    );
+    let file = std::fs::metadata(&path).unwrap().len();
+    assert_eq!(file, database.file_bytes() as u64);
+    assert!(file <= 8_000_000, "{file} bytes");
+}

@@ -688,17 +688,36 @@ pub fn locate_brute(cells: &CellsRef<'_>, u: &[f64]) -> Location {
 /// Largest guide: buckets cost 4 bytes each.
 const MAX_GUIDE_BUCKETS: usize = 1 << 22;
 
-/// Guide buckets aimed at per cell (4 bytes each).
+/// Guide buckets aimed at per cell (4 bytes each) while the guide stays small.
 const BUCKETS_PER_CELL: usize = 8;
+
+/// Guide buckets per cell beyond [`SMALL_GUIDE_BUCKETS`].
+const BUCKETS_PER_CELL_LARGE: usize = 4;
+
+/// Up to this many buckets (1 MB) a guide of [`BUCKETS_PER_CELL`] is kept; beyond, a guide of
+/// [`BUCKETS_PER_CELL_LARGE`] (but not less than this). A finer guide starts walks nearer
+/// their cell, but once it outgrows a core's cache its own reads miss like the records': on
+/// the 6D/1004 star database, half the buckets (2 834 352 -> 807 k bytes, the file 9.74 ->
+/// 7.71 MB) cost 2 % more instructions per prediction (3 615 -> 3 695) and no measurable time
+/// (2026-12-16). Small lattices (2D, 3D, 6D/98) keep their guides bit for bit.
+const SMALL_GUIDE_BUCKETS: usize = 1 << 18;
 
 /// Number of guide buckets for a resolution: `2K * resolution^(K-1)`.
 pub fn guide_len(dims: usize, resolution: u32) -> usize {
     2 * dims * (resolution as usize).pow(dims as u32 - 1)
 }
 
-/// The finest guide that stays within [`BUCKETS_PER_CELL`] buckets per cell (and the cap).
+/// The finest guide that stays within the bucket budget: [`BUCKETS_PER_CELL`] per cell for a
+/// small guide, [`BUCKETS_PER_CELL_LARGE`] for a large one (see [`SMALL_GUIDE_BUCKETS`]), and
+/// the cap.
 pub(super) fn choose_guide_resolution(dims: usize, cells: usize) -> u32 {
-    let budget = (BUCKETS_PER_CELL * cells).clamp(64, MAX_GUIDE_BUCKETS);
+    let small = BUCKETS_PER_CELL * cells;
+    let budget = if small <= SMALL_GUIDE_BUCKETS {
+        small
+    } else {
+        (BUCKETS_PER_CELL_LARGE * cells).max(SMALL_GUIDE_BUCKETS)
+    };
+    let budget = budget.clamp(64, MAX_GUIDE_BUCKETS);
     let mut resolution = 1u32;
     while resolution < 64 && guide_len(dims, resolution + 1) <= budget {
         resolution += 1;
