@@ -1,6 +1,8 @@
 //! The .ldb file: round trip, atomic replace, upgrade from format 1, and refusal of every kind of
 //! damaged, crafted or non-regular file; a reader's snapshot survives the file changing.
 
+mod common;
+
 use std::path::Path;
 
 use latticedb::build::build;
@@ -522,22 +524,17 @@ fn crafted_cells(
 fn a_6d_database_of_1004_directions_fits_in_8_mb() {
     // The size the daemon maps for the paper's main case: 60-byte cell records and a guide
     // held to 4 buckets per cell once it outgrows 1 MB (8 below that, as on small lattices).
-    let contents = build(
+    let contents = common::built(
         &Star::standard(6).unwrap(),
         &lattice::lovisolo_with_count(6, 1004).unwrap(),
-        RadialSchedule {
-            epsilon: 0.1,
-            max_radius: 2.0,
-        },
-    )
-    .unwrap();
+        0.1,
+        2.0,
+    );
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("star-6d-1004.ldb");
-    db::write_atomic(&path, &contents).unwrap();
-    let database = Database::open(&path).unwrap();
+    let (path, database) = common::written(dir.path(), "star-6d-1004.ldb", &contents);
     let cells = database.cells().len() as u64;
+    let sections = database.section_bytes();
     let bytes = |section| {
-        let sections = database.section_bytes();
         sections
             .iter()
             .find(|(s, _)| *s == section)

@@ -5,7 +5,7 @@ mod common;
 
 use common::scales;
 use latticedb::build::build;
-use latticedb::db::{self, Contents, Database};
+use latticedb::db::Contents;
 use latticedb::lattice::{self, DirectionSet};
 use latticedb::predict::{PredictError, Predictor, Status};
 use latticedb::radial::RadialSchedule;
@@ -221,19 +221,9 @@ fn bad_input_is_an_error() {
 #[test]
 fn a_mapped_database_predicts_like_the_contents_it_was_written_from() {
     let task = Star::standard(3).unwrap();
-    let contents = build(
-        &task,
-        &lattice::geodesic(1).unwrap(),
-        RadialSchedule {
-            epsilon: 0.1,
-            max_radius: 2.0,
-        },
-    )
-    .unwrap();
+    let contents = common::built(&task, &lattice::geodesic(1).unwrap(), 0.1, 2.0);
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("star3.ldb");
-    db::write_atomic(&path, &contents).unwrap();
-    let database = Database::open(&path).unwrap();
+    let (_, database) = common::written(dir.path(), "star3.ldb", &contents);
     let mapped = Predictor::new(&database);
     let sc = scales(&contents);
     let owned = Predictor::from_contents(&contents, &sc);
@@ -547,15 +537,7 @@ fn outputs_beyond_eight_are_interpolated_like_the_first_eight() {
     // column, its double and its negation: exact in floating point), written and mapped.
     use latticedb::subtask::OutputAxis;
     let task = Star::standard(3).unwrap();
-    let narrow = build(
-        &task,
-        &lattice::geodesic(1).unwrap(),
-        RadialSchedule {
-            epsilon: 0.1,
-            max_radius: 2.0,
-        },
-    )
-    .unwrap();
+    let narrow = common::built(&task, &lattice::geodesic(1).unwrap(), 0.1, 2.0);
     let m = narrow.metadata.output_axes.len();
     let wide_m = 3 * m;
     assert!(
@@ -587,9 +569,7 @@ fn outputs_beyond_eight_are_interpolated_like_the_first_eight() {
         })
         .collect();
     let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("wide.ldb");
-    db::write_atomic(&path, &wide).unwrap();
-    let database = Database::open(&path).unwrap();
+    let (_, database) = common::written(dir.path(), "wide.ldb", &wide);
     assert_eq!(database.output_dims(), wide_m);
     let mapped = Predictor::new(&database);
     let sc = scales(&narrow);

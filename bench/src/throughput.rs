@@ -269,14 +269,16 @@ fn batch_rates(db: &Database, client: &latticedb_client::Client, quick: bool) ->
                 .expect("buffers sized for the chunk");
             std::hint::black_box(&out);
         };
+    let rows_in = errors.len() / k;
     let timed = |how: InProcess| -> f64 {
         let started = Instant::now();
         let mut done = 0usize;
-        while done < 3 * 4096 || started.elapsed() < window {
+        while done < 3 * rows_in || started.elapsed() < window {
             match how {
-                InProcess::AllThreads => errors.par_chunks(CHUNK * k).for_each(|chunk| {
-                    batch_chunk(chunk, &mut Vec::new(), &mut Vec::new());
-                }),
+                InProcess::AllThreads => errors.par_chunks(CHUNK * k).for_each_init(
+                    || (Vec::new(), Vec::new()),
+                    |(e_y, out), chunk| batch_chunk(chunk, e_y, out),
+                ),
                 InProcess::OneThread => {
                     let (mut e_y, mut out) = (Vec::new(), Vec::new());
                     for chunk in errors.chunks(CHUNK * k) {
@@ -290,7 +292,7 @@ fn batch_rates(db: &Database, client: &latticedb_client::Client, quick: bool) ->
                     }
                 }
             }
-            done += errors.len() / k;
+            done += rows_in;
         }
         done as f64 / started.elapsed().as_secs_f64()
     };
