@@ -333,11 +333,7 @@ fn star_3d_and_6d() -> Vec<(Star, Contents)> {
     ]
     .into_iter()
     .map(|(task, set)| {
-        let schedule = RadialSchedule {
-            epsilon: 0.1,
-            max_radius: 2.0,
-        };
-        let contents = build(&task, &set, schedule).unwrap();
+        let contents = common::built(&task, &set, 0.1, 2.0);
         (task, contents)
     })
     .collect()
