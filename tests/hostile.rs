@@ -2,8 +2,9 @@
 //! attacker or a careless administrator would try it: forged counts and iceoryx2 header fields
 //! get an error status while other clients' answers stay bit-identical; a served file written
 //! in place, truncated and deleted changes no answer until a valid file is renamed in; FIFOs,
-//! directories and devices are refused at once; 100 clients against 64 places get 64 served and
-//! 36 told the daemon is full; a running client rides through a daemon restart.
+//! directories and devices are refused at once; 100 clients against 64 places get 64 served
+//! (busy, on a small host, yet keeping their places) and 36 told the daemon is full; a running
+//! client rides through a daemon restart.
 
 mod common;
 
@@ -397,55 +398,57 @@ fn fifos_directories_and_devices_are_refused_at_once() {
 }
 
 #[test]
-fn a_hundred_clients_against_sixty_four_places_are_served_or_refused_clearly() {
+fn a_hundred_clients_against_sixty_four_places_get_sixty_four_served() {
     let daemon = Daemon::start("place-2d-12.ldb", "crowd", &[]);
-    daemon.connect();
-    // Each client holds its place for a few seconds (a long --repeat); all start at once.
-    let children: Vec<_> = (0..100)
+    let db = Arc::new(Database::open(&daemon.path).unwrap());
+    let error = [0.001, 0.001];
+    assert!(same(
+        &db,
+        &error,
+        &daemon.connect().predict(&error).unwrap()
+    ));
+    // A hundred clients, each its own iceoryx2 node as a robot process would be, start at once.
+    // The admitted ones predict as fast as they can (64 busy clients on a small host: their
+    // first probes and requests may wait for seconds) and hold their places until every client
+    // has tried, so exactly 64 are served and the other 36 are told the daemon is full.
+    const CROWD: usize = 100;
+    let tried = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let start = Arc::new(std::sync::Barrier::new(CROWD));
+    let clients: Vec<_> = (0..CROWD)
         .map(|_| {
-            common::command(&[
-                "query",
-                &daemon.name,
-                "--error",
-                "0.001,0.001",
-                "--repeat",
-                "60000",
-                "--json",
-            ])
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::piped())
-            .spawn()
-            .unwrap()
+            let (name, tried, start, db) = (
+                daemon.name.clone(),
+                tried.clone(),
+                start.clone(),
+                db.clone(),
+            );
+            std::thread::spawn(move || -> Result<u64, String> {
+                start.wait();
+                let client = Client::connect_with_timeout(&name, Duration::from_secs(60));
+                tried.fetch_add(1, Ordering::SeqCst);
+                let client = client.map_err(|e| e.to_string())?;
+                let mut answered = 0u64;
+                while answered == 0 || tried.load(Ordering::SeqCst) < CROWD {
+                    let got = client
+                        .predict(&error)
+                        .map_err(|e| format!("served, then: {e}"))?;
+                    if !same(&db, &error, &got) {
+                        return Err(format!("served, then a wrong answer: {got:?}"));
+                    }
+                    answered += 1;
+                }
+                Ok(answered)
+            })
         })
         .collect();
-    let started = Instant::now();
-    let mut served = 0;
-    let mut refused = Vec::new();
-    for child in children {
-        let out = child.wait_with_output().unwrap();
-        if out.status.success() {
-            served += 1;
-        } else {
-            refused.push((
-                started.elapsed(),
-                String::from_utf8_lossy(&out.stderr).into_owned(),
-            ));
-        }
-    }
-    // Every client is served or refused with the limit named, and no more than 64 are served
-    // while all hold on. Usually exactly 64 are: but a client admitted while the host is
-    // overloaded (100 processes starting on 2 cores) whose first info probe (250 ms) goes
-    // unanswered gives its place back, retries and may then find the daemon full (seen on a
-    // 2-core AMD EPYC VM: 52 served, 48 refused with "full at 64 clients"), so the count is
-    // bounded here and the limit itself is checked exactly below.
-    assert_eq!(served + refused.len(), 100);
-    assert!(
-        (1..=64).contains(&served),
-        "{served} served; refused: {refused:?}"
-    );
-    for (_, message) in &refused {
+    let outcomes: Vec<Result<u64, String>> =
+        clients.into_iter().map(|c| c.join().unwrap()).collect();
+    let served = outcomes.iter().filter(|o| o.is_ok()).count();
+    let refused: Vec<&String> = outcomes.iter().filter_map(|o| o.as_ref().err()).collect();
+    for message in &refused {
         assert!(message.contains("full at 64 clients"), "{message}");
     }
+    assert_eq!(served, 64, "refused: {refused:?}");
     // With every place taken, one more client is refused at once.
     let holders: Vec<Client> = (0..64).map(|_| daemon.connect()).collect();
     let t = Instant::now();
@@ -454,6 +457,75 @@ fn a_hundred_clients_against_sixty_four_places_are_served_or_refused_clearly() {
     assert!(err.to_string().contains("full at 64 clients"), "{err}");
     drop(holders);
     assert!(daemon.connect().predict(&[0.001, 0.001]).is_ok());
+    daemon.terminate();
+}
+
+/// Sends `signal` (STOP, CONT) to the daemon's process.
+fn signal(daemon: &Daemon, signal: &str) {
+    let status = std::process::Command::new("kill")
+        .arg(format!("-{signal}"))
+        .arg(daemon.child.id().to_string())
+        .status()
+        .unwrap();
+    assert!(status.success(), "kill -{signal}");
+}
+
+#[test]
+fn clients_of_a_stalled_daemon_keep_their_places_and_get_their_answers() {
+    // Two places; a stopped daemon is alive but answers nothing, as an overloaded one would.
+    let daemon = Daemon::start("place-2d-12.ldb", "stalled", &["--max-clients", "2"]);
+    let db = Arc::new(Database::open(&daemon.path).unwrap());
+    let error = [0.001, 0.001];
+    let a = daemon.connect();
+    assert!(same(&db, &error, &a.predict(&error).unwrap()));
+    signal(&daemon, "STOP");
+    // B connects to the stopped daemon: its probe goes unanswered until the daemon runs again.
+    let b = {
+        let (name, db) = (daemon.name.clone(), db.clone());
+        std::thread::spawn(move || -> Result<(), String> {
+            let b = Client::connect_with_timeout(&name, Duration::from_secs(30))
+                .map_err(|e| e.to_string())?;
+            let got = b.predict(&error).map_err(|e| e.to_string())?;
+            if !same(&db, &error, &got) {
+                return Err(format!("wrong answer {got:?}"));
+            }
+            Ok(())
+        })
+    };
+    std::thread::sleep(Duration::from_millis(1000));
+    // A and B hold both places all along: a third client is refused at once.
+    let t = Instant::now();
+    let err = Client::connect_with_timeout(&daemon.name, Duration::from_secs(5)).unwrap_err();
+    assert!(err.to_string().contains("full at 2 clients"), "{err}");
+    assert!(
+        t.elapsed() < Duration::from_millis(500),
+        "{:?}",
+        t.elapsed()
+    );
+    let resume = std::thread::spawn({
+        let pid = daemon.child.id();
+        move || {
+            std::thread::sleep(Duration::from_millis(2500));
+            std::process::Command::new("kill")
+                .args(["-CONT", &pid.to_string()])
+                .status()
+                .unwrap()
+        }
+    });
+    // A asks the stopped daemon: unanswered for longer than RESEND_AFTER, yet A keeps its
+    // connection (a fresh one would find no free place) and gets its answer once it runs.
+    let asked = Instant::now();
+    let got = a.predict(&error).unwrap();
+    assert!(
+        asked.elapsed() > latticedb_client::RESEND_AFTER,
+        "{:?}",
+        asked.elapsed()
+    );
+    assert!(same(&db, &error, &got));
+    assert!(resume.join().unwrap().success());
+    b.join().unwrap().unwrap();
+    // And the daemon serves on: one more query from each side of the wait.
+    assert!(same(&db, &error, &a.predict(&error).unwrap()));
     daemon.terminate();
 }
 

@@ -500,6 +500,11 @@ pub fn layouts() -> Vec<contract::Layout> {
     ]
 }
 
+/// The iceoryx2 node name of the daemon's serving nodes. A client that waits long for an answer
+/// looks for a live node of this name among its service's nodes: there is one while the daemon
+/// that admitted it runs (it is overloaded, not gone).
+pub const DAEMON_NODE_NAME: &str = "latticedb-daemon";
+
 /// The service name of `kind` (`info`, `predict`, `batch`, `probability`,
 /// `probability-empirical`, `doorbell`, `doorbell-probability`) for database `name`.
 pub fn service_name(name: &str, kind: &str) -> String {

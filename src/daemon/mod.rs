@@ -149,6 +149,9 @@ pub enum IpcError {
     /// A service name.
     #[error(transparent)]
     Name(#[from] iceoryx2::service::service_name::ServiceNameError),
+    /// Naming a node.
+    #[error("node name: {0:?}")]
+    NodeName(#[from] iceoryx2::prelude::SemanticStringError),
     /// Opening or creating a request-response service.
     #[error(transparent)]
     RequestResponse(

@@ -69,7 +69,18 @@ fn doorbell(
         .map_err(ipc(name))
 }
 
-/// A database's handler: answers everything waiting for it, returns how many.
+/// How many requests of one service a handler answers per round before it turns to the next
+/// service (and the next database): without a bound, clients that keep one service busy (64
+/// predicting as fast as they can) would starve the others, and a new client's first `info`
+/// would go unanswered. About a millisecond of work each.
+const CHEAP_PER_ROUND: usize = 256;
+/// Batches of up to 1024 errors, a millisecond or two each.
+const BATCHES_PER_ROUND: usize = 1;
+/// Success probabilities, milliseconds each.
+const PROBABILITIES_PER_ROUND: usize = 1;
+
+/// A database's handler: answers what is waiting for it, up to a bound per service, and returns
+/// how many.
 type Handler = Box<dyn FnMut() -> Result<usize, DaemonError>>;
 
 fn cheap_handler(
@@ -113,21 +124,30 @@ fn cheap_handler(
     let mut answers_buffer: Vec<wire::PredictResponse> = Vec::with_capacity(wire::BATCH_CAPACITY);
     Ok(Box::new(move || {
         let mut handled = 0;
-        while let Some(request) = info.receive().map_err(ipc("info receive"))? {
+        for _ in 0..CHEAP_PER_ROUND {
+            let Some(request) = info.receive().map_err(ipc("info receive"))? else {
+                break;
+            };
             let loaded = s.get();
             if let Err(e) = request.send_copy(answers::info(&loaded.db, request.payload())) {
                 warn!("info response not delivered: {e:?}");
             }
             handled += 1;
         }
-        while let Some(request) = predict.receive().map_err(ipc("predict receive"))? {
+        for _ in 0..CHEAP_PER_ROUND {
+            let Some(request) = predict.receive().map_err(ipc("predict receive"))? else {
+                break;
+            };
             let loaded = s.get();
             if let Err(e) = request.send_copy(answers::predict(&loaded.db, request.payload())) {
                 warn!("predict response not delivered: {e:?}");
             }
             handled += 1;
         }
-        while let Some(request) = batch.receive().map_err(ipc("batch receive"))? {
+        for _ in 0..BATCHES_PER_ROUND {
+            let Some(request) = batch.receive().map_err(ipc("batch receive"))? else {
+                break;
+            };
             let loaded = s.get();
             answers::batch(
                 &loaded.db,
@@ -184,7 +204,10 @@ fn probability_handler(
     let max_samples = limits.max_samples;
     Ok(Box::new(move || {
         let mut handled = 0;
-        while let Some(request) = server.receive().map_err(ipc("probability receive"))? {
+        for _ in 0..PROBABILITIES_PER_ROUND {
+            let Some(request) = server.receive().map_err(ipc("probability receive"))? else {
+                break;
+            };
             let loaded = s.get();
             let response = answers::probability(&loaded, request.payload(), max_samples);
             if let Err(e) = request.send_copy(response) {
@@ -192,10 +215,13 @@ fn probability_handler(
             }
             handled += 1;
         }
-        while let Some(request) = empirical
-            .receive()
-            .map_err(ipc("empirical probability receive"))?
-        {
+        for _ in 0..PROBABILITIES_PER_ROUND {
+            let Some(request) = empirical
+                .receive()
+                .map_err(ipc("empirical probability receive"))?
+            else {
+                break;
+            };
             let loaded = s.get();
             let response = answers::empirical(&loaded, request.payload());
             if let Err(e) = request.send_copy(response) {
@@ -216,7 +242,9 @@ pub(super) fn serve_role(
     stop: &AtomicBool,
     ready: &Barrier,
 ) -> Result<(), DaemonError> {
+    let node_name = NodeName::new(wire::DAEMON_NODE_NAME).map_err(ipc("the node name"))?;
     let node = NodeBuilder::new()
+        .name(&node_name)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(ipc("creating the node"))?;

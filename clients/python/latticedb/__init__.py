@@ -35,10 +35,14 @@ __all__ = [
 _PREDICT_REQUEST = np.dtype(wire.PredictRequest)
 _PREDICT_RESPONSE = np.dtype(wire.PredictResponse)
 
-# How long a cheap request may go unanswered before the client tries a fresh connection (a
-# restarted daemon) and sends it once more; the longest pause between connection attempts.
+# How long a cheap request may go unanswered before the client asks whether its daemon still
+# runs: if so (an overloaded host) it keeps its connection, and its place, and waits on; if not
+# (a restarted daemon) it tries a fresh connection and sends the request once more. The longest
+# pause between connection attempts.
 RESEND_AFTER_S = 1.5
 MAX_BACKOFF_S = 0.2
+# The node name of the daemon's serving nodes (latticedb_ipc_types::DAEMON_NODE_NAME).
+DAEMON_NODE_NAME = "latticedb-daemon"
 
 
 def _variant(error):
@@ -174,7 +178,7 @@ class Client:
         while True:
             left = max(timeout_s - (time.monotonic() - started), 0.001)
             try:
-                self._open(min(probe, left))
+                self._open(min(probe, left), started + timeout_s)
                 return
             except _Retry as why:
                 if time.monotonic() - started >= timeout_s:
@@ -185,8 +189,12 @@ class Client:
                 time.sleep(min(pause, max(timeout_s - (time.monotonic() - started), 0)))
                 pause, probe = min(pause * 2, MAX_BACKOFF_S), min(probe * 2, 1.0)
 
-    def _open(self, probe_s):
+    def _open(self, probe_s, deadline):
+        """Opens a connection and probes it with `info`. A probe unanswered while a daemon
+        node of the service is alive (an overloaded host) is sent again on the same connection
+        until `deadline`, so an admitted client keeps its place."""
         self._ports = {}
+        self._daemon_nodes = set()
         self._node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
         try:
             service = self._service("info", wire.InfoRequest, wire.InfoResponse)
@@ -199,6 +207,7 @@ class Client:
                     f"client's (version {wire.LAYOUT_VERSION}): {_variant(e)}"
                 ) from None
             raise _Retry(_variant(e)) from None
+        self._info_service = service
         try:
             self._info = service.client_builder().create()
         except iox2.ClientCreateError as e:
@@ -210,13 +219,41 @@ class Client:
         except (iox2.EventOpenError, iox2.NotifierCreateError) as e:
             raise _Retry(f"doorbell: {_variant(e)}") from None
         self._doorbell_probability = None
-        try:
-            self.dims = self.info(probe_s).dims
-        except TimeoutError:
-            raise _Retry(
-                "services found, but no daemon answered (stale ones of a killed daemon, or one "
-                "still starting)"
-            ) from None
+        while True:
+            try:
+                self.dims = self.info(probe_s).dims
+                self._daemon_nodes = self._live_daemon_nodes()
+                return
+            except TimeoutError:
+                if not self._live_daemon_nodes():
+                    raise _Retry(
+                        "services found, but no daemon answered (stale ones of a killed daemon, "
+                        "or one still starting)"
+                    ) from None
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise _Retry(
+                        "its daemon is running but answered nothing (an overloaded host?)"
+                    ) from None
+                probe_s = min(probe_s * 2, 1.0, left)
+
+    def _live_daemon_nodes(self):
+        """The ids of the live daemon nodes among the info service's nodes."""
+        live = set()
+        for state in self._info_service.nodes:
+            if not isinstance(state, iox2.NodeState.Alive):
+                continue
+            view = state._0
+            details = view.details
+            if details is not None and details.name.as_str() == DAEMON_NODE_NAME:
+                live.add(str(view.id))
+        return live
+
+    def _daemon_alive(self):
+        """Whether a daemon node that was there when this connection was opened still runs
+        (a daemon killed and restarted is another node: a request sent to the old one is
+        lost)."""
+        return bool(self._daemon_nodes & self._live_daemon_nodes())
 
     def _service_name(self, kind):
         return iox2.ServiceName.new(f"latticedb/{self.name}/{kind}")
@@ -263,14 +300,18 @@ class Client:
 
     def _request(self, send, timeout_s, resend_after_s=RESEND_AFTER_S):
         """Sends with `send()` (which returns a pending response and rings the doorbell) and
-        waits; unanswered after `resend_after_s`, opens a fresh connection (a restarted daemon)
-        and sends once more there."""
+        waits; unanswered after `resend_after_s`, waits on if the daemon it went to still runs
+        (an overloaded host), and otherwise opens a fresh connection (a restarted daemon) and
+        sends once more there."""
+        pending = send()
         try:
-            return self._wait(send(), min(resend_after_s, timeout_s))
+            return self._wait(pending, min(resend_after_s, timeout_s))
         except TimeoutError:
             if resend_after_s >= timeout_s:
                 raise
         left = timeout_s - resend_after_s
+        if self._daemon_alive():
+            return self._wait(pending, left)
         self._open_within(left)
         return self._wait(send(), left)
 

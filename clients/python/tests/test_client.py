@@ -6,7 +6,9 @@ import json
 import math
 import os
 import shutil
+import signal
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -185,3 +187,56 @@ def test_an_empirical_set_equals_the_file_based_integration(served, tmp_path):
     with pytest.raises(latticedb.DaemonError) as e:
         client.success_probability_empirical([[0.0, math.inf, 0.0]])
     assert e.value.status == 2
+
+
+def test_clients_of_a_stalled_daemon_keep_their_places_and_get_their_answers(tmp_path):
+    # Two places; a stopped daemon is alive but answers nothing, as an overloaded one would.
+    name = f"py{os.getpid()}-stalled"
+    path = tmp_path / f"{name}.ldb"
+    shutil.copy(ROOT / "data" / "grasp-3d-42.ldb", path)
+    daemon = subprocess.Popen(
+        [BIN, "serve", str(path), "--max-clients", "2"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        error = [0.01, 0.005, 0.0]
+        a = latticedb.Client(name, timeout_s=20.0)
+        before = a.predict(error)
+        daemon.send_signal(signal.SIGSTOP)
+        # B connects to the stopped daemon: its probe goes unanswered until the daemon runs.
+        b_result = {}
+
+        def connect_b():
+            try:
+                b = latticedb.Client(name, timeout_s=30.0)
+                b_result["prediction"] = b.predict(error)
+            except Exception as e:  # reported below
+                b_result["error"] = e
+
+        b = threading.Thread(target=connect_b)
+        b.start()
+        time.sleep(1.0)
+        # A and B hold both places all along: a third client is refused at once.
+        started = time.monotonic()
+        with pytest.raises(latticedb.Full, match="full at 2 clients"):
+            latticedb.Client(name, timeout_s=5.0)
+        assert time.monotonic() - started < 0.5
+        resume = threading.Timer(2.5, lambda: daemon.send_signal(signal.SIGCONT))
+        resume.start()
+        # A asks the stopped daemon: unanswered for longer than RESEND_AFTER_S, yet it keeps
+        # its connection (a fresh one would find no free place) and gets its answer.
+        asked = time.monotonic()
+        after = a.predict(error)
+        assert time.monotonic() - asked > latticedb.RESEND_AFTER_S
+        resume.join()
+        b.join()
+        assert "error" not in b_result, b_result
+        for p in (after, b_result["prediction"]):
+            assert p.success == before.success
+            assert p.margin_lattice_units == before.margin_lattice_units
+            assert np.array_equal(p.e_y, before.e_y)
+    finally:
+        daemon.send_signal(signal.SIGCONT)
+        daemon.terminate()
+        assert daemon.wait(timeout=20) == 0

@@ -14,20 +14,24 @@
 //!
 //! Connecting opens only the `info` service: it is the admission ticket (a daemon full at its
 //! client limit refuses it at once, [`ClientError::Full`]), and every other service is opened
-//! the first time it is used. A request that goes unanswered for a while (a daemon killed and
-//! restarted) is sent once more on a fresh connection, so a long-running client rides through a
-//! daemon restart.
+//! the first time it is used. A request that goes unanswered for a while by a daemon that is no
+//! longer running (killed and restarted) is sent once more on a fresh connection, so a
+//! long-running client rides through a daemon restart; one unanswered by a daemon that still
+//! runs (an overloaded host) is waited for on the same connection, so the client keeps its
+//! place.
 
 #![warn(missing_docs)]
 
 use std::cell::{OnceCell, RefCell};
 use std::time::{Duration, Instant};
 
+use iceoryx2::node::NodeView;
 use iceoryx2::port::client::Client as IpcClient;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::request_response::RequestResponseOpenError;
 use iceoryx2::service::port_factory::client::ClientCreateError;
+use iceoryx2::service::port_factory::request_response::PortFactory as RequestResponseService;
 use latticedb_ipc_types as wire;
 
 pub use wire::Status;
@@ -143,9 +147,11 @@ pub const SPIN_FOR: Duration = Duration::from_micros(10);
 /// How long a waiting call yields its core before it starts sleeping.
 pub const YIELD_FOR: Duration = Duration::from_millis(2);
 
-/// How long a cheap request (info, predict, batch) may go unanswered before the client tries a
-/// fresh connection and sends it again (once): far beyond any answer of a live daemon (tens of
-/// microseconds to milliseconds), short enough to ride through a restart.
+/// How long a cheap request (info, predict, batch) may go unanswered before the client asks
+/// whether its daemon still runs: if it does (an overloaded host), the client keeps its place
+/// and waits on; if not, it tries a fresh connection and sends the request again (once). Far
+/// beyond any answer of a live daemon (tens of microseconds to milliseconds), short enough to
+/// ride through a restart.
 pub const RESEND_AFTER: Duration = Duration::from_millis(1500);
 
 /// Longest pause between two connection attempts.
@@ -334,11 +340,19 @@ impl Probability {
 }
 
 type Port<Req, Resp> = IpcClient<ipc::Service, Req, (), Resp, ()>;
+type InfoService =
+    RequestResponseService<ipc::Service, wire::InfoRequest, (), wire::InfoResponse, ()>;
 
 /// The ports of one connection to the daemon: `info` and its doorbell from the start, the
 /// others when first used.
 struct Connection {
     info: Port<wire::InfoRequest, wire::InfoResponse>,
+    /// The info service itself: its servers say which daemon this connection talks to.
+    info_service:
+        RequestResponseService<ipc::Service, wire::InfoRequest, (), wire::InfoResponse, ()>,
+    /// The nodes of the servers that were there when this connection was opened: the daemon
+    /// its requests go to.
+    daemon_nodes: Vec<iceoryx2::identifiers::UniqueNodeId>,
     doorbell: Notifier<ipc::Service>,
     predict: OnceCell<Port<wire::PredictRequest, wire::PredictResponse>>,
     batch: OnceCell<Port<wire::BatchRequest, [wire::PredictResponse]>>,
@@ -403,8 +417,11 @@ impl Connection {
             .map_err(|e| ClientError::BadInput(format!("database name {}: {e:?}", shown(name))))
     }
 
-    /// Opens a connection and probes it with `info` (answered only by a live daemon).
-    fn open(name: &str, probe: Duration) -> Result<(Connection, Info), Attempt> {
+    /// Opens a connection and probes it with `info` (answered only by a live daemon). A probe
+    /// that goes unanswered while the daemon's process is alive (an overloaded host) is sent
+    /// again on the same connection until `deadline`, so an admitted client keeps its place;
+    /// one unanswered by a dead daemon's stale services is a retry.
+    fn open(name: &str, probe: Duration, deadline: Instant) -> Result<(Connection, Info), Attempt> {
         let node = NodeBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
@@ -437,6 +454,7 @@ impl Connection {
             Err(e) => return Err(Attempt::Retry(format!("{e:?}"))),
         };
         let limit = service.static_config().max_clients();
+        let daemon_nodes = server_nodes(&service);
         let info = match service.client_builder().create() {
             Ok(c) => c,
             Err(ClientCreateError::ExceedsMaxSupportedClients) => {
@@ -457,6 +475,8 @@ impl Connection {
             .map_err(|e| Attempt::Retry(format!("doorbell: {e:?}")))?;
         let connection = Connection {
             info,
+            info_service: service,
+            daemon_nodes,
             doorbell,
             predict: OnceCell::new(),
             batch: OnceCell::new(),
@@ -466,14 +486,55 @@ impl Connection {
             name: name.to_string(),
             node,
         };
-        match connection.info_within(probe) {
-            Ok(info) => Ok((connection, info)),
-            Err(ClientError::Timeout(_)) => Err(Attempt::Retry(
-                "services found, but no daemon answered (stale ones of a killed daemon, or one still starting)".into(),
-            )),
-            Err(e @ ClientError::Refused(_)) => Err(Attempt::Fail(e)),
-            Err(e) => Err(Attempt::Retry(e.to_string())),
+        let mut probe = probe;
+        let mut connection = connection;
+        loop {
+            match connection.info_within(probe) {
+                Ok(info) => {
+                    // The daemon that answered is among the servers there now.
+                    connection.daemon_nodes = server_nodes(&connection.info_service);
+                    return Ok((connection, info));
+                }
+                Err(ClientError::Timeout(_)) => {
+                    connection.daemon_nodes = server_nodes(&connection.info_service);
+                    if !connection.daemon_alive() {
+                        return Err(Attempt::Retry(
+                            "services found, but no daemon answered (stale ones of a killed daemon, or one still starting)".into(),
+                        ));
+                    }
+                    let left = deadline.saturating_duration_since(Instant::now());
+                    if left.is_zero() {
+                        return Err(Attempt::Retry(
+                            "its daemon is running but answered nothing (an overloaded host?)"
+                                .into(),
+                        ));
+                    }
+                    probe = (probe * 2).min(Duration::from_secs(1)).min(left);
+                }
+                Err(e @ ClientError::Refused(_)) => return Err(Attempt::Fail(e)),
+                Err(e) => return Err(Attempt::Retry(e.to_string())),
+            }
         }
+    }
+
+    /// Whether the daemon this connection talks to still runs: one of the servers recorded when
+    /// it was opened belongs to a node whose process is alive. A daemon killed and restarted
+    /// is another node, so a request sent to the old one is known lost.
+    fn daemon_alive(&self) -> bool {
+        if self.daemon_nodes.is_empty() {
+            return false;
+        }
+        let mut alive = false;
+        let _ = Node::<ipc::Service>::list(self.node.config(), |state| {
+            if let NodeState::Alive(view) = &state {
+                if self.daemon_nodes.contains(view.id()) {
+                    alive = true;
+                    return CallbackProgression::Stop;
+                }
+            }
+            CallbackProgression::Continue
+        });
+        alive
     }
 
     fn info_within(&self, timeout: Duration) -> Result<Info, ClientError> {
@@ -548,6 +609,16 @@ impl Connection {
             .map_err(|e| missing(format!("{e:?}")))?;
         Ok(self.doorbell_probability.get_or_init(|| notifier))
     }
+}
+
+/// The nodes of the info service's servers.
+fn server_nodes(service: &InfoService) -> Vec<iceoryx2::identifiers::UniqueNodeId> {
+    let mut nodes = Vec::new();
+    service.dynamic_config().list_servers(|server| {
+        nodes.push(server.node_id);
+        CallbackProgression::Continue
+    });
+    nodes
 }
 
 /// Waits for `poll` to yield: spins for up to [`SPIN_FOR`] (a predict is answered within that
@@ -635,7 +706,11 @@ impl Client {
         let mut probe = Duration::from_millis(250);
         loop {
             let left = timeout.saturating_sub(started.elapsed());
-            match Connection::open(name, probe.min(left).max(Duration::from_millis(1))) {
+            match Connection::open(
+                name,
+                probe.min(left).max(Duration::from_millis(1)),
+                started + timeout,
+            ) {
                 Ok(done) => return Ok(done),
                 Err(Attempt::Fail(e)) => return Err(e),
                 Err(Attempt::Retry(why)) => {
@@ -675,19 +750,24 @@ impl Client {
         send: impl Fn(&Connection) -> Result<P, ClientError>,
         poll: impl Fn(&P) -> Result<Option<T>, ClientError>,
     ) -> Result<T, ClientError> {
-        let first = {
+        {
             let connection = self.connection.borrow();
             let pending = send(&connection)?;
             match wait(resend_after.min(timeout), yield_for, || poll(&pending)) {
-                Err(ClientError::Timeout(_)) if resend_after < timeout => None,
-                done => Some(done),
+                Err(ClientError::Timeout(_)) if resend_after < timeout => {
+                    // Unanswered, but the daemon it went to still runs (an overloaded host):
+                    // keep this connection, its place and its request, and wait on.
+                    if connection.daemon_alive() {
+                        let left = timeout.saturating_sub(resend_after);
+                        return wait(left, yield_for, || poll(&pending))
+                            .map_err(|_| ClientError::Timeout(timeout));
+                    }
+                }
+                done => return done,
             }
-        };
-        if let Some(done) = first {
-            return done;
         }
-        // Unanswered: a daemon restart is the likely cause. A fresh connection that answers
-        // info is a live daemon; send once more there.
+        // Unanswered by a daemon that is gone: a restart is the likely cause. A fresh
+        // connection that answers info is a live daemon; send once more there.
         let left = timeout.saturating_sub(resend_after);
         let (connection, _) = Client::open_within(&self.name, left)?;
         *self.connection.borrow_mut() = connection;
