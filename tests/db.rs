@@ -441,6 +441,28 @@ fn crafted_files_with_valid_checksums_are_refused() {
         }),
         "do not share the face",
     );
+    // A neighbour that shares the face but names another cell in its place (cell 0 is checked
+    // first, so its complaint is the one reported).
+    refused(
+        "neighbour not named back",
+        open_crafted(|c| {
+            let view = c.cells.as_ref();
+            let words = latticedb::cells::record_words(view.dims);
+            let mut records = view.records.to_vec();
+            let other = view.cell_neighbours(0)[0] as usize;
+            let slot = view
+                .cell_neighbours(other)
+                .iter()
+                .position(|&x| x == 0)
+                .unwrap();
+            let elsewhere = (1..view.len())
+                .find(|&x| x != other && !view.cell_neighbours(other).contains(&(x as u32)))
+                .unwrap();
+            records[other * words + view.dims + slot] = elsewhere as u32;
+            c.cells = crafted_cells(&c.cells, Some(records), None);
+        }),
+        "does not name its neighbour 0 back",
+    );
     // Cells whose corners are other directions than they were built on (two swapped): the
     // structure holds, the geometry does not (the stored normals no longer fit the corners).
     refused(

@@ -14,7 +14,7 @@
 //!   origin is a convex polytope, so every ray leaves it through exactly one cell and the walk
 //!   finds it.
 //!
-//! Cost: one K x K elimination and K dot products per cell, on all cores.
+//! Cost: one K x K elimination and K dot products per cell, on all cores from 2048 cells.
 
 use rayon::prelude::*;
 
@@ -32,13 +32,21 @@ const CONVEXITY_SLACK: f64 = 1e-9;
 /// largest coordinate: f32 rounding is 6e-8.
 const NORMAL_ROUNDING: f64 = 1e-6;
 
+/// From how many cells the geometry is checked on all cores.
+const PARALLEL_FROM_CELLS: usize = 2048;
+
 /// Checks `cells` (see the module documentation); the message names the first problem found.
 pub fn validate(cells: &CellsRef<'_>) -> Result<(), String> {
     structure(cells)?;
-    match (0..cells.len())
-        .into_par_iter()
-        .find_map_first(|cell| geometry(cells, cell).err())
-    {
+    // A few thousand cells are checked in less time than handing them to the thread pool takes.
+    let first_problem = if cells.len() < PARALLEL_FROM_CELLS {
+        (0..cells.len()).find_map(|cell| geometry(cells, cell).err())
+    } else {
+        (0..cells.len())
+            .into_par_iter()
+            .find_map_first(|cell| geometry(cells, cell).err())
+    };
+    match first_problem {
         Some(detail) => Err(detail),
         None => Ok(()),
     }
@@ -124,8 +132,40 @@ fn structure(cells: &CellsRef<'_>) -> Result<(), String> {
 
 /// Adjacency and geometry of one cell (indices already checked).
 fn geometry(cells: &CellsRef<'_>, cell: usize) -> Result<(), String> {
-    let k = cells.dims;
-    let own = cells.cell_corners(cell);
+    match cells.dims {
+        2 => geometry_k::<2>(cells, cell),
+        3 => geometry_k::<3>(cells, cell),
+        4 => geometry_k::<4>(cells, cell),
+        5 => geometry_k::<5>(cells, cell),
+        6 => geometry_k::<6>(cells, cell),
+        7 => geometry_k::<7>(cells, cell),
+        8 => geometry_k::<8>(cells, cell),
+        k => Err(format!("dimension {k} is not supported")),
+    }
+}
+
+/// The corners of `cell` as a fixed-size array.
+#[inline(always)]
+fn corners_k<const K: usize>(cells: &CellsRef<'_>, cell: usize) -> [u16; K] {
+    let corners = cells.cell_corners(cell);
+    std::array::from_fn(|j| corners[j])
+}
+
+/// Whether `x` is one of `set` (every element compared: no early exit to mispredict).
+#[inline(always)]
+fn holds<const K: usize>(set: &[u16; K], x: u16) -> bool {
+    set.iter().fold(false, |found, &s| found | (s == x))
+}
+
+/// [`geometry`] for K dimensions: fixed-size corner sets that the compiler unrolls (this runs
+/// for every cell at every open; most of an open's time).
+fn geometry_k<const K: usize>(cells: &CellsRef<'_>, cell: usize) -> Result<(), String> {
+    let own = corners_k::<K>(cells, cell);
+    // The neighbours' records are scattered over the file: read them all first, so that their
+    // cache misses overlap with each other and with the elimination below.
+    let neighbours: [u32; K] = std::array::from_fn(|j| cells.cell_neighbours(cell)[j]);
+    let all_theirs: [[u16; K]; K] =
+        std::array::from_fn(|j| corners_k::<K>(cells, neighbours[j] as usize));
     let y = match super::locate::facet_normal_with_ratio(cells, cell) {
         Some((y, ratio)) if ratio <= MAX_PIVOT_RATIO => y,
         Some((_, ratio)) => {
@@ -141,8 +181,8 @@ fn geometry(cells: &CellsRef<'_>, cell: usize) -> Result<(), String> {
     };
     // The stored f32 normal is the facet's, to its rounding: it guides every walk.
     let stored = cells.stored_normal(cell);
-    let scale = y[..k].iter().map(|v| v.abs()).fold(1.0f64, f64::max);
-    for (j, (s, e)) in stored[..k].iter().zip(&y[..k]).enumerate() {
+    let scale = y[..K].iter().map(|v| v.abs()).fold(1.0f64, f64::max);
+    for (j, (s, e)) in stored[..K].iter().zip(&y[..K]).enumerate() {
         let off = (*s as f64 - e).abs();
         if off.is_nan() || off > NORMAL_ROUNDING * scale {
             return Err(format!(
@@ -150,32 +190,35 @@ fn geometry(cells: &CellsRef<'_>, cell: usize) -> Result<(), String> {
             ));
         }
     }
-    for j in 0..k {
-        let other = cells.cell_neighbours(cell)[j] as usize;
-        let theirs = cells.cell_corners(other);
-        // The shared face: every corner but j, each in the neighbour too.
-        let shared = own
-            .iter()
-            .enumerate()
-            .filter(|&(a, _)| a != j)
-            .all(|(_, c)| theirs.contains(c));
-        if !shared || theirs.contains(&own[j]) {
+    for (j, (&other, theirs)) in neighbours.iter().zip(&all_theirs).enumerate() {
+        let other = other as usize;
+        // The shared face: every corner but j is the neighbour's too, and j is not.
+        let mut shared = true;
+        for (a, &c) in own.iter().enumerate() {
+            shared &= holds(theirs, c) != (a == j);
+        }
+        if !shared {
             return Err(format!(
                 "cells {cell} and {other} are named neighbours across corner {j} but do not share the face opposite it"
             ));
         }
-        if !cells.cell_neighbours(other).contains(&(cell as u32)) {
+        if !cells
+            .cell_neighbours(other)
+            .iter()
+            .fold(false, |found, &n| found | (n as usize == cell))
+        {
             return Err(format!(
                 "cell {other} does not name its neighbour {cell} back"
             ));
         }
+        // The neighbour's far corner: its one corner that is not ours.
         let far = theirs
             .iter()
-            .find(|c| !own.contains(c))
+            .find(|&&c| !holds(&own, c))
             .copied()
             .unwrap_or(own[j]);
         let q = cells.direction(far as usize);
-        let height = lattice::dot(&y[..k], q);
+        let height = lattice::dot(&y[..K], q);
         if height.is_nan() || height > 1.0 + CONVEXITY_SLACK {
             return Err(format!(
                 "the hull is not convex at cells {cell} and {other} (direction {far} lies {height} beyond the facet plane)"

@@ -79,13 +79,19 @@ macro_rules! by_dims {
 /// Solves `M x = b` for a K x K matrix by Gaussian elimination with partial pivoting; `None` if
 /// a pivot is zero (or not finite). Also returns the ratio of the largest to the smallest pivot,
 /// a rough condition number (what validation bounds).
+///
+/// Every loop runs over the full width K (a constant), so the compiler unrolls and vectorises
+/// them; the row update also rewrites the entries left of the pivot, which are never read again,
+/// so every entry that is read sees the same operations in the same order as a textbook
+/// elimination over the active block, and the answers are the same bits. Every cell check at
+/// open and every final weight solve of a query runs this.
 #[inline(always)]
 fn eliminate<const K: usize>(mut m: [[f64; K]; K], mut b: [f64; K]) -> Option<([f64; K], f64)> {
     let (mut largest, mut smallest) = (0.0f64, f64::INFINITY);
     for col in 0..K {
         let mut pivot = col;
-        for row in col + 1..K {
-            if m[row][col].abs() > m[pivot][col].abs() {
+        for row in 0..K {
+            if row > col && m[row][col].abs() > m[pivot][col].abs() {
                 pivot = row;
             }
         }
@@ -101,19 +107,23 @@ fn eliminate<const K: usize>(mut m: [[f64; K]; K], mut b: [f64; K]) -> Option<([
         smallest = smallest.min(p.abs());
         let inv = 1.0 / p;
         let pivot_row = m[col];
-        for row in col + 1..K {
-            let f = m[row][col] * inv;
-            for (x, y) in m[row][col + 1..].iter_mut().zip(&pivot_row[col + 1..]) {
-                *x -= f * y;
+        for row in 0..K {
+            if row > col {
+                let f = m[row][col] * inv;
+                for (x, y) in m[row].iter_mut().zip(&pivot_row) {
+                    *x -= f * y;
+                }
+                b[row] -= f * b[col];
             }
-            b[row] -= f * b[col];
         }
     }
     let mut x = [0.0; K];
     for row in (0..K).rev() {
         let mut s = b[row];
-        for (a, xc) in m[row][row + 1..].iter().zip(&x[row + 1..]) {
-            s -= a * xc;
+        for c in 0..K {
+            if c > row {
+                s -= m[row][c] * x[c];
+            }
         }
         x[row] = s / m[row][row];
     }
@@ -171,7 +181,7 @@ fn facet_normal_k<const K: usize>(
     let mut m = [[0.0f64; K]; K];
     for (j, row) in m.iter_mut().enumerate() {
         let c = corner_of(record, K, j) as usize;
-        row.copy_from_slice(cells.directions.get(c * K..(c + 1) * K)?);
+        *row = cells.directions.get(c * K..(c + 1) * K)?.try_into().ok()?;
     }
     let (y, ratio) = eliminate(m, [1.0; K])?;
     let mut out = [0.0; MAX_DIMS];
