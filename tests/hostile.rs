@@ -460,14 +460,14 @@ fn a_hundred_clients_against_sixty_four_places_get_sixty_four_served() {
     daemon.terminate();
 }
 
-/// Sends `signal` (STOP, CONT) to the daemon's process.
-fn signal(daemon: &Daemon, signal: &str) {
+/// Sends `signal` (STOP, CONT) to process `pid`.
+fn signal(pid: u32, signal: &str) {
     let status = std::process::Command::new("kill")
         .arg(format!("-{signal}"))
-        .arg(daemon.child.id().to_string())
+        .arg(pid.to_string())
         .status()
         .unwrap();
-    assert!(status.success(), "kill -{signal}");
+    assert!(status.success(), "kill -{signal} {pid}");
 }
 
 #[test]
@@ -478,7 +478,7 @@ fn clients_of_a_stalled_daemon_keep_their_places_and_get_their_answers() {
     let error = [0.001, 0.001];
     let a = daemon.connect();
     assert!(same(&db, &error, &a.predict(&error).unwrap()));
-    signal(&daemon, "STOP");
+    signal(daemon.child.id(), "STOP");
     // B connects to the stopped daemon: its probe goes unanswered until the daemon runs again.
     let b = {
         let (name, db) = (daemon.name.clone(), db.clone());
@@ -506,10 +506,7 @@ fn clients_of_a_stalled_daemon_keep_their_places_and_get_their_answers() {
         let pid = daemon.child.id();
         move || {
             std::thread::sleep(Duration::from_millis(2500));
-            std::process::Command::new("kill")
-                .args(["-CONT", &pid.to_string()])
-                .status()
-                .unwrap()
+            signal(pid, "CONT");
         }
     });
     // A asks the stopped daemon: unanswered for longer than RESEND_AFTER, yet A keeps its
@@ -522,7 +519,7 @@ fn clients_of_a_stalled_daemon_keep_their_places_and_get_their_answers() {
         asked.elapsed()
     );
     assert!(same(&db, &error, &got));
-    assert!(resume.join().unwrap().success());
+    resume.join().unwrap();
     b.join().unwrap().unwrap();
     // And the daemon serves on: one more query from each side of the wait.
     assert!(same(&db, &error, &a.predict(&error).unwrap()));

@@ -348,10 +348,9 @@ type InfoService =
 struct Connection {
     info: Port<wire::InfoRequest, wire::InfoResponse>,
     /// The info service itself: its servers say which daemon this connection talks to.
-    info_service:
-        RequestResponseService<ipc::Service, wire::InfoRequest, (), wire::InfoResponse, ()>,
-    /// The nodes of the servers that were there when this connection was opened: the daemon
-    /// its requests go to.
+    info_service: InfoService,
+    /// The nodes of the info service's servers when the connection's first probe was answered
+    /// (or went unanswered): the daemon its requests go to.
     daemon_nodes: Vec<iceoryx2::identifiers::UniqueNodeId>,
     doorbell: Notifier<ipc::Service>,
     predict: OnceCell<Port<wire::PredictRequest, wire::PredictResponse>>,
@@ -421,7 +420,11 @@ impl Connection {
     /// that goes unanswered while the daemon's process is alive (an overloaded host) is sent
     /// again on the same connection until `deadline`, so an admitted client keeps its place;
     /// one unanswered by a dead daemon's stale services is a retry.
-    fn open(name: &str, probe: Duration, deadline: Instant) -> Result<(Connection, Info), Attempt> {
+    fn open(
+        name: &str,
+        mut probe: Duration,
+        deadline: Instant,
+    ) -> Result<(Connection, Info), Attempt> {
         let node = NodeBuilder::new()
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
@@ -454,7 +457,6 @@ impl Connection {
             Err(e) => return Err(Attempt::Retry(format!("{e:?}"))),
         };
         let limit = service.static_config().max_clients();
-        let daemon_nodes = server_nodes(&service);
         let info = match service.client_builder().create() {
             Ok(c) => c,
             Err(ClientCreateError::ExceedsMaxSupportedClients) => {
@@ -473,10 +475,10 @@ impl Connection {
             .notifier_builder()
             .create()
             .map_err(|e| Attempt::Retry(format!("doorbell: {e:?}")))?;
-        let connection = Connection {
+        let mut connection = Connection {
             info,
             info_service: service,
-            daemon_nodes,
+            daemon_nodes: Vec::new(),
             doorbell,
             predict: OnceCell::new(),
             batch: OnceCell::new(),
@@ -486,8 +488,6 @@ impl Connection {
             name: name.to_string(),
             node,
         };
-        let mut probe = probe;
-        let mut connection = connection;
         loop {
             match connection.info_within(probe) {
                 Ok(info) => {
@@ -750,6 +750,7 @@ impl Client {
         send: impl Fn(&Connection) -> Result<P, ClientError>,
         poll: impl Fn(&P) -> Result<Option<T>, ClientError>,
     ) -> Result<T, ClientError> {
+        let left = timeout.saturating_sub(resend_after);
         {
             let connection = self.connection.borrow();
             let pending = send(&connection)?;
@@ -758,9 +759,10 @@ impl Client {
                     // Unanswered, but the daemon it went to still runs (an overloaded host):
                     // keep this connection, its place and its request, and wait on.
                     if connection.daemon_alive() {
-                        let left = timeout.saturating_sub(resend_after);
-                        return wait(left, yield_for, || poll(&pending))
-                            .map_err(|_| ClientError::Timeout(timeout));
+                        return match wait(left, yield_for, || poll(&pending)) {
+                            Err(ClientError::Timeout(_)) => Err(ClientError::Timeout(timeout)),
+                            done => done,
+                        };
                     }
                 }
                 done => return done,
@@ -768,7 +770,6 @@ impl Client {
         }
         // Unanswered by a daemon that is gone: a restart is the likely cause. A fresh
         // connection that answers info is a live daemon; send once more there.
-        let left = timeout.saturating_sub(resend_after);
         let (connection, _) = Client::open_within(&self.name, left)?;
         *self.connection.borrow_mut() = connection;
         let connection = self.connection.borrow();
