@@ -153,7 +153,7 @@ fn corners_k<const K: usize>(cells: &CellsRef<'_>, cell: usize) -> [u16; K] {
 
 /// Whether `x` is one of `set` (every element compared: no early exit to mispredict).
 #[inline(always)]
-fn holds<const K: usize>(set: &[u16; K], x: u16) -> bool {
+fn holds<T: Copy + PartialEq>(set: &[T], x: T) -> bool {
     set.iter().fold(false, |found, &s| found | (s == x))
 }
 
@@ -202,11 +202,7 @@ fn geometry_k<const K: usize>(cells: &CellsRef<'_>, cell: usize) -> Result<(), S
                 "cells {cell} and {other} are named neighbours across corner {j} but do not share the face opposite it"
             ));
         }
-        if !cells
-            .cell_neighbours(other)
-            .iter()
-            .fold(false, |found, &n| found | (n as usize == cell))
-        {
+        if !holds(cells.cell_neighbours(other), cell as u32) {
             return Err(format!(
                 "cell {other} does not name its neighbour {cell} back"
             ));
