@@ -533,11 +533,17 @@ fn plan_and_import_as_a_user_of_another_simulator_meets_them() {
         "--max-radius",
         "2",
     ];
-    ok(run(&[
-        &["build", "--quiet", "--out", s(&built)][..],
-        &lattice,
-    ]
-    .concat()));
+    // Both files record their creation time: pinned, or a second boundary between the two
+    // commands would make them differ.
+    let pinned = |args: &[&str]| {
+        common::command(args)
+            .env("SOURCE_DATE_EPOCH", "1765670400")
+            .output()
+            .unwrap()
+    };
+    ok(pinned(
+        &[&["build", "--quiet", "--out", s(&built)][..], &lattice].concat(),
+    ));
     ok(run(&[&["plan", "--out", s(&plan)][..], &lattice].concat()));
     ok(run(&[
         "simulate",
@@ -550,7 +556,7 @@ fn plan_and_import_as_a_user_of_another_simulator_meets_them() {
         .unwrap()
         .contains("\"plan\":"));
     let imported = dir.path().join("imported.ldb");
-    ok(run(&[
+    ok(pinned(&[
         "import",
         "--plan",
         s(&plan),
