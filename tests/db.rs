@@ -172,21 +172,27 @@ fn a_version_1_file_is_refused_with_the_way_to_convert_it() {
 }
 
 #[test]
-fn a_version_2_file_upgrades_to_exactly_the_file_a_rebuild_writes() {
-    // The fixtures are the shipped databases as format 2 wrote them; data/ holds the same
-    // builds written by this version (data/regenerate.sh): converting must give those bytes.
-    for (fixture, shipped) in [
-        ("place-2d-6-v2.ldb", "place-2d-6.ldb"),
-        ("place-3d-42-v2.ldb", "place-3d-42.ldb"),
+fn version_2_and_3_files_upgrade_to_exactly_the_file_a_rebuild_writes() {
+    // The fixtures are the shipped databases as formats 2 and 3 wrote them; data/ holds the
+    // same builds written by this version (data/regenerate.sh): converting must give those
+    // bytes.
+    for (fixture, shipped, from) in [
+        ("place-2d-6-v2.ldb", "place-2d-6.ldb", 2),
+        ("place-3d-42-v2.ldb", "place-3d-42.ldb", 2),
+        ("place-2d-6-v3.ldb", "place-2d-6.ldb", 3),
+        ("place-3d-42-v3.ldb", "place-3d-42.ldb", 3),
     ] {
         let dir = tempfile::tempdir().unwrap();
         let path = fixture_copy(dir.path(), fixture);
         let message = Database::open(&path).unwrap_err().to_string();
-        assert!(message.contains("format version 2"), "{message}");
+        assert!(
+            message.contains(&format!("format version {from}")),
+            "{message}"
+        );
         assert!(message.contains("latticedb upgrade"), "{message}");
         assert_eq!(
             db::upgrade::upgrade_file(&path).unwrap(),
-            db::upgrade::Upgrade::Converted { from: 2 }
+            db::upgrade::Upgrade::Converted { from }
         );
         let rebuilt = std::fs::read(
             Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -435,8 +441,8 @@ fn crafted_files_with_valid_checksums_are_refused() {
             let wrong = (1..view.len())
                 .find(|&x| !view.cell_neighbours(0).contains(&(x as u32)))
                 .unwrap();
-            // Cell 0's first neighbour: the word after its K normal coordinates.
-            records[view.dims] = wrong as u32;
+            // Cell 0's first neighbour: the 24 bits after its K normal coordinates.
+            set_neighbour(&mut records, view.dims, 0, 0, wrong as u32);
             c.cells = crafted_cells(&c.cells, Some(records), None);
         }),
         "do not share the face",
@@ -447,7 +453,6 @@ fn crafted_files_with_valid_checksums_are_refused() {
         "neighbour not named back",
         open_crafted(|c| {
             let view = c.cells.as_ref();
-            let words = latticedb::cells::record_words(view.dims);
             let mut records = view.records.to_vec();
             let other = view.cell_neighbours(0)[0] as usize;
             let slot = view
@@ -458,7 +463,7 @@ fn crafted_files_with_valid_checksums_are_refused() {
             let elsewhere = (1..view.len())
                 .find(|&x| x != other && !view.cell_neighbours(other).contains(&(x as u32)))
                 .unwrap();
-            records[other * words + view.dims + slot] = elsewhere as u32;
+            set_neighbour(&mut records, view.dims, other, slot, elsewhere as u32);
             c.cells = crafted_cells(&c.cells, Some(records), None);
         }),
         "does not name its neighbour 0 back",
@@ -483,8 +488,9 @@ fn crafted_files_with_valid_checksums_are_refused() {
         open_crafted(|c| {
             let view = c.cells.as_ref();
             let mut records = view.records.to_vec();
-            let at = 3 * latticedb::cells::record_words(view.dims);
-            records[at] = (f32::from_bits(records[at]) * 1.01 + 0.01).to_bits();
+            let at = 3 * latticedb::cells::record_bytes(view.dims);
+            let y = f32::from_le_bytes(records[at..at + 4].try_into().unwrap());
+            records[at..at + 4].copy_from_slice(&(y * 1.01 + 0.01).to_le_bytes());
             c.cells = crafted_cells(&c.cells, Some(records), None);
         }),
         "stored normal is not its facet's",
@@ -524,11 +530,18 @@ fn crafted_files_with_valid_checksums_are_refused() {
     );
 }
 
+/// Sets neighbour `j` of `cell` in records of `dims` dimensions (format 4: 24 bits, little
+/// endian, after the K f32 normal coordinates).
+fn set_neighbour(records: &mut [u8], dims: usize, cell: usize, j: usize, to: u32) {
+    let at = cell * latticedb::cells::record_bytes(dims) + 4 * dims + 3 * j;
+    records[at..at + 3].copy_from_slice(&to.to_le_bytes()[..3]);
+}
+
 /// Cells with other records or other directions (bypassing every check, as a crafted file
 /// would).
 fn crafted_cells(
     cells: &latticedb::cells::Cells,
-    records: Option<Vec<u32>>,
+    records: Option<Vec<u8>>,
     directions: Option<Vec<f64>>,
 ) -> latticedb::cells::Cells {
     let view = cells.as_ref();
@@ -544,7 +557,7 @@ fn crafted_cells(
 
 #[test]
 fn a_6d_database_of_1004_directions_fits_in_8_mb() {
-    // The size the daemon maps for the paper's main case: 60-byte cell records and a guide
+    // The size the daemon maps for the paper's main case: 54-byte cell records and a guide
     // held to 4 buckets per cell once it outgrows 1 MB (8 below that, as on small lattices).
     let contents = common::built(
         &Star::standard(6).unwrap(),
@@ -562,7 +575,7 @@ fn a_6d_database_of_1004_directions_fits_in_8_mb() {
             .find(|(s, _)| *s == section)
             .map(|&(_, b)| b)
     };
-    assert_eq!(bytes(db::Section::Cells), Some(60 * cells));
+    assert_eq!(bytes(db::Section::Cells), Some(54 * cells));
     let guide = bytes(db::Section::Guide).unwrap() / 4;
     assert!(
         guide <= 4 * cells && guide > (1 << 18) / 2,

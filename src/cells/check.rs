@@ -18,7 +18,7 @@
 
 use rayon::prelude::*;
 
-use super::{guide_len, CellsRef, MAX_CELL_DIRECTIONS};
+use super::{guide_len, CellsRef, MAX_CELLS, MAX_CELL_DIRECTIONS};
 use crate::lattice::{self, MAX_DIMS, MIN_DIMS};
 
 /// Largest ratio of the largest to the smallest elimination pivot of a corner matrix: a rough
@@ -58,8 +58,8 @@ fn structure(cells: &CellsRef<'_>) -> Result<(), String> {
         return Err(format!("dimension {k} is not supported"));
     }
     let n = cells.directions.len() / k;
-    let words = super::record_words(k);
-    let c = cells.records.len() / words;
+    let bytes = super::record_bytes(k);
+    let c = cells.records.len() / bytes;
     if cells.directions.len() != n * k || n < k + 1 || n > MAX_CELL_DIRECTIONS {
         return Err(format!(
             "{} direction coordinates do not make between {} and {MAX_CELL_DIRECTIONS} {k}-vectors",
@@ -67,9 +67,9 @@ fn structure(cells: &CellsRef<'_>) -> Result<(), String> {
             k + 1
         ));
     }
-    if cells.records.len() != c * words || c == 0 {
+    if cells.records.len() != c * bytes || c == 0 || c > MAX_CELLS {
         return Err(format!(
-            "{} words do not make cell records of {words}",
+            "{} bytes do not make between 1 and {MAX_CELLS} cell records of {bytes}",
             cells.records.len()
         ));
     }
@@ -95,7 +95,7 @@ fn structure(cells: &CellsRef<'_>) -> Result<(), String> {
             return Err(format!("direction {i} has norm {norm}, not 1"));
         }
     }
-    for (cell, record) in cells.records.chunks_exact(words).enumerate() {
+    for cell in 0..c {
         let corners = cells.cell_corners(cell);
         for (a, &x) in corners.iter().enumerate() {
             if x as usize >= n {
@@ -104,9 +104,6 @@ fn structure(cells: &CellsRef<'_>) -> Result<(), String> {
             if corners[..a].contains(&x) {
                 return Err(format!("cell {cell} names direction {x} twice"));
             }
-        }
-        if k % 2 == 1 && record[words - 1] >> 16 != 0 {
-            return Err(format!("cell {cell}'s record has a stray padding value"));
         }
         if let Some(&x) = cells
             .cell_neighbours(cell)
@@ -163,7 +160,8 @@ fn geometry_k<const K: usize>(cells: &CellsRef<'_>, cell: usize) -> Result<(), S
     let own = corners_k::<K>(cells, cell);
     // The neighbours' records are scattered over the file: read them all first, so that their
     // cache misses overlap with each other and with the elimination below.
-    let neighbours: [u32; K] = std::array::from_fn(|j| cells.cell_neighbours(cell)[j]);
+    let named = cells.cell_neighbours(cell);
+    let neighbours: [u32; K] = std::array::from_fn(|j| named[j]);
     let all_theirs: [[u16; K]; K] =
         std::array::from_fn(|j| corners_k::<K>(cells, neighbours[j] as usize));
     let y = match super::locate::facet_normal_with_ratio(cells, cell) {
@@ -202,7 +200,7 @@ fn geometry_k<const K: usize>(cells: &CellsRef<'_>, cell: usize) -> Result<(), S
                 "cells {cell} and {other} are named neighbours across corner {j} but do not share the face opposite it"
             ));
         }
-        if !holds(cells.cell_neighbours(other), cell as u32) {
+        if !holds(&cells.cell_neighbours(other), cell as u32) {
             return Err(format!(
                 "cell {other} does not name its neighbour {cell} back"
             ));

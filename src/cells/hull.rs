@@ -5,7 +5,7 @@ use std::collections::HashMap;
 
 use rayon::prelude::*;
 
-use super::{Cells, CellsError, MAX_CELL_DIRECTIONS};
+use super::{Cells, CellsError, MAX_CELLS, MAX_CELL_DIRECTIONS};
 use crate::lattice::{self, DirectionSet, MAX_DIMS};
 
 /// Largest change (per coordinate, before re-normalising) made to a direction whose exact hull
@@ -43,9 +43,8 @@ pub(super) fn build(set: &DirectionSet) -> Result<Cells, CellsError> {
     check_count(set)?;
     match triangulate(set, 0.0, EXACT_MAX_CONDITION) {
         Ok(cells) => Ok(cells),
-        Err(CellsError::NotSurrounding { facet, offset }) => {
-            Err(CellsError::NotSurrounding { facet, offset })
-        }
+        // Jitter cannot help these.
+        Err(e @ (CellsError::NotSurrounding { .. } | CellsError::TooManyCells { .. })) => Err(e),
         Err(_) => triangulate(set, HULL_JITTER, JITTERED_MAX_CONDITION),
     }
 }
@@ -83,6 +82,9 @@ fn triangulate(set: &DirectionSet, jitter: f64, max_condition: f64) -> Result<Ce
 
     let corners = hull_facets(dims, &directions)?;
     let count = corners.len() / dims;
+    if count > MAX_CELLS {
+        return Err(CellsError::TooManyCells { count });
+    }
     // The facet normals (column sums of each inverse corner matrix) serve the checks below;
     // the stored ones are solved again as a file's are (`Cells::with_normals`).
     let normals = facet_normals_checked(dims, &directions, &corners, max_condition)?;

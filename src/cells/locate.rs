@@ -15,7 +15,9 @@
 
 use rayon::prelude::*;
 
-use super::{corner_of, record_words, CellsError, CellsRef, WEIGHT_TOLERANCE};
+use super::{
+    corner_of, neighbour_of, normal_of, record_bytes, CellsError, CellsRef, WEIGHT_TOLERANCE,
+};
 use crate::lattice::{self, MAX_DIMS};
 
 /// Where a direction falls: its cell, the cell's corners and the weights of the direction on them.
@@ -271,9 +273,11 @@ fn step_budget(cells: &CellsRef<'_>) -> usize {
 
 /// The record of `cell`, its length known at compile time.
 #[inline(always)]
-fn record_k<'a, const K: usize>(cells: &CellsRef<'a>, cell: usize) -> Option<&'a [u32]> {
-    let words = record_words(K);
-    cells.records.get(cell * words..cell * words + words)
+fn record_k<'a, const K: usize>(cells: &CellsRef<'a>, cell: usize) -> Option<&'a [u8]> {
+    // Two steps, so that the slice's length is the constant `9K` to the compiler and every
+    // field read below needs no bounds check of its own.
+    let bytes = record_bytes(K);
+    cells.records.get(cell.checked_mul(bytes)?..)?.get(..bytes)
 }
 
 /// Refinement steps the dual weights may take to reach f64 precision (two suffice for any
@@ -283,10 +287,10 @@ const MAX_REFINEMENTS: usize = 5;
 /// `y . u` in f32 for the normal `y` stored at the start of a record (the walk's objective; the
 /// final weights are exact whatever its rounding).
 #[inline(always)]
-fn objective32<const K: usize>(record: &[u32], u: &[f32; K]) -> f32 {
+fn objective32<const K: usize>(record: &[u8], u: &[f32; K]) -> f32 {
     let mut s = 0.0f32;
     for i in 0..K {
-        s += f32::from_bits(record[i]) * u[i];
+        s += normal_of(record, i) * u[i];
     }
     s
 }
@@ -306,8 +310,8 @@ fn objective32<const K: usize>(record: &[u32], u: &[f32; K]) -> f32 {
 #[inline(always)]
 fn dual_weights_k<const K: usize>(
     cells: &CellsRef<'_>,
-    record: &[u32],
-    theirs: &[&[u32]; K],
+    record: &[u8],
+    theirs: &[&[u8]; K],
     u: &[f64; K],
 ) -> Option<[f64; K]> {
     // bt[i][j] = B[j][i]: the inner loops below then run over j, contiguous.
@@ -315,7 +319,7 @@ fn dual_weights_k<const K: usize>(
     let mut dirs = [[0.0f64; K]; K];
     let mut yf = [0.0f64; K];
     for i in 0..K {
-        yf[i] = f32::from_bits(record[i]) as f64;
+        yf[i] = normal_of(record, i) as f64;
     }
     // Gather first, then compute: the K heights and divisions are independent chains that
     // the processor overlaps only if no early exit sits between them.
@@ -324,7 +328,7 @@ fn dual_weights_k<const K: usize>(
         let c = corner_of(record, K, j) as usize;
         dirs[j] = *<&[f64; K]>::try_from(cells.directions.get(c * K..(c + 1) * K)?).ok()?;
         for i in 0..K {
-            yg[j][i] = f32::from_bits(theirs[j][i]) as f64;
+            yg[j][i] = normal_of(theirs[j], i) as f64;
         }
     }
     let mut denominators = [0.0f64; K];
@@ -397,10 +401,10 @@ fn walk_k<const K: usize>(cells: &CellsRef<'_>, u: &[f64; K], from: u32) -> Opti
     let mut here = objective32(record, &u32s);
     let mut steps = 0;
     loop {
-        let mut theirs: [&[u32]; K] = [&[]; K];
+        let mut theirs: [&[u8]; K] = [&[]; K];
         let mut best = (here, usize::MAX);
         for j in 0..K {
-            theirs[j] = record_k::<K>(cells, record[K + j] as usize)?;
+            theirs[j] = record_k::<K>(cells, neighbour_of(record, K, j) as usize)?;
             let o = objective32(theirs[j], &u32s);
             if o > best.0 {
                 best = (o, j);
@@ -414,7 +418,7 @@ fn walk_k<const K: usize>(cells: &CellsRef<'_>, u: &[f64; K], from: u32) -> Opti
             }
             return exact_walk_k::<K>(cells, u, cell as u32, steps);
         }
-        cell = record[K + best.1] as usize;
+        cell = neighbour_of(record, K, best.1) as usize;
         (here, record) = (best.0, theirs[best.1]);
         steps += 1;
     }
@@ -518,7 +522,7 @@ fn locate_group_k<const K: usize>(
             // away the other walks' reads already in flight.
             let mut best = (here[q], K);
             for j in 0..K {
-                let o = record_k::<K>(cells, record[K + j] as usize)
+                let o = record_k::<K>(cells, neighbour_of(record, K, j) as usize)
                     .map_or(f32::NEG_INFINITY, |theirs| objective32(theirs, &u32s[q]));
                 let better = o > best.0;
                 best.0 = if better { o } else { best.0 };
@@ -527,7 +531,7 @@ fn locate_group_k<const K: usize>(
             if best.1 == K || steps[q] >= budget {
                 going[q] = false;
             } else {
-                cell[q] = record[K + best.1] as usize;
+                cell[q] = neighbour_of(record, K, best.1) as usize;
                 here[q] = best.0;
                 steps[q] += 1;
                 any = true;
@@ -561,9 +565,9 @@ fn finish_k<const K: usize>(
     steps: usize,
 ) -> Option<Location> {
     let record = record_k::<K>(cells, cell)?;
-    let mut theirs: [&[u32]; K] = [&[]; K];
+    let mut theirs: [&[u8]; K] = [&[]; K];
     for j in 0..K {
-        theirs[j] = record_k::<K>(cells, record[K + j] as usize)?;
+        theirs[j] = record_k::<K>(cells, neighbour_of(record, K, j) as usize)?;
     }
     if let Some(w) = dual_weights_k::<K>(cells, record, &theirs, u) {
         if w.iter().all(|&x| x >= -WEIGHT_TOLERANCE) {
@@ -596,14 +600,14 @@ fn exact_walk_k<const K: usize>(
         if w[worst] >= -WEIGHT_TOLERANCE {
             return Some(location(cells, cell, &w, steps));
         }
-        cell = *record_k::<K>(cells, cell)?.get(K + worst)? as usize;
+        cell = neighbour_of(record_k::<K>(cells, cell)?, K, worst) as usize;
     }
     None
 }
 
 /// [`location`] with the dimension fixed at compile time and the cell's record at hand.
 #[inline(always)]
-fn location_k<const K: usize>(record: &[u32], cell: usize, w: &[f64; K], steps: usize) -> Location {
+fn location_k<const K: usize>(record: &[u8], cell: usize, w: &[f64; K], steps: usize) -> Location {
     let mut corners = [0u32; MAX_DIMS];
     for j in 0..K {
         corners[j] = corner_of(record, K, j) as u32;
@@ -695,8 +699,12 @@ pub fn locate_brute(cells: &CellsRef<'_>, u: &[f64]) -> Location {
     })
 }
 
-/// Largest guide: buckets cost 4 bytes each.
-const MAX_GUIDE_BUCKETS: usize = 1 << 22;
+/// Largest guide: 4 MB (buckets cost 4 bytes each). A refined 6D lattice of 7 000 directions
+/// has about a million cells: the former cap of 2^22 buckets gave its guide 12 MB, an eighth of
+/// the file, and a guide that large misses the cache like the records do. At this cap a walk on
+/// such a lattice starts about one cell further away (measured in `docs/validation.md`'s file
+/// sizes and `bench/README.md`).
+const MAX_GUIDE_BUCKETS: usize = 1 << 20;
 
 /// Guide buckets aimed at per cell (4 bytes each) while the guide stays small.
 const BUCKETS_PER_CELL: usize = 8;

@@ -9,10 +9,10 @@
 //! when `u` lies in the cell's cone, and `w / sum(w)` are the barycentric weights used to
 //! interpolate between the corners' rays.
 //!
-//! A cell is stored compactly, as one *record* of 32-bit words ([`record_words`]): its facet's
+//! A cell is stored compactly, as one *record* of `9K` bytes ([`record_bytes`]): its facet's
 //! scaled normal `y` in f32 (the plane `y . x = 1` through its corners), its K neighbours across
-//! the faces opposite its corners (u32) and its K corner indices (u16, two per word): 60 bytes
-//! in 6D, in one place, so that a walk step reads one or two adjacent cache lines per cell it
+//! the faces opposite its corners (24 bits each) and its K corner indices (u16): 54 bytes in 6D,
+//! in one place, so that a walk step reads one or two adjacent cache lines per cell it
 //! looks at. The normal only guides the search; every weight a query uses is made exact against
 //! the corners' f64 directions, and [`CellsRef::validate`] checks the stored normals against
 //! the corners, the structure and the geometry they imply when a file is opened (see
@@ -104,6 +104,12 @@ pub enum CellsError {
         /// How many cells share it.
         count: usize,
     },
+    /// Too many cells for 24-bit neighbour indices.
+    #[error("the triangulation has {count} cells, more than a database holds ({MAX_CELLS})")]
+    TooManyCells {
+        /// Cells of the triangulation.
+        count: usize,
+    },
     /// The query has the wrong number of coordinates.
     #[error("direction has {got} coordinates, the lattice has {expected}")]
     WrongDims {
@@ -120,37 +126,76 @@ pub enum CellsError {
     Zero,
 }
 
-/// 32-bit words in a cell's record in K dimensions: the facet normal (K f32 bit patterns), the
-/// neighbours (K u32) and the corners (K u16, two per word, the lower half first; a last odd
-/// one in the low half of a zero-padded word). 15 words (60 bytes) in 6D, 8 in 3D.
-pub const fn record_words(dims: usize) -> usize {
-    2 * dims + dims.div_ceil(2)
+/// Most cells a triangulation may have: neighbour indices are 24 bits wide in a record. A 6D
+/// triangulation of [`MAX_CELL_DIRECTIONS`] directions has about 10 M cells; in 7D and 8D the
+/// limit is reached first (refinement and the hull then stop with [`CellsError::TooManyCells`]).
+pub const MAX_CELLS: usize = 1 << 24;
+
+/// Bytes in a cell's record in K dimensions (format 4): the facet normal (K f32, little
+/// endian), the neighbours (K u24) and the corners (K u16): `9K`, 54 bytes in 6D, 27 in 3D.
+/// Records are packed back to back with no padding, so a record need not be aligned: every
+/// field is read with an unaligned little-endian load.
+pub const fn record_bytes(dims: usize) -> usize {
+    9 * dims
+}
+
+/// Coordinate `i` of the f32 facet normal stored in a record.
+#[inline(always)]
+pub(crate) fn normal_of(record: &[u8], i: usize) -> f32 {
+    f32::from_le_bytes(four(record, 4 * i))
+}
+
+/// Neighbour `j` of a record in K dimensions (across the face opposite corner `j`).
+#[inline(always)]
+pub(crate) fn neighbour_of(record: &[u8], dims: usize, j: usize) -> u32 {
+    // Four bytes read and the top one masked: one load instead of three. The fourth byte is
+    // the next neighbour's or the first corner's, inside the record for every j.
+    let o = 4 * dims + 3 * j;
+    u32::from_le_bytes(four(record, o)) & 0x00FF_FFFF
 }
 
 /// Corner `j` of a record in K dimensions.
 #[inline(always)]
-pub(crate) fn corner_of(record: &[u32], dims: usize, j: usize) -> u16 {
-    (record[2 * dims + j / 2] >> (16 * (j % 2))) as u16
+pub(crate) fn corner_of(record: &[u8], dims: usize, j: usize) -> u16 {
+    let o = 7 * dims + 2 * j;
+    let mut two = [0u8; 2];
+    two.copy_from_slice(&record[o..o + 2]);
+    u16::from_le_bytes(two)
 }
 
-/// Packs per-cell arrays (`C * K` each) into records (see [`record_words`]).
+/// The four bytes of `record` from `at`: one bounds check and one unaligned load (the
+/// compiler drops the check where the record's length and `at` are known).
+#[inline(always)]
+fn four(record: &[u8], at: usize) -> [u8; 4] {
+    let mut bytes = [0u8; 4];
+    bytes.copy_from_slice(&record[at..at + 4]);
+    bytes
+}
+
+/// Packs per-cell arrays (`C * K` each) into records (see [`record_bytes`]). Every neighbour
+/// must be below [`MAX_CELLS`] (the callers check the cell count first).
 pub(crate) fn pack_records(
     dims: usize,
     corners: &[u16],
     neighbours: &[u32],
     normals: &[f32],
-) -> Vec<u32> {
+) -> Vec<u8> {
     let count = corners.len() / dims;
-    let words = record_words(dims);
-    let mut records = vec![0u32; count * words];
-    for (cell, record) in records.chunks_exact_mut(words).enumerate() {
+    let bytes = record_bytes(dims);
+    let mut records = vec![0u8; count * bytes];
+    for (cell, record) in records.chunks_exact_mut(bytes).enumerate() {
         let range = cell * dims..(cell + 1) * dims;
-        for (out, y) in record[..dims].iter_mut().zip(&normals[range.clone()]) {
-            *out = y.to_bits();
+        for (i, y) in normals[range.clone()].iter().enumerate() {
+            record[4 * i..4 * i + 4].copy_from_slice(&y.to_le_bytes());
         }
-        record[dims..2 * dims].copy_from_slice(&neighbours[range.clone()]);
-        for (j, &c) in corners[range].iter().enumerate() {
-            record[2 * dims + j / 2] |= (c as u32) << (16 * (j % 2));
+        for (j, n) in neighbours[range.clone()].iter().enumerate() {
+            debug_assert!((*n as usize) < MAX_CELLS);
+            let o = 4 * dims + 3 * j;
+            record[o..o + 3].copy_from_slice(&n.to_le_bytes()[..3]);
+        }
+        for (j, c) in corners[range].iter().enumerate() {
+            let o = 7 * dims + 2 * j;
+            record[o..o + 2].copy_from_slice(&c.to_le_bytes());
         }
     }
     records
@@ -170,6 +215,20 @@ impl std::ops::Deref for CornerIndices {
     }
 }
 
+/// The neighbour indices of one cell, by value (they are 24 bits wide in its record).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct NeighbourIndices {
+    indices: [u32; MAX_DIMS],
+    len: u8,
+}
+
+impl std::ops::Deref for NeighbourIndices {
+    type Target = [u32];
+    fn deref(&self) -> &[u32] {
+        &self.indices[..self.len as usize]
+    }
+}
+
 /// The triangulated lattice, owned. Every array is flat and fixed-width so that it can be
 /// written to and mapped from the database file unchanged; [`CellsRef`] is the borrowed view the
 /// queries run on.
@@ -180,8 +239,8 @@ pub struct Cells {
     jitter: f64,
     /// The directions the cells are built on (the lattice after [`HULL_JITTER`]), row-major.
     directions: Vec<f64>,
-    /// `cells * record_words(K)`: each cell's record (see [`record_words`]).
-    records: Vec<u32>,
+    /// `cells * record_bytes(K)`: each cell's record (see [`record_bytes`]).
+    records: Vec<u8>,
     /// For each direction, one cell that has it as a corner.
     start: Vec<u32>,
     /// Cube-map guide resolution (grid cells per face edge).
@@ -197,8 +256,8 @@ pub struct CellsRef<'a> {
     pub dims: usize,
     /// Directions, row-major, `N * K`.
     pub directions: &'a [f64],
-    /// Cell records, `C * record_words(K)` (see [`record_words`]).
-    pub records: &'a [u32],
+    /// Cell records, `C * record_bytes(K)` bytes (see [`record_bytes`]).
+    pub records: &'a [u8],
     /// One cell per direction, `N`.
     pub start: &'a [u32],
     /// Guide grid resolution.
@@ -233,6 +292,12 @@ impl Cells {
         start: Vec<u32>,
     ) -> Result<Cells, String> {
         let k = dims.clamp(MIN_DIMS, MAX_DIMS);
+        if corners.len() / k > MAX_CELLS {
+            return Err(CellsError::TooManyCells {
+                count: corners.len() / k,
+            }
+            .to_string());
+        }
         if dims != k || corners.len() % k != 0 || neighbours.len() != corners.len() {
             return Err(format!(
                 "{} corner indices and {} neighbours do not make cells of {dims}",
@@ -321,7 +386,7 @@ impl Cells {
 
     /// Number of cells.
     pub fn len(&self) -> usize {
-        self.records.len() / record_words(self.dims)
+        self.records.len() / record_bytes(self.dims)
     }
 
     /// Whether there are no cells (never true for a built triangulation).
@@ -353,12 +418,12 @@ impl Cells {
 impl<'a> CellsRef<'a> {
     /// Number of cells.
     pub fn len(&self) -> usize {
-        self.records.len() / record_words(self.dims)
+        self.records.len() / record_bytes(self.dims)
     }
 
     /// Whether there are no cells.
     pub fn is_empty(&self) -> bool {
-        self.records.len() < record_words(self.dims)
+        self.records.len() < record_bytes(self.dims)
     }
 
     /// Number of directions.
@@ -372,11 +437,11 @@ impl<'a> CellsRef<'a> {
         &self.directions[i * self.dims..(i + 1) * self.dims]
     }
 
-    /// The record of `cell` (see [`record_words`]).
+    /// The record of `cell` (see [`record_bytes`]).
     #[inline]
-    fn record(&self, cell: usize) -> &'a [u32] {
-        let words = record_words(self.dims);
-        &self.records[cell * words..(cell + 1) * words]
+    fn record(&self, cell: usize) -> &'a [u8] {
+        let bytes = record_bytes(self.dims);
+        &self.records[cell * bytes..(cell + 1) * bytes]
     }
 
     /// The corner indices of `cell`.
@@ -396,16 +461,26 @@ impl<'a> CellsRef<'a> {
 
     /// The neighbours of `cell` (across the face opposite each corner).
     #[inline]
-    pub fn cell_neighbours(&self, cell: usize) -> &'a [u32] {
-        &self.record(cell)[self.dims..2 * self.dims]
+    pub fn cell_neighbours(&self, cell: usize) -> NeighbourIndices {
+        let record = self.record(cell);
+        let k = self.dims;
+        let mut indices = [0u32; MAX_DIMS];
+        for (j, out) in indices[..k].iter_mut().enumerate() {
+            *out = neighbour_of(record, k, j);
+        }
+        NeighbourIndices {
+            indices,
+            len: k as u8,
+        }
     }
 
     /// The stored f32 scaled normal of `cell`'s facet (first K entries).
     #[inline]
     pub fn stored_normal(&self, cell: usize) -> [f32; MAX_DIMS] {
         let mut y = [0.0f32; MAX_DIMS];
-        for (out, &bits) in y.iter_mut().zip(&self.record(cell)[..self.dims]) {
-            *out = f32::from_bits(bits);
+        let record = self.record(cell);
+        for (i, out) in y[..self.dims].iter_mut().enumerate() {
+            *out = normal_of(record, i);
         }
         y
     }

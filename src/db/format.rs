@@ -1,4 +1,4 @@
-//! The bytes of a `.ldb` file, format version 3: the fixed header, the section table, the
+//! The bytes of a `.ldb` file, format version 4: the fixed header, the section table, the
 //! sections, and their checksums.
 //!
 //! ```text
@@ -7,8 +7,8 @@
 //!             header and section table
 //! offset 128  section table: one 32-byte entry per section (kind, CRC-32, offset, length)
 //! ...         sections, each starting on a 64-byte boundary:
-//!             directions f64[N K] | cell records u32[C W] (W = 2K + ceil(K/2): normal,
-//!             neighbours, corners) | start u32[N] | guide u32[2K g^(K-1)] | scales f64[K] | flags u32[S] | outputs f64[S M]
+//!             directions f64[N K] | cell records u8[C 9K] (normal f32[K], neighbours u24[K],
+//!             corners u16[K]; unaligned, little endian) | start u32[N] | guide u32[2K g^(K-1)] | scales f64[K] | flags u32[S] | outputs f64[S M]
 //!             | ray offsets u32[N + 1] | boundaries (f64, f64)[B] | metadata (JSON)
 //! ```
 //!
@@ -27,7 +27,7 @@ use std::path::Path;
 /// The first eight bytes of every database file.
 pub const MAGIC: [u8; 8] = *b"LATTICDB";
 /// The format version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 3;
+pub const FORMAT_VERSION: u32 = 4;
 /// Alignment of every section: a cache line, and more than any element type needs.
 pub const SECTION_ALIGN: usize = 64;
 /// Largest metadata record read (a JSON object of a few kilobytes in practice).
@@ -82,7 +82,7 @@ pub(super) const ENTRY_BYTES: usize = std::mem::size_of::<SectionEntry>();
 pub enum Section {
     /// Unit directions, f64.
     Directions = 1,
-    /// Cell records (normal, neighbours, corners), u32 words.
+    /// Cell records (normal, neighbours, corners), bytes.
     Cells = 2,
     /// A start cell per direction, u32.
     Start = 3,
@@ -169,6 +169,10 @@ pub fn encode(contents: &Contents) -> Result<Vec<u8>, DbError> {
         contents.metadata.error_axes.len() == k,
         "one error axis per lattice dimension",
     )?;
+    check(
+        view.len() <= crate::cells::MAX_CELLS,
+        "at most 2^24 cells (24-bit neighbour indices)",
+    )?;
     check(contents.flags.len() == samples, "one flag word per sample")?;
     check(
         contents.outputs.len() == samples * m,
@@ -212,7 +216,7 @@ pub fn encode(contents: &Contents) -> Result<Vec<u8>, DbError> {
 
     let payloads: [&[u8]; SECTION_COUNT] = [
         bytemuck::cast_slice(view.directions),
-        bytemuck::cast_slice(view.records),
+        view.records,
         bytemuck::cast_slice(view.start),
         bytemuck::cast_slice(view.guide),
         bytemuck::cast_slice(&scales),
@@ -353,6 +357,7 @@ pub(super) fn plan(path: &Path, prefix: &[u8], len: u64) -> Result<Plan, DbError
         || n <= k
         || n > crate::cells::MAX_CELL_DIRECTIONS as u64
         || c == 0
+        || c > crate::cells::MAX_CELLS as u64
     {
         return Err(bad_header(format!(
             "implausible sizes: K={k}, M={m}, N={n}, cells={c}"
@@ -378,7 +383,7 @@ pub(super) fn plan(path: &Path, prefix: &[u8], len: u64) -> Result<Plan, DbError
             header.guide_resolution
         )));
     }
-    // All products below fit easily in u64: K <= 8, M <= 64, N < 2^16, C, B < 2^32, steps
+    // All products below fit easily in u64: K <= 8, M <= 64, N < 2^16, C <= 2^24, B < 2^32, steps
     // <= 1e5, guide <= 16 * 64^7 = 2^46.
     let samples = 1 + n * header.radial_steps as u64;
     let guide = crate::cells::guide_len(k as usize, header.guide_resolution) as u64;
@@ -391,7 +396,7 @@ pub(super) fn plan(path: &Path, prefix: &[u8], len: u64) -> Result<Plan, DbError
     }
     let expected: [Option<u64>; SECTION_COUNT] = [
         Some(n * k * 8),
-        Some(c * crate::cells::record_words(k as usize) as u64 * 4),
+        Some(c * crate::cells::record_bytes(k as usize) as u64),
         Some(n * 4),
         Some(guide * 4),
         Some(k * 8),

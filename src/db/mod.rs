@@ -1,8 +1,8 @@
 //! The `.ldb` file: a lattice outcome database that is written once, atomically, and then read
 //! into a private, read-only snapshot and used in place by every reader.
 //!
-//! The bytes are described in [`format`](mod@format) (format version 3); the metadata record in
-//! [`metadata`]; files of version 1 are read only by [`upgrade`] (`latticedb upgrade FILE`).
+//! The bytes are described in [`format`](mod@format) (format version 4); the metadata record in
+//! [`metadata`]; files of versions 1 to 3 are read only by [`upgrade`] (`latticedb upgrade FILE`).
 //!
 //! Reading ([`Database::open`]) never trusts the file:
 //! - only a regular file is opened (a FIFO, device, socket or directory is refused at once with

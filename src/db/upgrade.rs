@@ -4,10 +4,13 @@
 //!   success radius per ray.
 //! - Version 2 stored the cells as separate corner and neighbour tables and every success
 //!   boundary of every ray.
-//! - Version 3 (current) stores each cell as one record: its facet normal in f32, its
-//!   neighbours and its corners (60 bytes in 6D), so that a walk step reads one place.
+//! - Version 3 stored each cell as one record of 32-bit words: its facet normal in f32, its
+//!   neighbours (u32) and its corners (u16 pairs), 60 bytes in 6D, so that a walk step reads
+//!   one place; its guide had up to 2^22 buckets.
+//! - Version 4 (current) packs the same record into `9K` bytes (neighbours 24 bits wide), 54
+//!   bytes in 6D, and caps the guide at 2^20 buckets.
 //!
-//! Everything the current version holds follows from what either older one held: the cells
+//! Everything the current version holds follows from what any older one held: the cells
 //! from the corners and neighbours (normals and guide are recomputed); for version 1, the rays'
 //! boundaries from the simulated samples plus, for refined rays, the bisected bracket its
 //! metadata kept (`radii` as the last success, `failure_radii` as the first failure). Nothing
@@ -67,11 +70,11 @@ pub fn upgrade_file(path: &Path) -> Result<Upgrade, DbError> {
             super::Database::open(path)?;
             Ok(Upgrade::AlreadyCurrent)
         }
-        from @ (1 | 2) => {
-            let contents = if from == 1 {
-                read_v1(path, &bytes)?
-            } else {
-                read_v2(path, &bytes)?
+        from @ (1..=3) => {
+            let contents = match from {
+                1 => read_v1(path, &bytes)?,
+                2 => read_v2(path, &bytes)?,
+                _ => read_v3(path, &bytes)?,
             };
             let encoded = super::encode(&contents)?;
             super::Database::from_bytes(path, &encoded)?;
@@ -337,16 +340,23 @@ fn read_sections<'b>(
 
 /// Sections of a version-2 file.
 const SECTIONS_V2: usize = 11;
+/// Sections of a version-3 file (as many as the current format has).
+const SECTIONS_V3: usize = 10;
 
-/// Parses and checks a version-2 file (the current header, cells as corner and neighbour
-/// tables) and converts it to current [`Contents`].
-fn read_v2(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
+/// The header of a version-2 or version-3 file (the current header layout, with `sections`
+/// entries in its table), checked: section count, checksum, plausible sizes.
+fn read_header(
+    path: &Path,
+    bytes: &[u8],
+    sections: usize,
+    version: u32,
+) -> Result<super::format::Header, DbError> {
     let bad = |detail: String| DbError::BadHeader {
         path: path.to_path_buf(),
         detail,
     };
     let header_len = std::mem::size_of::<super::format::Header>();
-    let table_end = header_len + 32 * SECTIONS_V2;
+    let table_end = header_len + 32 * sections;
     let first = table_end + super::format::padding(table_end);
     if bytes.len() < first {
         return Err(DbError::TooShort {
@@ -355,8 +365,8 @@ fn read_v2(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
         });
     }
     let header: super::format::Header = bytemuck::pod_read_unaligned(&bytes[..header_len]);
-    if header.section_count as usize != SECTIONS_V2 || header.header_bytes as usize != table_end {
-        return Err(bad("not a version-2 section table".into()));
+    if header.section_count as usize != sections || header.header_bytes as usize != table_end {
+        return Err(bad(format!("not a version-{version} section table")));
     }
     if super::format::header_checksum(&header, &bytes[header_len..first]) != header.checksum {
         return Err(bad("header checksum mismatch".into()));
@@ -382,7 +392,21 @@ fn read_v2(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
             "implausible sizes: K={k}, M={m}, N={n}, cells={c}, steps={steps}"
         )));
     }
-    let samples = 1 + n * steps;
+    Ok(header)
+}
+
+/// Parses and checks a version-2 file (the current header, cells as corner and neighbour
+/// tables) and converts it to current [`Contents`].
+fn read_v2(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
+    let header = read_header(path, bytes, SECTIONS_V2, 2)?;
+    let header_len = std::mem::size_of::<super::format::Header>();
+    let (k, m, n, c) = (
+        header.dims as usize,
+        header.outputs as usize,
+        header.directions as usize,
+        header.cells as usize,
+    );
+    let samples = 1 + n * header.radial_steps as usize;
     let guide = crate::cells::guide_len(k, header.guide_resolution);
     let expected = [
         Some(n * k * 8),
@@ -398,31 +422,101 @@ fn read_v2(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
         None,
     ];
     let payloads = read_sections(path, bytes, header_len, &expected, "version-2 section")?;
+    let p = |i: usize| payloads[i];
+    convert(
+        path,
+        "version-2 content",
+        &header,
+        [p(0), p(3), p(6), p(7), p(8), p(9), p(10)],
+        read(p(1)),
+        read(p(2)),
+    )
+}
+
+/// Parses and checks a version-3 file (cells as records of 32-bit words: the f32 normal, the
+/// neighbours as u32, the corners as u16 pairs) and converts it to current [`Contents`].
+fn read_v3(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
+    let header = read_header(path, bytes, SECTIONS_V3, 3)?;
+    let header_len = std::mem::size_of::<super::format::Header>();
+    let (k, m, n, c) = (
+        header.dims as usize,
+        header.outputs as usize,
+        header.directions as usize,
+        header.cells as usize,
+    );
+    let samples = 1 + n * header.radial_steps as usize;
+    let guide = crate::cells::guide_len(k, header.guide_resolution);
+    // A version-3 record: K normal words, K neighbour words, ceil(K/2) words of corner pairs.
+    let words = 2 * k + k.div_ceil(2);
+    let expected = [
+        Some(n * k * 8),
+        Some(c * words * 4),
+        Some(n * 4),
+        Some(guide * 4),
+        Some(k * 8),
+        Some(samples * 4),
+        Some(samples * m * 8),
+        Some((n + 1) * 4),
+        Some(header.boundaries as usize * 16),
+        None,
+    ];
+    let payloads = read_sections(path, bytes, header_len, &expected, "version-3 section")?;
+    let records: Vec<u32> = read(payloads[1]);
+    let mut corners = Vec::with_capacity(c * k);
+    let mut neighbours = Vec::with_capacity(c * k);
+    for record in records.chunks_exact(words) {
+        neighbours.extend_from_slice(&record[k..2 * k]);
+        for j in 0..k {
+            corners.push((record[2 * k + j / 2] >> (16 * (j % 2))) as u16);
+        }
+    }
+    let p = |i: usize| payloads[i];
+    convert(
+        path,
+        "version-3 content",
+        &header,
+        [p(0), p(2), p(5), p(6), p(7), p(8), p(9)],
+        corners,
+        neighbours,
+    )
+}
+
+/// The current [`Contents`] of a version-2 or version-3 file from its sections (directions,
+/// start cells, flags, outputs, ray offsets, boundaries, metadata) and its cells' corners and
+/// neighbours: normals and guide are recomputed, and the cells checked, as a build does.
+fn convert(
+    path: &Path,
+    section: &'static str,
+    header: &super::format::Header,
+    [directions, start, flags, outputs, offsets, boundaries, metadata]: [&[u8]; 7],
+    corners: Vec<u16>,
+    neighbours: Vec<u32>,
+) -> Result<Contents, DbError> {
     let content = |detail: String| DbError::BadContent {
         path: path.to_path_buf(),
-        section: "version-2 content",
+        section,
         detail,
     };
     let metadata: Metadata =
-        serde_json::from_slice(payloads[10]).map_err(|e| content(e.to_string()))?;
+        serde_json::from_slice(metadata).map_err(|e| content(e.to_string()))?;
     let cells = Cells::from_triangulation(
-        k,
+        header.dims as usize,
         metadata.hull_jitter,
-        read(payloads[0]),
-        read(payloads[1]),
-        read(payloads[2]),
-        read(payloads[3]),
+        read(directions),
+        corners,
+        neighbours,
+        read(start),
     )
     .map_err(content)?;
     Ok(Contents {
         metadata,
         cells,
-        radial_steps: steps as u32,
-        flags: read(payloads[6]),
-        outputs: read(payloads[7]),
+        radial_steps: header.radial_steps,
+        flags: read(flags),
+        outputs: read(outputs),
         rays: Rays {
-            offsets: read(payloads[8]),
-            boundaries: read(payloads[9]),
+            offsets: read(offsets),
+            boundaries: read(boundaries),
         },
     })
 }
