@@ -701,9 +701,10 @@ pub fn locate_brute(cells: &CellsRef<'_>, u: &[f64]) -> Location {
 
 /// Largest guide: 4 MB (buckets cost 4 bytes each). A refined 6D lattice of 7 000 directions
 /// has about a million cells: the former cap of 2^22 buckets gave its guide 12 MB, an eighth of
-/// the file, and a guide that large misses the cache like the records do. At this cap a walk on
-/// such a lattice starts about one cell further away (measured in `docs/validation.md`'s file
-/// sizes and `bench/README.md`).
+/// the file, and a guide that large misses the cache like the records do. Measured on a refined
+/// 6D star of 536 k cells (2026-12-17): this cap and the 54-byte records together took the file
+/// from 44.0 to 35.9 MB, and the walks that now start further away cost 2.5 % more
+/// instructions per prediction (callgrind: 3 711 to 3 802).
 const MAX_GUIDE_BUCKETS: usize = 1 << 20;
 
 /// Guide buckets aimed at per cell (4 bytes each) while the guide stays small.
