@@ -201,33 +201,42 @@ pub(crate) fn pack_records(
     records
 }
 
-/// The corner indices of one cell, by value (they are packed two per word in its record).
+/// Indices of one cell read out of its record, by value (the record packs them: corners as
+/// u16, neighbours in 24 bits): its K corners ([`CornerIndices`]) or its K neighbours
+/// ([`NeighbourIndices`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct CornerIndices {
-    indices: [u16; MAX_DIMS],
+pub struct CellIndices<T> {
+    indices: [T; MAX_DIMS],
     len: u8,
 }
 
-impl std::ops::Deref for CornerIndices {
-    type Target = [u16];
-    fn deref(&self) -> &[u16] {
+impl<T: Copy + Default> CellIndices<T> {
+    /// The K values `get(j)` gives for `j` in `0..dims`.
+    #[inline(always)]
+    fn collect(dims: usize, get: impl Fn(usize) -> T) -> Self {
+        let mut indices = [T::default(); MAX_DIMS];
+        for (j, out) in indices[..dims].iter_mut().enumerate() {
+            *out = get(j);
+        }
+        CellIndices {
+            indices,
+            len: dims as u8,
+        }
+    }
+}
+
+impl<T> std::ops::Deref for CellIndices<T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
         &self.indices[..self.len as usize]
     }
 }
 
-/// The neighbour indices of one cell, by value (they are 24 bits wide in its record).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct NeighbourIndices {
-    indices: [u32; MAX_DIMS],
-    len: u8,
-}
+/// The corner indices of one cell (see [`CellIndices`]).
+pub type CornerIndices = CellIndices<u16>;
 
-impl std::ops::Deref for NeighbourIndices {
-    type Target = [u32];
-    fn deref(&self) -> &[u32] {
-        &self.indices[..self.len as usize]
-    }
-}
+/// The neighbour indices of one cell (see [`CellIndices`]).
+pub type NeighbourIndices = CellIndices<u32>;
 
 /// The triangulated lattice, owned. Every array is flat and fixed-width so that it can be
 /// written to and mapped from the database file unchanged; [`CellsRef`] is the borrowed view the
@@ -448,30 +457,14 @@ impl<'a> CellsRef<'a> {
     #[inline]
     pub fn cell_corners(&self, cell: usize) -> CornerIndices {
         let record = self.record(cell);
-        let k = self.dims;
-        let mut indices = [0u16; MAX_DIMS];
-        for (j, out) in indices[..k].iter_mut().enumerate() {
-            *out = corner_of(record, k, j);
-        }
-        CornerIndices {
-            indices,
-            len: k as u8,
-        }
+        CellIndices::collect(self.dims, |j| corner_of(record, self.dims, j))
     }
 
     /// The neighbours of `cell` (across the face opposite each corner).
     #[inline]
     pub fn cell_neighbours(&self, cell: usize) -> NeighbourIndices {
         let record = self.record(cell);
-        let k = self.dims;
-        let mut indices = [0u32; MAX_DIMS];
-        for (j, out) in indices[..k].iter_mut().enumerate() {
-            *out = neighbour_of(record, k, j);
-        }
-        NeighbourIndices {
-            indices,
-            len: k as u8,
-        }
+        CellIndices::collect(self.dims, |j| neighbour_of(record, self.dims, j))
     }
 
     /// The stored f32 scaled normal of `cell`'s facet (first K entries).

@@ -395,23 +395,20 @@ fn read_header(
     Ok(header)
 }
 
-/// Parses and checks a version-2 file (the current header, cells as corner and neighbour
-/// tables) and converts it to current [`Contents`].
-fn read_v2(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
-    let header = read_header(path, bytes, SECTIONS_V2, 2)?;
-    let header_len = std::mem::size_of::<super::format::Header>();
-    let (k, m, n, c) = (
+/// The payload sizes of a version-2 or version-3 file's sections: the directions, then
+/// `cells` (the cell sections, which the two versions lay out differently), then the sections
+/// both share with the current format (the metadata's size is not fixed).
+fn section_sizes(header: &super::format::Header, cells: &[usize]) -> Vec<Option<usize>> {
+    let (k, m, n) = (
         header.dims as usize,
         header.outputs as usize,
         header.directions as usize,
-        header.cells as usize,
     );
     let samples = 1 + n * header.radial_steps as usize;
     let guide = crate::cells::guide_len(k, header.guide_resolution);
-    let expected = [
-        Some(n * k * 8),
-        Some(c * k * 2),
-        Some(c * k * 4),
+    let mut sizes = vec![Some(n * k * 8)];
+    sizes.extend(cells.iter().map(|&bytes| Some(bytes)));
+    sizes.extend([
         Some(n * 4),
         Some(guide * 4),
         Some(k * 8),
@@ -420,7 +417,18 @@ fn read_v2(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
         Some((n + 1) * 4),
         Some(header.boundaries as usize * 16),
         None,
-    ];
+    ]);
+    sizes
+}
+
+/// Parses and checks a version-2 file (the current header, cells as corner and neighbour
+/// tables) and converts it to current [`Contents`].
+fn read_v2(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
+    let header = read_header(path, bytes, SECTIONS_V2, 2)?;
+    let header_len = std::mem::size_of::<super::format::Header>();
+    let (k, c) = (header.dims as usize, header.cells as usize);
+    // The cells as two tables: K u16 corners and K u32 neighbours per cell.
+    let expected = section_sizes(&header, &[c * k * 2, c * k * 4]);
     let payloads = read_sections(path, bytes, header_len, &expected, "version-2 section")?;
     let p = |i: usize| payloads[i];
     convert(
@@ -438,28 +446,10 @@ fn read_v2(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
 fn read_v3(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
     let header = read_header(path, bytes, SECTIONS_V3, 3)?;
     let header_len = std::mem::size_of::<super::format::Header>();
-    let (k, m, n, c) = (
-        header.dims as usize,
-        header.outputs as usize,
-        header.directions as usize,
-        header.cells as usize,
-    );
-    let samples = 1 + n * header.radial_steps as usize;
-    let guide = crate::cells::guide_len(k, header.guide_resolution);
+    let (k, c) = (header.dims as usize, header.cells as usize);
     // A version-3 record: K normal words, K neighbour words, ceil(K/2) words of corner pairs.
     let words = 2 * k + k.div_ceil(2);
-    let expected = [
-        Some(n * k * 8),
-        Some(c * words * 4),
-        Some(n * 4),
-        Some(guide * 4),
-        Some(k * 8),
-        Some(samples * 4),
-        Some(samples * m * 8),
-        Some((n + 1) * 4),
-        Some(header.boundaries as usize * 16),
-        None,
-    ];
+    let expected = section_sizes(&header, &[c * words * 4]);
     let payloads = read_sections(path, bytes, header_len, &expected, "version-3 section")?;
     let records: Vec<u32> = read(payloads[1]);
     let mut corners = Vec::with_capacity(c * k);
