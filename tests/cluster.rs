@@ -26,9 +26,20 @@ fn json(output: std::process::Output) -> Value {
     serde_json::from_slice(&ok(output).stdout).unwrap()
 }
 
+/// The creation time every database these tests compare byte for byte records.
+const PINNED_TIME: &str = "1765670400";
+
+/// Runs `latticedb` with `args` and the creation time pinned to [`PINNED_TIME`].
+fn run_pinned(args: &[&str]) -> std::process::Output {
+    common::command(args)
+        .env("SOURCE_DATE_EPOCH", PINNED_TIME)
+        .output()
+        .unwrap()
+}
+
 fn star_3d(dir: &Path, name: &str) -> PathBuf {
     let path = dir.join(name);
-    ok(common::command(&[
+    ok(run_pinned(&[
         "build",
         "--quiet",
         "--subtask",
@@ -45,10 +56,7 @@ fn star_3d(dir: &Path, name: &str) -> PathBuf {
         "2",
         "--out",
         s(&path),
-    ])
-    .env("SOURCE_DATE_EPOCH", "1765670400")
-    .output()
-    .unwrap());
+    ]));
     path
 }
 
@@ -535,13 +543,7 @@ fn plan_and_import_as_a_user_of_another_simulator_meets_them() {
     ];
     // Both files record their creation time: pinned, or a second boundary between the two
     // commands would make them differ.
-    let pinned = |args: &[&str]| {
-        common::command(args)
-            .env("SOURCE_DATE_EPOCH", "1765670400")
-            .output()
-            .unwrap()
-    };
-    ok(pinned(
+    ok(run_pinned(
         &[&["build", "--quiet", "--out", s(&built)][..], &lattice].concat(),
     ));
     ok(run(&[&["plan", "--out", s(&plan)][..], &lattice].concat()));
@@ -556,7 +558,7 @@ fn plan_and_import_as_a_user_of_another_simulator_meets_them() {
         .unwrap()
         .contains("\"plan\":"));
     let imported = dir.path().join("imported.ldb");
-    ok(pinned(&[
+    ok(run_pinned(&[
         "import",
         "--plan",
         s(&plan),
@@ -601,7 +603,7 @@ impl Slurm {
         let mut c = Command::new(program);
         c.env("SLURM_CONF", &self.conf)
             .env("LATTICEDB", common::bin())
-            .env("SOURCE_DATE_EPOCH", "1765670400");
+            .env("SOURCE_DATE_EPOCH", PINNED_TIME);
         c
     }
 

@@ -139,6 +139,16 @@ pub const fn record_bytes(dims: usize) -> usize {
     9 * dims
 }
 
+/// Where neighbour `j` starts in a record in K dimensions: after the K f32 normal coordinates.
+const fn neighbour_at(dims: usize, j: usize) -> usize {
+    4 * dims + 3 * j
+}
+
+/// Where corner `j` starts in a record in K dimensions: after the normal and the neighbours.
+const fn corner_at(dims: usize, j: usize) -> usize {
+    7 * dims + 2 * j
+}
+
 /// Coordinate `i` of the f32 facet normal stored in a record.
 #[inline(always)]
 pub(crate) fn normal_of(record: &[u8], i: usize) -> f32 {
@@ -150,14 +160,13 @@ pub(crate) fn normal_of(record: &[u8], i: usize) -> f32 {
 pub(crate) fn neighbour_of(record: &[u8], dims: usize, j: usize) -> u32 {
     // Four bytes read and the top one masked: one load instead of three. The fourth byte is
     // the next neighbour's or the first corner's, inside the record for every j.
-    let o = 4 * dims + 3 * j;
-    u32::from_le_bytes(four(record, o)) & 0x00FF_FFFF
+    u32::from_le_bytes(four(record, neighbour_at(dims, j))) & 0x00FF_FFFF
 }
 
 /// Corner `j` of a record in K dimensions.
 #[inline(always)]
 pub(crate) fn corner_of(record: &[u8], dims: usize, j: usize) -> u16 {
-    let o = 7 * dims + 2 * j;
+    let o = corner_at(dims, j);
     let mut two = [0u8; 2];
     two.copy_from_slice(&record[o..o + 2]);
     u16::from_le_bytes(two)
@@ -190,11 +199,11 @@ pub(crate) fn pack_records(
         }
         for (j, n) in neighbours[range.clone()].iter().enumerate() {
             debug_assert!((*n as usize) < MAX_CELLS);
-            let o = 4 * dims + 3 * j;
+            let o = neighbour_at(dims, j);
             record[o..o + 3].copy_from_slice(&n.to_le_bytes()[..3]);
         }
         for (j, c) in corners[range].iter().enumerate() {
-            let o = 7 * dims + 2 * j;
+            let o = corner_at(dims, j);
             record[o..o + 2].copy_from_slice(&c.to_le_bytes());
         }
     }
