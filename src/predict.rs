@@ -498,13 +498,11 @@ impl<'a> Predictor<'a> {
         Ok((s, r))
     }
 
-    /// Locates the scaled error `s` (non-zero), starting the walk at `hint` if given.
+    /// Locates the scaled error `s` (K finite coordinates, not all zero: [`Self::scale`]
+    /// checked them), starting the walk at `hint` if given.
     #[inline]
-    fn locate(&self, s: &[f64], hint: Option<u32>) -> Result<Location, PredictError> {
-        Ok(match hint {
-            Some(h) => self.cells.locate_near(s, h)?,
-            None => self.cells.locate(s)?,
-        })
+    fn locate(&self, s: &[f64], hint: Option<u32>) -> Location {
+        self.cells.locate_checked(s, hint)
     }
 
     /// Predicts for `error` (physical units), writing the interpolated `e_y` into `e_y` (length
@@ -531,7 +529,7 @@ impl<'a> Predictor<'a> {
         if r == 0.0 {
             return Ok(self.at_origin(e_y));
         }
-        let location = self.locate(&s[..self.cells.dims], hint)?;
+        let location = self.locate(&s[..self.cells.dims], hint);
         Ok(self.predict_at(&location, r, e_y))
     }
 
@@ -539,17 +537,20 @@ impl<'a> Predictor<'a> {
     #[inline]
     fn predict_at(&self, location: &Location, r: f64, e_y: &mut [f64]) -> Prediction {
         let (mut prediction, corner_radius) = self.judge(location, r);
-        let samples = self.interpolated_indicator(&mut prediction, location, corner_radius);
+        // One set of samples on the stack, filled in place: the indicator's are the outputs'
+        // unless those are read at another radius (a few hundred bytes not copied twice).
+        let mut samples = CornerSamples::EMPTY;
+        let read =
+            self.interpolated_indicator(&mut prediction, location, corner_radius, &mut samples);
         if prediction.status == Status::Ok {
             let radius = if self.outputs_at_own_radius {
                 r
             } else {
                 corner_radius
             };
-            let samples = match samples {
-                Some(samples) if samples.radius == radius => samples,
-                _ => self.corner_samples(location, radius),
-            };
+            if !read || samples.radius != radius {
+                self.corner_samples(location, radius, &mut samples);
+            }
             self.interpolate_outputs(&samples, e_y);
         } else {
             e_y.fill(f64::NAN);
@@ -567,7 +568,7 @@ impl<'a> Predictor<'a> {
         if r == 0.0 {
             return Ok((self.origin_verdicts(), 0));
         }
-        let location = self.locate(&s[..self.cells.dims], hint)?;
+        let location = self.locate(&s[..self.cells.dims], hint);
         Ok((self.verdicts_at(&location, r), location.cell))
     }
 
@@ -631,7 +632,7 @@ impl<'a> Predictor<'a> {
                 return Ok((self.verdicts_at(&location, r), cached.cell));
             }
         }
-        let location = self.locate(&s[..k], line.cell.map(|c| c.cell))?;
+        let location = self.locate(&s[..k], line.cell.map(|c| c.cell));
         let cell = location.cell as usize;
         line.cell = match (
             self.cells.cell_weights(cell, &line.start[..k]),
@@ -804,7 +805,8 @@ impl<'a> Predictor<'a> {
     fn verdicts_at(&self, location: &Location, r: f64) -> Verdicts {
         let (mut p, corner_radius) = self.judge(location, r);
         if self.interpolated_verdicts {
-            self.interpolated_indicator(&mut p, location, corner_radius);
+            let mut samples = CornerSamples::EMPTY;
+            self.interpolated_indicator(&mut p, location, corner_radius, &mut samples);
         }
         Verdicts {
             beyond: p.status == Status::Unknown,
@@ -970,21 +972,22 @@ impl<'a> Predictor<'a> {
     }
 
     /// Completes a judged prediction with the interpolated indicator (read at the corner
-    /// radius when that is within the sampled rays and the status is known), and returns the
-    /// samples it read, which the outputs at that radius read too.
+    /// radius when that is within the sampled rays and the status is known); the samples it
+    /// read go to `samples` (the outputs at that radius read them too). Whether it read any.
     #[inline(always)]
     fn interpolated_indicator(
         &self,
         p: &mut Prediction,
         location: &Location,
         corner_radius: f64,
-    ) -> Option<CornerSamples> {
+        samples: &mut CornerSamples,
+    ) -> bool {
         if p.status != Status::Ok || corner_radius > self.schedule.outermost() {
-            return None;
+            return false;
         }
-        let samples = self.corner_samples(location, corner_radius);
-        p.success_interpolated = self.indicator_at(&samples);
-        Some(samples)
+        self.corner_samples(location, corner_radius, samples);
+        p.success_interpolated = self.indicator_at(samples);
+        true
     }
 
     /// The boundary verdict on cells with a corner of several boundaries (or a failing origin):
@@ -1081,14 +1084,10 @@ impl<'a> Predictor<'a> {
     /// barycentric weight times the linear factor along the ray), in corner order, the lower
     /// step first; terms of weight zero left out.
     #[inline]
-    fn corner_samples(&self, location: &Location, radius: f64) -> CornerSamples {
+    fn corner_samples(&self, location: &Location, radius: f64, samples: &mut CornerSamples) {
         let (lower, t) = self.bracket(radius);
-        let mut samples = CornerSamples {
-            index: [0; 2 * MAX_DIMS],
-            weight: [0.0; 2 * MAX_DIMS],
-            len: 0,
-            radius,
-        };
+        samples.len = 0;
+        samples.radius = radius;
         for j in 0..self.cells.dims {
             let direction = location.corners[j] as usize;
             for (step, factor) in [(lower, 1.0 - t), (lower + 1, t)] {
@@ -1100,7 +1099,6 @@ impl<'a> Predictor<'a> {
                 }
             }
         }
-        samples
     }
 
     /// The radial steps bracketing `radius` and the fraction of the way to the upper one (the
@@ -1192,6 +1190,14 @@ struct CornerSamples {
 }
 
 impl CornerSamples {
+    /// No samples yet (a radius no query has).
+    const EMPTY: CornerSamples = CornerSamples {
+        index: [0; 2 * MAX_DIMS],
+        weight: [0.0; 2 * MAX_DIMS],
+        len: 0,
+        radius: f64::NAN,
+    };
+
     /// The (sample index, weight) pairs in order.
     #[inline]
     fn iter(&self) -> impl Iterator<Item = (usize, f64)> + '_ {

@@ -236,6 +236,26 @@ pub fn locate(cells: &CellsRef<'_>, u: &[f64]) -> Result<Location, CellsError> {
     Ok(location.unwrap_or_else(|| locate_brute(cells, u)))
 }
 
+/// [`locate`] (from `hint`'s cell if given) of a direction the caller has already checked:
+/// K finite coordinates, not all zero. The predictor checks every error as it scales it, so
+/// its queries skip [`check`]'s second pass over the coordinates; a direction that breaks the
+/// promise gets a wrong answer (never a panic).
+pub(crate) fn locate_checked(cells: &CellsRef<'_>, u: &[f64], hint: Option<u32>) -> Location {
+    let location = match hint {
+        Some(hint) => walk_from(
+            cells,
+            u,
+            if (hint as usize) < cells.len() {
+                hint
+            } else {
+                0
+            },
+        ),
+        None => by_dims!(cells.dims, locate_k(cells, u)),
+    };
+    location.unwrap_or_else(|| locate_brute(cells, u))
+}
+
 /// [`locate`] from a nearby cell instead of the guide's.
 pub fn locate_near(cells: &CellsRef<'_>, u: &[f64], hint: u32) -> Result<Location, CellsError> {
     check(cells, u)?;

@@ -565,6 +565,12 @@ impl<'a> CellsRef<'a> {
         locate::locate_group(self, us, out)
     }
 
+    /// [`Self::locate`] of a direction already checked (see [`locate::locate_checked`]).
+    #[inline]
+    pub(crate) fn locate_checked(&self, u: &[f64], hint: Option<u32>) -> Location {
+        locate::locate_checked(self, u, hint)
+    }
+
     /// [`Self::locate`] starting from a cell known to be close (the previous query's, along a
     /// ray or a batch sorted by direction): a query in the same cell costs one solve.
     pub fn locate_near(&self, u: &[f64], hint: u32) -> Result<Location, CellsError> {
