@@ -5,6 +5,7 @@
 //! ```sh
 //! cargo run --release -p latticedb-bench -- latency --quick
 //! cargo run --release -p latticedb-bench -- throughput --quick --json
+//! cargo run --release -p latticedb-bench -- memory
 //! ```
 //!
 //! The servers it measures are child processes running this same binary with hidden
@@ -13,6 +14,7 @@
 mod c_client;
 mod floor;
 mod latency;
+mod memory;
 mod refining;
 mod report;
 mod setup;
@@ -59,6 +61,8 @@ enum Command {
     Throughput(throughput::ThroughputArgs),
     /// Predict latency while the daemon refines its database (serve --refine) vs idle.
     Refining(refining::RefiningArgs),
+    /// A gauge of the host: load latency by working-set size (pointer chase).
+    Memory(memory::MemoryArgs),
     /// (internal) The daemon, pinned, serving FILES.
     #[command(hide = true)]
     ServeDaemon {
@@ -113,6 +117,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Latency(args) => latency::run(&args),
         Command::Throughput(args) => throughput::run(&args),
         Command::Refining(args) => refining::run(&args),
+        Command::Memory(args) => memory::run(&args),
         Command::ServeDaemon {
             wait,
             refine,
