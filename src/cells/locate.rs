@@ -14,6 +14,7 @@
 #![allow(clippy::needless_range_loop)]
 
 use rayon::prelude::*;
+use wide::f64x2;
 
 use super::{
     corner_of, neighbour_of, normal_of, record_bytes, CellsError, CellsRef, WEIGHT_TOLERANCE,
@@ -370,24 +371,18 @@ fn dual_weights_k<const K: usize>(
     }
     let mut w = [0.0f64; K];
     for i in 0..K {
-        for j in 0..K {
-            w[j] += bt[i][j] * u[i];
-        }
+        add_scaled(&mut w, u[i], &bt[i]);
     }
     // Sizes as 1-norms: cheaper than maxima (no NaN handling), as good for a stopping rule.
     let mut previous: f64 = w.iter().map(|x| x.abs()).sum();
     for _ in 0..MAX_REFINEMENTS {
         let mut r = *u;
         for j in 0..K {
-            for i in 0..K {
-                r[i] -= w[j] * dirs[j][i];
-            }
+            sub_scaled(&mut r, w[j], &dirs[j]);
         }
         let mut d = [0.0f64; K];
         for i in 0..K {
-            for j in 0..K {
-                d[j] += bt[i][j] * r[i];
-            }
+            add_scaled(&mut d, r[i], &bt[i]);
         }
         let (mut largest, mut change) = (0.0f64, 0.0f64);
         for j in 0..K {
@@ -402,6 +397,39 @@ fn dual_weights_k<const K: usize>(
         previous = change;
     }
     None
+}
+
+/// `y[i] += a * x[i]` for every `i`, two lanes at a time: each lane does the scalar loop's
+/// multiply and add in the same order (no fused multiply-add), so the bits are the same. The
+/// compiler leaves the scalar loop unvectorised at K = 6 (measured: scalar `mulsd`/`addsd` with
+/// the operands reloaded from the stack), and these loops are most of the weights' cost.
+#[inline(always)]
+fn add_scaled<const K: usize>(y: &mut [f64; K], a: f64, x: &[f64; K]) {
+    let a2 = f64x2::splat(a);
+    let mut i = 0;
+    while i + 1 < K {
+        let sum = f64x2::new([y[i], y[i + 1]]) + a2 * f64x2::new([x[i], x[i + 1]]);
+        [y[i], y[i + 1]] = sum.to_array();
+        i += 2;
+    }
+    if i < K {
+        y[i] += a * x[i];
+    }
+}
+
+/// `y[i] -= a * x[i]` for every `i`, as [`add_scaled`] does its sum.
+#[inline(always)]
+fn sub_scaled<const K: usize>(y: &mut [f64; K], a: f64, x: &[f64; K]) {
+    let a2 = f64x2::splat(a);
+    let mut i = 0;
+    while i + 1 < K {
+        let difference = f64x2::new([y[i], y[i + 1]]) - a2 * f64x2::new([x[i], x[i + 1]]);
+        [y[i], y[i + 1]] = difference.to_array();
+        i += 2;
+    }
+    if i < K {
+        y[i] -= a * x[i];
+    }
 }
 
 /// The walk from cell `from`, with the dimension fixed at compile time so everything unrolls:
