@@ -233,25 +233,24 @@ fn check(cells: &CellsRef<'_>, u: &[f64]) -> Result<(), CellsError> {
 /// its step budget, so the answer is always exact.
 pub fn locate(cells: &CellsRef<'_>, u: &[f64]) -> Result<Location, CellsError> {
     check(cells, u)?;
-    let location = by_dims!(cells.dims, locate_k(cells, u));
-    Ok(location.unwrap_or_else(|| locate_brute(cells, u)))
+    Ok(locate_checked(cells, u, None))
 }
 
-/// [`locate`] (from `hint`'s cell if given) of a direction the caller has already checked:
-/// K finite coordinates, not all zero. The predictor checks every error as it scales it, so
-/// its queries skip [`check`]'s second pass over the coordinates; a direction that breaks the
+/// [`locate`] (from `hint`'s cell if given, cell 0 for a hint out of range) of a direction the
+/// caller has already checked: K finite coordinates, not all zero. [`locate`] and
+/// [`locate_near`] are [`check`] and this; the predictor checks every error as it scales it,
+/// so its queries skip the second pass over the coordinates. A direction that breaks the
 /// promise gets a wrong answer (never a panic).
 pub(crate) fn locate_checked(cells: &CellsRef<'_>, u: &[f64], hint: Option<u32>) -> Location {
     let location = match hint {
-        Some(hint) => walk_from(
-            cells,
-            u,
-            if (hint as usize) < cells.len() {
+        Some(hint) => {
+            let from = if (hint as usize) < cells.len() {
                 hint
             } else {
                 0
-            },
-        ),
+            };
+            walk_from(cells, u, from)
+        }
         None => by_dims!(cells.dims, locate_k(cells, u)),
     };
     location.unwrap_or_else(|| locate_brute(cells, u))
@@ -260,12 +259,7 @@ pub(crate) fn locate_checked(cells: &CellsRef<'_>, u: &[f64], hint: Option<u32>)
 /// [`locate`] from a nearby cell instead of the guide's.
 pub fn locate_near(cells: &CellsRef<'_>, u: &[f64], hint: u32) -> Result<Location, CellsError> {
     check(cells, u)?;
-    let hint = if (hint as usize) < cells.len() {
-        hint
-    } else {
-        0
-    };
-    Ok(walk_from(cells, u, hint).unwrap_or_else(|| locate_brute(cells, u)))
+    Ok(locate_checked(cells, u, Some(hint)))
 }
 
 fn locate_k<const K: usize>(cells: &CellsRef<'_>, u: &[f64]) -> Option<Location> {
@@ -378,7 +372,9 @@ fn dual_weights_k<const K: usize>(
     for _ in 0..MAX_REFINEMENTS {
         let mut r = *u;
         for j in 0..K {
-            sub_scaled(&mut r, w[j], &dirs[j]);
+            // `r - w x` as `r + (-w) x`: IEEE negation is exact and subtraction is the
+            // addition of the negation, so these are the scalar `r[i] -= w[j] * x[i]` bits.
+            add_scaled(&mut r, -w[j], &dirs[j]);
         }
         let mut d = [0.0f64; K];
         for i in 0..K {
@@ -414,21 +410,6 @@ fn add_scaled<const K: usize>(y: &mut [f64; K], a: f64, x: &[f64; K]) {
     }
     if i < K {
         y[i] += a * x[i];
-    }
-}
-
-/// `y[i] -= a * x[i]` for every `i`, as [`add_scaled`] does its sum.
-#[inline(always)]
-fn sub_scaled<const K: usize>(y: &mut [f64; K], a: f64, x: &[f64; K]) {
-    let a2 = f64x2::splat(a);
-    let mut i = 0;
-    while i + 1 < K {
-        let difference = f64x2::new([y[i], y[i + 1]]) - a2 * f64x2::new([x[i], x[i + 1]]);
-        [y[i], y[i + 1]] = difference.to_array();
-        i += 2;
-    }
-    if i < K {
-        y[i] -= a * x[i];
     }
 }
 
