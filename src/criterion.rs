@@ -226,21 +226,26 @@ impl SuccessTable {
     pub fn evaluate(
         criterion: &Criterion,
         flags: &[u32],
-        outputs: &[f64],
+        outputs: &[f32],
         output_dims: usize,
         layout: &SampleLayout,
         schedule: &RadialSchedule,
     ) -> Result<SuccessTable, CriterionError> {
         criterion.validate(output_dims)?;
+        // The stored f32 outputs widened, one sample at a time.
+        let mut y = vec![0.0f64; output_dims];
         let table: Vec<u32> = flags
             .iter()
             .enumerate()
             .map(|(i, &f)| {
-                let y = &outputs[i * output_dims..(i + 1) * output_dims];
+                let stored = &outputs[i * output_dims..(i + 1) * output_dims];
+                for (wide, &v) in y.iter_mut().zip(stored) {
+                    *wide = f64::from(v);
+                }
                 if f & StatusFlags::UNSIMULATED.0 != 0 {
                     // No output to judge: a failure under any criterion of the user's.
                     0
-                } else if criterion.accepts(f, y) {
+                } else if criterion.accepts(f, &y) {
                     StatusFlags::SUCCESS.0
                 } else {
                     0

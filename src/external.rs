@@ -346,6 +346,15 @@ fn outcome_of(
     if let Some(i) = e_y.iter().position(|v| !v.is_finite()) {
         return Err(format!("e_y[{i}] is not finite"));
     }
+    if let Some(i) = e_y
+        .iter()
+        .position(|&v| crate::db::store_output(v).is_none())
+    {
+        return Err(format!(
+            "e_y[{i}] is {:e}, beyond the f32 range the database stores",
+            e_y[i]
+        ));
+    }
     Ok(Outcome { flags, output: e_y })
 }
 

@@ -356,7 +356,7 @@ impl Plan {
         })?;
         let samples = self.header.samples as usize;
         let mut flags = vec![0u32; samples];
-        let mut outputs: Vec<f64> = Vec::new();
+        let mut outputs: Vec<f32> = Vec::new();
         let mut seen_at = vec![0usize; samples];
         let mut m = output_axes.as_ref().map(|a| a.len());
         let bad = |line: usize, detail: String| PlanError::BadLine {
@@ -426,7 +426,16 @@ impl Plan {
             seen_at[id] = number;
             flags[id] = f;
             for (j, v) in o.e_y.iter().enumerate() {
-                outputs[id * m + j] = v * to_si.get(j).copied().unwrap_or(1.0);
+                let si = v * to_si.get(j).copied().unwrap_or(1.0);
+                outputs[id * m + j] = crate::db::store_output(si).ok_or_else(|| {
+                    bad(
+                        number,
+                        format!(
+                            "e_y[{j}] is {si:e} in SI units, beyond the f32 range the database \
+                             stores"
+                        ),
+                    )
+                })?;
             }
         }
         if self.rays_may_stop && m.is_some() && seen_at[0] != 0 {

@@ -40,7 +40,8 @@
 //!
 //! The output error `e_y` is interpolated at `R`, where it is exact for outputs linear in the
 //! error: each corner ray linearly between the radial samples bracketing `R` (the origin sample
-//! is shared by every ray), the K values combined with `lambda`. Where `R` exceeds D (the edge of
+//! is shared by every ray), the K values combined with `lambda` (the samples are stored in f32,
+//! see [`crate::db::store_output`]; the sum is taken in f64). Where `R` exceeds D (the edge of
 //! the sampled ball between corners) the outermost samples stand in, and the prediction says so
 //! ([`Prediction::e_y_extrapolated`]): for an output linear in the error that reads it at
 //! `D / R` of its value, closer than reading the rays at `r` (`1 / sum(w)`).
@@ -283,7 +284,7 @@ pub struct Predictor<'a> {
     /// `1 / scales`: a query multiplies rather than divides.
     inverse_scales: [f64; MAX_DIMS],
     flags: &'a [u32],
-    outputs: &'a [f64],
+    outputs: &'a [f32],
     rays: RaysRef<'a>,
     origin_success: bool,
     output_dims: usize,
@@ -336,7 +337,7 @@ impl<'a> Predictor<'a> {
         cells: CellsRef<'a>,
         scales: &'a [f64],
         flags: &'a [u32],
-        outputs: &'a [f64],
+        outputs: &'a [f32],
         rays: RaysRef<'a>,
         output_dims: usize,
         layout: SampleLayout,
@@ -834,7 +835,9 @@ impl<'a> Predictor<'a> {
 
     fn at_origin(&self, e_y: &mut [f64]) -> Prediction {
         let m = self.output_dims;
-        e_y.copy_from_slice(&self.outputs[..m]);
+        for (out, &y) in e_y.iter_mut().zip(&self.outputs[..m]) {
+            *out = f64::from(y);
+        }
         let ok = self.origin_success;
         // No direction: the boundary is the closest one of any direction (a scan, but only for
         // the exact origin, so constructing a predictor stays O(1)).
@@ -1122,14 +1125,14 @@ impl<'a> Predictor<'a> {
         /// The sum for M outputs known at compile time (the inner loop unrolls); the same
         /// terms in the same order as the general loop, so the same bits.
         #[inline(always)]
-        fn fixed<const M: usize>(outputs: &[f64], samples: &CornerSamples, e_y: &mut [f64]) {
+        fn fixed<const M: usize>(outputs: &[f32], samples: &CornerSamples, e_y: &mut [f64]) {
             let mut sum = [0.0f64; M];
             for (sample, weight) in samples.iter() {
-                let y: &[f64; M] = outputs[sample * M..(sample + 1) * M]
+                let y: &[f32; M] = outputs[sample * M..(sample + 1) * M]
                     .try_into()
                     .expect("a sample has M outputs");
                 for i in 0..M {
-                    sum[i] += weight * y[i];
+                    sum[i] += weight * f64::from(y[i]);
                 }
             }
             e_y.copy_from_slice(&sum);
@@ -1148,8 +1151,8 @@ impl<'a> Predictor<'a> {
                 e_y.fill(0.0);
                 for (sample, weight) in samples.iter() {
                     let y = &self.outputs[sample * m..(sample + 1) * m];
-                    for (out, v) in e_y.iter_mut().zip(y) {
-                        *out += weight * v;
+                    for (out, &v) in e_y.iter_mut().zip(y) {
+                        *out += weight * f64::from(v);
                     }
                 }
             }

@@ -633,9 +633,14 @@ pub fn apply_step(
     }
     let m = meta.output_axes.len();
     for o in outcomes.iter().flatten() {
-        if o.output.len() != m || o.output.iter().any(|v| !v.is_finite()) {
+        if o.output.len() != m
+            || o.output
+                .iter()
+                .any(|&v| crate::db::store_output(v).is_none())
+        {
             return Err(RefineError::Mismatch(format!(
-                "an outcome has {} outputs (or non-finite ones); the database has {m}",
+                "an outcome has {} outputs (or ones not finite in f32, the stored type); the \
+                 database has {m}",
                 o.output.len()
             )));
         }
@@ -696,7 +701,10 @@ pub fn apply_step(
                 };
                 let i = index as usize;
                 next.flags[i] = o.flags.0 & !StatusFlags::UNSIMULATED.0;
-                next.outputs[i * m..(i + 1) * m].copy_from_slice(&o.output);
+                // Storable: checked above.
+                for (stored, &v) in next.outputs[i * m..(i + 1) * m].iter_mut().zip(&o.output) {
+                    *stored = v as f32;
+                }
                 if let Some((j, _)) = layout.position(i) {
                     touched[j] = true;
                 }
@@ -824,8 +832,12 @@ fn land_searches(
                 .zip(&scales)
                 .map(|(x, sc)| r * x * sc)
                 .collect();
-            if previous.predict_into(&e, &mut y).is_ok() && y.iter().all(|v| v.is_finite()) {
-                last.copy_from_slice(&y);
+            if previous.predict_into(&e, &mut y).is_ok()
+                && y.iter().all(|&v| crate::db::store_output(v).is_some())
+            {
+                for (stored, &v) in last.iter_mut().zip(&y) {
+                    *stored = v as f32;
+                }
             }
             next.outputs.extend_from_slice(&last);
         }

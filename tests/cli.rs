@@ -137,7 +137,7 @@ fn build_info_and_query_work_as_documented() {
     assert_eq!(v["directions"], 42);
     assert_eq!(v["samples"], 1 + 42 * 40);
     assert_eq!(v["generation"], 1);
-    // Where the size goes: 27 bytes per 3D cell record, M = 3 f64 outputs and one u32 flag per
+    // Where the size goes: 27 bytes per 3D cell record, M = 3 f32 outputs and one u32 flag per
     // sample, and the sections (with the header and padding) make the whole file.
     let file_bytes = std::fs::metadata(&file).unwrap().len();
     assert_eq!(v["file_bytes"].as_u64(), Some(file_bytes));
@@ -147,7 +147,7 @@ fn build_info_and_query_work_as_documented() {
     assert_eq!(sections["cell_records"].as_u64(), Some(cells * 27));
     assert_eq!(
         sections["sample_outputs"].as_u64(),
-        Some((1 + 42 * 40) * 3 * 8)
+        Some((1 + 42 * 40) * 3 * 4)
     );
     assert_eq!(sections["sample_flags"].as_u64(), Some((1 + 42 * 40) * 4));
     assert_eq!(sections["directions"].as_u64(), Some(42 * 3 * 8));

@@ -229,6 +229,10 @@ fn stale_foreign_and_malformed_outcomes_are_refused() {
             "3 outputs",
         ),
         (
+            format!(r#"{{"id": 0, "step": "{step}", "flags": 1, "e_y": [0, 1e39, 0]}}"#),
+            "e_y[1] is 1e39, beyond the f32 range",
+        ),
+        (
             format!(
                 "{{\"id\": 0, \"step\": \"{step}\", \"flags\": 1, \"e_y\": [0, 0, 0]}}\n{{\"id\": 0, \"step\": \"{step}\", \"flags\": 1, \"e_y\": [0, 0, 0]}}"
             ),
@@ -494,9 +498,12 @@ fn plan_and_import_as_a_user_of_another_simulator_meets_them() {
     let q = json(run(&["query", s(&db), "--error", "0.0,0.0", "--json"]));
     let e_y = q["e_y"].as_array().unwrap();
     assert!(e_y[0].as_f64().unwrap().abs() < 1e-15, "{q}"); // sample 0: 0 mm
-    assert!((e_y[1].as_f64().unwrap() - 0.5 * std::f64::consts::PI / 180.0).abs() < 1e-15);
+                                                            // 0.5 degrees in radians, as stored: converted in f64, then rounded to f32.
+    let stored = f64::from((0.5 * std::f64::consts::PI / 180.0) as f32);
+    assert_eq!(e_y[1].as_f64().unwrap(), stored, "{q}");
     // Refused, each naming its line: an echo of the plan's fields, success as a number, a
-    // wrong output count (blaming --outputs), NaN, outcomes of another plan.
+    // wrong output count (blaming --outputs), NaN, an output beyond f32, outcomes of another
+    // plan.
     let first_rest: String = (1..samples).map(|id| line(id, "") + "\n").collect();
     let cases = [
         (line(0, r#", "e_x": [0.0, 0.0]"#), "unknown field `e_x`"),
@@ -511,6 +518,11 @@ fn plan_and_import_as_a_user_of_another_simulator_meets_them() {
         (
             r#"{"id": 0, "success": true, "e_y": [NaN, 0.5]}"#.to_string(),
             "NaN and infinity are not JSON",
+        ),
+        // 1e42 mm is 1e39 m: finite in f64, beyond the f32 the file stores.
+        (
+            r#"{"id": 0, "success": true, "e_y": [1e42, 0.5]}"#.to_string(),
+            "beyond the f32 range",
         ),
         (
             line(0, r#", "plan": "0badf00d-121""#),

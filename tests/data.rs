@@ -61,7 +61,8 @@ fn shipped_databases_match_the_code_that_regenerates_them() {
             "{}",
             path.display()
         );
-        // Re-simulating stored samples gives the stored outcomes bit for bit.
+        // Re-simulating stored samples gives the stored outcomes bit for bit (as stored: the
+        // simulated f64 rounded to f32).
         let schedule = db.schedule();
         let m = db.output_dims();
         let last = db.sample_count() - 1;
@@ -82,8 +83,13 @@ fn shipped_databases_match_the_code_that_regenerates_them() {
                 "{} sample {index}",
                 path.display()
             );
+            let stored: Vec<f32> = o
+                .output
+                .iter()
+                .map(|&y| latticedb::db::store_output(y).unwrap())
+                .collect();
             assert_eq!(
-                o.output,
+                stored,
                 &db.outputs()[index * m..(index + 1) * m],
                 "{} sample {index}",
                 path.display()

@@ -172,8 +172,8 @@ fn a_version_1_file_is_refused_with_the_way_to_convert_it() {
 }
 
 #[test]
-fn version_2_and_3_files_upgrade_to_exactly_the_file_a_rebuild_writes() {
-    // The fixtures are the shipped databases as formats 2 and 3 wrote them; data/ holds the
+fn version_2_to_4_files_upgrade_to_exactly_the_file_a_rebuild_writes() {
+    // The fixtures are the shipped databases as formats 2, 3 and 4 wrote them; data/ holds the
     // same builds written by this version (data/regenerate.sh): converting must give those
     // bytes.
     for (fixture, shipped, from) in [
@@ -181,6 +181,8 @@ fn version_2_and_3_files_upgrade_to_exactly_the_file_a_rebuild_writes() {
         ("place-3d-42-v2.ldb", "place-3d-42.ldb", 2),
         ("place-2d-6-v3.ldb", "place-2d-6.ldb", 3),
         ("place-3d-42-v3.ldb", "place-3d-42.ldb", 3),
+        ("place-2d-6-v4.ldb", "place-2d-6.ldb", 4),
+        ("place-3d-42-v4.ldb", "place-3d-42.ldb", 4),
     ] {
         let dir = tempfile::tempdir().unwrap();
         let path = fixture_copy(dir.path(), fixture);
@@ -205,6 +207,62 @@ fn version_2_and_3_files_upgrade_to_exactly_the_file_a_rebuild_writes() {
             "{fixture}: the upgrade differs from data/{shipped}"
         );
     }
+}
+
+#[test]
+fn outputs_are_stored_in_f32_and_what_f32_cannot_hold_is_refused() {
+    assert_eq!(db::store_output(0.1), Some(0.1f32));
+    assert_eq!(
+        db::store_output(-0.0).map(f32::to_bits),
+        Some((-0.0f32).to_bits())
+    );
+    assert_eq!(db::store_output(f64::from(f32::MAX)), Some(f32::MAX));
+    for bad in [
+        f64::NAN,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        1e39,
+        -1e39,
+        f64::MAX,
+    ] {
+        assert_eq!(db::store_output(bad), None, "{bad}");
+    }
+}
+
+#[test]
+fn a_version_4_file_with_an_output_beyond_f32_is_not_converted() {
+    // A format 4 file could hold any finite f64 output; one that f32 cannot hold must stop
+    // the upgrade with the sample named, not become an infinity. The file is crafted with
+    // valid checksums, so only the conversion can refuse it.
+    let dir = tempfile::tempdir().unwrap();
+    let path = fixture_copy(dir.path(), "place-2d-6-v4.ldb");
+    let mut bytes = std::fs::read(&path).unwrap();
+    let entry = |i: usize| 128 + 32 * i;
+    let u64_at = |b: &[u8], at: usize| u64::from_le_bytes(b[at..at + 8].try_into().unwrap());
+    // Section 6 holds the outputs; the sections are contiguous, so its checksum covers the
+    // bytes up to section 7's offset.
+    let (start, end) = (
+        u64_at(&bytes, entry(6) + 8) as usize,
+        u64_at(&bytes, entry(7) + 8) as usize,
+    );
+    bytes[start + 8..start + 16].copy_from_slice(&1e39f64.to_le_bytes());
+    let crc = crc32fast::hash(&bytes[start..end]);
+    bytes[entry(6) + 4..entry(6) + 8].copy_from_slice(&crc.to_le_bytes());
+    // The header's checksum (at byte 44) covers the header with it zeroed and the table.
+    bytes[44..48].fill(0);
+    let crc = crc32fast::hash(&bytes[..128 + 32 * 10]);
+    bytes[44..48].copy_from_slice(&crc.to_le_bytes());
+    std::fs::write(&path, &bytes).unwrap();
+    let message = db::upgrade::upgrade_file(&path).unwrap_err().to_string();
+    assert!(
+        message.contains("sample 0 output 1 is 1e39, not finite in f32"),
+        "{message}"
+    );
+    assert_eq!(
+        std::fs::read(&path).unwrap(),
+        bytes,
+        "a refused file is left alone"
+    );
 }
 
 #[test]
@@ -263,6 +321,14 @@ fn upgraded_files_answer_as_version_1_did() {
         );
         let database = Database::open(&path).unwrap();
         let predictor = Predictor::new(&database);
+        // Format 5 stores the outputs rounded to f32 (relative error at most 2^-24 each); e_y
+        // is a combination of them with weights summing to 1, so it can move by at most
+        // 2^-24 of the largest output. f32::EPSILON (2^-23) allows twice that.
+        let largest = database
+            .outputs()
+            .iter()
+            .fold(0.0f64, |a, &y| a.max(f64::from(y).abs()));
+        let rounding = f64::from(f32::EPSILON) * largest;
         let expected = v1_predictions(predictions);
         let mut compared = 0;
         for line in &expected {
@@ -288,7 +354,10 @@ fn upgraded_files_answer_as_version_1_did() {
             if line["known"].as_bool().unwrap() {
                 let old: Vec<f64> = serde_json::from_value(line["e_y"].clone()).unwrap();
                 for (a, b) in e_y.iter().zip(&old) {
-                    assert!(close(*a, *b, 1e-12), "{file} {e_x:?}: e_y {a} vs {b}");
+                    assert!(
+                        (a - b).abs() <= rounding,
+                        "{file} {e_x:?}: e_y {a} vs {b} (f32 rounding allows {rounding:e})"
+                    );
                 }
                 let indicator = line["indicator"].as_f64().unwrap();
                 assert!((p.success_interpolated - indicator).abs() < 1e-12);

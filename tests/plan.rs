@@ -69,7 +69,7 @@ fn assert_same_predictions(a: &Path, b: &Path) {
         .outputs()
         .iter()
         .zip(db.outputs())
-        .map(|(x, y)| (x - y).abs())
+        .map(|(x, y)| (f64::from(*x) - f64::from(*y)).abs())
         .fold(0.0, f64::max);
     assert!(worst <= 1e-12, "stored outputs differ by {worst}");
     let (pa, pb) = (Predictor::new(&da), Predictor::new(&db));

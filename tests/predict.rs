@@ -37,7 +37,7 @@ fn to_physical(task: &dyn Subtask, scaled: &[f64]) -> Vec<f64> {
 #[test]
 fn interpolation_is_exact_where_the_output_is_linear() {
     // The ellipsoid's e_y is linear in e_x, so the interpolant must reproduce it everywhere
-    // inside the sampled region.
+    // inside the sampled region, up to the f32 rounding of the stored samples.
     for (task, set) in [
         (
             Ellipsoid::standard(2).unwrap(),
@@ -63,6 +63,13 @@ fn interpolation_is_exact_where_the_output_is_linear() {
         .unwrap();
         let sc = scales(&contents);
         let predictor = Predictor::from_contents(&contents, &sc);
+        // Exact up to the storage: each sample rounded to f32 (2^-24 relative), combined with
+        // weights summing to 1; f32::EPSILON is twice that bound, plus f64's own rounding.
+        let largest = contents
+            .outputs
+            .iter()
+            .fold(0.0f64, |a, &y| a.max(f64::from(y).abs()));
+        let tolerance = f64::from(f32::EPSILON) * largest + 1e-12;
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let mut checked = 0;
         for _ in 0..2000 {
@@ -75,8 +82,8 @@ fn interpolation_is_exact_where_the_output_is_linear() {
             let truth = task.simulate(&x).unwrap().output;
             for (a, b) in e_y.iter().zip(&truth) {
                 assert!(
-                    (a - b).abs() < 1e-9,
-                    "{}: e_y {e_y:?} vs {truth:?} at {x:?}",
+                    (a - b).abs() <= tolerance,
+                    "{}: e_y {e_y:?} vs {truth:?} at {x:?} (tolerance {tolerance:e})",
                     task.name()
                 );
             }

@@ -225,7 +225,8 @@ fn filling_simulates_what_splitting_skipped() {
                 let e: Vec<f64> = db.cells().direction(j).iter().map(|u| r * u).collect();
                 let o = star.simulate(&e).unwrap();
                 assert_eq!(f.0, o.flags.0);
-                assert_eq!(&db.outputs()[i * m..(i + 1) * m], &o.output[..]);
+                let stored: Vec<f32> = o.output.iter().map(|&y| y as f32).collect();
+                assert_eq!(&db.outputs()[i * m..(i + 1) * m], &stored[..]);
             }
         }
     }

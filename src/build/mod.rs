@@ -52,7 +52,8 @@ pub enum BuildError {
     /// Writing the database failed.
     #[error(transparent)]
     Db(#[from] crate::db::DbError),
-    /// The subtask returned an output of the wrong length or a non-finite value.
+    /// The subtask returned an output of the wrong length or one that is not finite in f32 (the
+    /// stored type).
     #[error("sample {sample}: the subtask returned an invalid output ({detail})")]
     BadOutcome {
         /// The sample index.
@@ -189,7 +190,14 @@ pub fn build_with(
                     sample: index,
                     source,
                 })?;
-            if outcome.output.len() != m || outcome.output.iter().any(|y| !y.is_finite()) {
+            // Every output must be storable: finite, and within f32's range (see
+            // `db::store_output`); a checkpoint keeps the f64 values, converted below.
+            if outcome.output.len() != m
+                || outcome
+                    .output
+                    .iter()
+                    .any(|&y| crate::db::store_output(y).is_none())
+            {
                 return Err(BuildError::BadOutcome {
                     sample: index,
                     detail: format!("{:?}", outcome.output),
@@ -218,10 +226,18 @@ pub fn build_with(
     }
     let mut flags = Vec::with_capacity(samples);
     let mut outputs = Vec::with_capacity(samples * m);
-    for sample in finished {
+    for (index, sample) in finished.into_iter().enumerate() {
         let (f, y) = sample.expect("every sample finished");
         flags.push(f);
-        outputs.extend_from_slice(&y);
+        for &v in &y {
+            // A checkpoint of an older build may hold an output beyond f32's range.
+            outputs.push(
+                crate::db::store_output(v).ok_or_else(|| BuildError::BadOutcome {
+                    sample: index,
+                    detail: format!("{y:?} (not finite in f32, the stored type)"),
+                })?,
+            );
+        }
     }
     let rays = Rays::from_grid(&flags, &layout, &schedule);
     let metadata = Metadata {

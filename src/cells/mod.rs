@@ -131,7 +131,7 @@ pub enum CellsError {
 /// limit is reached first (refinement and the hull then stop with [`CellsError::TooManyCells`]).
 pub const MAX_CELLS: usize = 1 << 24;
 
-/// Bytes in a cell's record in K dimensions (format 4): the facet normal (K f32, little
+/// Bytes in a cell's record in K dimensions (formats 4 and 5): the facet normal (K f32, little
 /// endian), the neighbours (K u24) and the corners (K u16): `9K`, 54 bytes in 6D, 27 in 3D.
 /// Records are packed back to back with no padding, so a record need not be aligned: every
 /// field is read with an unaligned little-endian load.

@@ -1,4 +1,4 @@
-//! The bytes of a `.ldb` file, format version 4: the fixed header, the section table, the
+//! The bytes of a `.ldb` file, format version 5: the fixed header, the section table, the
 //! sections, and their checksums.
 //!
 //! ```text
@@ -8,7 +8,7 @@
 //! offset 128  section table: one 32-byte entry per section (kind, CRC-32, offset, length)
 //! ...         sections, each starting on a 64-byte boundary:
 //!             directions f64[N K] | cell records u8[C 9K] (normal f32[K], neighbours u24[K],
-//!             corners u16[K]; unaligned, little endian) | start u32[N] | guide u32[2K g^(K-1)] | scales f64[K] | flags u32[S] | outputs f64[S M]
+//!             corners u16[K]; unaligned, little endian) | start u32[N] | guide u32[2K g^(K-1)] | scales f64[K] | flags u32[S] | outputs f32[S M]
 //!             | ray offsets u32[N + 1] | boundaries (f64, f64)[B] | metadata (JSON)
 //! ```
 //!
@@ -27,7 +27,7 @@ use std::path::Path;
 /// The first eight bytes of every database file.
 pub const MAGIC: [u8; 8] = *b"LATTICDB";
 /// The format version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 4;
+pub const FORMAT_VERSION: u32 = 5;
 /// Alignment of every section: a cache line, and more than any element type needs.
 pub const SECTION_ALIGN: usize = 64;
 /// Largest metadata record read (a JSON object of a few kilobytes in practice).
@@ -401,7 +401,7 @@ pub(super) fn plan(path: &Path, prefix: &[u8], len: u64) -> Result<Plan, DbError
         Some(guide * 4),
         Some(k * 8),
         Some(samples * 4),
-        Some(samples * m * 8),
+        Some(samples * m * 4),
         Some((n + 1) * 4),
         Some(boundaries * 16),
         None,

@@ -1,8 +1,8 @@
 //! The `.ldb` file: a lattice outcome database that is written once, atomically, and then read
 //! into a private, read-only snapshot and used in place by every reader.
 //!
-//! The bytes are described in [`format`](mod@format) (format version 4); the metadata record in
-//! [`metadata`]; files of versions 1 to 3 are read only by [`upgrade`] (`latticedb upgrade FILE`).
+//! The bytes are described in [`format`](mod@format) (format version 5); the metadata record in
+//! [`metadata`]; files of versions 1 to 4 are read only by [`upgrade`] (`latticedb upgrade FILE`).
 //!
 //! Reading ([`Database::open`]) never trusts the file:
 //! - only a regular file is opened (a FIFO, device, socket or directory is refused at once with
@@ -166,8 +166,8 @@ pub struct Contents {
     pub radial_steps: u32,
     /// Status flags per sample (`1 + N * steps`).
     pub flags: Vec<u32>,
-    /// Output errors per sample (`(1 + N * steps) * M`).
-    pub outputs: Vec<f64>,
+    /// Output errors per sample (`(1 + N * steps) * M`), as stored: f32, see [`store_output`].
+    pub outputs: Vec<f32>,
     /// Every ray's success boundaries.
     pub rays: Rays,
 }
@@ -210,6 +210,20 @@ impl Contents {
     pub fn simulations(&self) -> u64 {
         simulations(&self.flags, self.metadata.refinement.as_ref())
     }
+}
+
+/// An output error as the file stores it: rounded to the nearest f32, or `None` where it is not
+/// finite or beyond f32's range (about 3.4e38), which no physical output error is.
+///
+/// Why f32: the outputs are the largest section after the cells (M f32 per sample against 8 M
+/// bytes before format 5, a fifth of a refined 6D file) and f32's 24-bit significand is finer
+/// than any simulation behind them: Rapier itself simulates in f32, and a relative rounding of
+/// 6e-8 is a tenth of a nanometre on an output error of a millimetre. Interpolation still sums
+/// in f64. Every writer converts here, so what a build holds in memory is what it writes.
+#[inline]
+pub fn store_output(y: f64) -> Option<f32> {
+    let stored = y as f32;
+    stored.is_finite().then_some(stored)
 }
 
 /// Simulations behind a database: its refinement history's total, or the simulated samples.
@@ -595,8 +609,8 @@ impl Database {
     pub fn flags(&self) -> &[u32] {
         self.slice(Section::Flags)
     }
-    /// Output errors per sample, `M` per sample.
-    pub fn outputs(&self) -> &[f64] {
+    /// Output errors per sample, `M` per sample, as stored (see [`store_output`]).
+    pub fn outputs(&self) -> &[f32] {
         self.slice(Section::Outputs)
     }
     /// Per ray, the paper's success radius `d_k` (see [`crate::radial::success_radius`]).

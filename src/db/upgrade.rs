@@ -7,8 +7,10 @@
 //! - Version 3 stored each cell as one record of 32-bit words: its facet normal in f32, its
 //!   neighbours (u32) and its corners (u16 pairs), 60 bytes in 6D, so that a walk step reads
 //!   one place; its guide had up to 2^22 buckets.
-//! - Version 4 (current) packs the same record into `9K` bytes (neighbours 24 bits wide), 54
-//!   bytes in 6D, and caps the guide at 2^20 buckets.
+//! - Version 4 packed the same record into `9K` bytes (neighbours 24 bits wide), 54 bytes in
+//!   6D, and capped the guide at 2^20 buckets.
+//! - Version 5 (current) stores the samples' output errors in f32 instead of f64 (see
+//!   [`super::store_output`]); an output beyond f32's range cannot be converted and is refused.
 //!
 //! Everything the current version holds follows from what any older one held: the cells
 //! from the corners and neighbours (normals and guide are recomputed); for version 1, the rays'
@@ -70,11 +72,12 @@ pub fn upgrade_file(path: &Path) -> Result<Upgrade, DbError> {
             super::Database::open(path)?;
             Ok(Upgrade::AlreadyCurrent)
         }
-        from @ (1..=3) => {
+        from @ (1..=4) => {
             let contents = match from {
                 1 => read_v1(path, &bytes)?,
                 2 => read_v2(path, &bytes)?,
-                _ => read_v3(path, &bytes)?,
+                3 => read_v3(path, &bytes)?,
+                _ => read_v4(path, &bytes)?,
             };
             let encoded = super::encode(&contents)?;
             super::Database::from_bytes(path, &encoded)?;
@@ -201,13 +204,13 @@ fn read_v1(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
     let neighbours: Vec<u32> = read(payloads[3]);
     let start: Vec<u32> = read(payloads[4]);
     let flags: Vec<u32> = read(payloads[7]);
-    let outputs: Vec<f64> = read(payloads[8]);
     let radii: Vec<f64> = read(payloads[9]);
     let content = |detail: String| DbError::BadContent {
         path: path.to_path_buf(),
         section: "version-1 content",
         detail,
     };
+    let outputs = stored_outputs(payloads[8], m).map_err(content)?;
     let mut metadata: Metadata =
         serde_json::from_slice(payloads[10]).map_err(|e| content(e.to_string()))?;
     let extra: MetadataV1Extra =
@@ -340,10 +343,10 @@ fn read_sections<'b>(
 
 /// Sections of a version-2 file.
 const SECTIONS_V2: usize = 11;
-/// Sections of a version-3 file (as many as the current format has).
+/// Sections of a version-3 or version-4 file (as many as the current format has).
 const SECTIONS_V3: usize = 10;
 
-/// The header of a version-2 or version-3 file (the current header layout, with `sections`
+/// The header of a version-2, 3 or 4 file (the current header layout, with `sections`
 /// entries in its table), checked: section count, checksum, plausible sizes.
 fn read_header(
     path: &Path,
@@ -395,9 +398,9 @@ fn read_header(
     Ok(header)
 }
 
-/// The payload sizes of a version-2 or version-3 file's sections: the directions, then
-/// `cells` (the cell sections, which the two versions lay out differently), then the sections
-/// both share with the current format (the metadata's size is not fixed).
+/// The payload sizes of a version-2, 3 or 4 file's sections: the directions, then `cells` (the
+/// cell sections, which the versions lay out differently), then the sections they share (the
+/// outputs in f64; the metadata's size is not fixed).
 fn section_sizes(header: &super::format::Header, cells: &[usize]) -> Vec<Option<usize>> {
     let (k, m, n) = (
         header.dims as usize,
@@ -471,7 +474,55 @@ fn read_v3(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
     )
 }
 
-/// The current [`Contents`] of a version-2 or version-3 file from its sections (directions,
+/// Parses and checks a version-4 file (the current layout, but outputs in f64) and converts it
+/// to current [`Contents`].
+fn read_v4(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
+    let header = read_header(path, bytes, SECTIONS_V3, 4)?;
+    let header_len = std::mem::size_of::<super::format::Header>();
+    let (k, c) = (header.dims as usize, header.cells as usize);
+    let size = crate::cells::record_bytes(k);
+    let expected = section_sizes(&header, &[c * size]);
+    let payloads = read_sections(path, bytes, header_len, &expected, "version-4 section")?;
+    let mut corners = Vec::with_capacity(c * k);
+    let mut neighbours = Vec::with_capacity(c * k);
+    for record in payloads[1].chunks_exact(size) {
+        for j in 0..k {
+            neighbours.push(crate::cells::neighbour_of(record, k, j));
+            corners.push(crate::cells::corner_of(record, k, j));
+        }
+    }
+    let p = |i: usize| payloads[i];
+    convert(
+        path,
+        "version-4 content",
+        &header,
+        [p(0), p(2), p(5), p(6), p(7), p(8), p(9)],
+        corners,
+        neighbours,
+    )
+}
+
+/// An old file's f64 outputs as the current format stores them (see [`super::store_output`]).
+/// `m` outputs per sample; the first that cannot be converted is named.
+fn stored_outputs(bytes: &[u8], m: usize) -> Result<Vec<f32>, String> {
+    let outputs: Vec<f64> = read(bytes);
+    outputs
+        .iter()
+        .enumerate()
+        .map(|(i, &y)| {
+            super::store_output(y).ok_or_else(|| {
+                format!(
+                    "sample {} output {} is {y:e}, not finite in f32 (the output type since \
+                     format 5)",
+                    i / m.max(1),
+                    i % m.max(1)
+                )
+            })
+        })
+        .collect()
+}
+
+/// The current [`Contents`] of a version-2, 3 or 4 file from its sections (directions,
 /// start cells, flags, outputs, ray offsets, boundaries, metadata) and its cells' corners and
 /// neighbours: normals and guide are recomputed, and the cells checked, as a build does.
 fn convert(
@@ -503,7 +554,7 @@ fn convert(
         cells,
         radial_steps: header.radial_steps,
         flags: read(flags),
-        outputs: read(outputs),
+        outputs: stored_outputs(outputs, header.outputs as usize).map_err(content)?,
         rays: Rays {
             offsets: read(offsets),
             boundaries: read(boundaries),
