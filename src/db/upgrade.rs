@@ -447,54 +447,79 @@ fn read_v2(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
 /// Parses and checks a version-3 file (cells as records of 32-bit words: the f32 normal, the
 /// neighbours as u32, the corners as u16 pairs) and converts it to current [`Contents`].
 fn read_v3(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
-    let header = read_header(path, bytes, SECTIONS_V3, 3)?;
-    let header_len = std::mem::size_of::<super::format::Header>();
-    let (k, c) = (header.dims as usize, header.cells as usize);
-    // A version-3 record: K normal words, K neighbour words, ceil(K/2) words of corner pairs.
-    let words = 2 * k + k.div_ceil(2);
-    let expected = section_sizes(&header, &[c * words * 4]);
-    let payloads = read_sections(path, bytes, header_len, &expected, "version-3 section")?;
-    let records: Vec<u32> = read(payloads[1]);
-    let mut corners = Vec::with_capacity(c * k);
-    let mut neighbours = Vec::with_capacity(c * k);
-    for record in records.chunks_exact(words) {
-        neighbours.extend_from_slice(&record[k..2 * k]);
-        for j in 0..k {
-            corners.push((record[2 * k + j / 2] >> (16 * (j % 2))) as u16);
-        }
-    }
-    let p = |i: usize| payloads[i];
-    convert(
+    let word = |record: &[u8], w: usize| {
+        u32::from_le_bytes(record[4 * w..4 * w + 4].try_into().expect("4 bytes"))
+    };
+    // K normal words, K neighbour words, ceil(K/2) words of corner pairs.
+    read_records(
         path,
-        "version-3 content",
-        &header,
-        [p(0), p(2), p(5), p(6), p(7), p(8), p(9)],
-        corners,
-        neighbours,
+        bytes,
+        3,
+        |k| 4 * (2 * k + k.div_ceil(2)),
+        |record, k, j| {
+            (
+                (word(record, 2 * k + j / 2) >> (16 * (j % 2))) as u16,
+                word(record, k + j),
+            )
+        },
     )
 }
 
 /// Parses and checks a version-4 file (the current layout, but outputs in f64) and converts it
 /// to current [`Contents`].
 fn read_v4(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
-    let header = read_header(path, bytes, SECTIONS_V3, 4)?;
+    read_records(
+        path,
+        bytes,
+        4,
+        crate::cells::record_bytes,
+        |record, k, j| {
+            (
+                crate::cells::corner_of(record, k, j),
+                crate::cells::neighbour_of(record, k, j),
+            )
+        },
+    )
+}
+
+/// A version-3 or version-4 file: the current header and sections, but one section of cell
+/// records of `size(K)` bytes each, whose corner `j` and neighbour `j` `decode` reads, and the
+/// outputs in f64.
+fn read_records(
+    path: &Path,
+    bytes: &[u8],
+    version: u32,
+    size: impl Fn(usize) -> usize,
+    decode: impl Fn(&[u8], usize, usize) -> (u16, u32),
+) -> Result<Contents, DbError> {
+    let header = read_header(path, bytes, SECTIONS_V3, version)?;
     let header_len = std::mem::size_of::<super::format::Header>();
     let (k, c) = (header.dims as usize, header.cells as usize);
-    let size = crate::cells::record_bytes(k);
+    let size = size(k);
     let expected = section_sizes(&header, &[c * size]);
-    let payloads = read_sections(path, bytes, header_len, &expected, "version-4 section")?;
+    let label = if version == 3 {
+        "version-3 section"
+    } else {
+        "version-4 section"
+    };
+    let payloads = read_sections(path, bytes, header_len, &expected, label)?;
     let mut corners = Vec::with_capacity(c * k);
     let mut neighbours = Vec::with_capacity(c * k);
     for record in payloads[1].chunks_exact(size) {
         for j in 0..k {
-            neighbours.push(crate::cells::neighbour_of(record, k, j));
-            corners.push(crate::cells::corner_of(record, k, j));
+            let (corner, neighbour) = decode(record, k, j);
+            corners.push(corner);
+            neighbours.push(neighbour);
         }
     }
     let p = |i: usize| payloads[i];
     convert(
         path,
-        "version-4 content",
+        if version == 3 {
+            "version-3 content"
+        } else {
+            "version-4 content"
+        },
         &header,
         [p(0), p(2), p(5), p(6), p(7), p(8), p(9)],
         corners,
