@@ -346,10 +346,7 @@ fn outcome_of(
     if let Some(i) = e_y.iter().position(|v| !v.is_finite()) {
         return Err(format!("e_y[{i}] is not finite"));
     }
-    if let Some(i) = e_y
-        .iter()
-        .position(|&v| crate::db::store_output(v).is_none())
-    {
+    if let Some(i) = crate::db::first_unstorable(&e_y) {
         return Err(format!(
             "e_y[{i}] is {:e}, beyond the f32 range the database stores",
             e_y[i]

@@ -633,11 +633,7 @@ pub fn apply_step(
     }
     let m = meta.output_axes.len();
     for o in outcomes.iter().flatten() {
-        if o.output.len() != m
-            || o.output
-                .iter()
-                .any(|&v| crate::db::store_output(v).is_none())
-        {
+        if o.output.len() != m || crate::db::first_unstorable(&o.output).is_some() {
             return Err(RefineError::Mismatch(format!(
                 "an outcome has {} outputs (or ones not finite in f32, the stored type); the \
                  database has {m}",
@@ -701,10 +697,8 @@ pub fn apply_step(
                 };
                 let i = index as usize;
                 next.flags[i] = o.flags.0 & !StatusFlags::UNSIMULATED.0;
-                // Storable: checked above.
-                for (stored, &v) in next.outputs[i * m..(i + 1) * m].iter_mut().zip(&o.output) {
-                    *stored = v as f32;
-                }
+                crate::db::store_outputs(&o.output, &mut next.outputs[i * m..(i + 1) * m])
+                    .map_err(|_| RefineError::Mismatch("an unstorable output".into()))?;
                 if let Some((j, _)) = layout.position(i) {
                     touched[j] = true;
                 }
@@ -832,12 +826,9 @@ fn land_searches(
                 .zip(&scales)
                 .map(|(x, sc)| r * x * sc)
                 .collect();
-            if previous.predict_into(&e, &mut y).is_ok()
-                && y.iter().all(|&v| crate::db::store_output(v).is_some())
-            {
-                for (stored, &v) in last.iter_mut().zip(&y) {
-                    *stored = v as f32;
-                }
+            // An interpolation that cannot be stored leaves the previous step's in `last`.
+            if previous.predict_into(&e, &mut y).is_ok() {
+                let _ = crate::db::store_outputs(&y, &mut last);
             }
             next.outputs.extend_from_slice(&last);
         }

@@ -192,12 +192,7 @@ pub fn build_with(
                 })?;
             // Every output must be storable: finite, and within f32's range (see
             // `db::store_output`); a checkpoint keeps the f64 values, converted below.
-            if outcome.output.len() != m
-                || outcome
-                    .output
-                    .iter()
-                    .any(|&y| crate::db::store_output(y).is_none())
-            {
+            if outcome.output.len() != m || crate::db::first_unstorable(&outcome.output).is_some() {
                 return Err(BuildError::BadOutcome {
                     sample: index,
                     detail: format!("{:?}", outcome.output),
@@ -225,19 +220,16 @@ pub fn build_with(
         finished[index] = Some((f, y));
     }
     let mut flags = Vec::with_capacity(samples);
-    let mut outputs = Vec::with_capacity(samples * m);
+    let mut outputs = vec![0.0f32; samples * m];
     for (index, sample) in finished.into_iter().enumerate() {
         let (f, y) = sample.expect("every sample finished");
         flags.push(f);
-        for &v in &y {
-            // A checkpoint of an older build may hold an output beyond f32's range.
-            outputs.push(
-                crate::db::store_output(v).ok_or_else(|| BuildError::BadOutcome {
-                    sample: index,
-                    detail: format!("{y:?} (not finite in f32, the stored type)"),
-                })?,
-            );
-        }
+        // A checkpoint of an older build may hold an output beyond f32's range.
+        let out = &mut outputs[index * m..(index + 1) * m];
+        crate::db::store_outputs(&y, out).map_err(|_| BuildError::BadOutcome {
+            sample: index,
+            detail: format!("{y:?} (not finite in f32, the stored type)"),
+        })?;
     }
     let rays = Rays::from_grid(&flags, &layout, &schedule);
     let metadata = Metadata {

@@ -219,11 +219,32 @@ impl Contents {
 /// bytes before format 5, a fifth of a refined 6D file) and f32's 24-bit significand is finer
 /// than any simulation behind them: Rapier itself simulates in f32, and a relative rounding of
 /// 6e-8 is a tenth of a nanometre on an output error of a millimetre. Interpolation still sums
-/// in f64. Every writer converts here, so what a build holds in memory is what it writes.
+/// in f64. Every writer converts here (or through [`store_outputs`]), so what a build holds in
+/// memory is what it writes.
 #[inline]
 pub fn store_output(y: f64) -> Option<f32> {
     let stored = y as f32;
     stored.is_finite().then_some(stored)
+}
+
+/// The index of the first of `y` that [`store_output`] refuses, if any.
+pub fn first_unstorable(y: &[f64]) -> Option<usize> {
+    y.iter().position(|&v| store_output(v).is_none())
+}
+
+/// `y` as stored ([`store_output`]) into `out`, which the caller gives the same length; or,
+/// where some value cannot be stored, the index of the first, with `out` untouched.
+pub fn store_outputs(y: &[f64], out: &mut [f32]) -> Result<(), usize> {
+    debug_assert_eq!(y.len(), out.len(), "one stored value per output");
+    match first_unstorable(y) {
+        Some(i) => Err(i),
+        None => {
+            for (stored, &v) in out.iter_mut().zip(y) {
+                *stored = v as f32;
+            }
+            Ok(())
+        }
+    }
 }
 
 /// Simulations behind a database: its refinement history's total, or the simulated samples.

@@ -497,12 +497,12 @@ fn read_records(
     let (k, c) = (header.dims as usize, header.cells as usize);
     let size = size(k);
     let expected = section_sizes(&header, &[c * size]);
-    let label = if version == 3 {
-        "version-3 section"
+    let (section, content) = if version == 3 {
+        ("version-3 section", "version-3 content")
     } else {
-        "version-4 section"
+        ("version-4 section", "version-4 content")
     };
-    let payloads = read_sections(path, bytes, header_len, &expected, label)?;
+    let payloads = read_sections(path, bytes, header_len, &expected, section)?;
     let mut corners = Vec::with_capacity(c * k);
     let mut neighbours = Vec::with_capacity(c * k);
     for record in payloads[1].chunks_exact(size) {
@@ -515,11 +515,7 @@ fn read_records(
     let p = |i: usize| payloads[i];
     convert(
         path,
-        if version == 3 {
-            "version-3 content"
-        } else {
-            "version-4 content"
-        },
+        content,
         &header,
         [p(0), p(2), p(5), p(6), p(7), p(8), p(9)],
         corners,
@@ -531,20 +527,16 @@ fn read_records(
 /// `m` outputs per sample; the first that cannot be converted is named.
 fn stored_outputs(bytes: &[u8], m: usize) -> Result<Vec<f32>, String> {
     let outputs: Vec<f64> = read(bytes);
-    outputs
-        .iter()
-        .enumerate()
-        .map(|(i, &y)| {
-            super::store_output(y).ok_or_else(|| {
-                format!(
-                    "sample {} output {} is {y:e}, not finite in f32 (the output type since \
-                     format 5)",
-                    i / m.max(1),
-                    i % m.max(1)
-                )
-            })
-        })
-        .collect()
+    let mut stored = vec![0.0f32; outputs.len()];
+    super::store_outputs(&outputs, &mut stored).map_err(|i| {
+        format!(
+            "sample {} output {} is {:e}, not finite in f32 (the output type since format 5)",
+            i / m.max(1),
+            i % m.max(1),
+            outputs[i]
+        )
+    })?;
+    Ok(stored)
 }
 
 /// The current [`Contents`] of a version-2, 3 or 4 file from its sections (directions,
