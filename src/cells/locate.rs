@@ -651,16 +651,19 @@ pub(super) fn location_from_weights(
     cell: usize,
     w: &[f64],
 ) -> Option<Location> {
+    /// With K known at compile time: the record's corners and the normalisation unroll (a
+    /// line's evaluations in one cell, the directional estimator's, are mostly this).
+    fn fixed<const K: usize>(cells: &CellsRef<'_>, cell: usize, w: &[f64]) -> Option<Location> {
+        let record = record_k::<K>(cells, cell)?;
+        let mut padded = [0.0; K];
+        let n = w.len().min(K);
+        padded[..n].copy_from_slice(&w[..n]);
+        Some(location_k::<K>(record, cell, &padded, 0))
+    }
     if cell >= cells.len() {
         return None;
     }
-    let k = cells.dims.min(MAX_DIMS);
-    if w.len() >= k {
-        return Some(location(cells, cell, &w[..k], 0));
-    }
-    let mut padded = [0.0; MAX_DIMS];
-    padded[..w.len()].copy_from_slice(w);
-    Some(location(cells, cell, &padded[..k], 0))
+    by_dims!(cells.dims, fixed(cells, cell, w))
 }
 
 /// Builds the returned value from the raw weights of the cell that contains the direction.
