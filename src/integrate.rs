@@ -697,39 +697,6 @@ fn mean_and_error(values: &[f64]) -> (f64, f64) {
     (mean, (var / n).sqrt())
 }
 
-/// A spatial key for ordering points so that consecutive ones tend to share a cell: the
-/// largest scaled coordinate's index, the octant of the scaled error, then 4 bits of each of the
-/// first 8 coordinates of its direction (divided by the largest); the low [`SLOT_BITS`] bits
-/// are left for the point's slot in its chunk, so that sorting plain `u64`s sorts the points.
-#[inline]
-fn locality_key(x: &[f64], inverse_scales: &[f64; MAX_DIMS]) -> u64 {
-    let mut y = [0.0f64; MAX_DIMS];
-    let mut major = 0;
-    let mut best = 0.0f64;
-    let mut signs = 0u64;
-    for (i, v) in x.iter().enumerate() {
-        y[i] = v * inverse_scales[i];
-        if y[i].abs() > best {
-            best = y[i].abs();
-            major = i;
-        }
-        signs = (signs << 1) | u64::from(y[i] < 0.0);
-    }
-    // Index (4 bits) and octant (at most 12 signs) in bits 48-63, the coordinates below.
-    let mut key = (major as u64) << 60 | (signs & 0xFFF) << 48;
-    let scale = 7.99 / best.max(1e-300);
-    for (i, yi) in y.iter().enumerate().take(x.len().min(8)) {
-        // (y / best + 1) * 7.99 is in [0, 16): a 4-bit bin.
-        let q = ((yi * scale + 7.99) as u64) & 0xF;
-        key |= q << (44 - 4 * i as u32);
-    }
-    key
-}
-
-/// Bits of a [`locality_key`] left for the slot of a point in its chunk.
-const SLOT_BITS: u32 = 12;
-const _: () = assert!(CHUNK <= 1 << SLOT_BITS && 44 - 4 * 7 >= SLOT_BITS);
-
 fn qmc<F>(
     predictor: &Predictor<'_>,
     params: &IntegrationParams,
@@ -739,10 +706,6 @@ where
     F: Fn(&[f64], &mut [f64]) + Sync,
 {
     let k = predictor.dims();
-    let mut inverse_scales = [0.0f64; MAX_DIMS];
-    for (inverse, scale) in inverse_scales.iter_mut().zip(predictor.scales()) {
-        *inverse = 1.0 / scale;
-    }
     let (replicates, per) = replicate_layout(params.samples);
     let chunks = per.div_ceil(CHUNK);
     let counts: Vec<(usize, Tally)> = (0..replicates * chunks)
@@ -751,29 +714,23 @@ where
             let (r, c) = (task / chunks, task % chunks);
             let seed = replicate_seed(params.seed, r);
             let mut u = [0.0; MAX_DIMS];
-            // The chunk's points, sorted by direction so that neighbouring points share cells
-            // and cache lines (the order does not change a count), then judged a group at a
-            // time with their cell searches interleaved.
+            // The chunk's points in Sobol order, judged a group at a time with their cell
+            // searches interleaved. (They were once sorted by direction, for when each search
+            // started from the previous point's cell; the groups start from the guide, and the
+            // sort cost 8 % of the instructions and measured slower, with as many last-level
+            // misses under a 4 MB cache: bench/README.md, figures of 2026-12-17 afternoon.)
             let range = c * CHUNK..((c + 1) * CHUNK).min(per);
-            let mut points = [[0.0f64; MAX_DIMS]; CHUNK];
-            let mut order = [0u64; CHUNK];
-            let len = range.len();
-            for (slot, i) in range.enumerate() {
-                sobol_point(i, seed, &mut u[..k]);
-                map(&u[..k], &mut points[slot][..k]);
-                order[slot] = locality_key(&points[slot][..k], &inverse_scales) | slot as u64;
-            }
-            order[..len].sort_unstable();
-            const SLOT: u64 = (1 << SLOT_BITS) - 1;
             let mut tally = Tally::default();
             let mut group = [[0.0f64; MAX_DIMS]; GROUP];
             let mut answers: [Result<(Verdicts, u32), PredictError>; GROUP] =
                 std::array::from_fn(|_| Err(PredictError::NonFinite { index: 0 }));
-            for members in order[..len].chunks(GROUP) {
-                for (q, &key) in members.iter().enumerate() {
-                    group[q] = points[(key & SLOT) as usize];
+            let end = range.end;
+            for first in range.step_by(GROUP) {
+                let n = GROUP.min(end - first);
+                for (q, point) in group[..n].iter_mut().enumerate() {
+                    sobol_point(first + q, seed, &mut u[..k]);
+                    map(&u[..k], &mut point[..k]);
                 }
-                let n = members.len();
                 predictor.verdicts_group(&group[..n], &mut answers[..n]);
                 for answer in &answers[..n] {
                     let (v, _) = answer.clone()?;
