@@ -497,8 +497,9 @@ fn plan_and_import_as_a_user_of_another_simulator_meets_them() {
     assert_eq!(info["output_axes"][0]["unit"], "metre");
     let q = json(run(&["query", s(&db), "--error", "0.0,0.0", "--json"]));
     let e_y = q["e_y"].as_array().unwrap();
-    assert!(e_y[0].as_f64().unwrap().abs() < 1e-15, "{q}"); // sample 0: 0 mm
-                                                            // 0.5 degrees in radians, as stored: converted in f64, then rounded to f32.
+    // Sample 0: 0 mm, and 0.5 degrees in radians as stored (converted in f64, then rounded to
+    // f32).
+    assert!(e_y[0].as_f64().unwrap().abs() < 1e-15, "{q}");
     let stored = f64::from((0.5 * std::f64::consts::PI / 180.0) as f32);
     assert_eq!(e_y[1].as_f64().unwrap(), stored, "{q}");
     // Refused, each naming its line: an echo of the plan's fields, success as a number, a
