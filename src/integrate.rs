@@ -817,9 +817,7 @@ fn directional(
     let mass = |t: f64| chi2.cdf(t * t);
     // Every ray starts at the mean. A mean at the origin (the usual error density) has the
     // origin's verdicts whatever the direction, and its evaluation leaves nothing on the line
-    // (no cell is searched), so it is evaluated once here rather than once per ray: at the
-    // origin the conservative verdict scans every ray's boundaries, which cost a tenth of a
-    // 6D/1004 integration when each ray did it.
+    // (no cell is searched), so it is evaluated once here rather than once per ray.
     let origin = if gaussian.mean[..k].iter().all(|&x| x == 0.0) {
         let (v, _) = predictor.verdicts(&gaussian.mean[..k], None)?;
         Some(State::of(&v, params.verdict))

@@ -55,7 +55,9 @@ use crate::cells::{CellsError, CellsRef, Location, GROUP, WEIGHT_TOLERANCE};
 use crate::criterion::SuccessTable;
 use crate::db::{Contents, Database};
 use crate::lattice::MAX_DIMS;
-use crate::radial::{success_radius, Boundary, RadialSchedule, RaysRef, SampleLayout};
+use crate::radial::{
+    min_success_radius, success_radius, Boundary, RadialSchedule, RaysRef, SampleLayout,
+};
 use crate::smooth::{SmoothBoundary, SmoothError};
 use crate::subtask::StatusFlags;
 
@@ -287,6 +289,9 @@ pub struct Predictor<'a> {
     outputs: &'a [f32],
     rays: RaysRef<'a>,
     origin_success: bool,
+    /// The smallest success radius of any ray ([`crate::radial::min_success_radius`]): the
+    /// conservative boundary at the exact origin, computed by whoever owns the rays.
+    min_success_radius: f64,
     output_dims: usize,
     layout: SampleLayout,
     schedule: RadialSchedule,
@@ -298,12 +303,19 @@ pub struct Predictor<'a> {
     interpolated_verdicts: bool,
 }
 
+/// Whether the first sample, the origin's, succeeded.
+fn origin_success(flags: &[u32]) -> bool {
+    flags
+        .first()
+        .is_some_and(|&f| StatusFlags(f).contains(StatusFlags::SUCCESS))
+}
+
 /// Stand-in for an infinite distance in the signed-distance sum (finite, so a zero weight
 /// times it is zero, not NaN).
 const FAR: f64 = 1e300;
 
 impl<'a> Predictor<'a> {
-    /// A predictor over a mapped database.
+    /// A predictor over a mapped database. O(1): the daemon makes one per request.
     pub fn new(db: &'a Database) -> Self {
         Predictor::from_parts(
             db.cells(),
@@ -311,6 +323,7 @@ impl<'a> Predictor<'a> {
             db.flags(),
             db.outputs(),
             db.rays(),
+            db.min_success_radius(),
             db.output_dims(),
             db.layout(),
             db.schedule(),
@@ -318,14 +331,21 @@ impl<'a> Predictor<'a> {
     }
 
     /// A predictor over contents not yet written (a build's result, a refinement's previous
-    /// generation, whose interpolation estimates the outputs of unsimulated samples).
+    /// generation, whose interpolation estimates the outputs of unsimulated samples). O(N): it
+    /// scans the rays once for their smallest success radius.
     pub fn from_contents(contents: &'a Contents, scales: &'a [f64]) -> Self {
+        let rays = contents.rays.view();
         Predictor::from_parts(
             contents.cells.as_ref(),
             scales,
             &contents.flags,
             &contents.outputs,
-            contents.rays.view(),
+            rays,
+            min_success_radius(
+                origin_success(&contents.flags),
+                &rays,
+                contents.schedule().max_radius,
+            ),
             contents.metadata.output_axes.len(),
             contents.layout(),
             contents.schedule(),
@@ -339,6 +359,7 @@ impl<'a> Predictor<'a> {
         flags: &'a [u32],
         outputs: &'a [f32],
         rays: RaysRef<'a>,
+        min_success_radius: f64,
         output_dims: usize,
         layout: SampleLayout,
         schedule: RadialSchedule,
@@ -354,9 +375,8 @@ impl<'a> Predictor<'a> {
             flags,
             outputs,
             rays,
-            origin_success: flags
-                .first()
-                .is_some_and(|&f| StatusFlags(f).contains(StatusFlags::SUCCESS)),
+            origin_success: origin_success(flags),
+            min_success_radius,
             output_dims,
             layout,
             schedule,
@@ -379,9 +399,11 @@ impl<'a> Predictor<'a> {
 
     /// The same database judged by a user's success criterion instead of the recorded one:
     /// every verdict and margin uses `table` (built by [`SuccessTable::evaluate`] for this
-    /// database).
+    /// database). O(N): it scans the table's rays once for their smallest success radius (an
+    /// integration, which this is made for, costs thousands of evaluations).
     pub fn with_criterion(&self, table: &'a SuccessTable) -> Result<Predictor<'a>, PredictError> {
-        if table.flags.len() != self.flags.len() || table.rays.view().len() != self.rays.len() {
+        let rays = table.rays.view();
+        if table.flags.len() != self.flags.len() || rays.len() != self.rays.len() {
             return Err(PredictError::TableMismatch {
                 samples: self.flags.len(),
                 directions: self.rays.len(),
@@ -392,7 +414,8 @@ impl<'a> Predictor<'a> {
             self.scales,
             &table.flags,
             self.outputs,
-            table.rays.view(),
+            rays,
+            min_success_radius(origin_success(&table.flags), &rays, self.max_radius()),
             self.output_dims,
             self.layout,
             self.schedule,
@@ -795,7 +818,7 @@ impl<'a> Predictor<'a> {
             beyond: false,
             cautious: ok,
             boundary: ok,
-            conservative: ok && self.min_success_radius() > 0.0,
+            conservative: ok && self.min_success_radius > 0.0,
             interpolated: ok,
             optimistic: ok,
             smooth: ok && self.smooth.is_some(),
@@ -827,21 +850,15 @@ impl<'a> Predictor<'a> {
         Ok((p, e_y))
     }
 
-    fn min_success_radius(&self) -> f64 {
-        (0..self.rays.len())
-            .map(|k| success_radius(self.origin_success, self.rays.ray(k), self.max_radius()))
-            .fold(f64::INFINITY, f64::min)
-    }
-
     fn at_origin(&self, e_y: &mut [f64]) -> Prediction {
         let m = self.output_dims;
         for (out, &y) in e_y.iter_mut().zip(&self.outputs[..m]) {
             *out = f64::from(y);
         }
         let ok = self.origin_success;
-        // No direction: the boundary is the closest one of any direction (a scan, but only for
-        // the exact origin, so constructing a predictor stays O(1)).
-        let min_radius = self.min_success_radius();
+        // No direction: the boundary is the closest one of any direction, found once by whoever
+        // owns the rays.
+        let min_radius = self.min_success_radius;
         Prediction {
             status: Status::Ok,
             success: ok,

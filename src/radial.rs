@@ -379,6 +379,14 @@ pub fn success_radius(origin_success: bool, boundaries: &[Boundary], max_radius:
     }
 }
 
+/// The smallest [`success_radius`] of any ray: the conservative boundary at the exact origin,
+/// where no direction is given. O(N); [`crate::db::Database`] computes it once at open.
+pub fn min_success_radius(origin_success: bool, rays: &RaysRef<'_>, max_radius: f64) -> f64 {
+    (0..rays.len())
+        .map(|k| success_radius(origin_success, rays.ray(k), max_radius))
+        .fold(f64::INFINITY, f64::min)
+}
+
 /// Per ray, [`success_radius`].
 pub fn success_radii(origin_success: bool, rays: &RaysRef<'_>, max_radius: f64) -> Vec<f64> {
     (0..rays.len())

@@ -105,6 +105,40 @@ fn a_tighter_criterion_shrinks_the_region_without_false_positives() {
 }
 
 #[test]
+fn the_exact_origin_reads_the_closest_success_radius_of_every_source() {
+    // At the origin no direction is given, so the conservative boundary is the smallest success
+    // radius of any ray. The mapped database computes it once at open, owned contents and a
+    // criterion's table when their predictor is made: all three must agree with a scan.
+    let dir = tempfile::tempdir().unwrap();
+    let (_, database) = ellipsoid_db(&dir);
+    let smallest = |radii: Vec<f64>| radii.into_iter().fold(f64::INFINITY, f64::min);
+    let origin = [0.0; 3];
+    let recorded = smallest(database.success_radii());
+    assert!(recorded > 0.0 && recorded < database.max_radius());
+    assert_eq!(database.min_success_radius(), recorded);
+    let (p, _) = Predictor::new(&database).predict(&origin).unwrap();
+    assert_eq!(p.conservative_boundary_radius_lattice_units, recorded);
+    assert!(p.success_conservative);
+
+    let contents = db::Contents::from_database(&database);
+    let (p, _) = Predictor::from_contents(&contents, database.scales())
+        .predict(&origin)
+        .unwrap();
+    assert_eq!(p.conservative_boundary_radius_lattice_units, recorded);
+
+    let table = SuccessTable::for_database(&tight(), &database).unwrap();
+    let tighter = smallest(table.success_radii(database.max_radius()));
+    assert!(tighter > 0.0 && tighter < recorded);
+    let (p, _) = Predictor::new(&database)
+        .with_criterion(&table)
+        .unwrap()
+        .predict(&origin)
+        .unwrap();
+    assert_eq!(p.conservative_boundary_radius_lattice_units, tighter);
+    assert_eq!(p.margin_lattice_units, tighter);
+}
+
+#[test]
 fn output_bounds_alone_can_decide() {
     let dir = tempfile::tempdir().unwrap();
     let (_, database) = ellipsoid_db(&dir);

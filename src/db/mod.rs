@@ -400,6 +400,9 @@ pub struct Database {
     map: Mmap,
     plan: Plan,
     metadata: Metadata,
+    /// [`crate::radial::min_success_radius`] of the recorded rays, computed once at open so
+    /// that a prediction at the exact origin, which any client can ask for, is O(1).
+    min_success_radius: f64,
 }
 
 impl Database {
@@ -465,13 +468,16 @@ impl Database {
                 section: Section::Metadata.name(),
                 detail: e.to_string(),
             })?;
-        let db = Database {
+        let mut db = Database {
             path,
             map,
             plan,
             metadata,
+            min_success_radius: f64::INFINITY,
         };
         db.validate_content()?;
+        db.min_success_radius =
+            crate::radial::min_success_radius(db.origin_success(), &db.rays(), db.max_radius());
         Ok(db)
     }
 
@@ -634,13 +640,21 @@ impl Database {
     pub fn outputs(&self) -> &[f32] {
         self.slice(Section::Outputs)
     }
+    /// Whether the simulation at the origin (no input error) succeeded.
+    pub fn origin_success(&self) -> bool {
+        self.flags()
+            .first()
+            .is_some_and(|&f| StatusFlags(f).contains(StatusFlags::SUCCESS))
+    }
     /// Per ray, the paper's success radius `d_k` (see [`crate::radial::success_radius`]).
     pub fn success_radii(&self) -> Vec<f64> {
-        let origin = self
-            .flags()
-            .first()
-            .is_some_and(|&f| StatusFlags(f).contains(StatusFlags::SUCCESS));
-        crate::radial::success_radii(origin, &self.rays(), self.max_radius())
+        crate::radial::success_radii(self.origin_success(), &self.rays(), self.max_radius())
+    }
+    /// The smallest success radius of any ray (0 if the origin failed, D if no ray has a
+    /// boundary), in lattice units: the conservative boundary at the exact origin. Computed
+    /// once at open.
+    pub fn min_success_radius(&self) -> f64 {
+        self.min_success_radius
     }
     /// Every ray's success boundaries, zero-copy.
     pub fn rays(&self) -> RaysRef<'_> {
