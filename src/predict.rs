@@ -247,6 +247,14 @@ pub enum PredictError {
         /// Which coordinate.
         index: usize,
     },
+    /// Finite coordinates whose radius in lattice units overflows (`f64` squares beyond
+    /// 1.8e308): far beyond any database's D, but with no radius to report, so not an
+    /// unknown-beyond-D answer. Usually a unit mistake.
+    #[error(
+        "input error is too large: its radius in lattice units overflows (far beyond D; are its \
+         units the database's?)"
+    )]
+    TooLarge,
     /// A success table built for another database.
     #[error("success table does not belong to this database ({samples} samples, {directions} directions expected)")]
     TableMismatch {
@@ -516,8 +524,7 @@ impl<'a> Predictor<'a> {
         }
         let r = r2.sqrt();
         if !r.is_finite() {
-            // Finite coordinates whose squares overflow: beyond any database.
-            return Err(PredictError::NonFinite { index: 0 });
+            return Err(PredictError::TooLarge);
         }
         Ok((s, r))
     }
@@ -631,7 +638,7 @@ impl<'a> Predictor<'a> {
         }
         let r = r2.sqrt();
         if !r.is_finite() {
-            return Err(PredictError::NonFinite { index: 0 });
+            return Err(PredictError::TooLarge);
         }
         if r == 0.0 {
             return Ok((self.origin_verdicts(), 0));

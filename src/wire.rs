@@ -292,7 +292,9 @@ pub fn integrate_status(e: &IntegrateError) -> wire::Status {
             wire::Status::BadRequest
         }
         IntegrateError::WrongDims { .. } => wire::Status::BadDimension,
-        IntegrateError::Predict(PredictError::NonFinite { .. }) => wire::Status::NonFinite,
+        IntegrateError::Predict(PredictError::NonFinite { .. } | PredictError::TooLarge) => {
+            wire::Status::NonFinite
+        }
         IntegrateError::Predict(_) | IntegrateError::Smooth(_) => wire::Status::Internal,
     }
 }

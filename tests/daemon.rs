@@ -194,6 +194,9 @@ fn malformed_requests_get_their_status_and_the_daemon_goes_on() {
         refused(client.predict(&[0.0, f64::INFINITY])),
         Status::NonFinite
     );
+    // Finite coordinates whose radius overflows in lattice units: the same status, never
+    // `Internal` (which only a daemon bug may cause).
+    assert_eq!(refused(client.predict(&[1e300, 1e300])), Status::NonFinite);
     assert_same(&db, &good, &client.predict(&good).unwrap());
 
     let probability = |r: wire::ProbabilityRequest| match client.success_probability(&r) {

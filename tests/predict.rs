@@ -218,6 +218,19 @@ fn bad_input_is_an_error() {
         predictor.predict(&[0.0, f64::NAN, 0.0]).unwrap_err(),
         PredictError::NonFinite { index: 1 }
     );
+    // Finite, but the squared radius overflows: an error, not an answer with an infinite
+    // radius (and not, as it once was, "coordinate 0 is not finite"). Just below, an answer.
+    assert_eq!(
+        predictor.predict(&[0.0, 1e300, 0.0]).unwrap_err(),
+        PredictError::TooLarge
+    );
+    let (p, _) = predictor.predict(&[0.0, 1e150, 0.0]).unwrap();
+    assert_eq!(p.status, Status::Unknown);
+    let mut line = predictor.line(&[0.0; 3], &[1.0, 0.0, 0.0]).unwrap();
+    assert_eq!(
+        predictor.verdicts_on_line(&mut line, 1e300).unwrap_err(),
+        PredictError::TooLarge
+    );
     let mut short = [0.0; 2];
     assert!(matches!(
         predictor.predict_into(&[0.0; 3], &mut short),

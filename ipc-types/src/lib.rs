@@ -58,7 +58,8 @@ wire_status! {
         Ok = 0 => "ok",
         /// The request's `dims` (or a vector length) does not match the database.
         BadDimension = 1 => "wrong dimension",
-        /// NaN or infinity in the input.
+        /// NaN or infinity in the input, or an input error so large that its radius in lattice
+        /// units overflows.
         NonFinite = 2 => "non-finite input",
         /// The covariance is not symmetric positive definite.
         NotPositiveDefinite = 3 => "covariance not positive definite",

@@ -195,7 +195,9 @@ fn response(
     let error = |status| wire::PredictResponse::error(status, generation);
     match answer {
         Ok(p) => crate::wire::predict_response(p, e_y, generation),
-        Err(PredictError::NonFinite { .. }) => error(wire::Status::NonFinite),
+        Err(PredictError::NonFinite { .. } | PredictError::TooLarge) => {
+            error(wire::Status::NonFinite)
+        }
         Err(PredictError::WrongDims { .. } | PredictError::WrongOutputDims { .. }) => {
             error(wire::Status::BadDimension)
         }
