@@ -35,8 +35,9 @@ pub(crate) struct QueryArgs {
     )]
     pub(crate) error: Vec<f64>,
     /// Predict every error of this file (`-`: standard input) instead: one error per line, as a
-    /// JSON array, a JSON object with `e_x`, or comma-separated numbers (a CSV header line is
-    /// skipped). Prints one JSON object per line, in order, or CSV with `--csv`.
+    /// JSON array, a JSON object with `e_x`, or comma-separated numbers (the first line may be a
+    /// CSV header; blank lines are skipped, any other line that is not an error is refused).
+    /// Prints one JSON object per error, in order, or CSV with `--csv`.
     #[arg(long, value_name = "FILE")]
     pub(crate) errors: Option<PathBuf>,
     /// With `--errors`: print CSV (a header line, then one row per error) instead of JSON lines.
@@ -119,8 +120,11 @@ pub(crate) fn query_command(args: &QueryArgs) -> Result<()> {
 }
 
 /// One error of an `--errors` line: a JSON array, `{"e_x": [..]}`, or comma-separated numbers;
-/// `None` for a blank line or a CSV header.
-fn parse_error_line(line: &str) -> Result<Option<Vec<f64>>, String> {
+/// `None` for a blank line or, if `first` (no error read yet), a CSV header. A line of names
+/// after the first error is refused rather than skipped: the answers are printed in order, one
+/// per error, and a skipped row (a missing value written as `NA`) would shift every answer
+/// after it onto the wrong error.
+fn parse_error_line(line: &str, first: bool) -> Result<Option<Vec<f64>>, String> {
     let t = line.trim();
     if t.is_empty() {
         return Ok(None);
@@ -141,7 +145,7 @@ fn parse_error_line(line: &str) -> Result<Option<Vec<f64>>, String> {
     match parsed {
         Ok(v) => Ok(Some(v)),
         // A header row names the columns: nothing of it parses as a number.
-        Err(_) if t.split(',').all(|v| v.trim().parse::<f64>().is_err()) => Ok(None),
+        Err(_) if first && t.split(',').all(|v| v.trim().parse::<f64>().is_err()) => Ok(None),
         Err(e) => Err(format!("not a number: {e}")),
     }
 }
@@ -173,13 +177,15 @@ fn query_many(
         }
         writeln!(out, "{header}")?;
     }
+    let mut first = true;
     for (n, line) in input.lines().enumerate() {
         let line = line.map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let error = match parse_error_line(&line) {
+        let error = match parse_error_line(&line, first) {
             Ok(Some(e)) => e,
             Ok(None) => continue,
             Err(detail) => bail!("{} line {}: {detail}", path.display(), n + 1),
         };
+        first = false;
         let (p, e_y) = predictor
             .predict(&error)
             .map_err(|e| anyhow::anyhow!("{} line {}: {e}", path.display(), n + 1))?;
