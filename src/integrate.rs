@@ -137,7 +137,19 @@ impl Gaussian {
         }
         if let Some(i) = sigma.iter().position(|s| !(s.is_finite() && *s > 0.0)) {
             return Err(IntegrateError::BadDensity(format!(
-                "standard deviation {i} is {}; standard deviations must be positive",
+                "standard deviation {i} is {:?}; standard deviations must be positive",
+                sigma[i]
+            )));
+        }
+        // Beyond 1.3e154 a variance overflows, below 1.5e-154 it underflows to zero: say so
+        // in the user's terms rather than with the covariance's.
+        if let Some(i) = sigma
+            .iter()
+            .position(|s| !((s * s).is_finite() && s * s > 0.0))
+        {
+            return Err(IntegrateError::BadDensity(format!(
+                "standard deviation {i} is {:?}; its square (the variance) is not a positive \
+                 finite f64, so the density cannot be represented (are its units the database's?)",
                 sigma[i]
             )));
         }

@@ -413,6 +413,19 @@ fn bad_densities_are_errors_not_nans() {
         Gaussian::new(&[0.0, 0.0], &[1.0, 0.0, 0.0]),
         Err(IntegrateError::BadDensity(_))
     ));
+    // Standard deviations whose squares overflow or vanish are named as such, not as a
+    // covariance the user never wrote.
+    for sigma in [1e300, 1e-300] {
+        match Gaussian::diagonal(&[0.0, 0.0], &[1.0, sigma]) {
+            Err(IntegrateError::BadDensity(m)) => {
+                assert!(
+                    m.contains("standard deviation 1") && m.contains("variance"),
+                    "{m}"
+                )
+            }
+            other => panic!("{sigma}: {other:?}"),
+        }
+    }
 
     let task = Ellipsoid::standard(2).unwrap();
     let contents = build(
