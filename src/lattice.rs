@@ -108,13 +108,24 @@ pub enum LatticeError {
         suggestion: String,
     },
     /// The set would be too large to be useful (memory of the cells grows fast with K).
-    #[error("{count} directions exceed the limit of {limit}: choose a coarser lattice")]
+    #[error("{}", too_many(*count, *limit))]
     TooMany {
-        /// Directions the parameters would give.
+        /// Directions the parameters would give; `limit + 1` when counting stopped there (a
+        /// Lovisolo spacing: see [`lovisolo_count`]).
         count: usize,
         /// The limit.
         limit: usize,
     },
+}
+
+/// [`LatticeError::TooMany`]'s message: a count of `limit + 1` is where counting stopped, not
+/// the set's size.
+fn too_many(count: usize, limit: usize) -> String {
+    if count > limit + 1 {
+        format!("{count} directions exceed the limit of {limit}: choose a coarser lattice")
+    } else {
+        format!("more than {limit} directions, the limit: choose a coarser lattice")
+    }
 }
 
 /// The largest direction set built: the 6D hull of ~10^4 directions already has ~10^6 cells.
@@ -254,7 +265,8 @@ pub fn angle_between(a: &[f64], b: &[f64]) -> f64 {
     s.atan2(c)
 }
 
-/// The number of directions [`lovisolo`] gives for `dims` and `delta_rad`, without building them.
+/// The number of directions [`lovisolo`] gives for `dims` and `delta_rad`, without building them;
+/// counting stops at `MAX_DIRECTIONS + 1`, so that a very fine spacing is refused quickly.
 pub fn lovisolo_count(dims: usize, delta_rad: f64) -> Result<usize, LatticeError> {
     check_dims(dims)?;
     check_delta(delta_rad)?;

@@ -37,7 +37,7 @@ pub struct RadialSchedule {
 
 /// Why a schedule is unusable.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("invalid radial schedule: epsilon = {epsilon}, D = {max_radius} (both must be finite and positive, epsilon <= D, at most {MAX_STEPS} steps)")]
+#[error("invalid radial schedule: epsilon = {epsilon:?}, D = {max_radius:?} (both must be finite and positive, epsilon <= D, at most {MAX_STEPS} steps)")]
 pub struct ScheduleError {
     /// Step.
     pub epsilon: f64,

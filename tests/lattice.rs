@@ -114,10 +114,20 @@ fn bad_parameters_are_clear_errors() {
             "{delta}"
         );
     }
-    assert!(matches!(
-        lattice::lovisolo(6, 0.05),
-        Err(LatticeError::TooMany { .. })
-    ));
+    // Counting a fine spacing stops past the limit: the message says "more than", not the
+    // count where it stopped; a count asked for is named.
+    let fine = lattice::lovisolo(6, 0.05).unwrap_err();
+    assert!(matches!(fine, LatticeError::TooMany { .. }));
+    assert_eq!(
+        fine.to_string(),
+        "more than 20000 directions, the limit: choose a coarser lattice"
+    );
+    assert_eq!(
+        lattice::lovisolo_with_count(6, 5_000_000)
+            .unwrap_err()
+            .to_string(),
+        "5000000 directions exceed the limit of 20000: choose a coarser lattice"
+    );
     assert!(matches!(
         lattice::lovisolo(6, 3.0),
         Err(LatticeError::TooFew { .. })
