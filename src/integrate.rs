@@ -241,7 +241,7 @@ impl Density {
                 for (i, (l, u)) in lower.iter().zip(upper).enumerate() {
                     if !(l.is_finite() && u.is_finite() && l < u) {
                         return Err(IntegrateError::BadDensity(format!(
-                            "box coordinate {i}: need finite lower < upper, got {l} and {u}"
+                            "box coordinate {i}: need finite lower < upper, got {l:?} and {u:?}"
                         )));
                     }
                 }

@@ -81,7 +81,7 @@ pub enum LatticeError {
     },
     /// The spacing is not a finite positive angle that yields a usable set.
     #[error(
-        "lattice spacing delta = {delta} rad is invalid: it must be finite, > 0 and at most pi"
+        "lattice spacing delta = {delta:?} rad is invalid: it must be finite, > 0 and at most pi"
     )]
     BadDelta {
         /// The spacing asked for.
