@@ -103,6 +103,12 @@ pub(crate) fn serve_command(args: &ServeArgs) -> Result<()> {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        // Colours only for a person at a terminal: a daemon's log usually goes to a file or a
+        // journal, where escape codes are noise (and NO_COLOR turns them off anywhere).
+        .with_ansi(
+            std::io::IsTerminal::is_terminal(&std::io::stderr())
+                && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty()),
+        )
         .init();
     let config = DaemonConfig {
         files: database_files(&args.files)?,
