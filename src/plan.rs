@@ -160,6 +160,33 @@ pub struct Plan {
     rays_may_stop: bool,
 }
 
+/// Error axes a plan can be written with and imported into a database: each named, no name
+/// twice (columns and reports are keyed by name), and a scale that is finite and positive with
+/// `D` lattice units finite in physical units (a plan's farthest points; beyond `f64` they
+/// would be written as JSON `null`).
+fn check_axes(axes: &[ErrorAxis], max_radius: f64) -> Result<(), PlanError> {
+    for (i, axis) in axes.iter().enumerate() {
+        let scale = axis.physical_per_lattice_unit;
+        if axis.name.trim().is_empty() {
+            return Err(PlanError::Axes(format!("error axis {i} has no name")));
+        }
+        if axes[..i].iter().any(|a| a.name == axis.name) {
+            return Err(PlanError::Axes(format!(
+                "error axis name {:?} is given twice",
+                axis.name
+            )));
+        }
+        if !(scale.is_finite() && scale > 0.0 && (scale * max_radius).is_finite()) {
+            return Err(PlanError::Axes(format!(
+                "error axis {:?}: {scale:?} per lattice unit is not a positive scale whose D = \
+                 {max_radius:?} lattice units are finite",
+                axis.name
+            )));
+        }
+    }
+    Ok(())
+}
+
 impl Plan {
     /// A plan for `set` and `schedule` with the given error axes.
     pub fn new(
@@ -178,6 +205,7 @@ impl Plan {
         }
         let schedule = RadialSchedule::new(schedule.epsilon, schedule.max_radius)
             .map_err(|e| PlanError::Lattice(e.to_string()))?;
+        check_axes(&error_axes, schedule.max_radius)?;
         let cells = Cells::build(set).map_err(|e| PlanError::Lattice(e.to_string()))?;
         let samples = 1 + set.len() as u64 * schedule.steps() as u64;
         Ok(Plan {
@@ -208,6 +236,9 @@ impl Plan {
                 header.format, header.version
             )));
         }
+        let schedule = RadialSchedule::new(header.epsilon, header.max_radius)
+            .map_err(|e| PlanError::Lattice(e.to_string()))?;
+        check_axes(&header.error_axes, schedule.max_radius)?;
         let set = lattice::build(header.error_axes.len(), header.lattice)
             .map_err(|e| PlanError::Lattice(e.to_string()))?;
         let cells = Cells::build(&set).map_err(|e| PlanError::Lattice(e.to_string()))?;

@@ -330,3 +330,50 @@ fn probability_and_criterion_queries_from_the_command_line() {
     let v: serde_json::Value = serde_json::from_slice(&q.stdout).unwrap();
     assert_eq!(v["success"], true);
 }
+
+#[test]
+fn plans_refuse_unnamed_repeated_and_overflowing_axes() {
+    use latticedb::lattice;
+    use latticedb::plan::Plan;
+    use latticedb::radial::RadialSchedule;
+    use latticedb::subtask::{ErrorAxis, Unit};
+    let set = lattice::circle(6).unwrap();
+    let schedule = RadialSchedule {
+        epsilon: 0.5,
+        max_radius: 5.0,
+    };
+    let plan = |axes: &[(&str, f64)]| {
+        let axes = axes
+            .iter()
+            .map(|&(name, scale)| ErrorAxis::new(name, Unit::Metre, scale))
+            .collect();
+        Plan::new("external", serde_json::Value::Null, axes, &set, schedule)
+    };
+    assert!(plan(&[("x", 0.01), ("y", 0.01)]).is_ok());
+    for (axes, message) in [
+        (
+            vec![("x", 0.01), ("x", 0.01)],
+            "error axis name \"x\" is given twice",
+        ),
+        (vec![("", 0.01), ("y", 0.01)], "error axis 0 has no name"),
+        // 1e308 m per lattice unit is finite, but D = 5 of them is not: the plan's farthest
+        // points would be written as JSON null.
+        (
+            vec![("x", 1e308), ("y", 0.01)],
+            "error axis \"x\": 1e308 per lattice unit",
+        ),
+        (
+            vec![("x", 0.01), ("y", -1.0)],
+            "error axis \"y\": -1.0 per lattice unit",
+        ),
+    ] {
+        let err = plan(&axes).unwrap_err().to_string();
+        assert!(err.contains(message), "{axes:?}: {err}");
+    }
+    // A plan file's header is checked the same way when it is read back: a crafted one with a
+    // repeated axis is refused before any outcome is read.
+    let mut header = plan(&[("x", 0.01), ("y", 0.01)]).unwrap().header;
+    header.error_axes[1].name = "x".into();
+    let err = Plan::from_header(header).unwrap_err().to_string();
+    assert!(err.contains("given twice"), "{err}");
+}
