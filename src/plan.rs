@@ -377,6 +377,19 @@ impl Plan {
                         && t.error_axes() == self.header.error_axes.as_slice()
                 });
         let given_outputs = output_axes.is_some();
+        if let Some(axes) = &output_axes {
+            for (i, axis) in axes.iter().enumerate() {
+                if axis.name.trim().is_empty() {
+                    return Err(PlanError::Axes(format!("output axis {i} has no name")));
+                }
+                if axes[..i].iter().any(|a| a.name == axis.name) {
+                    return Err(PlanError::Axes(format!(
+                        "output axis name {:?} is given twice",
+                        axis.name
+                    )));
+                }
+            }
+        }
         let output_axes =
             output_axes.or_else(|| builtin.as_ref().map(|t| t.output_axes().to_vec()));
         let identity = self.identity();

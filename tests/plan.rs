@@ -376,4 +376,24 @@ fn plans_refuse_unnamed_repeated_and_overflowing_axes() {
     header.error_axes[1].name = "x".into();
     let err = Plan::from_header(header).unwrap_err().to_string();
     assert!(err.contains("given twice"), "{err}");
+    // Output axes given at import: the same rules, before the outcomes are read.
+    use latticedb::subtask::OutputAxis;
+    let dir = tempfile::tempdir().unwrap();
+    let outcomes = dir.path().join("none.jsonl");
+    std::fs::write(&outcomes, "").unwrap();
+    for (names, message) in [
+        (["a", "a"], "output axis name \"a\" is given twice"),
+        (["", "b"], "output axis 0 has no name"),
+    ] {
+        let axes = names
+            .iter()
+            .map(|n| OutputAxis::new(n, Unit::Metre))
+            .collect();
+        let err = plan(&[("x", 0.01), ("y", 0.01)])
+            .unwrap()
+            .import(&outcomes, Some(axes))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains(message), "{names:?}: {err}");
+    }
 }
