@@ -140,26 +140,42 @@ fn predictions_over_ipc_equal_in_process_ones_bit_for_bit() {
 #[test]
 fn a_spinning_daemon_answers_every_service() {
     // In spin mode the daemon busy-polls its services instead of sleeping on the doorbells
-    // (the other tests serve in events mode): every service must be answered, interleaved.
+    // (the other tests serve in events mode): every service must be answered, interleaved. It
+    // looks at predict in every round and at info and batch in every eighth, so a second
+    // client predicting without pause must not keep them from being answered.
     let daemon = Daemon::start("grasp-3d-42.ldb", "spin", &["--wait", "spin"]);
     let db = Database::open(&daemon.path).unwrap();
-    let client = daemon.connect();
     let errors = random_errors(&db, 64, 5);
-    for (i, e) in errors.iter().enumerate() {
-        assert_same(&db, e, &client.predict(e).unwrap());
-        if i % 8 == 0 {
-            assert_eq!(client.info().unwrap().directions, 42);
-            let batch = client.predict_batch(&errors[i..i + 8].concat()).unwrap();
-            for (e, p) in errors[i..i + 8].iter().zip(&batch) {
-                assert_same(&db, e, p);
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        let busy = scope.spawn(|| {
+            let client = daemon.connect();
+            let mut answered = 0u64;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                assert_same(&db, &errors[0], &client.predict(&errors[0]).unwrap());
+                answered += 1;
             }
-            let cov = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4];
-            let p = client
-                .success_probability(&gaussian(&[0.0; 3], &cov, 1 << 10).unwrap())
-                .unwrap();
-            assert!((0.0..=1.0).contains(&p.probability));
+            answered
+        });
+        let client = daemon.connect();
+        for (i, e) in errors.iter().enumerate() {
+            assert_same(&db, e, &client.predict(e).unwrap());
+            if i % 8 == 0 {
+                assert_eq!(client.info().unwrap().directions, 42);
+                let batch = client.predict_batch(&errors[i..i + 8].concat()).unwrap();
+                for (e, p) in errors[i..i + 8].iter().zip(&batch) {
+                    assert_same(&db, e, p);
+                }
+                let cov = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4];
+                let p = client
+                    .success_probability(&gaussian(&[0.0; 3], &cov, 1 << 10).unwrap())
+                    .unwrap();
+                assert!((0.0..=1.0).contains(&p.probability));
+            }
         }
-    }
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        assert!(busy.join().unwrap() > 0);
+    });
     daemon.terminate();
 }
 

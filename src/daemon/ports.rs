@@ -80,8 +80,25 @@ const BATCHES_PER_ROUND: usize = 1;
 const PROBABILITIES_PER_ROUND: usize = 1;
 
 /// A database's handler: answers what is waiting for it, up to a bound per service, and returns
-/// how many.
-type Handler = Box<dyn FnMut() -> Result<usize, DaemonError>>;
+/// how many. With `Poll::Predict` the cheap handler looks at its predict service alone.
+type Handler = Box<dyn FnMut(Poll) -> Result<usize, DaemonError>>;
+
+/// Which of a database's services a round looks at.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Poll {
+    /// Every service.
+    All,
+    /// Only `predict` (probability handlers look at every service regardless).
+    Predict,
+}
+
+/// A spinning thread looks at info and batch once every this many rounds, at predict in every
+/// round. An empty iceoryx2 `receive` costs about 90 ns here (measured), so with two databases
+/// a round of all six services took about 0.55 us, and a predict arriving at a random moment
+/// waited for half of that: most of what the daemon added to the transport in 2D. Info is asked
+/// once per connection and a batch takes hundreds of microseconds, so a few microseconds more
+/// before either is looked at cost nothing that matters.
+const PREDICT_ONLY_ROUNDS: u32 = 8;
 
 fn cheap_handler(
     node: &Node<ipc::Service>,
@@ -122,9 +139,12 @@ fn cheap_handler(
     let s = Arc::clone(s);
     let max_batch = limits.max_batch;
     let mut answers_buffer: Vec<wire::PredictResponse> = Vec::with_capacity(wire::BATCH_CAPACITY);
-    Ok(Box::new(move || {
+    Ok(Box::new(move |poll| {
         let mut handled = 0;
         for _ in 0..CHEAP_PER_ROUND {
+            if poll == Poll::Predict {
+                break;
+            }
             let Some(request) = info.receive().map_err(ipc("info receive"))? else {
                 break;
             };
@@ -145,6 +165,9 @@ fn cheap_handler(
             handled += 1;
         }
         for _ in 0..BATCHES_PER_ROUND {
+            if poll == Poll::Predict {
+                break;
+            }
             let Some(request) = batch.receive().map_err(ipc("batch receive"))? else {
                 break;
             };
@@ -202,7 +225,7 @@ fn probability_handler(
     .map_err(ipc("empirical probability server"))?;
     let s = Arc::clone(s);
     let max_samples = limits.max_samples;
-    Ok(Box::new(move || {
+    Ok(Box::new(move |_| {
         let mut handled = 0;
         for _ in 0..PROBABILITIES_PER_ROUND {
             let Some(request) = server.receive().map_err(ipc("probability receive"))? else {
@@ -283,10 +306,18 @@ pub(super) fn serve_role(
         Role::Probability => WaitMode::Events,
     };
     let mut idle_rounds = 0u32;
+    let mut rounds = 0u32;
     while !stop.load(Ordering::Relaxed) {
+        // Events mode wakes for a doorbell, which may be any service's: look at them all.
+        let poll = if wait == WaitMode::Events || rounds % PREDICT_ONLY_ROUNDS == 0 {
+            Poll::All
+        } else {
+            Poll::Predict
+        };
+        rounds = rounds.wrapping_add(1);
         let mut handled = 0;
         for h in handlers.iter_mut() {
-            handled += h()?;
+            handled += h(poll)?;
         }
         if handled > 0 {
             continue;
