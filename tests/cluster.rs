@@ -872,7 +872,7 @@ fn rays_may_stop_at_their_first_failure_and_query_reads_errors_from_a_file() {
     assert!(err.contains("line 1"), "{err}");
     // Only the first line may be a header: a row of names further down (a missing value
     // written as NA) is refused, not skipped, so no answer lands on another error's row.
-    std::fs::write(&file, format!("x,y\n0.1,0.2\n\nNA,NA\n0.3,0.1\n")).unwrap();
+    std::fs::write(&file, "x,y\n0.1,0.2\n\nNA,NA\n0.3,0.1\n").unwrap();
     let err = failed(run(&["query", s(&full), "--errors", s(&file), "--csv"]));
     assert!(
         err.contains("line 4") && err.contains("not a number"),
