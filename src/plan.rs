@@ -165,22 +165,32 @@ pub struct Plan {
 /// `D` lattice units finite in physical units (a plan's farthest points; beyond `f64` they
 /// would be written as JSON `null`).
 fn check_axes(axes: &[ErrorAxis], max_radius: f64) -> Result<(), PlanError> {
-    for (i, axis) in axes.iter().enumerate() {
+    check_axis_names(
+        "error",
+        &axes.iter().map(|a| a.name.as_str()).collect::<Vec<_>>(),
+    )?;
+    for axis in axes {
         let scale = axis.physical_per_lattice_unit;
-        if axis.name.trim().is_empty() {
-            return Err(PlanError::Axes(format!("error axis {i} has no name")));
-        }
-        if axes[..i].iter().any(|a| a.name == axis.name) {
-            return Err(PlanError::Axes(format!(
-                "error axis name {:?} is given twice",
-                axis.name
-            )));
-        }
         if !(scale.is_finite() && scale > 0.0 && (scale * max_radius).is_finite()) {
             return Err(PlanError::Axes(format!(
                 "error axis {:?}: {scale:?} per lattice unit is not a positive scale whose D = \
                  {max_radius:?} lattice units are finite",
                 axis.name
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// Axis names of one `kind` (error, output): each non-blank, none twice.
+fn check_axis_names(kind: &str, names: &[&str]) -> Result<(), PlanError> {
+    for (i, name) in names.iter().enumerate() {
+        if name.trim().is_empty() {
+            return Err(PlanError::Axes(format!("{kind} axis {i} has no name")));
+        }
+        if names[..i].contains(name) {
+            return Err(PlanError::Axes(format!(
+                "{kind} axis name {name:?} is given twice"
             )));
         }
     }
@@ -378,17 +388,10 @@ impl Plan {
                 });
         let given_outputs = output_axes.is_some();
         if let Some(axes) = &output_axes {
-            for (i, axis) in axes.iter().enumerate() {
-                if axis.name.trim().is_empty() {
-                    return Err(PlanError::Axes(format!("output axis {i} has no name")));
-                }
-                if axes[..i].iter().any(|a| a.name == axis.name) {
-                    return Err(PlanError::Axes(format!(
-                        "output axis name {:?} is given twice",
-                        axis.name
-                    )));
-                }
-            }
+            check_axis_names(
+                "output",
+                &axes.iter().map(|a| a.name.as_str()).collect::<Vec<_>>(),
+            )?;
         }
         let output_axes =
             output_axes.or_else(|| builtin.as_ref().map(|t| t.output_axes().to_vec()));
