@@ -94,6 +94,22 @@ fn bad_arguments_fail_with_a_message_not_a_panic() {
         assert!(!err.contains("panicked"), "{args:?}: {err}");
         assert!(!err.trim().is_empty(), "{args:?}: no message");
     }
+    // A negative number is a value to judge, not a flag clap does not know: our own message
+    // answers, naming the argument.
+    for (args, expected) in [
+        ("lattice --dims 3 --delta -0.5", "delta = -0.5"),
+        (
+            "build --subtask star --dims 2 --family circle --count 8 --epsilon -0.1 \
+             --max-radius 2 --out never.ldb",
+            "epsilon = -0.1",
+        ),
+    ] {
+        let args: Vec<&str> = args.split_whitespace().collect();
+        let out = latticedb(&args);
+        assert!(!out.status.success(), "{args:?} should fail");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(expected), "{args:?}: {err}");
+    }
 }
 
 #[test]

@@ -63,10 +63,10 @@ pub(crate) struct BuildArgs {
 #[derive(clap::Args)]
 pub(crate) struct RadialChoice {
     /// Radial step between samples, in scaled lattice units.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub(crate) epsilon: f64,
     /// Maximal sampled radius D, in scaled lattice units.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub(crate) max_radius: f64,
 }
 

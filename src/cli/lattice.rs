@@ -35,7 +35,7 @@ pub(crate) struct LatticeChoice {
     #[arg(long, default_value_t = 6)]
     pub(crate) dims: usize,
     /// Angular spacing between neighbouring directions, in radians.
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub(crate) delta: Option<f64>,
     /// Number of directions wanted (the nearest the family can make, for lovisolo).
     #[arg(long)]

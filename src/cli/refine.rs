@@ -36,10 +36,10 @@ pub(crate) struct RefineArgs {
     #[arg(long, default_value_t = 10_000)]
     pub(crate) max_simulations: usize,
     /// Target tolerance on success radii, scaled lattice units (default: epsilon / 2).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub(crate) tolerance: Option<f64>,
     /// New directions per round as a fraction of the current count.
-    #[arg(long, default_value_t = 0.25)]
+    #[arg(long, default_value_t = 0.25, allow_negative_numbers = true)]
     pub(crate) growth: f64,
     /// At most this many rounds.
     #[arg(long, default_value_t = 1000)]
@@ -54,7 +54,7 @@ pub(crate) struct RefineArgs {
     /// The error density the database will serve, if known: standard deviations of a
     /// zero-mean Gaussian, physical units (metres, radians), one value or one per error
     /// coordinate. Cells are then split where misclassified probability mass is largest.
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     pub(crate) sigma: Vec<f64>,
     /// Do not draw a progress bar.
     #[arg(long)]

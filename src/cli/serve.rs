@@ -42,11 +42,11 @@ pub(crate) struct ServeArgs {
     #[arg(long, default_value_t = 1)]
     pub(crate) refine_threads: usize,
     /// Refinement tolerance on success radii, lattice units (default: epsilon / 2).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub(crate) refine_tolerance: Option<f64>,
     /// The error density to refine for (as `refine --sigma`: one value for every coordinate,
     /// or one per coordinate; a database of another dimension is then not refined).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     pub(crate) refine_sigma: Vec<f64>,
 }
 

@@ -25,7 +25,7 @@ pub(crate) struct ValidateArgs {
     /// Standard deviation of the zero-mean normal perturbations, in the error coordinates'
     /// physical units (metres, radians): one value for all or one per coordinate, e.g.
     /// 0.05,0.05,0.05,1,1,1. Default: half the sampled radius D along every coordinate.
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     pub(crate) sigma: Vec<f64>,
     /// Seed of the perturbations.
     #[arg(long, default_value_t = 1)]
