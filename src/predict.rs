@@ -370,6 +370,9 @@ impl CellRays {
             g.lambda[c] = lambda;
             g.last_state[c] = p.origin_success ^ (ray.len() % 2 == 1);
             g.start[c] = n;
+            // The breakpoints are `next_breakpoint`'s candidates, made in the same loop as the
+            // copies (a shared breakpoint iterator, a second pass, measured 1.6 % more
+            // instructions per grasp-3d-42 prediction).
             let mut previous: Option<f64> = None;
             for b in ray.iter().map(Boundary::estimate) {
                 g.estimate[n] = b;
@@ -1067,15 +1070,13 @@ impl<'a> Predictor<'a> {
                 (r <= cautious_b, cautious_b.min(d)),
             )
         } else {
-            {
-                // Both readings walk the same corners' boundaries: gather them once.
-                let gathered = CellRays::gather(self, location);
-                let gathered = gathered.as_ref();
-                (
-                    self.boundary_slow(location, r, unbiased_stretch, gathered),
-                    self.boundary_slow(location, r, cautious_stretch, gathered),
-                )
-            }
+            // Both readings walk the same corners' boundaries: gather them once.
+            let gathered = CellRays::gather(self, location);
+            let gathered = gathered.as_ref();
+            (
+                self.boundary_slow(location, r, unbiased_stretch, gathered),
+                self.boundary_slow(location, r, cautious_stretch, gathered),
+            )
         };
         let signed = |ok: bool, b: f64| if ok { (b - r).abs() } else { -(b - r).abs() };
         // The smooth model, within the bracket the representation allows (success where the
@@ -1409,7 +1410,9 @@ fn optimistic_at(origin_success: bool, ray: &[Boundary], r: f64) -> bool {
 
 /// A ray's signed distance at `rho` to its nearest boundary, in inverse radius: positive where
 /// it succeeds. The end of the sampled ray, D, counts as a boundary when the ray succeeds there
-/// (success is not known beyond it).
+/// (success is not known beyond it). [`CellRays::field`] repeats this loop over its copies (an
+/// iterator shared by both measured 5 % more instructions per grasp-3d-42 prediction, the
+/// closure around it no longer inlined).
 #[inline]
 fn signed_distance(origin_success: bool, ray: &[Boundary], max_radius: f64, rho: f64) -> f64 {
     let t = 1.0 / rho;
