@@ -263,8 +263,11 @@ impl SuccessTable {
 
     /// Per ray, the paper's success radius `d_k` under this criterion.
     pub fn success_radii(&self, max_radius: f64) -> Vec<f64> {
-        let origin = self.flags.first().is_some_and(|&f| f != 0);
-        crate::radial::success_radii(origin, &self.rays.view(), max_radius)
+        crate::radial::success_radii(
+            crate::radial::origin_success(&self.flags),
+            &self.rays.view(),
+            max_radius,
+        )
     }
 
     /// Evaluates `criterion` over a mapped database.

@@ -56,7 +56,8 @@ use crate::criterion::SuccessTable;
 use crate::db::{Contents, Database};
 use crate::lattice::MAX_DIMS;
 use crate::radial::{
-    min_success_radius, success_radius, Boundary, RadialSchedule, RaysRef, SampleLayout,
+    min_success_radius, origin_success, success_radius, Boundary, RadialSchedule, RaysRef,
+    SampleLayout,
 };
 use crate::smooth::{SmoothBoundary, SmoothError};
 use crate::subtask::StatusFlags;
@@ -309,13 +310,6 @@ pub struct Predictor<'a> {
     /// Whether [`Verdicts`] carry the interpolated verdict (false in integrations of another
     /// verdict: reading the corners' flags costs a fifth of a 6D evaluation).
     interpolated_verdicts: bool,
-}
-
-/// Whether the first sample, the origin's, succeeded.
-fn origin_success(flags: &[u32]) -> bool {
-    flags
-        .first()
-        .is_some_and(|&f| StatusFlags(f).contains(StatusFlags::SUCCESS))
 }
 
 /// Boundaries a cell's corners may have for [`Predictor::boundary_slow`] to read them from a

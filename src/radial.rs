@@ -379,6 +379,14 @@ pub fn success_radius(origin_success: bool, boundaries: &[Boundary], max_radius:
     }
 }
 
+/// Whether the first sample, the origin's, succeeded: in a database's flags or a criterion's
+/// table alike ([`StatusFlags::SUCCESS`]).
+pub fn origin_success(flags: &[u32]) -> bool {
+    flags
+        .first()
+        .is_some_and(|&f| StatusFlags(f).contains(StatusFlags::SUCCESS))
+}
+
 /// The smallest [`success_radius`] of any ray: the conservative boundary at the exact origin,
 /// where no direction is given. O(N); [`crate::db::Database`] computes it once at open.
 pub fn min_success_radius(origin_success: bool, rays: &RaysRef<'_>, max_radius: f64) -> f64 {

@@ -642,9 +642,7 @@ impl Database {
     }
     /// Whether the simulation at the origin (no input error) succeeded.
     pub fn origin_success(&self) -> bool {
-        self.flags()
-            .first()
-            .is_some_and(|&f| StatusFlags(f).contains(StatusFlags::SUCCESS))
+        crate::radial::origin_success(self.flags())
     }
     /// Per ray, the paper's success radius `d_k` (see [`crate::radial::success_radius`]).
     pub fn success_radii(&self) -> Vec<f64> {
