@@ -827,15 +827,6 @@ fn directional(
     let (replicates, per) = replicate_layout(params.samples);
     let chunks = per.div_ceil(CHUNK);
     let mass = |t: f64| chi2.cdf(t * t);
-    // Every ray starts at the mean. A mean at the origin (the usual error density) has the
-    // origin's verdicts whatever the direction, and its evaluation leaves nothing on the line
-    // (no cell is searched), so it is evaluated once here rather than once per ray.
-    let origin = if gaussian.mean[..k].iter().all(|&x| x == 0.0) {
-        let (v, _) = predictor.verdicts(&gaussian.mean[..k], None)?;
-        Some(State::of(&v, params.verdict))
-    } else {
-        None
-    };
     let sums: Vec<(usize, Tally, usize)> = (0..replicates * chunks)
         .into_par_iter()
         .map(|task| {
@@ -877,10 +868,7 @@ fn directional(
                 };
                 let mut ray = Tally::default();
                 let mut t0 = 0.0;
-                let mut s0 = match origin {
-                    Some(state) => state,
-                    None => state_at(0.0)?,
-                };
+                let mut s0 = state_at(0.0)?;
                 let mut from = 0.0;
                 let mut seen_inside = !s0.has(State::BEYOND);
                 let mut changes = 0usize;
@@ -925,7 +913,7 @@ fn directional(
         })
         .collect::<Result<_, PredictError>>()?;
     let mut tallies = vec![Tally::default(); replicates];
-    let mut evaluations = usize::from(origin.is_some());
+    let mut evaluations = 0;
     for (r, t, e) in sums {
         tallies[r] = tallies[r].plus(t.scaled(1.0 / per as f64));
         evaluations += e;
