@@ -27,6 +27,7 @@
 //! density.
 
 use rayon::prelude::*;
+use sobol_burley::parts::{self, Int4};
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 use crate::cells::GROUP;
@@ -672,17 +673,49 @@ fn judge(
     Ok((State::of(&v, verdict), cell))
 }
 
-/// Scrambled Sobol point `index` of replicate `seed`, each coordinate strictly inside (0, 1).
-/// Four dimensions at a time (`sample_4d`: the same values as one at a time, a quarter of the
-/// work).
-#[inline]
-fn sobol_point(index: usize, seed: u32, u: &mut [f64]) {
-    for (set, chunk) in u.chunks_mut(4).enumerate() {
-        let values = sobol_burley::sample_4d(index as u32, set as u32, seed);
-        for (ui, v) in chunk.iter_mut().zip(values) {
-            // sobol_burley returns multiples of 2^-23; the half-step offset keeps 0 out (the
-            // normal quantile of 0 is -infinity) and centres each point in its stratum.
-            *ui = v as f64 + 0.5 / (1u64 << 23) as f64;
+/// One replicate's scrambled Sobol sequence (Burley's shuffled, Owen-scrambled Sobol, as
+/// `sobol_burley::sample_4d` draws it). `sample_4d` hashes the seed into the index shuffle and
+/// into each set of four dimensions' scramble on every call, and shuffles the index once per
+/// set; those depend on the seed alone, or on the point alone, so they are done once here and
+/// once per point, from the crate's own parts in the same order: the same bits as `sample_4d`
+/// (a test compares them). callgrind, 6D/1004 QMC: 4 151 -> 4 092 instructions per point; most
+/// of what is left of a point's 1 300 is the Sobol sum itself, the emulated SSE2 multiplies of
+/// the scramble, the normal quantile and the Cholesky transform.
+struct SobolSequence {
+    /// The index shuffle's scramble.
+    index_scramble: u32,
+    /// Each set of four dimensions' Owen scramble.
+    scrambles: [Int4; MAX_DIMS.div_ceil(4)],
+}
+
+impl SobolSequence {
+    fn new(seed: u32) -> SobolSequence {
+        SobolSequence {
+            index_scramble: parts::hash(seed ^ 0x79c68e4a),
+            scrambles: std::array::from_fn(|set| {
+                let seed: Int4 = [seed.wrapping_mul(0x9c8f2d3b); 4].into();
+                let set: Int4 = [set as u32; 4].into();
+                parts::hash_int4(
+                    seed ^ set ^ [0x912f69ba, 0x174f18ab, 0x691e72ca, 0xb40cc1b8].into(),
+                )
+            }),
+        }
+    }
+
+    /// Point `index`, each coordinate strictly inside (0, 1).
+    #[inline]
+    fn point(&self, index: usize, u: &mut [f64]) {
+        let shuffled = parts::owen_scramble_rev((index as u32).reverse_bits(), self.index_scramble);
+        for (set, chunk) in u.chunks_mut(4).enumerate() {
+            let sobol = parts::sobol_int4_rev(shuffled, set as u32);
+            let values = parts::owen_scramble_int4_rev(sobol, self.scrambles[set])
+                .reverse_bits()
+                .to_f32_norm();
+            for (ui, v) in chunk.iter_mut().zip(values) {
+                // The values are multiples of 2^-23; the half-step offset keeps 0 out (the
+                // normal quantile of 0 is -infinity) and centres each point in its stratum.
+                *ui = v as f64 + 0.5 / (1u64 << 23) as f64;
+            }
         }
     }
 }
@@ -724,7 +757,7 @@ where
         .into_par_iter()
         .map(|task| {
             let (r, c) = (task / chunks, task % chunks);
-            let seed = replicate_seed(params.seed, r);
+            let sequence = SobolSequence::new(replicate_seed(params.seed, r));
             let mut u = [0.0; MAX_DIMS];
             // The chunk's points in Sobol order, judged a group at a time with their cell
             // searches interleaved. (They were once sorted by direction, for when each search
@@ -740,7 +773,7 @@ where
             for first in range.step_by(GROUP) {
                 let n = GROUP.min(end - first);
                 for (q, point) in group[..n].iter_mut().enumerate() {
-                    sobol_point(first + q, seed, &mut u[..k]);
+                    sequence.point(first + q, &mut u[..k]);
                     map(&u[..k], &mut point[..k]);
                 }
                 predictor.verdicts_group(&group[..n], &mut answers[..n]);
@@ -831,7 +864,7 @@ fn directional(
         .into_par_iter()
         .map(|task| {
             let (r, c) = (task / chunks, task % chunks);
-            let seed = replicate_seed(params.seed, r);
+            let sequence = SobolSequence::new(replicate_seed(params.seed, r));
             let mut u = [0.0; MAX_DIMS];
             let mut v = [0.0; MAX_DIMS];
             let mut step = [0.0; MAX_DIMS];
@@ -839,7 +872,7 @@ fn directional(
             let mut evaluations = 0usize;
             for i in c * CHUNK..((c + 1) * CHUNK).min(per) {
                 // A uniform direction: a normalised standard normal vector.
-                sobol_point(i, seed, &mut u[..k]);
+                sequence.point(i, &mut u[..k]);
                 let mut norm = 0.0;
                 for d in 0..k {
                     v[d] = normal_quantile(u[d]);
@@ -924,4 +957,34 @@ fn directional(
         evaluations,
         Estimator::Directional,
     ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The sequence's points are `sobol_burley::sample_4d`'s, bit for bit, in every dimension
+    /// count and for seeds of several replicates, at the first and the last index.
+    #[test]
+    fn sobol_sequence_is_sample_4d() {
+        for seed in [0, 1, 0x7fff_ffff, u32::MAX, replicate_seed(42, 3)] {
+            let sequence = SobolSequence::new(seed);
+            for index in (0..4096).chain(POINTS_PER_SEQUENCE - 64..POINTS_PER_SEQUENCE) {
+                for k in 1..=MAX_DIMS {
+                    let mut u = [0.0; MAX_DIMS];
+                    sequence.point(index, &mut u[..k]);
+                    for (d, &ud) in u[..k].iter().enumerate() {
+                        let v = sobol_burley::sample_4d(index as u32, (d / 4) as u32, seed)[d % 4];
+                        let expected = v as f64 + 0.5 / (1u64 << 23) as f64;
+                        assert_eq!(
+                            ud.to_bits(),
+                            expected.to_bits(),
+                            "seed {seed} index {index} dim {d}"
+                        );
+                        assert!(ud > 0.0 && ud < 1.0);
+                    }
+                }
+            }
+        }
+    }
 }
