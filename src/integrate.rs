@@ -29,6 +29,7 @@
 use rayon::prelude::*;
 use sobol_burley::parts::{self, Int4};
 use statrs::distribution::{ChiSquared, ContinuousCDF};
+use wide::f64x2;
 
 use crate::cells::GROUP;
 use crate::lattice::MAX_DIMS;
@@ -453,9 +454,7 @@ fn integrate_with(
     match (params.estimator, density) {
         (Estimator::QuasiMonteCarlo, Density::Gaussian(g)) => qmc(predictor, params, |u, x| {
             let mut z = [0.0; MAX_DIMS];
-            for (zi, ui) in z.iter_mut().zip(u) {
-                *zi = normal_quantile(*ui);
-            }
+            normal_quantiles(u, &mut z[..u.len()]);
             g.transform(&z[..u.len()], x);
         }),
         (Estimator::QuasiMonteCarlo, Density::UniformBox { lower, upper }) => {
@@ -573,6 +572,37 @@ pub fn normal_quantile(p: f64) -> f64 {
     }
 }
 
+/// [`normal_quantile`] of each of `p` into `out`, two at a time in f64 lanes where both are in
+/// the central region (72 % of the pairs of uniform points): the same operations in the
+/// same order, so the same bits (a test compares them), for about half of the central region's
+/// cost. A pair with a tail takes the scalar path for both.
+fn normal_quantiles(p: &[f64], out: &mut [f64]) {
+    let mut pairs = p.chunks_exact(2);
+    let mut outs = out.chunks_exact_mut(2);
+    for (pair, o) in (&mut pairs).zip(&mut outs) {
+        let q = f64x2::new([pair[0], pair[1]]) - f64x2::splat(0.5);
+        let [q0, q1] = q.to_array();
+        if q0.abs() <= 0.425 && q1.abs() <= 0.425 {
+            let r = f64x2::splat(0.180625) - q * q;
+            let value = q * horner2(&AS241[0], r) / horner2(&AS241[1], r);
+            o.copy_from_slice(&value.to_array());
+        } else {
+            o[0] = normal_quantile(pair[0]);
+            o[1] = normal_quantile(pair[1]);
+        }
+    }
+    for (pi, o) in pairs.remainder().iter().zip(outs.into_remainder()) {
+        *o = normal_quantile(*pi);
+    }
+}
+
+/// [`horner`] in two lanes.
+#[inline]
+fn horner2(c: &[f64; 8], x: f64x2) -> f64x2 {
+    c.iter()
+        .fold(f64x2::ZERO, |acc, &ci| acc * x + f64x2::splat(ci))
+}
+
 /// What one evaluation found, as bits: beyond D, then success under the requested verdict,
 /// the conservative and the optimistic verdict.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -685,7 +715,47 @@ struct SobolSequence {
     /// The index shuffle's scramble.
     index_scramble: u32,
     /// Each set of four dimensions' Owen scramble.
-    scrambles: [Int4; MAX_DIMS.div_ceil(4)],
+    scrambles: [Int4; SOBOL_SETS],
+    /// The Sobol sums of every nibble of the index (see [`sobol_nibbles`]).
+    nibbles: &'static SobolNibbles,
+}
+
+/// Sets of four dimensions a point can need.
+const SOBOL_SETS: usize = MAX_DIMS.div_ceil(4);
+
+/// For each set of four dimensions, each of the four nibbles of the 16 index bits that
+/// `sobol_burley` reads, and each nibble value: the XOR of that set's direction vectors for the
+/// nibble's bits.
+type SobolNibbles = [[[[u32; 4]; 16]; 4]; SOBOL_SETS];
+
+/// The unscrambled Sobol point of a (reversed, shuffled) index is the XOR of one direction
+/// vector per set bit among its top 16 (`sobol_int4_rev` walks the bits one at a time, about
+/// 60 instructions per set of four dimensions). XOR being associative and commutative, four
+/// lookups of nibble sums give the same bits; the tables (2 KB) are made once, from
+/// `sobol_int4_rev` of each single bit.
+fn sobol_nibbles() -> &'static SobolNibbles {
+    static TABLES: std::sync::OnceLock<SobolNibbles> = std::sync::OnceLock::new();
+    TABLES.get_or_init(|| {
+        let mut tables = [[[[0u32; 4]; 16]; 4]; SOBOL_SETS];
+        for (set, nibbles) in tables.iter_mut().enumerate() {
+            for (nibble, sums) in nibbles.iter_mut().enumerate() {
+                for (value, sum) in sums.iter_mut().enumerate() {
+                    let mut acc = [0u32; 4];
+                    for bit in 0..4 {
+                        if value & (8 >> bit) != 0 {
+                            let index_bit = 1u32 << (31 - (4 * nibble + bit));
+                            let v: [u32; 4] = parts::sobol_int4_rev(index_bit, set as u32).into();
+                            for (a, x) in acc.iter_mut().zip(v) {
+                                *a ^= x;
+                            }
+                        }
+                    }
+                    *sum = acc;
+                }
+            }
+        }
+        tables
+    })
 }
 
 impl SobolSequence {
@@ -699,6 +769,7 @@ impl SobolSequence {
                     seed ^ set ^ [0x912f69ba, 0x174f18ab, 0x691e72ca, 0xb40cc1b8].into(),
                 )
             }),
+            nibbles: sobol_nibbles(),
         }
     }
 
@@ -706,8 +777,13 @@ impl SobolSequence {
     #[inline]
     fn point(&self, index: usize, u: &mut [f64]) {
         let shuffled = parts::owen_scramble_rev((index as u32).reverse_bits(), self.index_scramble);
+        let nibble = |i: usize| (shuffled >> (28 - 4 * i)) as usize & 15;
         for (set, chunk) in u.chunks_mut(4).enumerate() {
-            let sobol = parts::sobol_int4_rev(shuffled, set as u32);
+            let sums = &self.nibbles[set];
+            let sobol = Int4::from(sums[0][nibble(0)])
+                ^ Int4::from(sums[1][nibble(1)])
+                ^ Int4::from(sums[2][nibble(2)])
+                ^ Int4::from(sums[3][nibble(3)]);
             let values = parts::owen_scramble_int4_rev(sobol, self.scrambles[set])
                 .reverse_bits()
                 .to_f32_norm();
@@ -873,10 +949,10 @@ fn directional(
             for i in c * CHUNK..((c + 1) * CHUNK).min(per) {
                 // A uniform direction: a normalised standard normal vector.
                 sequence.point(i, &mut u[..k]);
+                normal_quantiles(&u[..k], &mut v[..k]);
                 let mut norm = 0.0;
-                for d in 0..k {
-                    v[d] = normal_quantile(u[d]);
-                    norm += v[d] * v[d];
+                for vd in &v[..k] {
+                    norm += vd * vd;
                 }
                 let norm = norm.sqrt();
                 for vd in v[..k].iter_mut() {
@@ -962,6 +1038,43 @@ fn directional(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The paired quantiles are the scalar ones, bit for bit, in the central region, both
+    /// tails and across the region's edges, for odd and even counts.
+    #[test]
+    fn paired_quantiles_are_the_scalar_ones() {
+        let mut state = 0x2545_F491_4F6C_DD1Du64;
+        let mut p: Vec<f64> = (0..20_000)
+            .map(|_| {
+                state ^= state << 13;
+                state ^= state >> 7;
+                state ^= state << 17;
+                ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+            })
+            .collect();
+        for edge in [0.075f64, 0.925] {
+            for ulps in -3i64..=3 {
+                p.push(f64::from_bits(edge.to_bits().wrapping_add_signed(ulps)));
+            }
+        }
+        p.extend([
+            1e-300,
+            1e-20,
+            1e-8,
+            0.5,
+            1.0 - 1e-8,
+            1.0 - 1e-16,
+            0.074,
+            0.926,
+        ]);
+        for len in [p.len(), p.len() - 1] {
+            let mut out = vec![0.0; len];
+            normal_quantiles(&p[..len], &mut out);
+            for (pi, o) in p[..len].iter().zip(&out) {
+                assert_eq!(o.to_bits(), normal_quantile(*pi).to_bits(), "p = {pi:e}");
+            }
+        }
+    }
 
     /// The sequence's points are `sobol_burley::sample_4d`'s, bit for bit, in every dimension
     /// count and for seeds of several replicates, at the first and the last index.
