@@ -708,9 +708,10 @@ fn judge(
 /// into each set of four dimensions' scramble on every call, and shuffles the index once per
 /// set; those depend on the seed alone, or on the point alone, so they are done once here and
 /// once per point, from the crate's own parts in the same order: the same bits as `sample_4d`
-/// (a test compares them). callgrind, 6D/1004 QMC: 4 151 -> 4 092 instructions per point; most
-/// of what is left of a point's 1 300 is the Sobol sum itself, the emulated SSE2 multiplies of
-/// the scramble, the normal quantile and the Cholesky transform.
+/// (a test compares them). callgrind, 6D/1004 QMC: 4 151 -> 4 092 instructions per point, then
+/// 3 856 with the Sobol sum by table ([`sobol_nibbles`]) and the paired quantiles
+/// ([`normal_quantiles`]); of a point's remaining 1 040 beyond its prediction, most are the
+/// scramble's multiplies (emulated in SSE2), the quantiles and the Cholesky transform.
 struct SobolSequence {
     /// The index shuffle's scramble.
     index_scramble: u32,
