@@ -574,8 +574,8 @@ pub fn normal_quantile(p: f64) -> f64 {
 
 /// [`normal_quantile`] of each of `p` into `out`, two at a time in f64 lanes where both are in
 /// the central region (72 % of the pairs of uniform points): the same operations in the
-/// same order, so the same bits (a test compares them), for about half of the central region's
-/// cost. A pair with a tail takes the scalar path for both.
+/// same order, so the same bits (a test compares them). A pair with a tail takes the scalar
+/// path for both.
 fn normal_quantiles(p: &[f64], out: &mut [f64]) {
     let mut pairs = p.chunks_exact(2);
     let mut outs = out.chunks_exact_mut(2);
@@ -730,8 +730,8 @@ const SOBOL_SETS: usize = MAX_DIMS.div_ceil(4);
 type SobolNibbles = [[[[u32; 4]; 16]; 4]; SOBOL_SETS];
 
 /// The unscrambled Sobol point of a (reversed, shuffled) index is the XOR of one direction
-/// vector per set bit among its top 16 (`sobol_int4_rev` walks the bits one at a time, about
-/// 60 instructions per set of four dimensions). XOR being associative and commutative, four
+/// vector per set bit among its top 16 (`sobol_int4_rev` walks the set bits one at a time).
+/// XOR being associative and commutative, four
 /// lookups of nibble sums give the same bits; the tables (2 KB) are made once, from
 /// `sobol_int4_rev` of each single bit.
 fn sobol_nibbles() -> &'static SobolNibbles {
