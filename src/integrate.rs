@@ -731,9 +731,8 @@ type SobolNibbles = [[[[u32; 4]; 16]; 4]; SOBOL_SETS];
 
 /// The unscrambled Sobol point of a (reversed, shuffled) index is the XOR of one direction
 /// vector per set bit among its top 16 (`sobol_int4_rev` walks the set bits one at a time).
-/// XOR being associative and commutative, four
-/// lookups of nibble sums give the same bits; the tables (2 KB) are made once, from
-/// `sobol_int4_rev` of each single bit.
+/// XOR being associative and commutative, four lookups of nibble sums give the same bits; the
+/// tables (2 KB) are made once, from `sobol_int4_rev` of each single bit.
 fn sobol_nibbles() -> &'static SobolNibbles {
     static TABLES: std::sync::OnceLock<SobolNibbles> = std::sync::OnceLock::new();
     TABLES.get_or_init(|| {
