@@ -59,6 +59,8 @@ pub struct Gaussian {
     mean: Vec<f64>,
     /// Lower-triangular L with `L L^T = covariance`, K x K row-major.
     cholesky: Vec<f64>,
+    /// Whether L is diagonal (an axis-aligned Gaussian, the usual one): see [`Self::transform`].
+    diagonal: bool,
 }
 
 impl Gaussian {
@@ -121,9 +123,11 @@ impl Gaussian {
                 cholesky[i * k + j] = l[(i, j)];
             }
         }
+        let diagonal = (0..k).all(|i| (0..i).all(|j| cholesky[i * k + j] == 0.0));
         Ok(Gaussian {
             mean: mean.to_vec(),
             cholesky,
+            diagonal,
         })
     }
 
@@ -188,9 +192,31 @@ impl Gaussian {
     }
 
     /// `x = mean + L z`.
+    ///
+    /// With a diagonal L, row i's sum is zeros (`0 z_j`, a signed zero for a finite `z_j`)
+    /// and `L_ii z_i`, which a zero added to it leaves as it is, so for finite `z` and a nonzero
+    /// `L_ii z_i` it is `mean_i + L_ii z_i`, the same number: K products instead of
+    /// K (K + 1) / 2, and no row slices. A zero product (never from a QMC point, whose uniform
+    /// is never one half) takes the full row, for its sign. A test compares both.
     #[inline]
     fn transform(&self, z: &[f64], x: &mut [f64]) {
         let k = self.mean.len();
+        if self.diagonal {
+            for (i, ((xi, mean), zi)) in x.iter_mut().zip(&self.mean).zip(z).enumerate() {
+                let product = self.cholesky[i * k + i] * zi;
+                if product != 0.0 {
+                    *xi = mean + product;
+                    continue;
+                }
+                *xi = mean
+                    + self.cholesky[i * k..i * k + i + 1]
+                        .iter()
+                        .zip(z)
+                        .map(|(l, z)| l * z)
+                        .sum::<f64>();
+            }
+            return;
+        }
         for (i, (xi, mean)) in x.iter_mut().zip(&self.mean).enumerate() {
             let row = &self.cholesky[i * k..i * k + i + 1];
             *xi = mean + row.iter().zip(z).map(|(l, z)| l * z).sum::<f64>();
@@ -710,8 +736,9 @@ fn judge(
 /// once per point, from the crate's own parts in the same order: the same bits as `sample_4d`
 /// (a test compares them). callgrind, 6D/1004 QMC: 4 151 -> 4 092 instructions per point, then
 /// 3 856 with the Sobol sum by table ([`sobol_nibbles`]) and the paired quantiles
-/// ([`normal_quantiles`]); of a point's remaining 1 040 beyond its prediction, most are the
-/// scramble's multiplies (emulated in SSE2), the quantiles and the Cholesky transform.
+/// ([`normal_quantiles`]), 3 622 with a diagonal Gaussian's transform by K products
+/// ([`Gaussian::transform`]); about 800 of those are not the prediction, most of them the
+/// scramble's multiplies (emulated in SSE2) and the quantiles.
 struct SobolSequence {
     /// The index shuffle's scramble.
     index_scramble: u32,
@@ -1038,6 +1065,44 @@ fn directional(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A diagonal Gaussian's transform is the full lower-triangular product's, bit for bit,
+    /// signed zeros included; a correlated one takes the full product.
+    #[test]
+    fn diagonal_transform_is_the_full_product() {
+        let g = Gaussian::diagonal(
+            &[0.1, -2.0, 0.0, 3e-3, 1e5, -0.0],
+            &[0.5, 1e-2, 2.0, 7.0, 30.0, 0.25],
+        )
+        .unwrap();
+        assert!(g.diagonal);
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut draw = || {
+            state = state
+                .wrapping_mul(6_364_136_223_846_793_005)
+                .wrapping_add(1_442_695_040_888_963_407);
+            normal_quantile(((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64)
+        };
+        for case in 0..5000 {
+            let mut z: Vec<f64> = (0..6).map(|_| draw()).collect();
+            if case % 7 == 0 {
+                z[case % 6] = if case % 2 == 0 { 0.0 } else { -0.0 };
+            }
+            let mut fast = [0.0; 6];
+            g.transform(&z, &mut fast);
+            for (i, fast) in fast.iter().enumerate() {
+                let full = g.mean[i]
+                    + g.cholesky[i * 6..i * 6 + i + 1]
+                        .iter()
+                        .zip(&z)
+                        .map(|(l, z)| l * z)
+                        .sum::<f64>();
+                assert_eq!(fast.to_bits(), full.to_bits(), "{z:?} {i}");
+            }
+        }
+        let correlated = Gaussian::new(&[0.0; 2], &[1.0, 0.5, 0.5, 1.0]).unwrap();
+        assert!(!correlated.diagonal);
+    }
 
     /// The paired quantiles are the scalar ones, bit for bit, in the central region, both
     /// tails and across the region's edges, for odd and even counts.
