@@ -1366,12 +1366,14 @@ struct CornerSamples {
 }
 
 impl CornerSamples {
-    /// No samples yet (a radius no query has).
+    /// No samples yet. Its radius means nothing: whoever compares a radius first knows
+    /// whether samples were read. All zeros: with a NaN radius, making one was a copy of 272
+    /// bytes from a constant (callgrind, 6D/1004: 3 286 -> 3 268 instructions per prediction).
     const EMPTY: CornerSamples = CornerSamples {
         index: [0; 2 * MAX_DIMS],
         weight: [0.0; 2 * MAX_DIMS],
         len: 0,
-        radius: f64::NAN,
+        radius: 0.0,
     };
 
     /// The (sample index, weight) pairs in order.
