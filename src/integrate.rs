@@ -201,23 +201,14 @@ impl Gaussian {
     #[inline]
     fn transform(&self, z: &[f64], x: &mut [f64]) {
         let k = self.mean.len();
-        if self.diagonal {
-            for (i, ((xi, mean), zi)) in x.iter_mut().zip(&self.mean).zip(z).enumerate() {
-                let product = self.cholesky[i * k + i] * zi;
+        for (i, (xi, mean)) in x.iter_mut().zip(&self.mean).enumerate() {
+            if self.diagonal {
+                let product = self.cholesky[i * k + i] * z[i];
                 if product != 0.0 {
                     *xi = mean + product;
                     continue;
                 }
-                *xi = mean
-                    + self.cholesky[i * k..i * k + i + 1]
-                        .iter()
-                        .zip(z)
-                        .map(|(l, z)| l * z)
-                        .sum::<f64>();
             }
-            return;
-        }
-        for (i, (xi, mean)) in x.iter_mut().zip(&self.mean).enumerate() {
             let row = &self.cholesky[i * k..i * k + i + 1];
             *xi = mean + row.iter().zip(z).map(|(l, z)| l * z).sum::<f64>();
         }
@@ -736,7 +727,7 @@ fn judge(
 /// once per point, from the crate's own parts in the same order: the same bits as `sample_4d`
 /// (a test compares them). callgrind, 6D/1004 QMC: 4 151 -> 4 092 instructions per point, then
 /// 3 856 with the Sobol sum by table ([`sobol_nibbles`]) and the paired quantiles
-/// ([`normal_quantiles`]), 3 622 with a diagonal Gaussian's transform by K products
+/// ([`normal_quantiles`]), 3 627 with a diagonal Gaussian's transform by K products
 /// ([`Gaussian::transform`]); about 800 of those are not the prediction, most of them the
 /// scramble's multiplies (emulated in SSE2) and the quantiles.
 struct SobolSequence {
