@@ -254,10 +254,7 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
     // Leftovers of processes killed before the daemon started; the loop below goes on
     // reclaiming those of clients killed while it serves.
     let mut cleanup_log = CleanupLog::default();
-    let cleaned = main_node.try_cleanup_dead_nodes();
-    if let Some(message) = cleanup_log.report(cleaned.cleanups, cleaned.failed_cleanups) {
-        info!("{message}");
-    }
+    cleanup_log.log(main_node.try_cleanup_dead_nodes());
 
     let ready = Arc::new(std::sync::Barrier::new(3));
     let mut threads = Vec::new();
@@ -319,10 +316,7 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
             // Clients killed with SIGKILL leave their ports behind; reclaim them so that their
             // places (max clients) come back even if no new process starts.
             last_cleanup = Instant::now();
-            let state = main_node.try_cleanup_dead_nodes();
-            if let Some(message) = cleanup_log.report(state.cleanups, state.failed_cleanups) {
-                info!("{message}");
-            }
+            cleanup_log.log(main_node.try_cleanup_dead_nodes());
         }
         if last_check.elapsed() < config.watch_interval {
             continue;
@@ -382,6 +376,14 @@ struct CleanupLog {
 }
 
 impl CleanupLog {
+    /// Logs what `state`, one cleanup's outcome, is worth saying.
+    fn log(&mut self, state: iceoryx2::node::CleanupState) {
+        if let Some(message) = self.report(state.cleanups, state.failed_cleanups) {
+            info!("{message}");
+        }
+    }
+
+    /// The message for a cleanup that removed `removed` nodes and failed on `failed`, if any.
     fn report(&mut self, removed: u64, failed: u64) -> Option<String> {
         let failed_changed = failed != self.failed;
         self.failed = failed;
