@@ -33,6 +33,7 @@ use latticedb_ipc_types::daemon_defaults as wire_defaults;
 use tracing::{info, warn};
 
 pub mod answers;
+mod cleanup;
 mod ports;
 mod refiner;
 
@@ -253,8 +254,8 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
         })?;
     // Leftovers of processes killed before the daemon started; the loop below goes on
     // reclaiming those of clients killed while it serves.
-    let mut cleanup_log = CleanupLog::default();
-    cleanup_log.log(main_node.try_cleanup_dead_nodes());
+    let mut cleanup = cleanup::Cleanup::default();
+    cleanup.run(&main_node);
 
     let ready = Arc::new(std::sync::Barrier::new(3));
     let mut threads = Vec::new();
@@ -316,7 +317,7 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
             // Clients killed with SIGKILL leave their ports behind; reclaim them so that their
             // places (max clients) come back even if no new process starts.
             last_cleanup = Instant::now();
-            cleanup_log.log(main_node.try_cleanup_dead_nodes());
+            cleanup.run(&main_node);
         }
         if last_check.elapsed() < config.watch_interval {
             continue;
@@ -361,76 +362,4 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
     }
     info!("stopped");
     result
-}
-
-/// What the once-a-second cleanup of dead iceoryx2 nodes is worth logging. Nodes removed are
-/// logged every time (a client was killed without closing, and its places came back). Nodes
-/// that could not be removed may be any process's on this machine, not only our clients'
-/// (iceoryx2 skips a node whose files it may not remove, or that another process is removing).
-/// They are found again at every tick, so they are logged only when their number changes;
-/// before, the same line came every second for as long as the daemon ran.
-#[derive(Debug, Default)]
-struct CleanupLog {
-    /// The number of nodes that could not be removed, as last logged.
-    failed: u64,
-}
-
-impl CleanupLog {
-    /// Logs what `state`, one cleanup's outcome, is worth saying.
-    fn log(&mut self, state: iceoryx2::node::CleanupState) {
-        if let Some(message) = self.report(state.cleanups, state.failed_cleanups) {
-            info!("{message}");
-        }
-    }
-
-    /// The message for a cleanup that removed `removed` nodes and failed on `failed`, if any.
-    fn report(&mut self, removed: u64, failed: u64) -> Option<String> {
-        let failed_changed = failed != self.failed;
-        self.failed = failed;
-        match (removed, failed_changed) {
-            (0, false) => None,
-            // They are gone (removed by their owner): nothing is wrong any more.
-            (0, true) if failed == 0 => None,
-            (0, true) => Some(format!(
-                "{failed} dead iceoryx2 node(s) on this machine could not be removed; skipped, \
-                 tried again every second (iceoryx2 skips a node whose files it may not remove \
-                 or that another process is removing)"
-            )),
-            (removed, false) => Some(format!("reclaimed {removed} dead iceoryx2 node(s)")),
-            (removed, true) => Some(format!(
-                "reclaimed {removed} dead iceoryx2 node(s); {failed} could not be removed"
-            )),
-        }
-    }
-}
-
-#[cfg(test)]
-mod cleanup_tests {
-    use super::CleanupLog;
-
-    /// Nodes that cannot be removed are logged when their number changes, not at every tick;
-    /// nodes removed are logged every time.
-    #[test]
-    fn unremovable_nodes_are_logged_once_per_change() {
-        let mut log = CleanupLog::default();
-        assert_eq!(log.report(0, 0), None);
-        let first = log.report(0, 13).expect("the first sighting is logged");
-        assert!(first.starts_with("13 dead iceoryx2 node(s)"), "{first}");
-        for _ in 0..5 {
-            assert_eq!(log.report(0, 13), None);
-        }
-        assert_eq!(
-            log.report(2, 13).as_deref(),
-            Some("reclaimed 2 dead iceoryx2 node(s)")
-        );
-        assert_eq!(
-            log.report(1, 14).as_deref(),
-            Some("reclaimed 1 dead iceoryx2 node(s); 14 could not be removed")
-        );
-        assert_eq!(log.report(0, 0), None);
-        assert!(
-            log.report(0, 3).is_some(),
-            "a new sighting after they were gone"
-        );
-    }
 }

@@ -1,0 +1,312 @@
+//! Reclaiming what processes killed on this machine left in iceoryx2's directories: the
+//! daemon's once-a-second cleanup of dead nodes, the repair of the nodes iceoryx2 cannot remove
+//! by itself, and what of it is worth logging.
+//!
+//! A node that opens a service or creates a port first writes a *tag* into its node directory
+//! (`<root>/nodes/<node id>/`): an empty file created owner read-write, synced to disk, then
+//! made read-only to say it is complete. iceoryx2 0.10 lists only complete tags when it cleans
+//! up a dead node, but removes the node's directory only when it is empty. A process killed
+//! inside that window (the sync makes it milliseconds wide; 9 of 40 processes killed at random
+//! while opening services in a loop, measured here on 2026-12-17) leaves a node no cleanup can
+//! remove, tried again by every process that cleans up, for as long as the machine runs. The
+//! tag being unfinished means its owner died before it used the service or the port (iceoryx2
+//! writes the tag first), so removing it loses nothing; iceoryx2's next cleanup then removes
+//! the node.
+
+use std::ffi::OsStr;
+use std::os::unix::ffi::OsStrExt;
+use std::os::unix::fs::PermissionsExt;
+use std::path::PathBuf;
+
+use iceoryx2::node::{CleanupState, NodeView};
+use iceoryx2::prelude::*;
+use tracing::info;
+
+/// The permission iceoryx2 gives a tag while creating it (owner read and write); a complete
+/// tag is read-only.
+const UNFINISHED_TAG_MODE: u32 = 0o600;
+
+/// The daemon's cleanup of dead nodes, run at start-up and once a second.
+#[derive(Debug, Default)]
+pub(super) struct Cleanup {
+    log: CleanupLog,
+    /// The number of unremovable nodes the last repair left, so that the same ones are not
+    /// searched again every second.
+    repaired_down_to: Option<u64>,
+}
+
+impl Cleanup {
+    /// Removes the dead nodes iceoryx2 can remove; if some remain that it could not, and
+    /// their number changed since the last repair, removes their unfinished tags and cleans up
+    /// again. Logs what changed.
+    pub(super) fn run(&mut self, node: &Node<ipc::Service>) {
+        let first = node.try_cleanup_dead_nodes();
+        let (mut removed, mut failed) = (first.cleanups, first.failed_cleanups);
+        if failed > 0 && self.repaired_down_to != Some(failed) {
+            let tags = remove_unfinished_tags(node.config());
+            if tags > 0 {
+                let again: CleanupState = node.try_cleanup_dead_nodes();
+                info!(
+                    "removed {tags} unfinished tag(s) of dead iceoryx2 nodes (left by processes \
+                     killed while opening a service), which iceoryx2 cannot remove itself"
+                );
+                removed += again.cleanups;
+                failed = again.failed_cleanups;
+            }
+            self.repaired_down_to = Some(failed);
+        }
+        self.log.log(removed, failed);
+    }
+}
+
+/// Removes the unfinished service and port tags from the directories of the nodes that
+/// iceoryx2 reports dead under `config` (see the module documentation). Only empty regular
+/// files named like tags and still at the creation permission are removed; anything else, and
+/// any file that cannot be read or removed, is left as it is. Returns the number removed.
+pub(super) fn remove_unfinished_tags(config: &Config) -> usize {
+    let global = &config.global;
+    let nodes = PathBuf::from(OsStr::from_bytes(global.node_dir().as_bytes()));
+    let prefix = global.prefix.as_bytes();
+    let suffixes = [
+        global.node.service_tag_suffix.as_bytes(),
+        global.node.port_tag_suffix.as_bytes(),
+    ];
+    let mut dead = Vec::new();
+    let listed = Node::<ipc::Service>::list(config, |state| {
+        if let NodeState::Dead(view) = state {
+            // A node's directory is named by its id in decimal; the id shows in hexadecimal.
+            // Should either change, nothing matches and nothing is removed.
+            if let Ok(id) = u128::from_str_radix(&view.id().to_string(), 16) {
+                dead.push(id);
+            }
+        }
+        CallbackProgression::Continue
+    });
+    if listed.is_err() {
+        return 0;
+    }
+    let mut removed = 0;
+    for id in dead {
+        let Ok(entries) = std::fs::read_dir(nodes.join(id.to_string())) else {
+            continue;
+        };
+        for entry in entries.flatten() {
+            let name = entry.file_name();
+            let name = name.as_bytes();
+            let is_tag = name.starts_with(prefix)
+                && suffixes
+                    .iter()
+                    .any(|s| name.len() > prefix.len() + s.len() && name.ends_with(s));
+            // Not followed if a link: the entry's own metadata.
+            let unfinished = entry.metadata().is_ok_and(|m| {
+                m.file_type().is_file()
+                    && m.len() == 0
+                    && m.permissions().mode() & 0o7777 == UNFINISHED_TAG_MODE
+            });
+            if is_tag && unfinished && std::fs::remove_file(entry.path()).is_ok() {
+                removed += 1;
+            }
+        }
+    }
+    removed
+}
+
+/// What the once-a-second cleanup of dead iceoryx2 nodes is worth logging. Nodes removed are
+/// logged every time (a client was killed without closing, and its places came back). Nodes
+/// that could not be removed may be any process's on this machine, not only our clients'
+/// (iceoryx2 skips a node whose files it may not remove, or that another process is removing).
+/// They are found again at every tick, so they are logged only when their number changes;
+/// before, the same line came every second for as long as the daemon ran.
+#[derive(Debug, Default)]
+struct CleanupLog {
+    /// The number of nodes that could not be removed, as last logged.
+    failed: u64,
+}
+
+impl CleanupLog {
+    /// Logs what a cleanup that removed `removed` nodes and failed on `failed` is worth saying.
+    fn log(&mut self, removed: u64, failed: u64) {
+        if let Some(message) = self.report(removed, failed) {
+            info!("{message}");
+        }
+    }
+
+    /// The message for a cleanup that removed `removed` nodes and failed on `failed`, if any.
+    fn report(&mut self, removed: u64, failed: u64) -> Option<String> {
+        let failed_changed = failed != self.failed;
+        self.failed = failed;
+        match (removed, failed_changed) {
+            (0, false) => None,
+            // They are gone (removed by their owner): nothing is wrong any more.
+            (0, true) if failed == 0 => None,
+            (0, true) => Some(format!(
+                "{failed} dead iceoryx2 node(s) on this machine could not be removed; skipped, \
+                 tried again every second (iceoryx2 skips a node whose files it may not remove \
+                 or that another process is removing)"
+            )),
+            (removed, false) => Some(format!("reclaimed {removed} dead iceoryx2 node(s)")),
+            (removed, true) => Some(format!(
+                "reclaimed {removed} dead iceoryx2 node(s); {failed} could not be removed"
+            )),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::{BufRead, BufReader};
+    use std::process::{Command, Stdio};
+    use std::time::Duration;
+
+    /// Nodes that cannot be removed are logged when their number changes, not at every tick;
+    /// nodes removed are logged every time.
+    #[test]
+    fn unremovable_nodes_are_logged_once_per_change() {
+        let mut log = CleanupLog::default();
+        assert_eq!(log.report(0, 0), None);
+        let first = log.report(0, 13).expect("the first sighting is logged");
+        assert!(first.starts_with("13 dead iceoryx2 node(s)"), "{first}");
+        for _ in 0..5 {
+            assert_eq!(log.report(0, 13), None);
+        }
+        assert_eq!(
+            log.report(2, 13).as_deref(),
+            Some("reclaimed 2 dead iceoryx2 node(s)")
+        );
+        assert_eq!(
+            log.report(1, 14).as_deref(),
+            Some("reclaimed 1 dead iceoryx2 node(s); 14 could not be removed")
+        );
+        assert_eq!(log.report(0, 0), None);
+        assert!(
+            log.report(0, 3).is_some(),
+            "a new sighting after they were gone"
+        );
+    }
+
+    const CHILD: &str = "LATTICEDB_CLEANUP_TEST_CHILD";
+
+    /// Run by [`a_node_killed_while_tagging_is_reclaimed`] in a child process: a client's
+    /// node, which says its id and waits to be killed.
+    #[test]
+    #[ignore = "a child process of a_node_killed_while_tagging_is_reclaimed"]
+    fn tagging_child() {
+        if std::env::var_os(CHILD).is_none() {
+            return;
+        }
+        let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+        println!("node {}", node.id());
+        std::thread::sleep(Duration::from_secs(120));
+    }
+
+    /// The files of `node` (its id in hexadecimal) in its directory.
+    fn node_files(config: &Config, node: &str) -> Option<Vec<PathBuf>> {
+        let nodes = PathBuf::from(OsStr::from_bytes(config.global.node_dir().as_bytes()));
+        let id = u128::from_str_radix(node, 16).unwrap();
+        let entries = std::fs::read_dir(nodes.join(id.to_string())).ok()?;
+        Some(entries.map(|e| e.unwrap().path()).collect())
+    }
+
+    /// iceoryx2's own cleanup of the node with id `node`: Ok if it was removed.
+    fn remove_dead(config: &Config, node: &str) -> Result<(), String> {
+        let mut result = Err(format!("node {node} is not listed dead"));
+        Node::<ipc::Service>::list(config, |state| {
+            if let NodeState::Dead(view) = state {
+                if view.id().to_string() == node {
+                    result = view
+                        .blocking_remove_stale_resources(Duration::from_secs(5))
+                        .map_err(|e| format!("{e:?}"));
+                    return CallbackProgression::Stop;
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .unwrap();
+        result
+    }
+
+    /// A client killed between creating a tag and finishing it is a dead node iceoryx2
+    /// cannot remove; once its unfinished tags are removed, it can. The kill is reproduced
+    /// exactly: a node killed, and in its directory the files an interrupted tag creation
+    /// leaves (empty, owner read-write, named like a service tag and a port tag), which is how
+    /// the leftovers found on this machine looked. A live node's complete tag is not touched.
+    #[test]
+    fn a_node_killed_while_tagging_is_reclaimed() {
+        let config = Config::global_config();
+        let me = NodeBuilder::new().create::<ipc::Service>().unwrap();
+        let mine = format!("latticedb-cleanup-test-{}", std::process::id());
+        let _alive = me
+            .service_builder(&ServiceName::new(&mine).unwrap())
+            .event()
+            .create()
+            .unwrap();
+        let mut child = Command::new(std::env::current_exe().unwrap())
+            .args([
+                "daemon::cleanup::tests::tagging_child",
+                "--exact",
+                "--ignored",
+                "--nocapture",
+            ])
+            .env(CHILD, "1")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let stdout = BufReader::new(child.stdout.take().unwrap());
+        let node = stdout
+            .lines()
+            .map_while(Result::ok)
+            .find_map(|line| line.strip_prefix("node ").map(str::to_string))
+            .expect("the child says its node id");
+        child.kill().unwrap();
+        child.wait().unwrap();
+
+        let nodes = PathBuf::from(OsStr::from_bytes(config.global.node_dir().as_bytes()));
+        let dir = nodes.join(u128::from_str_radix(&node, 16).unwrap().to_string());
+        let prefix = config.global.prefix.to_string();
+        let tags = [
+            dir.join(format!(
+                "{prefix}3c942c6b862127e353d077af5ce3bdac49166d5e{}",
+                config.global.node.service_tag_suffix
+            )),
+            dir.join(format!(
+                "{prefix}79228467642456228756866506801{}",
+                config.global.node.port_tag_suffix
+            )),
+        ];
+        for tag in &tags {
+            std::fs::File::create(tag).unwrap();
+            std::fs::set_permissions(tag, std::fs::Permissions::from_mode(0o600)).unwrap();
+        }
+        // A file that is not a tag stays whatever its permission.
+        let other = dir.join(format!("{prefix}not-a-tag"));
+        std::fs::File::create(&other).unwrap();
+        std::fs::set_permissions(&other, std::fs::Permissions::from_mode(0o600)).unwrap();
+
+        assert!(
+            remove_dead(config, &node).is_err(),
+            "iceoryx2 alone cannot remove a node with unfinished tags"
+        );
+        assert!(
+            node_files(config, &node).is_some(),
+            "the node is still there"
+        );
+
+        let removed = remove_unfinished_tags(config);
+        assert!(removed >= tags.len(), "{removed} removed of {tags:?}");
+        assert!(tags.iter().all(|t| !t.exists()), "{tags:?}");
+        assert!(other.exists(), "not a tag: kept");
+        std::fs::remove_file(&other).unwrap();
+        remove_dead(config, &node).expect("then iceoryx2 removes the node");
+        assert_eq!(node_files(config, &node), None, "its directory is gone");
+
+        let my_files = node_files(config, &me.id().to_string()).expect("my directory");
+        assert!(
+            my_files
+                .iter()
+                .any(|p| p.to_string_lossy().ends_with(".service_tag")),
+            "a live node's complete tag is kept: {my_files:?}"
+        );
+    }
+}
