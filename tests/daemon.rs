@@ -403,6 +403,61 @@ fn a_daemon_killed_with_sigkill_is_replaced_cleanly() {
     daemon.terminate();
 }
 
+/// A daemon killed while it created its services (2 of 25 killed at random during start-up)
+/// left their iceoryx2 configuration unfinished, and every later start failed with
+/// `HangsInCreation` until someone deleted the files. Planted here as a kill leaves them
+/// (owner read-write, older than iceoryx2's creation timeout), for a request-response service
+/// and an event service of the daemon: it starts and answers.
+#[test]
+fn a_daemon_killed_while_creating_its_services_starts_again() {
+    use iceoryx2::prelude::*;
+    use iceoryx2::service::service_hash::ServiceHash;
+    use std::os::unix::ffi::OsStrExt;
+    use std::os::unix::fs::PermissionsExt;
+
+    let dir = tempfile::tempdir().unwrap();
+    let name = common::unique("hanging");
+    let path = dir.path().join(format!("{name}.ldb"));
+    std::fs::copy(common::shipped("place-2d-6.ldb"), &path).unwrap();
+    let config = Config::global_config();
+    let services = std::path::PathBuf::from(std::ffi::OsStr::from_bytes(
+        config.global.service_dir().as_bytes(),
+    ));
+    std::fs::create_dir_all(&services).unwrap();
+    let mut planted = Vec::new();
+    for (kind, pattern) in [
+        ("predict", MessagingPattern::RequestResponse),
+        ("doorbell", MessagingPattern::Event),
+    ] {
+        let service = ServiceName::new(&wire::service_name(&name, kind)).unwrap();
+        let hash = ServiceHash::new::<
+            <ipc::Service as iceoryx2::service::Service>::ServiceNameHasher,
+        >(&service, pattern);
+        let file = services.join(format!(
+            "{}{}{}",
+            config.global.prefix,
+            hash.as_str(),
+            config.global.service.static_config_storage_suffix
+        ));
+        let f = std::fs::File::create(&file).unwrap();
+        f.set_modified(std::time::SystemTime::now() - Duration::from_secs(10))
+            .unwrap();
+        std::fs::set_permissions(&file, std::fs::Permissions::from_mode(0o600)).unwrap();
+        planted.push(file);
+    }
+    let daemon = Daemon::serving(dir, path, &[]);
+    let db = Database::open(&daemon.path).unwrap();
+    let e = [0.002, -0.001];
+    assert_same(&db, &e, &daemon.connect().predict(&e).unwrap());
+    daemon.terminate();
+    for file in planted {
+        assert!(
+            !file.exists(),
+            "{file:?} is the new service's, removed with it"
+        );
+    }
+}
+
 #[test]
 fn connecting_to_an_unserved_database_is_a_clear_error() {
     let name = format!("t{}-nobody", std::process::id());

@@ -1,6 +1,6 @@
 //! Reclaiming what processes killed on this machine left in iceoryx2's directories: the
 //! daemon's once-a-second cleanup of dead nodes, the repair of the nodes iceoryx2 cannot remove
-//! by itself, and what of it is worth logging.
+//! by itself, what of it is worth logging, and the services a killed daemon left half created.
 //!
 //! A node that opens a service or creates a port first writes a *tag* into its node directory
 //! (`<root>/nodes/<node id>/`): an empty file created owner read-write, synced to disk, then
@@ -12,19 +12,27 @@
 //! tag being unfinished means its owner died before it used the service or the port (iceoryx2
 //! writes the tag first), so removing it loses nothing; iceoryx2's next cleanup then removes
 //! the node.
+//!
+//! A service's static configuration is written the same way, and a daemon killed while it
+//! creates its services (2 of 25 killed at random during start-up) leaves one unfinished for
+//! good: every later open or create of that service waits for it to finish and fails with
+//! `HangsInCreation`, so the daemon could not be started again until someone deleted the file.
+//! [`remove_hanging_service`] removes that file before the daemon creates the service.
 
 use std::ffi::OsStr;
 use std::os::unix::ffi::OsStrExt;
 use std::os::unix::fs::PermissionsExt;
 use std::path::PathBuf;
+use std::time::SystemTime;
 
 use iceoryx2::node::{CleanupState, NodeView};
 use iceoryx2::prelude::*;
-use tracing::info;
+use iceoryx2::service::service_hash::ServiceHash;
+use tracing::{info, warn};
 
-/// The permission iceoryx2 gives a tag while creating it (owner read and write); a complete
-/// tag is read-only.
-const UNFINISHED_TAG_MODE: u32 = 0o600;
+/// The permission iceoryx2 gives a tag or a static configuration while creating it (owner read
+/// and write); a complete one is read-only.
+const UNFINISHED_MODE: u32 = 0o600;
 
 /// The daemon's cleanup of dead nodes, run at start-up and once a second.
 #[derive(Debug, Default)]
@@ -65,7 +73,7 @@ impl Cleanup {
 /// any file that cannot be read or removed, is left as it is. Returns the number removed.
 pub(super) fn remove_unfinished_tags(config: &Config) -> usize {
     let global = &config.global;
-    let nodes = PathBuf::from(OsStr::from_bytes(global.node_dir().as_bytes()));
+    let nodes = path_of(&global.node_dir());
     let prefix = global.prefix.as_bytes();
     let suffixes = [
         global.node.service_tag_suffix.as_bytes(),
@@ -101,7 +109,7 @@ pub(super) fn remove_unfinished_tags(config: &Config) -> usize {
             let unfinished = entry.metadata().is_ok_and(|m| {
                 m.file_type().is_file()
                     && m.len() == 0
-                    && m.permissions().mode() & 0o7777 == UNFINISHED_TAG_MODE
+                    && m.permissions().mode() & 0o7777 == UNFINISHED_MODE
             });
             if is_tag && unfinished && std::fs::remove_file(entry.path()).is_ok() {
                 removed += 1;
@@ -109,6 +117,52 @@ pub(super) fn remove_unfinished_tags(config: &Config) -> usize {
         }
     }
     removed
+}
+
+/// The path of a directory iceoryx2 names in its configuration.
+fn path_of(path: &Path) -> PathBuf {
+    PathBuf::from(OsStr::from_bytes(path.as_bytes()))
+}
+
+/// Removes the static configuration of the service `name` with messaging pattern `pattern`
+/// if its creation was never finished: a regular file still at the creation permission and
+/// unchanged for longer than iceoryx2's creation timeout (a live creator finishes within it,
+/// or iceoryx2 itself gives up on the service). Without it, creating the service fails with
+/// `HangsInCreation` forever. Whatever else the killed creator left (its shared memory,
+/// named by a service id used only once) is not in the way of a new service. Whether it
+/// removed one; logs a warning when it did.
+pub(super) fn remove_hanging_service(
+    config: &Config,
+    name: &ServiceName,
+    pattern: MessagingPattern,
+) -> bool {
+    let global = &config.global;
+    let hash = ServiceHash::new::<<ipc::Service as iceoryx2::service::Service>::ServiceNameHasher>(
+        name, pattern,
+    );
+    let file = path_of(&global.service_dir()).join(format!(
+        "{}{}{}",
+        global.prefix,
+        hash.as_str(),
+        global.service.static_config_storage_suffix
+    ));
+    let hanging = std::fs::symlink_metadata(&file).is_ok_and(|m| {
+        let still = m
+            .modified()
+            .ok()
+            .and_then(|t| SystemTime::now().duration_since(t).ok())
+            .is_some_and(|age| age > global.creation_timeout);
+        m.file_type().is_file() && m.permissions().mode() & 0o7777 == UNFINISHED_MODE && still
+    });
+    if hanging && std::fs::remove_file(&file).is_ok() {
+        warn!(
+            "removed the unfinished configuration of service {name} ({}), left by a process \
+             killed while creating it",
+            file.display()
+        );
+        return true;
+    }
+    false
 }
 
 /// What the once-a-second cleanup of dead iceoryx2 nodes is worth logging. Nodes removed are
@@ -308,5 +362,77 @@ mod tests {
                 .any(|p| p.to_string_lossy().ends_with(".service_tag")),
             "a live node's complete tag is kept: {my_files:?}"
         );
+    }
+
+    /// A service whose creator was killed before it finished (an unfinished static
+    /// configuration, older than the creation timeout, as a kill leaves it) cannot be created
+    /// or opened again; once [`remove_hanging_service`] removed the file, it can. A recent
+    /// unfinished file (a creator may be writing it) and a complete one are left alone.
+    #[test]
+    fn a_service_a_killed_creator_left_can_be_created_again() {
+        let config = Config::global_config();
+        let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+        let name = ServiceName::new(&format!(
+            "latticedb-cleanup-test-{}-hanging",
+            std::process::id()
+        ))
+        .unwrap();
+        let hash = ServiceHash::new::<
+            <ipc::Service as iceoryx2::service::Service>::ServiceNameHasher,
+        >(&name, MessagingPattern::Event);
+        let file = path_of(&config.global.service_dir()).join(format!(
+            "{}{}{}",
+            config.global.prefix,
+            hash.as_str(),
+            config.global.service.static_config_storage_suffix
+        ));
+        let plant = |age: Duration, mode: u32| {
+            // Removed first: a read-only file cannot be opened for writing by a non-root user.
+            let _ = std::fs::remove_file(&file);
+            let f = std::fs::File::create(&file).unwrap();
+            f.set_modified(SystemTime::now() - age).unwrap();
+            std::fs::set_permissions(&file, std::fs::Permissions::from_mode(mode)).unwrap();
+        };
+
+        plant(Duration::from_secs(5), UNFINISHED_MODE);
+        let stuck = node.service_builder(&name).event().open_or_create();
+        assert!(
+            matches!(
+                stuck,
+                Err(
+                    iceoryx2::service::builder::event::EventOpenOrCreateError::EventOpenError(
+                        iceoryx2::service::builder::event::EventOpenError::HangsInCreation
+                    )
+                )
+            ),
+            "{:?}",
+            stuck.err()
+        );
+
+        plant(Duration::ZERO, UNFINISHED_MODE);
+        assert!(
+            !remove_hanging_service(config, &name, MessagingPattern::Event),
+            "a creator may still be writing it"
+        );
+        plant(Duration::from_secs(5), 0o400);
+        assert!(
+            !remove_hanging_service(config, &name, MessagingPattern::Event),
+            "a complete configuration is not touched"
+        );
+        assert!(file.exists());
+
+        plant(Duration::from_secs(5), UNFINISHED_MODE);
+        assert!(
+            !remove_hanging_service(config, &name, MessagingPattern::RequestResponse),
+            "another pattern's service is another file"
+        );
+        assert!(remove_hanging_service(
+            config,
+            &name,
+            MessagingPattern::Event
+        ));
+        assert!(!file.exists());
+        let service = node.service_builder(&name).event().open_or_create();
+        assert!(service.is_ok(), "{:?}", service.err());
     }
 }

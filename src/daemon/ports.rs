@@ -39,8 +39,14 @@ fn service_name(name: &str) -> Result<ServiceName, DaemonError> {
 macro_rules! server {
     ($node:expr, $name:expr, $limits:expr, $req:ty, $resp:ty) => {{
         let name: String = $name;
+        let service = service_name(&name)?;
+        super::cleanup::remove_hanging_service(
+            $node.config(),
+            &service,
+            MessagingPattern::RequestResponse,
+        );
         $node
-            .service_builder(&service_name(&name)?)
+            .service_builder(&service)
             .request_response::<$req, $resp>()
             .max_clients($limits.max_clients)
             .max_servers(wire::daemon_defaults::MAX_SERVERS)
@@ -57,7 +63,9 @@ fn doorbell(
     name: &str,
     limits: &super::Limits,
 ) -> Result<Listener<ipc::Service>, DaemonError> {
-    node.service_builder(&service_name(name)?)
+    let service = service_name(name)?;
+    super::cleanup::remove_hanging_service(node.config(), &service, MessagingPattern::Event);
+    node.service_builder(&service)
         .event()
         .max_notifiers(limits.max_clients * 2)
         .max_listeners(wire::daemon_defaults::DOORBELL_MAX_LISTENERS)
