@@ -389,6 +389,31 @@ fn a_replaced_database_is_swapped_in_between_requests() {
     daemon.terminate();
 }
 
+/// A batch longer than one request is sent as several, kept in flight together, and answered
+/// in order; a daemon that admits a single request in flight per client gets them one at a
+/// time, with the same answers.
+#[test]
+fn a_long_batch_is_answered_in_order_whatever_the_requests_in_flight_allowed() {
+    for (test, extra) in [
+        ("inflight", &[][..]),
+        ("inflight1", &["--max-active-requests", "1"][..]),
+    ] {
+        let daemon = Daemon::start("grasp-2d-12.ldb", test, extra);
+        let db = Database::open(&daemon.path).unwrap();
+        let client = daemon.connect();
+        let errors = random_errors(&db, 3 * wire::BATCH_CAPACITY + 17, 3);
+        let flat: Vec<f64> = errors.iter().flatten().copied().collect();
+        for _ in 0..3 {
+            let batch = client.predict_batch(&flat).unwrap();
+            assert_eq!(batch.len(), errors.len(), "{extra:?}");
+            for (e, p) in errors.iter().zip(&batch) {
+                assert_same(&db, e, p);
+            }
+        }
+        daemon.terminate();
+    }
+}
+
 #[test]
 fn a_daemon_killed_with_sigkill_is_replaced_cleanly() {
     let mut daemon = Daemon::start("place-2d-6.ldb", "kill", &[]);

@@ -147,6 +147,10 @@ pub const SPIN_FOR: Duration = Duration::from_micros(10);
 /// How long a waiting call yields its core before it starts sleeping.
 pub const YIELD_FOR: Duration = Duration::from_millis(2);
 
+/// Batch requests one [`Client::predict_batch`] keeps in flight at once (the daemon admits
+/// `max_active_requests_per_client`, 4 by default, per service).
+pub const BATCHES_IN_FLIGHT: usize = 2;
+
 /// How long a cheap request (info, predict, batch) may go unanswered before the client asks
 /// whether its daemon still runs: if it does (an overloaded host), the client keeps its place
 /// and waits on; if not, it tries a fresh connection and sends the request again (once). Far
@@ -654,6 +658,42 @@ where
     }
 }
 
+/// A batch request in flight.
+type PendingBatch = iceoryx2::pending_response::PendingResponse<
+    ipc::Service,
+    wire::BatchRequest,
+    (),
+    [wire::PredictResponse],
+    (),
+>;
+
+/// The answers to a batch request of `n` errors, if they have come.
+fn receive_batch(p: &PendingBatch, n: usize) -> Result<Option<Vec<Prediction>>, ClientError> {
+    let Some(response) = p.receive().map_err(ipc("receiving a batch"))? else {
+        return Ok(None);
+    };
+    let items = response.payload();
+    if items.len() != n {
+        let status = items.first().map_or(8, |r| r.header.status);
+        return Err(ClientError::Refused(Status::from_code(status)));
+    }
+    items
+        .iter()
+        .map(Prediction::from_wire)
+        .collect::<Result<Vec<_>, _>>()
+        .map(Some)
+}
+
+/// How long a wait for a batch of `n` errors busy-polls and yields: beyond a few dozen errors
+/// the daemon computes on all cores for a while, so the client sleeps early.
+fn batch_yield(n: usize) -> Duration {
+    if n > 64 {
+        SPIN_FOR
+    } else {
+        YIELD_FOR
+    }
+}
+
 /// A connection to one served database.
 pub struct Client {
     name: String,
@@ -840,7 +880,11 @@ impl Client {
     }
 
     /// Predicts many input errors; `errors` holds K values per error. Sent as requests of up to
-    /// [`wire::BATCH_CAPACITY`] errors, answered in order.
+    /// [`wire::BATCH_CAPACITY`] errors, answered in order. Up to [`BATCHES_IN_FLIGHT`] requests
+    /// are in flight at once, so that the daemon computes the next while this client reads an
+    /// answer and writes the request after; a request the daemon leaves unanswered for
+    /// [`RESEND_AFTER`] and every one after it go the way of a single request (the daemon
+    /// asked whether it still runs, a restarted one asked again).
     pub fn predict_batch(&self, errors: &[f64]) -> Result<Vec<Prediction>, ClientError> {
         let k = self.info.dims.max(1);
         if errors.is_empty() || errors.len() % k != 0 {
@@ -849,51 +893,73 @@ impl Client {
                 errors.len()
             )));
         }
+        let chunks: Vec<&[f64]> = errors.chunks(k * wire::BATCH_CAPACITY).collect();
         let mut out = Vec::with_capacity(errors.len() / k);
-        for chunk in errors.chunks(k * wire::BATCH_CAPACITY) {
-            let n = chunk.len() / k;
-            {
-                let mut buffer = self.batch_buffer.borrow_mut();
-                buffer.count = n as u32;
-                for (slot, e) in buffer.requests.iter_mut().zip(chunk.chunks_exact(k)) {
-                    *slot = Client::request(e)?;
+        let mut answered = 0;
+        {
+            let connection = self.connection.borrow();
+            let mut pending = std::collections::VecDeque::with_capacity(BATCHES_IN_FLIGHT);
+            let (mut sent, mut in_flight) = (0, BATCHES_IN_FLIGHT);
+            while answered < chunks.len() {
+                while sent < chunks.len() && pending.len() < in_flight {
+                    match self.send_batch(&connection, chunks[sent]) {
+                        Ok(p) => {
+                            pending.push_back(p);
+                            sent += 1;
+                        }
+                        // A daemon that admits fewer requests in flight
+                        // (`--max-active-requests`): fewer. Any other cause fails again
+                        // once nothing is in flight, and is returned then.
+                        Err(_) if !pending.is_empty() => in_flight = pending.len(),
+                        Err(e) => return Err(e),
+                    }
+                }
+                let n = chunks[answered].len() / k;
+                let front = pending.front().expect("a request in flight");
+                match wait(RESEND_AFTER.min(self.timeout), batch_yield(n), || {
+                    receive_batch(front, n)
+                }) {
+                    Ok(answers) => {
+                        out.extend(answers);
+                        pending.pop_front();
+                        answered += 1;
+                    }
+                    Err(ClientError::Timeout(_)) => break,
+                    Err(e) => return Err(e),
                 }
             }
-            // Beyond a few dozen errors the daemon computes on all cores for a while: sleep.
-            let yield_for = if n > 64 { SPIN_FOR } else { YIELD_FOR };
-            let answers = self.call(
+        }
+        for chunk in &chunks[answered..] {
+            let n = chunk.len() / k;
+            out.extend(self.call(
                 RESEND_AFTER,
                 self.timeout,
-                yield_for,
-                |c| {
-                    let port = c.batch_port()?;
-                    let loan = port.loan_uninit().map_err(ipc("loaning a batch"))?;
-                    let pending = loan
-                        .write_payload(**self.batch_buffer.borrow())
-                        .send()
-                        .map_err(ipc("sending a batch"))?;
-                    c.doorbell.notify().map_err(ipc("ringing the doorbell"))?;
-                    Ok(pending)
-                },
-                |p| {
-                    let Some(response) = p.receive().map_err(ipc("receiving a batch"))? else {
-                        return Ok(None);
-                    };
-                    let items = response.payload();
-                    if items.len() != n {
-                        let status = items.first().map_or(8, |r| r.header.status);
-                        return Err(ClientError::Refused(Status::from_code(status)));
-                    }
-                    items
-                        .iter()
-                        .map(Prediction::from_wire)
-                        .collect::<Result<Vec<_>, _>>()
-                        .map(Some)
-                },
-            )?;
-            out.extend(answers);
+                batch_yield(n),
+                |c| self.send_batch(c, chunk),
+                |p| receive_batch(p, n),
+            )?);
         }
         Ok(out)
+    }
+
+    /// Sends the errors of `chunk` (at most [`wire::BATCH_CAPACITY`]) as one batch request.
+    fn send_batch(&self, c: &Connection, chunk: &[f64]) -> Result<PendingBatch, ClientError> {
+        let k = self.info.dims.max(1);
+        {
+            let mut buffer = self.batch_buffer.borrow_mut();
+            buffer.count = (chunk.len() / k) as u32;
+            for (slot, e) in buffer.requests.iter_mut().zip(chunk.chunks_exact(k)) {
+                *slot = Client::request(e)?;
+            }
+        }
+        let port = c.batch_port()?;
+        let loan = port.loan_uninit().map_err(ipc("loaning a batch"))?;
+        let pending = loan
+            .write_payload(**self.batch_buffer.borrow())
+            .send()
+            .map_err(ipc("sending a batch"))?;
+        c.doorbell.notify().map_err(ipc("ringing the doorbell"))?;
+        Ok(pending)
     }
 
     /// Success probability for a raw wire request (see [`gaussian`] for the common case).
