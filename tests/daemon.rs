@@ -414,6 +414,44 @@ fn a_long_batch_is_answered_in_order_whatever_the_requests_in_flight_allowed() {
     }
 }
 
+/// A long batch (several requests in flight) is answered in full and in order by a daemon
+/// started again after a kill: sent at once (the new daemon takes over the services the
+/// client still holds), and sent while no daemon runs (unanswered past `RESEND_AFTER`, the
+/// rest goes to a fresh connection once the new daemon serves).
+#[test]
+fn a_long_batch_rides_through_a_daemon_restart() {
+    let mut daemon = Daemon::start("grasp-2d-12.ldb", "batchrestart", &[]);
+    let db = Database::open(&daemon.path).unwrap();
+    let client = daemon.connect();
+    let errors = random_errors(&db, 2 * wire::BATCH_CAPACITY + 5, 4);
+    let flat: Vec<f64> = errors.iter().flatten().copied().collect();
+    let check = |batch: Vec<latticedb_client::Prediction>| {
+        assert_eq!(batch.len(), errors.len());
+        for (e, p) in errors.iter().zip(&batch) {
+            assert_same(&db, e, p);
+        }
+    };
+    check(client.predict_batch(&flat).unwrap());
+    daemon.kill_hard();
+    daemon.restart(&[]);
+    check(client.predict_batch(&flat).unwrap());
+
+    daemon.kill_hard();
+    let started = Instant::now();
+    let batch = std::thread::scope(|scope| {
+        let restarter = scope.spawn(|| {
+            std::thread::sleep(latticedb_client::RESEND_AFTER + Duration::from_millis(500));
+            daemon.restart(&[]);
+        });
+        let batch = client.predict_batch(&flat);
+        restarter.join().unwrap();
+        batch
+    });
+    assert!(started.elapsed() > latticedb_client::RESEND_AFTER);
+    check(batch.unwrap());
+    daemon.terminate();
+}
+
 #[test]
 fn a_daemon_killed_with_sigkill_is_replaced_cleanly() {
     let mut daemon = Daemon::start("place-2d-6.ldb", "kill", &[]);

@@ -882,9 +882,9 @@ impl Client {
     /// Predicts many input errors; `errors` holds K values per error. Sent as requests of up to
     /// [`wire::BATCH_CAPACITY`] errors, answered in order. Up to [`BATCHES_IN_FLIGHT`] requests
     /// are in flight at once, so that the daemon computes the next while this client reads an
-    /// answer and writes the request after; a request the daemon leaves unanswered for
-    /// [`RESEND_AFTER`] and every one after it go the way of a single request (the daemon
-    /// asked whether it still runs, a restarted one asked again).
+    /// answer and writes the request after. A request unanswered for [`RESEND_AFTER`] is
+    /// waited for as a single one is: on, while the daemon runs; if it does not, the rest of
+    /// the batch goes to a fresh connection (a restarted daemon), one request at a time.
     pub fn predict_batch(&self, errors: &[f64]) -> Result<Vec<Prediction>, ClientError> {
         let k = self.info.dims.max(1);
         if errors.is_empty() || errors.len() % k != 0 {
@@ -896,6 +896,7 @@ impl Client {
         let chunks: Vec<&[f64]> = errors.chunks(k * wire::BATCH_CAPACITY).collect();
         let mut out = Vec::with_capacity(errors.len() / k);
         let mut answered = 0;
+        let mut reconnect = false;
         {
             let connection = self.connection.borrow();
             let mut pending = std::collections::VecDeque::with_capacity(BATCHES_IN_FLIGHT);
@@ -914,20 +915,41 @@ impl Client {
                         Err(e) => return Err(e),
                     }
                 }
+                let Some(front) = pending.front() else {
+                    break;
+                };
                 let n = chunks[answered].len() / k;
-                let front = pending.front().expect("a request in flight");
-                match wait(RESEND_AFTER.min(self.timeout), batch_yield(n), || {
-                    receive_batch(front, n)
-                }) {
-                    Ok(answers) => {
-                        out.extend(answers);
-                        pending.pop_front();
-                        answered += 1;
+                let poll = || receive_batch(front, n);
+                let answers = match wait(RESEND_AFTER.min(self.timeout), batch_yield(n), poll) {
+                    // Unanswered, but the daemon still runs (an overloaded host): wait on, as
+                    // a single request does.
+                    Err(ClientError::Timeout(_))
+                        if RESEND_AFTER < self.timeout && connection.daemon_alive() =>
+                    {
+                        match wait(self.timeout - RESEND_AFTER, batch_yield(n), poll) {
+                            Err(ClientError::Timeout(_)) => {
+                                return Err(ClientError::Timeout(self.timeout))
+                            }
+                            done => done?,
+                        }
                     }
-                    Err(ClientError::Timeout(_)) => break,
-                    Err(e) => return Err(e),
-                }
+                    // Unanswered by a daemon that is gone: the rest goes to a fresh connection.
+                    Err(ClientError::Timeout(_)) if RESEND_AFTER < self.timeout => {
+                        reconnect = true;
+                        break;
+                    }
+                    Err(ClientError::Timeout(_)) => return Err(ClientError::Timeout(self.timeout)),
+                    done => done?,
+                };
+                out.extend(answers);
+                pending.pop_front();
+                answered += 1;
             }
+        }
+        if reconnect {
+            let left = self.timeout.saturating_sub(RESEND_AFTER);
+            let (connection, _) = Client::open_within(&self.name, left)?;
+            *self.connection.borrow_mut() = connection;
         }
         for chunk in &chunks[answered..] {
             let n = chunk.len() / k;
