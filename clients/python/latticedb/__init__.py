@@ -41,6 +41,13 @@ _PREDICT_RESPONSE = np.dtype(wire.PredictResponse)
 # pause between connection attempts.
 RESEND_AFTER_S = 1.5
 MAX_BACKOFF_S = 0.2
+# Batch requests one `predict_batch` keeps in flight at once (the daemon admits 4 per client
+# and service by default), and the pause between two polls for a batch's answer: the daemon
+# computes a batch on every core, and a client that polls without pause takes one of them
+# (2026-12-17, 6D/1004 batches of 1024 on 2 cores: 0.80 M/s one request at a time, 0.92 M/s
+# two in flight, 0.97 M/s two in flight with the pause).
+BATCHES_IN_FLIGHT = 2
+BATCH_POLL_PAUSE_S = 2e-5
 # The node name of the daemon's serving nodes (latticedb_ipc_types::DAEMON_NODE_NAME).
 DAEMON_NODE_NAME = "latticedb-daemon"
 
@@ -316,12 +323,16 @@ class Client:
         return self._wait(send(), left)
 
     @staticmethod
-    def _wait(pending, timeout_s):
+    def _wait(pending, timeout_s, sleep_s=0.0):
+        """The response of `pending`, polled until `timeout_s`, with pauses of `sleep_s`
+        between polls if given (a batch: the daemon computes on every core meanwhile)."""
         deadline = time.monotonic() + timeout_s
         while True:
             response = pending.receive()
             if response is not None:
                 return response
+            if sleep_s:
+                time.sleep(sleep_s)
             if time.monotonic() > deadline:
                 raise TimeoutError(f"the daemon did not answer within {timeout_s} s")
 
@@ -394,7 +405,10 @@ class Client:
 
     def predict_batch(self, errors):
         """Predictions for an (n, K) array of errors (physical units), sent as requests of up
-        to `wire.BATCH_CAPACITY` errors each.
+        to `wire.BATCH_CAPACITY` errors each, `BATCHES_IN_FLIGHT` of them in flight at once
+        (so that the daemon computes the next while this client reads an answer; one at a
+        time where the daemon admits only one). A request unanswered after `RESEND_AFTER_S`
+        is waited for as a single one is, and the rest of the batch then goes one at a time.
 
         The requests are written straight into shared memory and the responses read from it;
         the result holds one numpy array per field (`Predictions`)."""
@@ -404,11 +418,12 @@ class Client:
             raise ValueError("an empty batch")
         if k > wire.MAX_DIMS:
             raise ValueError(f"{k} coordinates; at most {wire.MAX_DIMS} fit a request")
-        parts = []
-        for start in range(0, n, wire.BATCH_CAPACITY):
-            chunk = e[start : start + wire.BATCH_CAPACITY]
+        chunks = [
+            e[start : start + wire.BATCH_CAPACITY] for start in range(0, n, wire.BATCH_CAPACITY)
+        ]
 
-            def send(chunk=chunk):
+        def sender(chunk):
+            def send():
                 port = self._port("batch", wire.BatchRequest, iox2.Slice[wire.PredictResponse])
                 loan = port.loan_uninit()
                 base = ctypes.addressof(loan.payload().contents)
@@ -430,18 +445,59 @@ class Client:
                 self._doorbell.notify()
                 return pending
 
-            response = self._request(send, self.timeout_s)
+            return send
+
+        def answers(response, chunk):
             items = response.payload()
             # The 0.10 binding's Slice.len() counts bytes, not elements (loans count elements).
             r = np.frombuffer(
                 (ctypes.c_char * items.len()).from_address(items.as_ptr()),
                 dtype=_PREDICT_RESPONSE,
             ).copy()
-            del response
             status = r["header"]["status"]
             if len(r) != len(chunk) or np.any(status != 0):
                 raise DaemonError(int(status[status != 0][0]) if np.any(status != 0) else 8)
-            parts.append(r)
+            return r
+
+        parts = []
+        pending = []
+        sent, in_flight = 0, BATCHES_IN_FLIGHT
+        while len(parts) < len(chunks):
+            while sent < len(chunks) and len(pending) < in_flight:
+                try:
+                    pending.append(sender(chunks[sent])())
+                    sent += 1
+                except Exception:
+                    # A daemon that admits fewer requests in flight: fewer. Any other cause
+                    # fails again once nothing is in flight, and is raised then.
+                    if not pending:
+                        raise
+                    in_flight = len(pending)
+            chunk = chunks[len(parts)]
+            try:
+                response = self._wait(
+                    pending[0], min(RESEND_AFTER_S, self.timeout_s), BATCH_POLL_PAUSE_S
+                )
+            except TimeoutError:
+                if RESEND_AFTER_S >= self.timeout_s:
+                    raise
+                if self._daemon_alive():
+                    # An overloaded host: wait on, as a single request does.
+                    response = self._wait(
+                        pending[0], self.timeout_s - RESEND_AFTER_S, BATCH_POLL_PAUSE_S
+                    )
+                else:
+                    # A daemon that is gone: the rest goes to a fresh connection.
+                    del pending
+                    self._open_within(self.timeout_s - RESEND_AFTER_S)
+                    for rest in chunks[len(parts) :]:
+                        response = self._request(sender(rest), self.timeout_s)
+                        parts.append(answers(response, rest))
+                        del response
+                    break
+            parts.append(answers(response, chunk))
+            del response
+            pending.pop(0)
         r = np.concatenate(parts)
         m = int(min(r["output_dims"][0], wire.MAX_OUTPUTS))
         return Predictions(

@@ -189,6 +189,38 @@ def test_an_empirical_set_equals_the_file_based_integration(served, tmp_path):
     assert e.value.status == 2
 
 
+def test_a_long_batch_is_answered_in_order_whatever_the_requests_in_flight_allowed(
+    served, tmp_path
+):
+    # Several requests, kept in flight together; a daemon that admits one at a time gets
+    # them one after the other. The answers are the single predictions', in order.
+    _, _, client = served
+    rng = np.random.default_rng(5)
+    errors = rng.uniform(-0.04, 0.04, size=(3 * wire.BATCH_CAPACITY + 17, 3))
+    singles = [client.predict(error) for error in errors]
+    name = f"py{os.getpid()}-inflight1"
+    path = tmp_path / f"{name}.ldb"
+    shutil.copy(ROOT / "data" / "grasp-3d-42.ldb", path)
+    daemon = subprocess.Popen(
+        [BIN, "serve", str(path), "--max-active-requests", "1"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        for c in (client, latticedb.Client(name, timeout_s=20.0)):
+            for _ in range(2):
+                batch = c.predict_batch(errors)
+                assert len(batch) == len(errors)
+                for i, p in enumerate(singles):
+                    assert batch.cell[i] == p.cell
+                    assert batch.margin_lattice_units[i] == p.margin_lattice_units
+                    if p.known:
+                        assert list(batch.e_y[i]) == list(p.e_y)
+    finally:
+        daemon.terminate()
+        assert daemon.wait(timeout=20) == 0
+
+
 def test_clients_of_a_stalled_daemon_keep_their_places_and_get_their_answers(tmp_path):
     # Two places; a stopped daemon is alive but answers nothing, as an overloaded one would.
     name = f"py{os.getpid()}-stalled"
