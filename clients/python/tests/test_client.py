@@ -22,14 +22,21 @@ ROOT = Path(__file__).resolve().parents[3]
 BIN = os.environ.get("LATTICEDB_BIN", str(ROOT / "target" / "debug" / "latticedb"))
 
 
-@pytest.fixture(scope="module")
-def served(tmp_path_factory):
-    name = f"py{os.getpid()}-grasp"
-    path = tmp_path_factory.mktemp("db") / f"{name}.ldb"
+def _serve(directory, suffix, *extra):
+    """A daemon serving a copy of grasp-3d-42 in `directory` under a name unique to this run
+    and `suffix`, with `extra` arguments to `serve`: (name, path, process)."""
+    name = f"py{os.getpid()}-{suffix}"
+    path = directory / f"{name}.ldb"
     shutil.copy(ROOT / "data" / "grasp-3d-42.ldb", path)
     daemon = subprocess.Popen(
-        [BIN, "serve", str(path)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+        [BIN, "serve", str(path), *extra], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
+    return name, path, daemon
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    name, path, daemon = _serve(tmp_path_factory.mktemp("db"), "grasp")
     try:
         yield name, path, latticedb.Client(name, timeout_s=20.0)
     finally:
@@ -198,14 +205,7 @@ def test_a_long_batch_is_answered_in_order_whatever_the_requests_in_flight_allow
     rng = np.random.default_rng(5)
     errors = rng.uniform(-0.04, 0.04, size=(3 * wire.BATCH_CAPACITY + 17, 3))
     singles = [client.predict(error) for error in errors]
-    name = f"py{os.getpid()}-inflight1"
-    path = tmp_path / f"{name}.ldb"
-    shutil.copy(ROOT / "data" / "grasp-3d-42.ldb", path)
-    daemon = subprocess.Popen(
-        [BIN, "serve", str(path), "--max-active-requests", "1"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    name, _, daemon = _serve(tmp_path, "inflight1", "--max-active-requests", "1")
     try:
         for c in (client, latticedb.Client(name, timeout_s=20.0)):
             for _ in range(2):
@@ -223,14 +223,7 @@ def test_a_long_batch_is_answered_in_order_whatever_the_requests_in_flight_allow
 
 def test_clients_of_a_stalled_daemon_keep_their_places_and_get_their_answers(tmp_path):
     # Two places; a stopped daemon is alive but answers nothing, as an overloaded one would.
-    name = f"py{os.getpid()}-stalled"
-    path = tmp_path / f"{name}.ldb"
-    shutil.copy(ROOT / "data" / "grasp-3d-42.ldb", path)
-    daemon = subprocess.Popen(
-        [BIN, "serve", str(path), "--max-clients", "2"],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+    name, _, daemon = _serve(tmp_path, "stalled", "--max-clients", "2")
     try:
         error = [0.01, 0.005, 0.0]
         a = latticedb.Client(name, timeout_s=20.0)
