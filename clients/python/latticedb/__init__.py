@@ -45,7 +45,8 @@ MAX_BACKOFF_S = 0.2
 # and service by default), and the pause between two polls for a batch's answer: the daemon
 # computes a batch on every core, and a client that polls without pause takes one of them
 # (2026-12-17, 6D/1004 batches of 1024 on 2 cores: 0.80 M/s one request at a time, 0.92 M/s
-# two in flight, 0.97 M/s two in flight with the pause).
+# two in flight, 0.97 M/s two in flight with the pause; 1.6 M/s once the answers were copied
+# once into the result instead of per request and then concatenated).
 BATCHES_IN_FLIGHT = 2
 BATCH_POLL_PAUSE_S = 2e-5
 # The node name of the daemon's serving nodes (latticedb_ipc_types::DAEMON_NODE_NAME).
@@ -447,22 +448,27 @@ class Client:
 
             return send
 
-        def answers(response, chunk):
+        # The answers, copied once from shared memory into their rows.
+        r = np.empty(n, dtype=_PREDICT_RESPONSE)
+
+        def take(response, index):
+            chunk = chunks[index]
             items = response.payload()
             # The 0.10 binding's Slice.len() counts bytes, not elements (loans count elements).
-            r = np.frombuffer(
+            got = np.frombuffer(
                 (ctypes.c_char * items.len()).from_address(items.as_ptr()),
                 dtype=_PREDICT_RESPONSE,
-            ).copy()
-            status = r["header"]["status"]
-            if len(r) != len(chunk) or np.any(status != 0):
+            )
+            status = got["header"]["status"]
+            if len(got) != len(chunk) or np.any(status != 0):
                 raise DaemonError(int(status[status != 0][0]) if np.any(status != 0) else 8)
-            return r
+            start = index * wire.BATCH_CAPACITY
+            r[start : start + len(chunk)] = got
 
-        parts = []
+        answered = 0
         pending = []
         sent, in_flight = 0, BATCHES_IN_FLIGHT
-        while len(parts) < len(chunks):
+        while answered < len(chunks):
             while sent < len(chunks) and len(pending) < in_flight:
                 try:
                     pending.append(sender(chunks[sent])())
@@ -473,7 +479,6 @@ class Client:
                     if not pending:
                         raise
                     in_flight = len(pending)
-            chunk = chunks[len(parts)]
             try:
                 response = self._wait(
                     pending[0], min(RESEND_AFTER_S, self.timeout_s), BATCH_POLL_PAUSE_S
@@ -490,15 +495,15 @@ class Client:
                     # A daemon that is gone: the rest goes to a fresh connection.
                     del pending
                     self._open_within(self.timeout_s - RESEND_AFTER_S)
-                    for rest in chunks[len(parts) :]:
-                        response = self._request(sender(rest), self.timeout_s)
-                        parts.append(answers(response, rest))
+                    for index in range(answered, len(chunks)):
+                        response = self._request(sender(chunks[index]), self.timeout_s)
+                        take(response, index)
                         del response
                     break
-            parts.append(answers(response, chunk))
+            take(response, answered)
             del response
             pending.pop(0)
-        r = np.concatenate(parts)
+            answered += 1
         m = int(min(r["output_dims"][0], wire.MAX_OUTPUTS))
         return Predictions(
             known=r["known"].astype(bool),
