@@ -790,31 +790,55 @@ impl Client {
         send: impl Fn(&Connection) -> Result<P, ClientError>,
         poll: impl Fn(&P) -> Result<Option<T>, ClientError>,
     ) -> Result<T, ClientError> {
-        let left = timeout.saturating_sub(resend_after);
         {
             let connection = self.connection.borrow();
             let pending = send(&connection)?;
-            match wait(resend_after.min(timeout), yield_for, || poll(&pending)) {
-                Err(ClientError::Timeout(_)) if resend_after < timeout => {
-                    // Unanswered, but the daemon it went to still runs (an overloaded host):
-                    // keep this connection, its place and its request, and wait on.
-                    if connection.daemon_alive() {
-                        return match wait(left, yield_for, || poll(&pending)) {
-                            Err(ClientError::Timeout(_)) => Err(ClientError::Timeout(timeout)),
-                            done => done,
-                        };
-                    }
-                }
-                done => return done,
+            let answer = self.answer(&connection, resend_after, timeout, yield_for, || {
+                poll(&pending)
+            })?;
+            if let Some(answer) = answer {
+                return Ok(answer);
             }
         }
-        // Unanswered by a daemon that is gone: a restart is the likely cause. A fresh
-        // connection that answers info is a live daemon; send once more there.
-        let (connection, _) = Client::open_within(&self.name, left)?;
-        *self.connection.borrow_mut() = connection;
+        let left = timeout.saturating_sub(resend_after);
+        self.reconnect(left)?;
         let connection = self.connection.borrow();
         let pending = send(&connection)?;
         wait(left, yield_for, || poll(&pending))
+    }
+
+    /// Waits for the answer `poll` looks for, of a request sent over `connection`. Unanswered
+    /// within `resend_after`, but the daemon it went to still runs (an overloaded host): keeps
+    /// this connection, its place and its request, and waits on until `timeout`. `None` if
+    /// that daemon is gone (a restart is the likely cause: the caller reconnects).
+    fn answer<T>(
+        &self,
+        connection: &Connection,
+        resend_after: Duration,
+        timeout: Duration,
+        yield_for: Duration,
+        mut poll: impl FnMut() -> Result<Option<T>, ClientError>,
+    ) -> Result<Option<T>, ClientError> {
+        match wait(resend_after.min(timeout), yield_for, &mut poll) {
+            Err(ClientError::Timeout(_)) if resend_after < timeout => {
+                if !connection.daemon_alive() {
+                    return Ok(None);
+                }
+                match wait(timeout.saturating_sub(resend_after), yield_for, poll) {
+                    Err(ClientError::Timeout(_)) => Err(ClientError::Timeout(timeout)),
+                    done => done.map(Some),
+                }
+            }
+            done => done.map(Some),
+        }
+    }
+
+    /// Replaces the connection by a fresh one, waiting up to `within` for a daemon that
+    /// answers `info` (a live one).
+    fn reconnect(&self, within: Duration) -> Result<(), ClientError> {
+        let (connection, _) = Client::open_within(&self.name, within)?;
+        *self.connection.borrow_mut() = connection;
+        Ok(())
     }
 
     /// The database's description.
@@ -919,27 +943,17 @@ impl Client {
                     break;
                 };
                 let n = chunks[answered].len() / k;
-                let poll = || receive_batch(front, n);
-                let answers = match wait(RESEND_AFTER.min(self.timeout), batch_yield(n), poll) {
-                    // Unanswered, but the daemon still runs (an overloaded host): wait on, as
-                    // a single request does.
-                    Err(ClientError::Timeout(_))
-                        if RESEND_AFTER < self.timeout && connection.daemon_alive() =>
-                    {
-                        match wait(self.timeout - RESEND_AFTER, batch_yield(n), poll) {
-                            Err(ClientError::Timeout(_)) => {
-                                return Err(ClientError::Timeout(self.timeout))
-                            }
-                            done => done?,
-                        }
-                    }
-                    // Unanswered by a daemon that is gone: the rest goes to a fresh connection.
-                    Err(ClientError::Timeout(_)) if RESEND_AFTER < self.timeout => {
-                        reconnect = true;
-                        break;
-                    }
-                    Err(ClientError::Timeout(_)) => return Err(ClientError::Timeout(self.timeout)),
-                    done => done?,
+                let answer = self.answer(
+                    &connection,
+                    RESEND_AFTER,
+                    self.timeout,
+                    batch_yield(n),
+                    || receive_batch(front, n),
+                )?;
+                // Unanswered by a daemon that is gone: the rest goes to a fresh connection.
+                let Some(answers) = answer else {
+                    reconnect = true;
+                    break;
                 };
                 out.extend(answers);
                 pending.pop_front();
@@ -947,9 +961,7 @@ impl Client {
             }
         }
         if reconnect {
-            let left = self.timeout.saturating_sub(RESEND_AFTER);
-            let (connection, _) = Client::open_within(&self.name, left)?;
-            *self.connection.borrow_mut() = connection;
+            self.reconnect(self.timeout.saturating_sub(RESEND_AFTER))?;
         }
         for chunk in &chunks[answered..] {
             let n = chunk.len() / k;
