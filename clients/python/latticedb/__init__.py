@@ -308,20 +308,28 @@ class Client:
 
     def _request(self, send, timeout_s, resend_after_s=RESEND_AFTER_S):
         """Sends with `send()` (which returns a pending response and rings the doorbell) and
-        waits; unanswered after `resend_after_s`, waits on if the daemon it went to still runs
-        (an overloaded host), and otherwise opens a fresh connection (a restarted daemon) and
-        sends once more there."""
-        pending = send()
+        waits (`_answer`); if the daemon it went to is gone, opens a fresh connection (a
+        restarted daemon) and sends once more there."""
+        response = self._answer(send(), timeout_s, resend_after_s)
+        if response is not None:
+            return response
+        left = timeout_s - resend_after_s
+        self._open_within(left)
+        return self._wait(send(), left)
+
+    def _answer(self, pending, timeout_s, resend_after_s=RESEND_AFTER_S, sleep_s=0.0):
+        """The response to `pending`. Unanswered after `resend_after_s`, but the daemon it
+        went to still runs (an overloaded host): keeps the connection, its place and its
+        request, and waits on until `timeout_s`. None if that daemon is gone (a restart is the
+        likely cause: the caller reconnects)."""
         try:
-            return self._wait(pending, min(resend_after_s, timeout_s))
+            return self._wait(pending, min(resend_after_s, timeout_s), sleep_s)
         except TimeoutError:
             if resend_after_s >= timeout_s:
                 raise
-        left = timeout_s - resend_after_s
         if self._daemon_alive():
-            return self._wait(pending, left)
-        self._open_within(left)
-        return self._wait(send(), left)
+            return self._wait(pending, timeout_s - resend_after_s, sleep_s)
+        return None
 
     @staticmethod
     def _wait(pending, timeout_s, sleep_s=0.0):
@@ -479,27 +487,16 @@ class Client:
                     if not pending:
                         raise
                     in_flight = len(pending)
-            try:
-                response = self._wait(
-                    pending[0], min(RESEND_AFTER_S, self.timeout_s), BATCH_POLL_PAUSE_S
-                )
-            except TimeoutError:
-                if RESEND_AFTER_S >= self.timeout_s:
-                    raise
-                if self._daemon_alive():
-                    # An overloaded host: wait on, as a single request does.
-                    response = self._wait(
-                        pending[0], self.timeout_s - RESEND_AFTER_S, BATCH_POLL_PAUSE_S
-                    )
-                else:
-                    # A daemon that is gone: the rest goes to a fresh connection.
-                    del pending
-                    self._open_within(self.timeout_s - RESEND_AFTER_S)
-                    for index in range(answered, len(chunks)):
-                        response = self._request(sender(chunks[index]), self.timeout_s)
-                        take(response, index)
-                        del response
-                    break
+            response = self._answer(pending[0], self.timeout_s, sleep_s=BATCH_POLL_PAUSE_S)
+            if response is None:
+                # A daemon that is gone: the rest goes to a fresh connection.
+                del pending
+                self._open_within(self.timeout_s - RESEND_AFTER_S)
+                for index in range(answered, len(chunks)):
+                    response = self._request(sender(chunks[index]), self.timeout_s)
+                    take(response, index)
+                    del response
+                break
             take(response, answered)
             del response
             pending.pop(0)
