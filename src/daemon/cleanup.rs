@@ -25,7 +25,7 @@ use std::os::unix::fs::PermissionsExt;
 use std::path::PathBuf;
 use std::time::SystemTime;
 
-use iceoryx2::node::{CleanupState, NodeView};
+use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use iceoryx2::service::service_hash::ServiceHash;
 use tracing::{info, warn};
@@ -33,6 +33,12 @@ use tracing::{info, warn};
 /// The permission iceoryx2 gives a tag or a static configuration while creating it (owner read
 /// and write); a complete one is read-only.
 const UNFINISHED_MODE: u32 = 0o600;
+
+/// Whether `m` is a regular file (not a link: the caller's metadata does not follow links)
+/// still at the creation permission.
+fn unfinished(m: &std::fs::Metadata) -> bool {
+    m.file_type().is_file() && m.permissions().mode() & 0o7777 == UNFINISHED_MODE
+}
 
 /// The daemon's cleanup of dead nodes, run at start-up and once a second.
 #[derive(Debug, Default)]
@@ -53,7 +59,7 @@ impl Cleanup {
         if failed > 0 && self.repaired_down_to != Some(failed) {
             let tags = remove_unfinished_tags(node.config());
             if tags > 0 {
-                let again: CleanupState = node.try_cleanup_dead_nodes();
+                let again = node.try_cleanup_dead_nodes();
                 info!(
                     "removed {tags} unfinished tag(s) of dead iceoryx2 nodes (left by processes \
                      killed while opening a service), which iceoryx2 cannot remove itself"
@@ -73,7 +79,6 @@ impl Cleanup {
 /// any file that cannot be read or removed, is left as it is. Returns the number removed.
 pub(super) fn remove_unfinished_tags(config: &Config) -> usize {
     let global = &config.global;
-    let nodes = path_of(&global.node_dir());
     let prefix = global.prefix.as_bytes();
     let suffixes = [
         global.node.service_tag_suffix.as_bytes(),
@@ -82,11 +87,7 @@ pub(super) fn remove_unfinished_tags(config: &Config) -> usize {
     let mut dead = Vec::new();
     let listed = Node::<ipc::Service>::list(config, |state| {
         if let NodeState::Dead(view) = state {
-            // A node's directory is named by its id in decimal; the id shows in hexadecimal.
-            // Should either change, nothing matches and nothing is removed.
-            if let Ok(id) = u128::from_str_radix(&view.id().to_string(), 16) {
-                dead.push(id);
-            }
+            dead.extend(node_directory(config, &view.id().to_string()));
         }
         CallbackProgression::Continue
     });
@@ -94,8 +95,8 @@ pub(super) fn remove_unfinished_tags(config: &Config) -> usize {
         return 0;
     }
     let mut removed = 0;
-    for id in dead {
-        let Ok(entries) = std::fs::read_dir(nodes.join(id.to_string())) else {
+    for directory in dead {
+        let Ok(entries) = std::fs::read_dir(directory) else {
             continue;
         };
         for entry in entries.flatten() {
@@ -106,12 +107,10 @@ pub(super) fn remove_unfinished_tags(config: &Config) -> usize {
                     .iter()
                     .any(|s| name.len() > prefix.len() + s.len() && name.ends_with(s));
             // Not followed if a link: the entry's own metadata.
-            let unfinished = entry.metadata().is_ok_and(|m| {
-                m.file_type().is_file()
-                    && m.len() == 0
-                    && m.permissions().mode() & 0o7777 == UNFINISHED_MODE
-            });
-            if is_tag && unfinished && std::fs::remove_file(entry.path()).is_ok() {
+            let empty_unfinished = entry
+                .metadata()
+                .is_ok_and(|m| unfinished(&m) && m.len() == 0);
+            if is_tag && empty_unfinished && std::fs::remove_file(entry.path()).is_ok() {
                 removed += 1;
             }
         }
@@ -122,6 +121,29 @@ pub(super) fn remove_unfinished_tags(config: &Config) -> usize {
 /// The path of a directory iceoryx2 names in its configuration.
 fn path_of(path: &Path) -> PathBuf {
     PathBuf::from(OsStr::from_bytes(path.as_bytes()))
+}
+
+/// The directory of the node whose id shows as `id`. A node's directory is named by its id in
+/// decimal; the id shows in hexadecimal. Should either change, this is `None` or a directory
+/// that does not exist, and nothing is touched.
+fn node_directory(config: &Config, id: &str) -> Option<PathBuf> {
+    let id = u128::from_str_radix(id, 16).ok()?;
+    Some(path_of(&config.global.node_dir()).join(id.to_string()))
+}
+
+/// The file of the static configuration of service `name` with messaging pattern `pattern`
+/// (named by the hash iceoryx2 computes from both).
+fn static_config_file(config: &Config, name: &ServiceName, pattern: MessagingPattern) -> PathBuf {
+    let global = &config.global;
+    let hash = ServiceHash::new::<<ipc::Service as iceoryx2::service::Service>::ServiceNameHasher>(
+        name, pattern,
+    );
+    path_of(&global.service_dir()).join(format!(
+        "{}{}{}",
+        global.prefix,
+        hash.as_str(),
+        global.service.static_config_storage_suffix
+    ))
 }
 
 /// Removes the static configuration of the service `name` with messaging pattern `pattern`
@@ -137,22 +159,14 @@ pub(super) fn remove_hanging_service(
     pattern: MessagingPattern,
 ) -> bool {
     let global = &config.global;
-    let hash = ServiceHash::new::<<ipc::Service as iceoryx2::service::Service>::ServiceNameHasher>(
-        name, pattern,
-    );
-    let file = path_of(&global.service_dir()).join(format!(
-        "{}{}{}",
-        global.prefix,
-        hash.as_str(),
-        global.service.static_config_storage_suffix
-    ));
+    let file = static_config_file(config, name, pattern);
     let hanging = std::fs::symlink_metadata(&file).is_ok_and(|m| {
         let still = m
             .modified()
             .ok()
             .and_then(|t| SystemTime::now().duration_since(t).ok())
             .is_some_and(|age| age > global.creation_timeout);
-        m.file_type().is_file() && m.permissions().mode() & 0o7777 == UNFINISHED_MODE && still
+        unfinished(&m) && still
     });
     if hanging && std::fs::remove_file(&file).is_ok() {
         warn!(
@@ -256,9 +270,7 @@ mod tests {
 
     /// The files of `node` (its id in hexadecimal) in its directory.
     fn node_files(config: &Config, node: &str) -> Option<Vec<PathBuf>> {
-        let nodes = PathBuf::from(OsStr::from_bytes(config.global.node_dir().as_bytes()));
-        let id = u128::from_str_radix(node, 16).unwrap();
-        let entries = std::fs::read_dir(nodes.join(id.to_string())).ok()?;
+        let entries = std::fs::read_dir(node_directory(config, node).unwrap()).ok()?;
         Some(entries.map(|e| e.unwrap().path()).collect())
     }
 
@@ -316,8 +328,7 @@ mod tests {
         child.kill().unwrap();
         child.wait().unwrap();
 
-        let nodes = PathBuf::from(OsStr::from_bytes(config.global.node_dir().as_bytes()));
-        let dir = nodes.join(u128::from_str_radix(&node, 16).unwrap().to_string());
+        let dir = node_directory(config, &node).unwrap();
         let prefix = config.global.prefix.to_string();
         let tags = [
             dir.join(format!(
@@ -377,15 +388,7 @@ mod tests {
             std::process::id()
         ))
         .unwrap();
-        let hash = ServiceHash::new::<
-            <ipc::Service as iceoryx2::service::Service>::ServiceNameHasher,
-        >(&name, MessagingPattern::Event);
-        let file = path_of(&config.global.service_dir()).join(format!(
-            "{}{}{}",
-            config.global.prefix,
-            hash.as_str(),
-            config.global.service.static_config_storage_suffix
-        ));
+        let file = static_config_file(config, &name, MessagingPattern::Event);
         let plant = |age: Duration, mode: u32| {
             // Removed first: a read-only file cannot be opened for writing by a non-root user.
             let _ = std::fs::remove_file(&file);
