@@ -693,23 +693,28 @@ impl<'a> Predictor<'a> {
     #[inline]
     fn predict_at(&self, location: &Location, r: f64, e_y: &mut [f64]) -> Prediction {
         let (mut prediction, corner_radius) = self.judge(location, r);
-        // One set of samples on the stack, filled in place: the indicator's are the outputs'
-        // unless those are read at another radius (a few hundred bytes not copied twice).
-        let mut samples = CornerSamples::EMPTY;
-        let read =
-            self.interpolated_indicator(&mut prediction, location, corner_radius, &mut samples);
-        if prediction.status == Status::Ok {
-            let radius = if self.outputs_at_own_radius {
-                r
-            } else {
-                corner_radius
-            };
-            if !read || samples.radius != radius {
-                self.corner_samples(location, radius, &mut samples);
-            }
-            self.interpolate_outputs(&samples, e_y);
-        } else {
+        if prediction.status != Status::Ok {
             e_y.fill(f64::NAN);
+            return prediction;
+        }
+        let indicator = corner_radius <= self.schedule.outermost();
+        let radius = if self.outputs_at_own_radius {
+            r
+        } else {
+            corner_radius
+        };
+        if radius == corner_radius {
+            // The usual case: the indicator and the outputs read the same samples, in one pass.
+            let read = self.read_corners(location, radius, indicator, Some(e_y));
+            if indicator {
+                prediction.success_interpolated = read;
+            }
+        } else {
+            if indicator {
+                prediction.success_interpolated =
+                    self.read_corners(location, corner_radius, true, None);
+            }
+            self.read_corners(location, radius, false, Some(e_y));
         }
         prediction
     }
@@ -960,9 +965,11 @@ impl<'a> Predictor<'a> {
     /// The verdicts of a located error at scaled radius `r`.
     fn verdicts_at(&self, location: &Location, r: f64) -> Verdicts {
         let (mut p, corner_radius) = self.judge(location, r);
-        if self.interpolated_verdicts {
-            let mut samples = CornerSamples::EMPTY;
-            self.interpolated_indicator(&mut p, location, corner_radius, &mut samples);
+        if self.interpolated_verdicts
+            && p.status == Status::Ok
+            && corner_radius <= self.schedule.outermost()
+        {
+            p.success_interpolated = self.read_corners(location, corner_radius, true, None);
         }
         Verdicts {
             beyond: p.status == Status::Unknown,
@@ -1126,25 +1133,6 @@ impl<'a> Predictor<'a> {
         (p, corner_radius)
     }
 
-    /// Completes a judged prediction with the interpolated indicator (read at the corner
-    /// radius when that is within the sampled rays and the status is known); the samples it
-    /// read go to `samples` (the outputs at that radius read them too). Whether it read any.
-    #[inline(always)]
-    fn interpolated_indicator(
-        &self,
-        p: &mut Prediction,
-        location: &Location,
-        corner_radius: f64,
-        samples: &mut CornerSamples,
-    ) -> bool {
-        if p.status != Status::Ok || corner_radius > self.schedule.outermost() {
-            return false;
-        }
-        self.corner_samples(location, corner_radius, samples);
-        p.success_interpolated = self.indicator_at(samples);
-        true
-    }
-
     /// The boundary verdict on cells with a corner of several boundaries (or a failing origin):
     /// the sign of the weighted signed distances, and the nearest radius where it changes.
     /// `gathered`: the corners' boundaries and breakpoints on the stack ([`CellRays`]), walked
@@ -1244,37 +1232,104 @@ impl<'a> Predictor<'a> {
         best
     }
 
-    /// The corners' success indicators interpolated at the corner radius of `samples`.
+    /// Reads the samples of the corners' rays bracketing `radius` once (each corner's
+    /// barycentric weight times the linear factor along its ray, in corner order, the lower
+    /// step first, terms of weight zero left out): returns the corners' success indicators
+    /// interpolated there if `indicator` (else 0), and writes `e_y` interpolated there into
+    /// `e_y` if given (see the module documentation). The prediction's indicator and outputs
+    /// are usually read at the same radius, and one pass reads each sample's flags and outputs
+    /// together (callgrind, 6D/1004: a pass for each with the samples kept on the stack
+    /// between them cost some 200 instructions more per prediction).
     #[inline]
-    fn indicator_at(&self, samples: &CornerSamples) -> f64 {
-        let mut indicator = 0.0;
-        for (sample, weight) in samples.iter() {
-            if StatusFlags(self.flags[sample]).contains(StatusFlags::SUCCESS) {
-                indicator += weight;
-            }
-        }
-        indicator.clamp(0.0, 1.0)
-    }
-
-    /// The samples of the corners' rays bracketing `radius`, with their weights (the corner's
-    /// barycentric weight times the linear factor along the ray), in corner order, the lower
-    /// step first; terms of weight zero left out.
-    #[inline]
-    fn corner_samples(&self, location: &Location, radius: f64, samples: &mut CornerSamples) {
-        let (lower, t) = self.bracket(radius);
-        samples.len = 0;
-        samples.radius = radius;
-        for j in 0..self.cells.dims {
-            let direction = location.corners[j] as usize;
-            for (step, factor) in [(lower, 1.0 - t), (lower + 1, t)] {
-                let weight = location.weights[j] * factor;
-                if weight != 0.0 {
-                    samples.index[samples.len] = self.layout.index(direction, step);
-                    samples.weight[samples.len] = weight;
-                    samples.len += 1;
+    fn read_corners(
+        &self,
+        location: &Location,
+        radius: f64,
+        indicator: bool,
+        e_y: Option<&mut [f64]>,
+    ) -> f64 {
+        /// The pass for M outputs known at compile time (the inner loop unrolls); the same
+        /// terms in the same order as the general loop, so the same bits.
+        #[inline(always)]
+        fn fixed<const M: usize>(
+            p: &Predictor<'_>,
+            location: &Location,
+            radius: f64,
+            indicator: bool,
+            e_y: Option<&mut [f64]>,
+        ) -> f64 {
+            let (lower, t) = p.bracket(radius);
+            let outputs = e_y.is_some();
+            let mut sum = [0.0f64; M];
+            let mut success = 0.0;
+            for j in 0..p.cells.dims {
+                let direction = location.corners[j] as usize;
+                for (step, factor) in [(lower, 1.0 - t), (lower + 1, t)] {
+                    let weight = location.weights[j] * factor;
+                    if weight == 0.0 {
+                        continue;
+                    }
+                    let sample = p.layout.index(direction, step);
+                    if indicator && StatusFlags(p.flags[sample]).contains(StatusFlags::SUCCESS) {
+                        success += weight;
+                    }
+                    if outputs {
+                        let y: &[f32; M] = p.outputs[sample * M..(sample + 1) * M]
+                            .try_into()
+                            .expect("a sample has M outputs");
+                        for i in 0..M {
+                            sum[i] += weight * f64::from(y[i]);
+                        }
+                    }
                 }
             }
+            if let Some(e_y) = e_y {
+                e_y.copy_from_slice(&sum);
+            }
+            success
         }
+        let success = match self.output_dims {
+            _ if e_y.is_none() => fixed::<0>(self, location, radius, indicator, None),
+            1 => fixed::<1>(self, location, radius, indicator, e_y),
+            2 => fixed::<2>(self, location, radius, indicator, e_y),
+            3 => fixed::<3>(self, location, radius, indicator, e_y),
+            4 => fixed::<4>(self, location, radius, indicator, e_y),
+            5 => fixed::<5>(self, location, radius, indicator, e_y),
+            6 => fixed::<6>(self, location, radius, indicator, e_y),
+            7 => fixed::<7>(self, location, radius, indicator, e_y),
+            8 => fixed::<8>(self, location, radius, indicator, e_y),
+            m => {
+                let (lower, t) = self.bracket(radius);
+                let mut e_y = e_y;
+                if let Some(e_y) = e_y.as_deref_mut() {
+                    e_y.fill(0.0);
+                }
+                let mut success = 0.0;
+                for j in 0..self.cells.dims {
+                    let direction = location.corners[j] as usize;
+                    for (step, factor) in [(lower, 1.0 - t), (lower + 1, t)] {
+                        let weight = location.weights[j] * factor;
+                        if weight == 0.0 {
+                            continue;
+                        }
+                        let sample = self.layout.index(direction, step);
+                        if indicator
+                            && StatusFlags(self.flags[sample]).contains(StatusFlags::SUCCESS)
+                        {
+                            success += weight;
+                        }
+                        if let Some(e_y) = e_y.as_deref_mut() {
+                            let y = &self.outputs[sample * m..(sample + 1) * m];
+                            for (out, &v) in e_y.iter_mut().zip(y) {
+                                *out += weight * f64::from(v);
+                            }
+                        }
+                    }
+                }
+                success
+            }
+        };
+        success.clamp(0.0, 1.0)
     }
 
     /// The radial steps bracketing `radius` and the fraction of the way to the upper one (the
@@ -1289,46 +1344,6 @@ impl<'a> Predictor<'a> {
             (steps - 1, 1.0)
         } else {
             (lower, position - lower as f64)
-        }
-    }
-
-    /// `e_y` interpolated between `samples` (see the module documentation).
-    #[inline]
-    fn interpolate_outputs(&self, samples: &CornerSamples, e_y: &mut [f64]) {
-        /// The sum for M outputs known at compile time (the inner loop unrolls); the same
-        /// terms in the same order as the general loop, so the same bits.
-        #[inline(always)]
-        fn fixed<const M: usize>(outputs: &[f32], samples: &CornerSamples, e_y: &mut [f64]) {
-            let mut sum = [0.0f64; M];
-            for (sample, weight) in samples.iter() {
-                let y: &[f32; M] = outputs[sample * M..(sample + 1) * M]
-                    .try_into()
-                    .expect("a sample has M outputs");
-                for i in 0..M {
-                    sum[i] += weight * f64::from(y[i]);
-                }
-            }
-            e_y.copy_from_slice(&sum);
-        }
-        let m = self.output_dims;
-        match m {
-            1 => fixed::<1>(self.outputs, samples, e_y),
-            2 => fixed::<2>(self.outputs, samples, e_y),
-            3 => fixed::<3>(self.outputs, samples, e_y),
-            4 => fixed::<4>(self.outputs, samples, e_y),
-            5 => fixed::<5>(self.outputs, samples, e_y),
-            6 => fixed::<6>(self.outputs, samples, e_y),
-            7 => fixed::<7>(self.outputs, samples, e_y),
-            8 => fixed::<8>(self.outputs, samples, e_y),
-            _ => {
-                e_y.fill(0.0);
-                for (sample, weight) in samples.iter() {
-                    let y = &self.outputs[sample * m..(sample + 1) * m];
-                    for (out, &v) in e_y.iter_mut().zip(y) {
-                        *out += weight * f64::from(v);
-                    }
-                }
-            }
         }
     }
 }
@@ -1350,40 +1365,6 @@ struct LineCell {
     cell: u32,
     start: [f64; MAX_DIMS],
     velocity: [f64; MAX_DIMS],
-}
-
-/// The samples an interpolation at one radius reads ([`Predictor::corner_samples`]): at most
-/// two per corner, on the stack.
-#[derive(Debug, Clone, Copy)]
-struct CornerSamples {
-    /// Sample indices, `len` of them.
-    index: [usize; 2 * MAX_DIMS],
-    /// Their weights.
-    weight: [f64; 2 * MAX_DIMS],
-    len: usize,
-    /// The corner radius they were taken at.
-    radius: f64,
-}
-
-impl CornerSamples {
-    /// No samples yet. Its radius means nothing: whoever compares a radius first knows
-    /// whether samples were read. All zeros: with a NaN radius, making one was a copy of 272
-    /// bytes from a constant (callgrind, 6D/1004: 3 286 -> 3 268 instructions per prediction).
-    const EMPTY: CornerSamples = CornerSamples {
-        index: [0; 2 * MAX_DIMS],
-        weight: [0.0; 2 * MAX_DIMS],
-        len: 0,
-        radius: 0.0,
-    };
-
-    /// The (sample index, weight) pairs in order.
-    #[inline]
-    fn iter(&self) -> impl Iterator<Item = (usize, f64)> + '_ {
-        self.index[..self.len]
-            .iter()
-            .zip(&self.weight[..self.len])
-            .map(|(&i, &w)| (i, w))
-    }
 }
 
 /// Whether a ray succeeds at `r` with every boundary at the far end of its bracket (success
