@@ -801,8 +801,10 @@ pub(crate) fn guide_bucket<const K: usize>(u: &[f64; K], resolution: u32) -> usi
     for (i, x) in u.iter().enumerate() {
         if i != major {
             // (x / best + 1) / 2 * g, clamped to the grid (x / best is in [-1, 1]).
-            let b = ((x * scale + 0.5 * g) as usize).min(resolution as usize - 1);
-            index = index * resolution as usize + b;
+            // Through u32 (the grid is far smaller): Rust's saturating conversion to u32 is
+            // shorter than to usize, and the walk starts from here on every query.
+            let b = ((x * scale + 0.5 * g) as u32).min(resolution - 1);
+            index = index * resolution as usize + b as usize;
         }
     }
     index
