@@ -28,10 +28,20 @@ def _serve(directory, suffix, *extra):
     name = f"py{os.getpid()}-{suffix}"
     path = directory / f"{name}.ldb"
     shutil.copy(ROOT / "data" / "grasp-3d-42.ldb", path)
-    daemon = subprocess.Popen(
+    return name, path, _spawn(path, *extra)
+
+
+def _spawn(path, *extra):
+    """`latticedb serve path extra...`, its output discarded."""
+    return subprocess.Popen(
         [BIN, "serve", str(path), *extra], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
     )
-    return name, path, daemon
+
+
+def _kill_hard(daemon):
+    """SIGKILL: the daemon leaves its services behind, as a crash would."""
+    daemon.kill()
+    daemon.wait(timeout=20)
 
 
 @pytest.fixture(scope="module")
@@ -216,6 +226,51 @@ def test_a_long_batch_is_answered_in_order_whatever_the_requests_in_flight_allow
                     assert batch.margin_lattice_units[i] == p.margin_lattice_units
                     if p.known:
                         assert list(batch.e_y[i]) == list(p.e_y)
+    finally:
+        daemon.terminate()
+        assert daemon.wait(timeout=20) == 0
+
+
+def test_a_long_batch_rides_through_a_daemon_restart(tmp_path):
+    # Several requests in flight, to a daemon started again after a kill: sent at once (the
+    # new daemon takes over the services the client still holds), and sent while no daemon
+    # runs (unanswered past RESEND_AFTER_S, the rest goes to a fresh connection once the new
+    # daemon serves). Each time every answer is the first batch's, in order.
+    name, path, daemon = _serve(tmp_path, "batchrestart")
+    try:
+        client = latticedb.Client(name, timeout_s=20.0)
+        rng = np.random.default_rng(6)
+        errors = rng.uniform(-0.04, 0.04, size=(2 * wire.BATCH_CAPACITY + 5, 3))
+        reference = client.predict_batch(errors)
+
+        def check(batch):
+            assert len(batch) == len(errors)
+            assert np.array_equal(batch.cell, reference.cell)
+            assert np.array_equal(batch.known, reference.known)
+            assert np.array_equal(batch.success, reference.success)
+            assert np.array_equal(batch.margin_lattice_units, reference.margin_lattice_units)
+            assert np.array_equal(batch.e_y, reference.e_y, equal_nan=True)
+
+        _kill_hard(daemon)
+        daemon = _spawn(path)
+        check(client.predict_batch(errors))
+
+        _kill_hard(daemon)
+        started = time.monotonic()
+        restarted = {}
+
+        def restart():
+            restarted["daemon"] = _spawn(path)
+
+        timer = threading.Timer(latticedb.RESEND_AFTER_S + 0.5, restart)
+        timer.start()
+        try:
+            batch = client.predict_batch(errors)
+        finally:
+            timer.join()
+            daemon = restarted.get("daemon", daemon)
+        assert time.monotonic() - started > latticedb.RESEND_AFTER_S
+        check(batch)
     finally:
         daemon.terminate()
         assert daemon.wait(timeout=20) == 0
