@@ -597,7 +597,7 @@ fn normal_quantiles(p: &[f64], out: &mut [f64]) {
     let mut pairs = p.chunks_exact(2);
     let mut outs = out.chunks_exact_mut(2);
     for (pair, o) in (&mut pairs).zip(&mut outs) {
-        let q = f64x2::new([pair[0], pair[1]]) - f64x2::splat(0.5);
+        let q = f64x2::from([pair[0], pair[1]]) - f64x2::splat(0.5);
         let [q0, q1] = q.to_array();
         if q0.abs() <= 0.425 && q1.abs() <= 0.425 {
             let r = f64x2::splat(0.180625) - q * q;

@@ -404,7 +404,7 @@ fn add_scaled<const K: usize>(y: &mut [f64; K], a: f64, x: &[f64; K]) {
     let a2 = f64x2::splat(a);
     let mut i = 0;
     while i + 1 < K {
-        let sum = f64x2::new([y[i], y[i + 1]]) + a2 * f64x2::new([x[i], x[i + 1]]);
+        let sum = f64x2::from([y[i], y[i + 1]]) + a2 * f64x2::from([x[i], x[i + 1]]);
         [y[i], y[i + 1]] = sum.to_array();
         i += 2;
     }
