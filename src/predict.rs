@@ -1232,9 +1232,36 @@ impl<'a> Predictor<'a> {
         best
     }
 
-    /// Reads the samples of the corners' rays bracketing `radius` once (each corner's
-    /// barycentric weight times the linear factor along its ray, in corner order, the lower
-    /// step first, terms of weight zero left out): returns the corners' success indicators
+    /// Calls `each(sample, weight)` for the samples of the corners' rays bracketing `radius`,
+    /// each weighted by its corner's barycentric weight times the linear factor along the ray,
+    /// in corner order, the lower step first; terms of weight zero left out.
+    #[inline(always)]
+    fn each_corner_sample(
+        &self,
+        location: &Location,
+        radius: f64,
+        mut each: impl FnMut(usize, f64),
+    ) {
+        let (lower, t) = self.bracket(radius);
+        for j in 0..self.cells.dims {
+            let direction = location.corners[j] as usize;
+            for (step, factor) in [(lower, 1.0 - t), (lower + 1, t)] {
+                let weight = location.weights[j] * factor;
+                if weight != 0.0 {
+                    each(self.layout.index(direction, step), weight);
+                }
+            }
+        }
+    }
+
+    /// Whether sample `index` succeeded (in the database's flags or the criterion's table).
+    #[inline(always)]
+    fn succeeds(&self, index: usize) -> bool {
+        StatusFlags(self.flags[index]).contains(StatusFlags::SUCCESS)
+    }
+
+    /// Reads the samples of the corners' rays bracketing `radius` once
+    /// ([`Self::each_corner_sample`]): returns the corners' success indicators
     /// interpolated there if `indicator` (else 0), and writes `e_y` interpolated there into
     /// `e_y` if given (see the module documentation). The prediction's indicator and outputs
     /// are usually read at the same radius, and one pass reads each sample's flags and outputs
@@ -1258,31 +1285,22 @@ impl<'a> Predictor<'a> {
             indicator: bool,
             e_y: Option<&mut [f64]>,
         ) -> f64 {
-            let (lower, t) = p.bracket(radius);
             let outputs = e_y.is_some();
             let mut sum = [0.0f64; M];
             let mut success = 0.0;
-            for j in 0..p.cells.dims {
-                let direction = location.corners[j] as usize;
-                for (step, factor) in [(lower, 1.0 - t), (lower + 1, t)] {
-                    let weight = location.weights[j] * factor;
-                    if weight == 0.0 {
-                        continue;
-                    }
-                    let sample = p.layout.index(direction, step);
-                    if indicator && StatusFlags(p.flags[sample]).contains(StatusFlags::SUCCESS) {
-                        success += weight;
-                    }
-                    if outputs {
-                        let y: &[f32; M] = p.outputs[sample * M..(sample + 1) * M]
-                            .try_into()
-                            .expect("a sample has M outputs");
-                        for i in 0..M {
-                            sum[i] += weight * f64::from(y[i]);
-                        }
+            p.each_corner_sample(location, radius, |sample, weight| {
+                if indicator && p.succeeds(sample) {
+                    success += weight;
+                }
+                if outputs {
+                    let y: &[f32; M] = p.outputs[sample * M..(sample + 1) * M]
+                        .try_into()
+                        .expect("a sample has M outputs");
+                    for i in 0..M {
+                        sum[i] += weight * f64::from(y[i]);
                     }
                 }
-            }
+            });
             if let Some(e_y) = e_y {
                 e_y.copy_from_slice(&sum);
             }
@@ -1299,33 +1317,22 @@ impl<'a> Predictor<'a> {
             7 => fixed::<7>(self, location, radius, indicator, e_y),
             8 => fixed::<8>(self, location, radius, indicator, e_y),
             m => {
-                let (lower, t) = self.bracket(radius);
                 let mut e_y = e_y;
                 if let Some(e_y) = e_y.as_deref_mut() {
                     e_y.fill(0.0);
                 }
                 let mut success = 0.0;
-                for j in 0..self.cells.dims {
-                    let direction = location.corners[j] as usize;
-                    for (step, factor) in [(lower, 1.0 - t), (lower + 1, t)] {
-                        let weight = location.weights[j] * factor;
-                        if weight == 0.0 {
-                            continue;
-                        }
-                        let sample = self.layout.index(direction, step);
-                        if indicator
-                            && StatusFlags(self.flags[sample]).contains(StatusFlags::SUCCESS)
-                        {
-                            success += weight;
-                        }
-                        if let Some(e_y) = e_y.as_deref_mut() {
-                            let y = &self.outputs[sample * m..(sample + 1) * m];
-                            for (out, &v) in e_y.iter_mut().zip(y) {
-                                *out += weight * f64::from(v);
-                            }
+                self.each_corner_sample(location, radius, |sample, weight| {
+                    if indicator && self.succeeds(sample) {
+                        success += weight;
+                    }
+                    if let Some(e_y) = e_y.as_deref_mut() {
+                        let y = &self.outputs[sample * m..(sample + 1) * m];
+                        for (out, &v) in e_y.iter_mut().zip(y) {
+                            *out += weight * f64::from(v);
                         }
                     }
-                }
+                });
                 success
             }
         };
