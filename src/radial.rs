@@ -242,7 +242,7 @@ pub fn grid_boundaries(
     schedule: &RadialSchedule,
     direction: usize,
 ) -> Vec<Boundary> {
-    let ok = |f: u32| StatusFlags(f).contains(StatusFlags::SUCCESS);
+    let ok = StatusFlags::succeeded;
     let ray = layout.ray(direction);
     boundaries_from_observations(
         ok(flags[0]),
@@ -382,9 +382,7 @@ pub fn success_radius(origin_success: bool, boundaries: &[Boundary], max_radius:
 /// Whether the first sample, the origin's, succeeded: in a database's flags or a criterion's
 /// table alike ([`StatusFlags::SUCCESS`]).
 pub fn origin_success(flags: &[u32]) -> bool {
-    flags
-        .first()
-        .is_some_and(|&f| StatusFlags(f).contains(StatusFlags::SUCCESS))
+    flags.first().is_some_and(|&f| StatusFlags::succeeded(f))
 }
 
 /// The smallest [`success_radius`] of any ray: the conservative boundary at the exact origin,

@@ -48,7 +48,7 @@ use crate::cells::{Cells, CellsError, CellsRef};
 use crate::db::metadata::{Phase, RoundState, Search, SearchStage, StepRecord};
 use crate::db::{Contents, Database, DbError, Refinement, RefinementRound};
 use crate::lattice::{DirectionSet, LatticeError, MAX_DIMS};
-use crate::radial::{boundaries_from_observations, success_radius, Boundary, Rays};
+use crate::radial::{boundaries_from_observations, origin_success, success_radius, Boundary, Rays};
 use crate::subtask::{Outcome, StatusFlags, Subtask, SubtaskError};
 
 /// How a refinement runs.
@@ -383,7 +383,7 @@ pub fn plan_step(
     let meta = &contents.metadata;
     let view = contents.cells.as_ref();
     let n = view.direction_count();
-    let origin = StatusFlags(contents.flags[0]).contains(StatusFlags::SUCCESS);
+    let origin = origin_success(&contents.flags);
     if !origin {
         // The nominal execution fails: every boundary is at the origin and stays there.
         return Ok(Planned::Converged);
@@ -645,7 +645,7 @@ pub fn apply_step(
     let mut round = step.round.clone();
     let spent = outcomes.iter().filter(|o| o.is_some()).count() as u64;
     round.record.simulations = round.record.simulations.saturating_add(spent);
-    let origin = StatusFlags(contents.flags[0]).contains(StatusFlags::SUCCESS);
+    let origin = origin_success(&contents.flags);
     let max_radius = meta.max_radius;
     let tolerance = round.tolerance;
     let mut finished = false;
@@ -711,7 +711,7 @@ pub fn apply_step(
                 if !touched[j] {
                     return ray.to_vec();
                 }
-                let ok = |f: u32| StatusFlags(f).contains(StatusFlags::SUCCESS);
+                let ok = StatusFlags::succeeded;
                 let mut observations: Vec<(f64, bool)> = Vec::new();
                 for (index, b) in ray.iter().enumerate() {
                     let near = origin ^ (index % 2 == 1);

@@ -244,7 +244,7 @@ fn read_v1(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
         .map(|r| r.failure_radii)
         .filter(|f| f.len() == n)
         .unwrap_or_else(|| vec![None; n]);
-    let ok = |f: u32| StatusFlags(f).contains(StatusFlags::SUCCESS);
+    let ok = StatusFlags::succeeded;
     let origin = ok(flags[0]);
     let rays = Rays::from_lists((0..n).map(|j| {
         let mut observations: Vec<(f64, bool)> = layout

@@ -118,7 +118,14 @@ impl StatusFlags {
     /// First bit free for subtask-specific reasons.
     pub const FIRST_SUBTASK_BIT: u32 = 8;
 
+    /// Whether the stored flag bits of a sample (a database's flags section, a criterion's
+    /// table) say it succeeded: the one test every reader of stored flags makes.
+    #[inline(always)]
+    pub fn succeeded(bits: u32) -> bool {
+        StatusFlags(bits).contains(StatusFlags::SUCCESS)
+    }
     /// Whether every bit of `other` is set.
+    #[inline(always)]
     pub fn contains(self, other: StatusFlags) -> bool {
         self.0 & other.0 == other.0
     }
