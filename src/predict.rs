@@ -1257,7 +1257,7 @@ impl<'a> Predictor<'a> {
     /// Whether sample `index` succeeded (in the database's flags or the criterion's table).
     #[inline(always)]
     fn succeeds(&self, index: usize) -> bool {
-        StatusFlags(self.flags[index]).contains(StatusFlags::SUCCESS)
+        StatusFlags::succeeded(self.flags[index])
     }
 
     /// Reads the samples of the corners' rays bracketing `radius` once
