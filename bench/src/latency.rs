@@ -238,7 +238,8 @@ pub fn run(args: &LatencyArgs) -> Result<()> {
         "command": "latency",
         "unix_time_s": std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0),
         "quick": args.quick,
-        "cores": core_affinity::get_core_ids().map(|c| c.len()).unwrap_or(1),
+        // Counted before pinning: asked now, the pinned client thread would see one core.
+        "cores": pinning.cores,
         "pinned": pinning.enabled,
         "client_core": pinning.client,
         "server_core": pinning.server,

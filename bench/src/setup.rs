@@ -84,6 +84,8 @@ pub fn random_errors(db: &Database, n: usize, seed: u64) -> Vec<Vec<f64>> {
 /// Which cores the client and the servers run on.
 #[derive(Debug, Clone, Copy)]
 pub struct Pinning {
+    /// The cores this process may use, counted before any pinning (a pinned thread sees one).
+    pub cores: usize,
     /// Whether pinning is done (the machine has at least two cores we may use).
     pub enabled: bool,
     /// The client's core.
@@ -98,6 +100,7 @@ impl Pinning {
         let cores = core_affinity::get_core_ids().unwrap_or_default();
         let enabled = !disabled && cores.len() >= 2;
         Pinning {
+            cores: cores.len().max(1),
             enabled,
             client: cores.first().map(|c| c.id).unwrap_or(0),
             server: cores.last().map(|c| c.id).unwrap_or(0),

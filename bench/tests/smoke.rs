@@ -63,6 +63,13 @@ fn latency_and_throughput_report_every_figure() {
     }
     assert_eq!(latency["databases"]["6d"]["directions"], 1004);
     assert_eq!(latency["databases"]["6d"]["dims"], 6);
+    // The cores the bench may use, not the one its pinned client thread sees: pinning is done
+    // on two cores or more, so a pinned run that reports one counted after pinning.
+    let cores = latency["cores"].as_u64().expect("cores");
+    assert!(cores >= 1);
+    if latency["pinned"] == true {
+        assert!(cores >= 2, "pinned, yet {cores} core(s) reported");
+    }
     assert!(latency["targets"].as_array().unwrap().len() >= 6);
     for ext in ["png", "svg"] {
         let picture = dir.join(format!("latency.{ext}"));
