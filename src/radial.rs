@@ -245,7 +245,7 @@ pub fn grid_boundaries(
     let ok = StatusFlags::succeeded;
     let ray = layout.ray(direction);
     boundaries_from_observations(
-        ok(flags[0]),
+        origin_success(flags),
         flags[ray]
             .iter()
             .enumerate()

@@ -28,7 +28,9 @@ use serde::Deserialize;
 
 use super::{open_regular, Contents, DbError, Metadata, MAGIC};
 use crate::cells::Cells;
-use crate::radial::{boundaries_from_observations, RadialSchedule, Rays, SampleLayout};
+use crate::radial::{
+    boundaries_from_observations, origin_success, RadialSchedule, Rays, SampleLayout,
+};
 use crate::subtask::StatusFlags;
 
 /// What [`upgrade_file`] did.
@@ -245,7 +247,7 @@ fn read_v1(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
         .filter(|f| f.len() == n)
         .unwrap_or_else(|| vec![None; n]);
     let ok = StatusFlags::succeeded;
-    let origin = ok(flags[0]);
+    let origin = origin_success(&flags);
     let rays = Rays::from_lists((0..n).map(|j| {
         let mut observations: Vec<(f64, bool)> = layout
             .ray(j)
