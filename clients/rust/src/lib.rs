@@ -22,7 +22,7 @@
 
 #![warn(missing_docs)]
 
-use std::cell::{OnceCell, RefCell};
+use std::cell::{Cell, OnceCell, RefCell};
 use std::time::{Duration, Instant};
 
 use iceoryx2::node::NodeView;
@@ -150,6 +150,16 @@ pub const YIELD_FOR: Duration = Duration::from_millis(2);
 /// Batch requests one [`Client::predict_batch`] keeps in flight at once (the daemon admits
 /// `max_active_requests_per_client`, 4 by default, per service).
 pub const BATCHES_IN_FLIGHT: usize = 2;
+
+/// The shortest first sleep worth taking while a batch is computed: a sleep overruns by the
+/// kernel's timer slack (50 us by default), so a shorter one would not keep to its time.
+const MIN_BATCH_SLEEP: Duration = Duration::from_micros(50);
+
+/// The fewest errors in a batch request that [`BatchPace`] learns from and sleeps for. Below
+/// it the daemon's fixed cost per request (its wake-up, tens of microseconds) outweighs the
+/// cost per error, so a pace learned there would overstate the time of a larger batch: one
+/// learned from 16 errors made a client sleep twice as long as a batch of 64 took.
+const PACED_BATCH: usize = 256;
 
 /// How long a cheap request (info, predict, batch) may go unanswered before the client asks
 /// whether its daemon still runs: if it does (an overloaded host), the client keeps its place
@@ -702,6 +712,57 @@ pub struct Client {
     info: Info,
     /// The batch request being written (74 KB: kept, not rebuilt on the stack per call).
     batch_buffer: RefCell<Box<wire::BatchRequest>>,
+    /// The daemon's pace on batches as this client has seen it.
+    pace: BatchPace,
+}
+
+/// How fast the daemon answers batches, as one client sees it: the shortest recent time per
+/// error from the moment a batch could start (it was sent, and the one before it was
+/// answered) to its answer.
+///
+/// Why: a client that waits for a batch of hundreds of errors by polling wakes every few tens
+/// of microseconds, and on a host with as many cores as the daemon's pool each wake-up
+/// preempts one of the daemon's workers. Measured on 2 cores (2026-12-18, 6D/1004, the
+/// daemon timing its own compute of each request of 512 errors): 206-235 us with a client
+/// polling every 20 us, 145-149 us with one that first slept a fixed 150 us, 129-171 us with
+/// this pace. So `predict_batch` first sleeps half the time it expects, then polls (requests
+/// of at least [`PACED_BATCH`] errors). Half, and the shortest recent time: a client that
+/// overslept sees a slower daemon than there is, and a pace that followed it would make it
+/// oversleep more.
+#[derive(Debug, Default)]
+struct BatchPace {
+    /// Nanoseconds per error; 0 until a batch was answered.
+    ns_per_error: Cell<f64>,
+}
+
+impl BatchPace {
+    /// How long to sleep before polling for the answer to a batch of `n` errors that could
+    /// start `waited` ago: half the expected time less `waited`, if that is worth a sleep and
+    /// the batch has at least [`PACED_BATCH`] errors.
+    fn first_sleep(&self, n: usize, waited: Duration) -> Option<Duration> {
+        if n < PACED_BATCH {
+            return None;
+        }
+        let expected = Duration::from_nanos((self.ns_per_error.get() * n as f64) as u64);
+        let sleep = (expected / 2).checked_sub(waited)?;
+        (sleep >= MIN_BATCH_SLEEP).then_some(sleep)
+    }
+
+    /// A batch of `n` errors was answered `took` after it could start: the pace follows a
+    /// faster answer at once and a slower one an eighth of the way (batches of at least
+    /// [`PACED_BATCH`] only).
+    fn answered(&self, n: usize, took: Duration) {
+        if n < PACED_BATCH {
+            return;
+        }
+        let seen = took.as_nanos() as f64 / n.max(1) as f64;
+        let pace = self.ns_per_error.get();
+        self.ns_per_error.set(if pace == 0.0 || seen < pace {
+            seen
+        } else {
+            pace + (seen - pace) / 8.0
+        });
+    }
 }
 
 impl std::fmt::Debug for Client {
@@ -734,6 +795,7 @@ impl Client {
                 count: 0,
                 requests: [empty_request(); wire::BATCH_CAPACITY],
             })),
+            pace: BatchPace::default(),
         })
     }
 
@@ -909,6 +971,9 @@ impl Client {
     /// answer and writes the request after. A request unanswered for [`RESEND_AFTER`] is
     /// waited for as a single one is: on, while the daemon runs; if it does not, the rest of
     /// the batch goes to a fresh connection (a restarted daemon), one request at a time.
+    /// While a request of at least 256 errors is computed, the client first sleeps for half
+    /// the time the daemon's recent answers suggest, so that its polling does not take a core
+    /// from the daemon's workers (`BatchPace`).
     pub fn predict_batch(&self, errors: &[f64]) -> Result<Vec<Prediction>, ClientError> {
         let k = self.info.dims.max(1);
         if errors.is_empty() || errors.len() % k != 0 {
@@ -925,11 +990,12 @@ impl Client {
             let connection = self.connection.borrow();
             let mut pending = std::collections::VecDeque::with_capacity(BATCHES_IN_FLIGHT);
             let (mut sent, mut in_flight) = (0, BATCHES_IN_FLIGHT);
+            let mut previous_answer: Option<Instant> = None;
             while answered < chunks.len() {
                 while sent < chunks.len() && pending.len() < in_flight {
                     match self.send_batch(&connection, chunks[sent]) {
                         Ok(p) => {
-                            pending.push_back(p);
+                            pending.push_back((p, Instant::now()));
                             sent += 1;
                         }
                         // A daemon that admits fewer requests in flight
@@ -939,10 +1005,19 @@ impl Client {
                         Err(e) => return Err(e),
                     }
                 }
-                let Some(front) = pending.front() else {
+                let Some((front, sent_at)) = pending.front() else {
                     break;
                 };
                 let n = chunks[answered].len() / k;
+                // The daemon answers one connection's batches in order, so this one could
+                // start when it was sent and the one before it had been answered.
+                let start = match previous_answer {
+                    Some(t) if t > *sent_at => t,
+                    _ => *sent_at,
+                };
+                if let Some(sleep) = self.pace.first_sleep(n, start.elapsed()) {
+                    std::thread::sleep(sleep);
+                }
                 let answer = self.answer(
                     &connection,
                     RESEND_AFTER,
@@ -955,6 +1030,8 @@ impl Client {
                     reconnect = true;
                     break;
                 };
+                self.pace.answered(n, start.elapsed());
+                previous_answer = Some(Instant::now());
                 out.extend(answers);
                 pending.pop_front();
                 answered += 1;
@@ -1151,4 +1228,36 @@ pub fn gaussian(
     request.mean[..k].copy_from_slice(mean);
     request.covariance[..k * k].copy_from_slice(covariance);
     Ok(request)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_batch_pace_sleeps_half_the_expected_time_and_follows_faster_answers_at_once() {
+        let pace = BatchPace::default();
+        let ms = Duration::from_millis;
+        // Nothing seen yet: no sleep.
+        assert_eq!(pace.first_sleep(512, Duration::ZERO), None);
+        // 512 errors in 1 ms: a batch of 512 sleeps 0.5 ms less what has passed.
+        pace.answered(512, ms(1));
+        let sleep = |n, waited| pace.first_sleep(n, waited).map(|d| d.as_micros());
+        assert_eq!(sleep(512, Duration::ZERO), Some(500));
+        assert_eq!(sleep(512, Duration::from_micros(300)), Some(200));
+        assert_eq!(sleep(1024, Duration::ZERO), Some(1000));
+        // Not worth a sleep: past half the expected time, or shorter than the timer slack.
+        assert_eq!(sleep(512, Duration::from_micros(600)), None);
+        assert_eq!(sleep(512, Duration::from_micros(460)), None);
+        assert_eq!(sleep(255, Duration::ZERO), None);
+        // Small batches neither sleep nor teach the pace (their fixed cost dominates).
+        pace.answered(16, ms(10));
+        assert_eq!(sleep(512, Duration::ZERO), Some(500));
+        // A slower answer (9 ms) moves the pace an eighth of the way: 2 ms per 512.
+        pace.answered(512, ms(9));
+        assert_eq!(sleep(512, Duration::ZERO), Some(1000));
+        // A faster one is taken at once.
+        pace.answered(512, Duration::from_micros(200));
+        assert_eq!(sleep(512, Duration::ZERO), Some(100));
+    }
 }
