@@ -155,6 +155,13 @@ pub const BATCHES_IN_FLIGHT: usize = 2;
 /// kernel's timer slack (50 us by default), so a shorter one would not keep to its time.
 const MIN_BATCH_SLEEP: Duration = Duration::from_micros(50);
 
+/// The longest first sleep while a batch is computed. A request holds at most 512 errors
+/// ([`wire::BATCH_CAPACITY`]), 0.15-0.25 ms of the daemon's compute in 6D on a 2-core VM
+/// (bench/README.md); one answer that came late (a daemon busy with other clients, or stalled)
+/// would otherwise make the next request sleep half of that however fast the daemon is again,
+/// and the pace only halves per answer from there.
+const MAX_BATCH_SLEEP: Duration = Duration::from_millis(1);
+
 /// The fewest errors in a batch request that [`BatchPace`] learns from and sleeps for. Below
 /// it the daemon's fixed cost per request (its wake-up, tens of microseconds) outweighs the
 /// cost per error, so a pace learned there would overstate the time of a larger batch: one
@@ -737,14 +744,14 @@ struct BatchPace {
 
 impl BatchPace {
     /// How long to sleep before polling for the answer to a batch of `n` errors that could
-    /// start `waited` ago: half the expected time less `waited`, if that is worth a sleep and
-    /// the batch has at least [`PACED_BATCH`] errors.
+    /// start `waited` ago: half the expected time less `waited`, at most [`MAX_BATCH_SLEEP`],
+    /// if that is worth a sleep and the batch has at least [`PACED_BATCH`] errors.
     fn first_sleep(&self, n: usize, waited: Duration) -> Option<Duration> {
         if n < PACED_BATCH {
             return None;
         }
         let expected = Duration::from_nanos((self.ns_per_error.get() * n as f64) as u64);
-        let sleep = (expected / 2).checked_sub(waited)?;
+        let sleep = (expected / 2).checked_sub(waited)?.min(MAX_BATCH_SLEEP);
         (sleep >= MIN_BATCH_SLEEP).then_some(sleep)
     }
 
@@ -1259,5 +1266,9 @@ mod tests {
         // A faster one is taken at once.
         pace.answered(512, Duration::from_micros(200));
         assert_eq!(sleep(512, Duration::ZERO), Some(100));
+        // One answer that came late (a stalled daemon) sleeps no longer than the cap.
+        let late = BatchPace::default();
+        late.answered(512, Duration::from_secs(1));
+        assert_eq!(late.first_sleep(512, Duration::ZERO), Some(MAX_BATCH_SLEEP));
     }
 }
