@@ -732,10 +732,10 @@ pub struct Client {
 /// preempts one of the daemon's workers. Measured on 2 cores (2026-12-18, 6D/1004, the
 /// daemon timing its own compute of each request of 512 errors): 206-235 us with a client
 /// polling every 20 us, 145-149 us with one that first slept a fixed 150 us, 129-171 us in
-/// six of seven runs with this pace (bench/README.md). So `predict_batch` first sleeps half the time it expects, then polls (requests
-/// of at least [`PACED_BATCH`] errors). Half, and the shortest recent time: a client that
-/// overslept sees a slower daemon than there is, and a pace that followed it would make it
-/// oversleep more.
+/// six of seven runs with this pace (bench/README.md). So `predict_batch` first sleeps half
+/// the time it expects, then polls (requests of at least [`PACED_BATCH`] errors). Half, and
+/// the shortest recent time: a client that overslept sees a slower daemon than there is, and
+/// a pace that followed it would make it oversleep more.
 #[derive(Debug, Default)]
 struct BatchPace {
     /// Nanoseconds per error; 0 until a batch was answered.
