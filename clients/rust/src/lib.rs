@@ -151,6 +151,13 @@ pub const YIELD_FOR: Duration = Duration::from_millis(2);
 /// `max_active_requests_per_client`, 4 by default, per service).
 pub const BATCHES_IN_FLIGHT: usize = 2;
 
+/// The pause between two polls of a waiting call once it sleeps.
+const POLL_PAUSE: Duration = Duration::from_micros(20);
+
+/// The longest pause between two polls: a call that has waited `w` pauses `w / 16` (so it
+/// notices its answer within about 6 % of the time it took), between [`POLL_PAUSE`] and this.
+const MAX_POLL_PAUSE: Duration = Duration::from_millis(1);
+
 /// The shortest first sleep worth taking while a batch is computed: a sleep overruns by the
 /// kernel's timer slack (50 us by default), so a shorter one would not keep to its time.
 const MIN_BATCH_SLEEP: Duration = Duration::from_micros(50);
@@ -644,8 +651,8 @@ fn server_nodes(service: &InfoService) -> Vec<iceoryx2::identifiers::UniqueNodeI
 
 /// Waits for `poll` to yield: spins for up to [`SPIN_FOR`] (a predict is answered within that
 /// on an idle machine), then yields the core to other threads (the daemon itself may be waiting
-/// for it when many clients share few cores) up to `yield_for`, then sleeps in short steps.
-/// `Timeout` after `timeout`.
+/// for it when many clients share few cores) up to `yield_for`, then sleeps in steps that grow
+/// with the wait ([`poll_pause`]). `Timeout` after `timeout`.
 fn wait<T, F>(timeout: Duration, yield_for: Duration, mut poll: F) -> Result<T, ClientError>
 where
     F: FnMut() -> Result<Option<T>, ClientError>,
@@ -670,9 +677,22 @@ where
         } else if waited < yield_for {
             std::thread::yield_now();
         } else {
-            std::thread::sleep(Duration::from_micros(20));
+            std::thread::sleep(poll_pause(waited));
         }
     }
+}
+
+/// The pause after a poll of a call that has waited `waited` and sleeps: a sixteenth of that,
+/// between [`POLL_PAUSE`] and [`MAX_POLL_PAUSE`].
+///
+/// Why it grows: every wake-up of a waiting client preempts one of the daemon's workers on a
+/// host with as many cores as its pool, and a probability request computes for tens to
+/// hundreds of milliseconds. Measured on 2 cores (2026-12-18, 6D/1004, 10^6 QMC points of a
+/// Gaussian through the daemon, medians of 5 calls, alternated): 354-520 ms with a pause of
+/// 20 us throughout, 301-456 ms with this one (faster in six of seven pairs); 8 192
+/// directions: 101-120 against 89-99 ms (bench/README.md).
+fn poll_pause(waited: Duration) -> Duration {
+    (waited / 16).clamp(POLL_PAUSE, MAX_POLL_PAUSE)
 }
 
 /// A batch request in flight.
@@ -1240,6 +1260,16 @@ pub fn gaussian(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_pause_between_polls_grows_with_the_wait_between_its_bounds() {
+        let us = Duration::from_micros;
+        assert_eq!(poll_pause(Duration::ZERO), POLL_PAUSE);
+        assert_eq!(poll_pause(us(200)), POLL_PAUSE);
+        assert_eq!(poll_pause(us(3_200)), us(200));
+        assert_eq!(poll_pause(Duration::from_millis(16)), MAX_POLL_PAUSE);
+        assert_eq!(poll_pause(Duration::from_secs(5)), MAX_POLL_PAUSE);
+    }
 
     #[test]
     fn a_batch_pace_sleeps_half_the_expected_time_and_follows_faster_answers_at_once() {
