@@ -49,6 +49,14 @@ MAX_BACKOFF_S = 0.2
 # once into the result instead of per request and then concatenated).
 BATCHES_IN_FLIGHT = 2
 BATCH_POLL_PAUSE_S = 2e-5
+# A waiting call polls without pause for BUSY_POLL_S (a predict is answered well within it),
+# then pauses a sixteenth of the time it has waited, between the batch pause and
+# MAX_POLL_PAUSE_S: every wake-up takes a core from the daemon's workers for a while, and a
+# probability request computes for tens to hundreds of milliseconds (2026-12-18, 2 cores,
+# 6D/1004, 10^6 QMC points through the daemon: see bench/README.md). The Rust client does the
+# same (`poll_pause`).
+BUSY_POLL_S = 2e-3
+MAX_POLL_PAUSE_S = 1e-3
 # The node name of the daemon's serving nodes (latticedb_ipc_types::DAEMON_NODE_NAME).
 DAEMON_NODE_NAME = "latticedb-daemon"
 
@@ -333,16 +341,21 @@ class Client:
 
     @staticmethod
     def _wait(pending, timeout_s, sleep_s=0.0):
-        """The response of `pending`, polled until `timeout_s`, with pauses of `sleep_s`
-        between polls if given (a batch: the daemon computes on every core meanwhile)."""
-        deadline = time.monotonic() + timeout_s
+        """The response of `pending`, polled until `timeout_s`: without pause for
+        `BUSY_POLL_S` unless `sleep_s` is given (a batch: the daemon computes on every core
+        meanwhile), then with pauses that grow with the wait (a sixteenth of it, between
+        `sleep_s` or `BATCH_POLL_PAUSE_S` and `MAX_POLL_PAUSE_S`)."""
+        started = time.monotonic()
+        deadline = started + timeout_s
         while True:
             response = pending.receive()
             if response is not None:
                 return response
-            if sleep_s:
-                time.sleep(sleep_s)
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            waited = now - started
+            if sleep_s or waited > BUSY_POLL_S:
+                time.sleep(min(max(waited / 16, sleep_s, BATCH_POLL_PAUSE_S), MAX_POLL_PAUSE_S))
+            if now > deadline:
                 raise TimeoutError(f"the daemon did not answer within {timeout_s} s")
 
     def _send_copy(self, port_kind, request_type, response_type, value, bell=None):
