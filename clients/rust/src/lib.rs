@@ -782,7 +782,7 @@ impl BatchPace {
         if n < PACED_BATCH {
             return;
         }
-        let seen = took.as_nanos() as f64 / n.max(1) as f64;
+        let seen = took.as_nanos() as f64 / n as f64;
         let pace = self.ns_per_error.get();
         self.ns_per_error.set(if pace == 0.0 || seen < pace {
             seen
@@ -1038,10 +1038,7 @@ impl Client {
                 let n = chunks[answered].len() / k;
                 // The daemon answers one connection's batches in order, so this one could
                 // start when it was sent and the one before it had been answered.
-                let start = match previous_answer {
-                    Some(t) if t > *sent_at => t,
-                    _ => *sent_at,
-                };
+                let start = previous_answer.map_or(*sent_at, |t| t.max(*sent_at));
                 if let Some(sleep) = self.pace.first_sleep(n, start.elapsed()) {
                     std::thread::sleep(sleep);
                 }
@@ -1057,8 +1054,9 @@ impl Client {
                     reconnect = true;
                     break;
                 };
-                self.pace.answered(n, start.elapsed());
-                previous_answer = Some(Instant::now());
+                let now = Instant::now();
+                self.pace.answered(n, now - start);
+                previous_answer = Some(now);
                 out.extend(answers);
                 pending.pop_front();
                 answered += 1;
