@@ -721,13 +721,144 @@ fn receive_batch(p: &PendingBatch, n: usize) -> Result<Option<Vec<Prediction>>, 
         .map(Some)
 }
 
-/// How long a wait for a batch of `n` errors busy-polls and yields: beyond a few dozen errors
-/// the daemon computes on all cores for a while, so the client sleeps early.
-fn batch_yield(n: usize) -> Duration {
-    if n > 64 {
-        SPIN_FOR
-    } else {
-        YIELD_FOR
+/// How a client waits for the answer to a batch request of more than 64 errors (smaller ones
+/// are waited for as a single predict is: [`BatchWait::Yield`]).
+///
+/// Neither way is the faster on every host, so a client measures both ([`WaitChoice`]). On a
+/// 2-core AMD EPYC VM (2026-12-17/18, bench/README.md) a client yielding its core made the
+/// daemon's own compute of 512 6D errors 237-282 us against 158-178 us for one that slept,
+/// because each return to the client preempted one of the daemon's two workers. On a 2-core
+/// Intel Xeon VM (2026-12-18) sleeping was the slow way: a sleep of 20 us lasted 55-200 us
+/// there, and a loop of batches of 256 through the daemon made 0.50-0.58 M predictions/s
+/// sleeping against 1.24-1.44 M/s yielding.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum BatchWait {
+    /// First sleep for half the time the daemon's recent answers suggest ([`BatchPace`],
+    /// requests of at least [`PACED_BATCH`] errors), then poll, sleeping between polls.
+    Sleep,
+    /// Poll, yielding the core between polls for up to [`YIELD_FOR`], as a predict does.
+    Yield,
+}
+
+impl BatchWait {
+    /// How long a wait of this kind busy-polls and yields before it sleeps between polls.
+    fn yield_for(self) -> Duration {
+        match self {
+            BatchWait::Sleep => SPIN_FOR,
+            BatchWait::Yield => YIELD_FOR,
+        }
+    }
+}
+
+/// Every this many requests of at least [`PACED_BATCH`] errors, a client waits the way it
+/// currently finds slower ([`WaitChoice`]), so that it notices when that one becomes faster (a
+/// host that got busier or quieter, another database). At most one request in this many waits
+/// the slow way. Measured on the Intel VM (2026-12-18, loops of batches of 1024): trying it
+/// every 64 requests cost a fifth of the speed of always yielding (a sleep there slowed the
+/// requests after it too); every 256, the difference was within the noise.
+const TRY_OTHER_WAIT_EVERY: u32 = 256;
+
+/// A client's first requests of at least [`PACED_BATCH`] errors wait one way and the other in
+/// turn, so that neither way is judged by one request (a connection's first is slow).
+const TRY_BOTH_WAITS_FIRST: u32 = 8;
+
+/// Which [`BatchWait`] answers this client's batch requests sooner, as it has measured: the
+/// time per error from the moment a request could start (it was sent, and the one before it
+/// was answered) to its answer, averaged over recent requests of at least [`PACED_BATCH`]
+/// errors for each way. Both ways are tried in turn first ([`TRY_BOTH_WAITS_FIRST`]), then
+/// the faster one is used, and the other every [`TRY_OTHER_WAIT_EVERY`] requests. Requests of
+/// 65 to 255 errors use the faster way and teach nothing (their time is mostly the daemon's
+/// fixed cost per request).
+#[derive(Debug, Default)]
+struct WaitChoice {
+    /// Nanoseconds per error when sleeping and when yielding; 0 until that way was tried. Each
+    /// answer moves it half the way down to a faster time, or an eighth of the way up to a
+    /// slower one counted at most double, so it follows the way's faster answers: one slow
+    /// request (the host busy for a moment) must not flip the choice for the
+    /// [`TRY_OTHER_WAIT_EVERY`] requests until the other way is tried again.
+    ns_per_error: [Cell<f64>; 2],
+    /// Requests of at least [`PACED_BATCH`] errors answered.
+    requests: Cell<u32>,
+}
+
+impl WaitChoice {
+    fn index(wait: BatchWait) -> usize {
+        match wait {
+            BatchWait::Sleep => 0,
+            BatchWait::Yield => 1,
+        }
+    }
+
+    fn seen(&self, wait: BatchWait) -> f64 {
+        self.ns_per_error[Self::index(wait)].get()
+    }
+
+    /// The faster way as measured so far: sleeping until both were tried.
+    fn faster(&self) -> BatchWait {
+        let (sleep, yielding) = (self.seen(BatchWait::Sleep), self.seen(BatchWait::Yield));
+        if sleep > 0.0 && yielding > 0.0 && yielding < sleep {
+            BatchWait::Yield
+        } else {
+            BatchWait::Sleep
+        }
+    }
+
+    /// How to wait for a request of `n` errors without trying the slower way (a request sent
+    /// again after a reconnect, which would teach nothing).
+    fn faster_for(&self, n: usize) -> BatchWait {
+        if n <= 64 {
+            BatchWait::Yield
+        } else {
+            self.faster()
+        }
+    }
+
+    /// How to wait for a request of `n` errors.
+    fn choose(&self, n: usize) -> BatchWait {
+        if n <= 64 {
+            return BatchWait::Yield;
+        }
+        if n < PACED_BATCH {
+            return self.faster();
+        }
+        let requests = self.requests.get();
+        if requests < TRY_BOTH_WAITS_FIRST {
+            return if requests % 2 == 0 {
+                BatchWait::Sleep
+            } else {
+                BatchWait::Yield
+            };
+        }
+        let faster = self.faster();
+        if requests % TRY_OTHER_WAIT_EVERY == TRY_OTHER_WAIT_EVERY - 1 {
+            match faster {
+                BatchWait::Sleep => BatchWait::Yield,
+                BatchWait::Yield => BatchWait::Sleep,
+            }
+        } else {
+            faster
+        }
+    }
+
+    /// A request of `n` errors waited for `wait`'s way was answered `took` after it could
+    /// start (requests of at least [`PACED_BATCH`] errors only).
+    fn answered(&self, wait: BatchWait, n: usize, took: Duration) {
+        if n < PACED_BATCH {
+            return;
+        }
+        let seen = took.as_nanos() as f64 / n as f64;
+        let average = &self.ns_per_error[Self::index(wait)];
+        let before = average.get();
+        // A request that took no time at all (a coarse clock) still marks the way as tried.
+        let seen = seen.max(f64::MIN_POSITIVE);
+        average.set(if before == 0.0 {
+            seen
+        } else if seen < before {
+            before - (before - seen) / 2.0
+        } else {
+            before + (seen.min(2.0 * before) - before) / 8.0
+        });
+        self.requests.set(self.requests.get().wrapping_add(1));
     }
 }
 
@@ -741,6 +872,8 @@ pub struct Client {
     batch_buffer: RefCell<Box<wire::BatchRequest>>,
     /// The daemon's pace on batches as this client has seen it.
     pace: BatchPace,
+    /// Whether this client's batches are answered sooner when it sleeps or when it yields.
+    waits: WaitChoice,
 }
 
 /// How fast the daemon answers batches, as one client sees it: the shortest recent time per
@@ -823,6 +956,7 @@ impl Client {
                 requests: [empty_request(); wire::BATCH_CAPACITY],
             })),
             pace: BatchPace::default(),
+            waits: WaitChoice::default(),
         })
     }
 
@@ -998,9 +1132,10 @@ impl Client {
     /// answer and writes the request after. A request unanswered for [`RESEND_AFTER`] is
     /// waited for as a single one is: on, while the daemon runs; if it does not, the rest of
     /// the batch goes to a fresh connection (a restarted daemon), one request at a time.
-    /// While a request of at least 256 errors is computed, the client first sleeps for half
-    /// the time the daemon's recent answers suggest, so that its polling does not take a core
-    /// from the daemon's workers (`BatchPace`).
+    /// A request of more than 64 errors is waited for the way this client has measured to be
+    /// answered sooner on its host (`WaitChoice`): sleeping first for half the time the
+    /// daemon's recent answers suggest (`BatchPace`), so that its polling does not take a core
+    /// from the daemon's workers, or polling and yielding the core where sleeps are slow.
     pub fn predict_batch(&self, errors: &[f64]) -> Result<Vec<Prediction>, ClientError> {
         let k = self.info.dims.max(1);
         if errors.is_empty() || errors.len() % k != 0 {
@@ -1039,14 +1174,17 @@ impl Client {
                 // The daemon answers one connection's batches in order, so this one could
                 // start when it was sent and the one before it had been answered.
                 let start = previous_answer.map_or(*sent_at, |t| t.max(*sent_at));
-                if let Some(sleep) = self.pace.first_sleep(n, start.elapsed()) {
-                    std::thread::sleep(sleep);
+                let wait = self.waits.choose(n);
+                if wait == BatchWait::Sleep {
+                    if let Some(sleep) = self.pace.first_sleep(n, start.elapsed()) {
+                        std::thread::sleep(sleep);
+                    }
                 }
                 let answer = self.answer(
                     &connection,
                     RESEND_AFTER,
                     self.timeout,
-                    batch_yield(n),
+                    wait.yield_for(),
                     || receive_batch(front, n),
                 )?;
                 // Unanswered by a daemon that is gone: the rest goes to a fresh connection.
@@ -1056,6 +1194,7 @@ impl Client {
                 };
                 let now = Instant::now();
                 self.pace.answered(n, now - start);
+                self.waits.answered(wait, n, now - start);
                 previous_answer = Some(now);
                 out.extend(answers);
                 pending.pop_front();
@@ -1070,7 +1209,7 @@ impl Client {
             out.extend(self.call(
                 RESEND_AFTER,
                 self.timeout,
-                batch_yield(n),
+                self.waits.faster_for(n).yield_for(),
                 |c| self.send_batch(c, chunk),
                 |p| receive_batch(p, n),
             )?);
@@ -1267,6 +1406,57 @@ mod tests {
         assert_eq!(poll_pause(us(3_200)), us(200));
         assert_eq!(poll_pause(Duration::from_millis(16)), MAX_POLL_PAUSE);
         assert_eq!(poll_pause(Duration::from_secs(5)), MAX_POLL_PAUSE);
+    }
+
+    #[test]
+    fn a_client_waits_for_batches_the_way_it_measured_faster_and_tries_the_other_now_and_then() {
+        let choice = WaitChoice::default();
+        // Small batches yield, as a predict does; larger ones sleep until both ways were tried.
+        assert_eq!(choice.choose(64), BatchWait::Yield);
+        assert_eq!(choice.choose(65), BatchWait::Sleep);
+        // One request of 512 errors with the way `choose` picks, answered in the time per error
+        // that way takes (ns); returns the way.
+        let request = |sleep_ns: u64, yield_ns: u64| {
+            let wait = choice.choose(512);
+            let ns = match wait {
+                BatchWait::Sleep => sleep_ns,
+                BatchWait::Yield => yield_ns,
+            };
+            choice.answered(wait, 512, Duration::from_nanos(512 * ns));
+            wait
+        };
+        // The first requests alternate, starting with sleeping.
+        let first: Vec<BatchWait> = (0..TRY_BOTH_WAITS_FIRST)
+            .map(|_| request(1000, 500))
+            .collect();
+        let turns = [BatchWait::Sleep, BatchWait::Yield];
+        assert!(first.iter().zip(turns.iter().cycle()).all(|(a, b)| a == b));
+        // Then the faster way, and the other once in TRY_OTHER_WAIT_EVERY requests.
+        let rest = TRY_OTHER_WAIT_EVERY - TRY_BOTH_WAITS_FIRST;
+        let ways: Vec<BatchWait> = (0..rest).map(|_| request(1000, 500)).collect();
+        assert!(ways[..rest as usize - 1]
+            .iter()
+            .all(|&w| w == BatchWait::Yield));
+        assert_eq!(ways.last(), Some(&BatchWait::Sleep));
+        assert_eq!(choice.choose(100), BatchWait::Yield);
+        assert_eq!(choice.faster_for(100), BatchWait::Yield);
+        assert_eq!(choice.faster_for(16), BatchWait::Yield);
+        // One slow answer (the host busy for a moment) does not flip the choice.
+        assert_eq!(request(1000, 20_000), BatchWait::Yield);
+        assert_eq!(request(1000, 500), BatchWait::Yield);
+        // Small batches teach nothing, however slow.
+        choice.answered(BatchWait::Yield, 100, Duration::from_secs(1));
+        assert_eq!(request(1000, 500), BatchWait::Yield);
+        // Yielding that stays slow (a host where it steals the daemon's cores) flips it, within
+        // a few dozen requests; sleeping is then used, and yielding tried now and then.
+        let flipped = (0..64).position(|_| request(1000, 3000) == BatchWait::Sleep);
+        assert!(flipped.is_some_and(|i| i > 4), "{flipped:?}");
+        let ways: Vec<BatchWait> = (0..TRY_OTHER_WAIT_EVERY)
+            .map(|_| request(1000, 3000))
+            .collect();
+        let yields = ways.iter().filter(|&&w| w == BatchWait::Yield).count();
+        assert_eq!(yields, 1);
+        assert_eq!(choice.choose(100), BatchWait::Sleep);
     }
 
     #[test]
