@@ -750,7 +750,11 @@ impl BatchWait {
     }
 }
 
-/// Every this many requests of at least [`PACED_BATCH`] errors, a client waits the way it
+/// The fewest errors in a batch request whose wait [`WaitChoice`] chooses; smaller ones are
+/// waited for as a predict is ([`BatchWait::Yield`]).
+const CHOSEN_WAIT_BATCH: usize = 65;
+
+/// Every this many requests of at least [`CHOSEN_WAIT_BATCH`] errors, a client waits the way it
 /// currently finds slower ([`WaitChoice`]), so that it notices when that one becomes faster (a
 /// host that got busier or quieter, another database). At most one request in this many waits
 /// the slow way. Measured on the Intel VM (2026-12-18, loops of batches of 1024): trying it
@@ -758,17 +762,17 @@ impl BatchWait {
 /// requests after it too); every 256, the difference was within the noise.
 const TRY_OTHER_WAIT_EVERY: u32 = 256;
 
-/// A client's first requests of at least [`PACED_BATCH`] errors wait one way and the other in
+/// A client's first requests of at least [`CHOSEN_WAIT_BATCH`] errors wait one way and the other in
 /// turn, so that neither way is judged by one request (a connection's first is slow).
 const TRY_BOTH_WAITS_FIRST: u32 = 8;
 
 /// Which [`BatchWait`] answers this client's batch requests sooner, as it has measured: the
 /// time per error from the moment a request could start (it was sent, and the one before it
-/// was answered) to its answer, averaged over recent requests of at least [`PACED_BATCH`]
-/// errors for each way. Both ways are tried in turn first ([`TRY_BOTH_WAITS_FIRST`]), then
-/// the faster one is used, and the other every [`TRY_OTHER_WAIT_EVERY`] requests. Requests of
-/// 65 to 255 errors use the faster way and teach nothing (their time is mostly the daemon's
-/// fixed cost per request).
+/// was answered) to its answer, averaged over recent requests of at least
+/// [`CHOSEN_WAIT_BATCH`] errors for each way. Both ways are tried in turn first
+/// ([`TRY_BOTH_WAITS_FIRST`]), then the faster one is used, and the other every
+/// [`TRY_OTHER_WAIT_EVERY`] requests. Per error, so that requests of different sizes count
+/// alike; a client mixing sizes compares ways on a mix, which is what it sends.
 #[derive(Debug, Default)]
 struct WaitChoice {
     /// Nanoseconds per error when sleeping and when yielding; 0 until that way was tried. Each
@@ -777,7 +781,7 @@ struct WaitChoice {
     /// request (the host busy for a moment) must not flip the choice for the
     /// [`TRY_OTHER_WAIT_EVERY`] requests until the other way is tried again.
     ns_per_error: [Cell<f64>; 2],
-    /// Requests of at least [`PACED_BATCH`] errors answered.
+    /// Requests of at least [`CHOSEN_WAIT_BATCH`] errors answered.
     requests: Cell<u32>,
 }
 
@@ -806,7 +810,7 @@ impl WaitChoice {
     /// How to wait for a request of `n` errors without trying the slower way (a request sent
     /// again after a reconnect, which would teach nothing).
     fn faster_for(&self, n: usize) -> BatchWait {
-        if n <= 64 {
+        if n < CHOSEN_WAIT_BATCH {
             BatchWait::Yield
         } else {
             self.faster()
@@ -815,11 +819,8 @@ impl WaitChoice {
 
     /// How to wait for a request of `n` errors.
     fn choose(&self, n: usize) -> BatchWait {
-        if n <= 64 {
+        if n < CHOSEN_WAIT_BATCH {
             return BatchWait::Yield;
-        }
-        if n < PACED_BATCH {
-            return self.faster();
         }
         let requests = self.requests.get();
         if requests < TRY_BOTH_WAITS_FIRST {
@@ -841,9 +842,9 @@ impl WaitChoice {
     }
 
     /// A request of `n` errors waited for `wait`'s way was answered `took` after it could
-    /// start (requests of at least [`PACED_BATCH`] errors only).
+    /// start (requests of at least [`CHOSEN_WAIT_BATCH`] errors only).
     fn answered(&self, wait: BatchWait, n: usize, took: Duration) {
-        if n < PACED_BATCH {
+        if n < CHOSEN_WAIT_BATCH {
             return;
         }
         let seen = took.as_nanos() as f64 / n as f64;
@@ -1411,8 +1412,9 @@ mod tests {
     #[test]
     fn a_client_waits_for_batches_the_way_it_measured_faster_and_tries_the_other_now_and_then() {
         let choice = WaitChoice::default();
-        // Small batches yield, as a predict does; larger ones sleep until both ways were tried.
+        // Small batches yield, as a predict does; larger ones try sleeping first.
         assert_eq!(choice.choose(64), BatchWait::Yield);
+        assert_eq!(choice.faster_for(65), BatchWait::Sleep);
         assert_eq!(choice.choose(65), BatchWait::Sleep);
         // One request of 512 errors with the way `choose` picks, answered in the time per error
         // that way takes (ns); returns the way.
@@ -1438,14 +1440,13 @@ mod tests {
             .iter()
             .all(|&w| w == BatchWait::Yield));
         assert_eq!(ways.last(), Some(&BatchWait::Sleep));
-        assert_eq!(choice.choose(100), BatchWait::Yield);
         assert_eq!(choice.faster_for(100), BatchWait::Yield);
         assert_eq!(choice.faster_for(16), BatchWait::Yield);
         // One slow answer (the host busy for a moment) does not flip the choice.
         assert_eq!(request(1000, 20_000), BatchWait::Yield);
         assert_eq!(request(1000, 500), BatchWait::Yield);
         // Small batches teach nothing, however slow.
-        choice.answered(BatchWait::Yield, 100, Duration::from_secs(1));
+        choice.answered(BatchWait::Yield, 64, Duration::from_secs(1));
         assert_eq!(request(1000, 500), BatchWait::Yield);
         // Yielding that stays slow (a host where it steals the daemon's cores) flips it, within
         // a few dozen requests; sleeping is then used, and yielding tried now and then.
@@ -1456,7 +1457,7 @@ mod tests {
             .collect();
         let yields = ways.iter().filter(|&&w| w == BatchWait::Yield).count();
         assert_eq!(yields, 1);
-        assert_eq!(choice.choose(100), BatchWait::Sleep);
+        assert_eq!(choice.faster_for(100), BatchWait::Sleep);
     }
 
     #[test]
