@@ -762,8 +762,8 @@ const CHOSEN_WAIT_BATCH: usize = 65;
 /// requests after it too); every 256, the difference was within the noise.
 const TRY_OTHER_WAIT_EVERY: u32 = 256;
 
-/// A client's first requests of at least [`CHOSEN_WAIT_BATCH`] errors wait one way and the other in
-/// turn, so that neither way is judged by one request (a connection's first is slow).
+/// A client's first requests of at least [`CHOSEN_WAIT_BATCH`] errors wait one way and the
+/// other in turn, so that neither way is judged by one request (a connection's first is slow).
 const TRY_BOTH_WAITS_FIRST: u32 = 8;
 
 /// Which [`BatchWait`] answers this client's batch requests sooner, as it has measured: the
