@@ -13,8 +13,9 @@
 //!   writing the file in place (`cp new.ldb served.ldb` does that), truncating or deleting it
 //!   afterwards cannot change or take away what a reader uses (no SIGBUS, no torn answers). A
 //!   change *while* the copy is taken is caught by the checksums or the length check. The cost
-//!   is one copy: the file's size in memory (6D/1004: see `benches/locate.rs`) and the time to
-//!   read it;
+//!   is one copy: the file's size in memory, rounded up to 2 MiB for a file of 2 MiB or more
+//!   so that it can sit on huge pages (see `Snapshot`; 6D/1004: see `benches/locate.rs`), and
+//!   the time to read it;
 //! - every section's checksum, then the content's invariants (the cells' structure and geometry,
 //!   the rays' boundaries, the radial grid against D and epsilon, the metadata against the
 //!   header) are checked before a [`Database`] exists; its accessors never fail.
@@ -258,16 +259,72 @@ fn simulations(flags: &[u32], refinement: Option<&Refinement>) -> u64 {
     }
 }
 
-/// Asks for transparent huge pages on a snapshot before it is filled: a 6D database spans
-/// thousands of 4 KiB pages, more than the TLB holds, and every walk step lands on a random
-/// one. Only advice: where the kernel says no (THP disabled, other systems) nothing changes.
-fn advise_huge_pages(map: &MmapMut) {
-    #[cfg(target_os = "linux")]
-    {
-        let _ = map.advise(memmap2::Advice::HugePage);
+/// The size of a transparent huge page on x86_64 and most aarch64 kernels.
+const HUGE_PAGE: usize = 2 << 20;
+
+/// A snapshot's memory: private anonymous pages holding a file's `len` bytes from `start`,
+/// which lies on a huge-page boundary when the file is at least a huge page long.
+///
+/// Why the boundary: a 6D database spans thousands of 4 KiB pages, more than the TLB holds,
+/// and every walk step lands on a random one; under a VM each TLB miss is a two-level page
+/// walk. The kernel backs with huge pages only the aligned 2 MiB blocks that lie wholly inside
+/// a mapping, and an anonymous mapping starts wherever the kernel puts it: a 6.65 MB snapshot
+/// mapped as is got two huge pages and 2.4 MB of small ones (`/proc/PID/smaps`, 2026-12-18).
+/// So a large file's mapping is made one huge page longer than its length rounded up to huge
+/// pages, and the file starts at the first boundary inside it. The pages before that boundary
+/// are never touched (no memory), and those after the file's end fill its last huge page.
+/// Only advice: where the kernel says no (THP disabled, other systems) nothing changes.
+struct Snapshot {
+    map: MmapMut,
+    start: usize,
+    len: usize,
+}
+
+impl Snapshot {
+    fn new(len: usize) -> std::io::Result<Snapshot> {
+        if len < HUGE_PAGE || !cfg!(target_os = "linux") {
+            return Ok(Snapshot {
+                map: MmapMut::map_anon(len)?,
+                start: 0,
+                len,
+            });
+        }
+        let rounded = len.div_ceil(HUGE_PAGE) * HUGE_PAGE;
+        let map = MmapMut::map_anon(rounded + HUGE_PAGE)?;
+        let start = (HUGE_PAGE - map.as_ptr() as usize % HUGE_PAGE) % HUGE_PAGE;
+        #[cfg(target_os = "linux")]
+        let _ = map.advise_range(memmap2::Advice::HugePage, start, rounded);
+        Ok(Snapshot { map, start, len })
     }
-    #[cfg(not(target_os = "linux"))]
-    let _ = map;
+
+    /// The file's bytes, to fill.
+    fn bytes_mut(&mut self) -> &mut [u8] {
+        &mut self.map[self.start..self.start + self.len]
+    }
+
+    /// Made read-only, for a [`Database`] to hold.
+    fn freeze(self) -> std::io::Result<Frozen> {
+        Ok(Frozen {
+            map: self.map.make_read_only()?,
+            start: self.start,
+            len: self.len,
+        })
+    }
+}
+
+/// A [`Snapshot`] made read-only.
+#[derive(Debug)]
+struct Frozen {
+    map: Mmap,
+    start: usize,
+    len: usize,
+}
+
+impl std::ops::Deref for Frozen {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        &self.map[self.start..self.start + self.len]
+    }
 }
 
 /// Writes `contents` to `path` atomically: a temporary file in the same directory, fsync, rename
@@ -397,7 +454,7 @@ pub fn open_regular(path: &Path) -> Result<(File, u64), DbError> {
 #[derive(Debug)]
 pub struct Database {
     path: PathBuf,
-    map: Mmap,
+    map: Frozen,
     plan: Plan,
     metadata: Metadata,
     /// [`crate::radial::min_success_radius`] of the recorded rays, computed once at open so
@@ -422,10 +479,10 @@ impl Database {
         })?;
         let plan = format::plan(&path, &prefix, len)?;
         // The private copy: anonymous memory, filled from the file, then read-only.
-        let mut map = MmapMut::map_anon(len as usize).map_err(io)?;
-        advise_huge_pages(&map);
-        map[..prefix.len()].copy_from_slice(&prefix);
-        file.read_exact(&mut map[prefix.len()..])
+        let mut snapshot = Snapshot::new(len as usize).map_err(io)?;
+        let bytes = snapshot.bytes_mut();
+        bytes[..prefix.len()].copy_from_slice(&prefix);
+        file.read_exact(&mut bytes[prefix.len()..])
             .map_err(|e| match e.kind() {
                 std::io::ErrorKind::UnexpectedEof => changed(),
                 _ => io(e),
@@ -434,7 +491,7 @@ impl Database {
         if file.read(&mut more).map_err(io)? != 0 {
             return Err(changed());
         }
-        let map = map.make_read_only().map_err(io)?;
+        let map = snapshot.freeze().map_err(io)?;
         format::check_sections(&path, &plan, &map)?;
         if format::plan(&path, &map[..prefix.len()], len)?.header != plan.header {
             return Err(changed());
@@ -452,15 +509,14 @@ impl Database {
         };
         let prefix = &bytes[..bytes.len().min(format::first_section())];
         let plan = format::plan(&path, prefix, bytes.len() as u64)?;
-        let mut map = MmapMut::map_anon(bytes.len()).map_err(io)?;
-        advise_huge_pages(&map);
-        map.copy_from_slice(bytes);
-        let map = map.make_read_only().map_err(io)?;
+        let mut snapshot = Snapshot::new(bytes.len()).map_err(io)?;
+        snapshot.bytes_mut().copy_from_slice(bytes);
+        let map = snapshot.freeze().map_err(io)?;
         format::check_sections(&path, &plan, &map)?;
         Database::from_snapshot(path, map, plan)
     }
 
-    fn from_snapshot(path: PathBuf, map: Mmap, plan: Plan) -> Result<Database, DbError> {
+    fn from_snapshot(path: PathBuf, map: Frozen, plan: Plan) -> Result<Database, DbError> {
         let (start, end) = plan.range(Section::Metadata);
         let metadata: Metadata =
             serde_json::from_slice(&map[start..end]).map_err(|e| DbError::BadContent {
@@ -660,5 +716,30 @@ impl Database {
             offsets: self.slice(Section::RayOffsets),
             boundaries: self.slice::<Boundary>(Section::Boundaries),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_large_snapshot_starts_on_a_huge_page_boundary_and_holds_exactly_the_file() {
+        let len = 3 * HUGE_PAGE + 12_345;
+        let mut snapshot = Snapshot::new(len).unwrap();
+        let bytes = snapshot.bytes_mut();
+        assert_eq!(bytes.len(), len);
+        if cfg!(target_os = "linux") {
+            assert_eq!(bytes.as_ptr() as usize % HUGE_PAGE, 0);
+        }
+        for (i, b) in bytes.iter_mut().enumerate() {
+            *b = i as u8;
+        }
+        let frozen = snapshot.freeze().unwrap();
+        assert_eq!(frozen.len(), len);
+        assert!(frozen.iter().enumerate().all(|(i, &b)| b == i as u8));
+        // A small file is mapped as it is: the padding would cost more than its TLB entries.
+        let small = Snapshot::new(4096).unwrap();
+        assert_eq!((small.start, small.len, small.map.len()), (0, 4096, 4096));
     }
 }
