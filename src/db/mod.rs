@@ -282,18 +282,26 @@ struct Snapshot {
 
 impl Snapshot {
     fn new(len: usize) -> std::io::Result<Snapshot> {
-        if len < HUGE_PAGE || !cfg!(target_os = "linux") {
-            return Ok(Snapshot {
-                map: MmapMut::map_anon(len)?,
-                start: 0,
-                len,
-            });
-        }
-        let rounded = len.div_ceil(HUGE_PAGE) * HUGE_PAGE;
-        let map = MmapMut::map_anon(rounded + HUGE_PAGE)?;
+        let padded = len
+            .checked_next_multiple_of(HUGE_PAGE)
+            .and_then(|rounded| Some((rounded, rounded.checked_add(HUGE_PAGE)?)));
+        let (rounded, mapped) = match padded {
+            Some(sizes) if len >= HUGE_PAGE && cfg!(target_os = "linux") => sizes,
+            // Small, or so large that the padding overflows (the kernel refuses it anyway).
+            _ => {
+                return Ok(Snapshot {
+                    map: MmapMut::map_anon(len)?,
+                    start: 0,
+                    len,
+                })
+            }
+        };
+        let map = MmapMut::map_anon(mapped)?;
         let start = (HUGE_PAGE - map.as_ptr() as usize % HUGE_PAGE) % HUGE_PAGE;
         #[cfg(target_os = "linux")]
         let _ = map.advise_range(memmap2::Advice::HugePage, start, rounded);
+        #[cfg(not(target_os = "linux"))]
+        let _ = rounded;
         Ok(Snapshot { map, start, len })
     }
 
@@ -741,5 +749,7 @@ mod tests {
         // A small file is mapped as it is: the padding would cost more than its TLB entries.
         let small = Snapshot::new(4096).unwrap();
         assert_eq!((small.start, small.len, small.map.len()), (0, 4096, 4096));
+        // A length whose padding would overflow is an error from the kernel, not a panic.
+        assert!(Snapshot::new(usize::MAX - 10).is_err());
     }
 }
