@@ -12,6 +12,7 @@
 //! subcommands (`serve-daemon`, `serve-floor`, `serve-uds`).
 
 mod c_client;
+mod fingerprint;
 mod floor;
 mod latency;
 mod memory;
@@ -63,6 +64,8 @@ enum Command {
     Refining(refining::RefiningArgs),
     /// A gauge of the host: load latency by working-set size (pointer chase).
     Memory(memory::MemoryArgs),
+    /// A hash of every answer on each database, to show a change keeps the same bits.
+    Fingerprint(fingerprint::FingerprintArgs),
     /// (internal) The daemon, pinned, serving FILES.
     #[command(hide = true)]
     ServeDaemon {
@@ -118,6 +121,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Throughput(args) => throughput::run(&args),
         Command::Refining(args) => refining::run(&args),
         Command::Memory(args) => memory::run(&args),
+        Command::Fingerprint(args) => fingerprint::run(&args),
         Command::ServeDaemon {
             wait,
             refine,
