@@ -32,7 +32,7 @@ pub struct ValidateParams {
     /// compared on the same held-out perturbations without simulating them again.
     pub truth: Option<std::path::PathBuf>,
     /// The boundary verdict reads the corners at `r sum(w)^corner_exponent` (0: at `r`, the
-    /// default; for measuring the rule, see [`Predictor::with_corner_exponent`]).
+    /// default; for measuring the rule, see [`Predictor::boundary_at_corner_exponent`]).
     pub corner_exponent: f64,
 }
 
@@ -342,12 +342,11 @@ pub fn validate(
     };
     bar.finish_and_clear();
     let simulation_seconds = started.elapsed().as_secs_f64();
-    let base = Predictor::new(db).with_corner_exponent(params.corner_exponent);
+    let base = Predictor::new(db);
     let model = base
         .fit_smooth()
         .map_err(|e| ValidateError::BadParams(format!("the smooth boundary: {e}")))?;
     let predictor = base.with_smooth(&model);
-    let at_own_radius = base.with_outputs_at_own_radius(true);
     let mut perturbations = Vec::with_capacity(errors.len());
     let mut confusions = [Confusion::default(); Verdict::ALL.len()];
     let mut beyond = 0;
@@ -358,11 +357,23 @@ pub fn validate(
         let (p, e_y) = predictor.predict(&error)?;
         let is_beyond = p.status == Status::Unknown;
         beyond += is_beyond as usize;
+        let boundary = if params.corner_exponent == 0.0 {
+            p.verdict(Verdict::Boundary)
+        } else {
+            base.boundary_at_corner_exponent(&error, params.corner_exponent)?
+        };
         for (c, v) in confusions.iter_mut().zip(Verdict::ALL) {
-            c.add(p.verdict(v), success);
+            c.add(
+                if v == Verdict::Boundary {
+                    boundary
+                } else {
+                    p.verdict(v)
+                },
+                success,
+            );
         }
         if success && !is_beyond && !p.e_y_extrapolated && output.len() == m {
-            let (_, own) = at_own_radius.predict(&error)?;
+            let own = base.e_y_at_own_radius(&error)?;
             for i in 0..m {
                 squares.0[i] += (e_y[i] - output[i]).powi(2);
                 squares.1[i] += (own[i] - output[i]).powi(2);
@@ -375,7 +386,7 @@ pub fn validate(
             success,
             flags,
             predicted_cautious: p.verdict(Verdict::Cautious),
-            predicted_boundary: p.verdict(Verdict::Boundary),
+            predicted_boundary: boundary,
             predicted_conservative: p.verdict(Verdict::Conservative),
             predicted_interpolated: p.verdict(Verdict::Interpolated),
             predicted_optimistic: p.verdict(Verdict::Optimistic),
