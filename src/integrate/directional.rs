@@ -1,0 +1,151 @@
+//! The directional estimator (Gaussians only): whitened directions, each ray marched and its
+//! changes of verdict bisected, the chi-square mass of its successful stretches summed.
+
+use rayon::prelude::*;
+use statrs::distribution::{ChiSquared, ContinuousCDF};
+
+use super::quantile::normal_quantiles;
+use super::sobol::{replicate_layout, replicate_seed, SobolSequence};
+use super::tally::{summarise, State, Tally};
+use super::{
+    Estimator, Gaussian, Integral, IntegrateError, IntegrationParams, Verdict, CHUNK, MAX_RAY_STEPS,
+};
+use crate::lattice::MAX_DIMS;
+use crate::predict::{PredictError, Predictor};
+
+pub(super) fn directional(
+    predictor: &Predictor<'_>,
+    gaussian: &Gaussian,
+    params: &IntegrationParams,
+) -> Result<Integral, IntegrateError> {
+    let k = predictor.dims();
+    let chi2 = ChiSquared::new(k as f64).expect("k >= 1");
+    let rays = Rays {
+        predictor,
+        gaussian,
+        verdict: params.verdict,
+        // Beyond this whitened radius the remaining mass (1e-12) is negligible.
+        t_max: chi2.inverse_cdf(1.0 - 1e-12).sqrt(),
+        chi2,
+    };
+    let (replicates, per) = replicate_layout(params.samples);
+    let chunks = per.div_ceil(CHUNK);
+    let sums: Vec<(usize, Tally, usize)> = (0..replicates * chunks)
+        .into_par_iter()
+        .map(|task| {
+            let (r, c) = (task / chunks, task % chunks);
+            let sequence = SobolSequence::new(replicate_seed(params.seed, r));
+            let mut u = [0.0; MAX_DIMS];
+            let mut v = [0.0; MAX_DIMS];
+            let mut tally = Tally::default();
+            let mut evaluations = 0usize;
+            for i in c * CHUNK..((c + 1) * CHUNK).min(per) {
+                // A uniform direction: a normalised standard normal vector.
+                sequence.point(i, &mut u[..k]);
+                normal_quantiles(&u[..k], &mut v[..k]);
+                let mut norm = 0.0;
+                for vd in &v[..k] {
+                    norm += vd * vd;
+                }
+                let norm = norm.sqrt();
+                for vd in v[..k].iter_mut() {
+                    *vd /= norm;
+                }
+                tally = tally.plus(rays.mass(&v[..k], &mut evaluations)?);
+            }
+            Ok((r, tally, evaluations))
+        })
+        .collect::<Result<_, PredictError>>()?;
+    let mut tallies = vec![Tally::default(); replicates];
+    let mut evaluations = 0;
+    for (r, t, e) in sums {
+        tallies[r] = tallies[r].plus(t.scaled(1.0 / per as f64));
+        evaluations += e;
+    }
+    Ok(summarise(
+        &tallies,
+        replicates * per,
+        evaluations,
+        Estimator::Directional,
+    ))
+}
+
+/// What every ray of one integration shares.
+struct Rays<'a, 'p> {
+    predictor: &'a Predictor<'p>,
+    gaussian: &'a Gaussian,
+    verdict: Verdict,
+    chi2: ChiSquared,
+    t_max: f64,
+}
+
+impl Rays<'_, '_> {
+    /// The chi-square mass of each state along the whitened unit direction `v`, counting the
+    /// evaluations into `evaluations`.
+    fn mass(&self, v: &[f64], evaluations: &mut usize) -> Result<Tally, PredictError> {
+        let (predictor, gaussian, t_max) = (self.predictor, self.gaussian, self.t_max);
+        let k = v.len();
+        let scales = predictor.scales();
+        // Physical displacement per unit of whitened radius, and its scaled length.
+        let mut a = [0.0; MAX_DIMS];
+        let mut step = [0.0; MAX_DIMS];
+        gaussian.transform(v, &mut a[..k]);
+        let mean = gaussian.mean();
+        for d in 0..k {
+            step[d] = a[d] - mean[d];
+        }
+        let speed = (0..k)
+            .map(|d| (step[d] / scales[d]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        let h = (0.25 * predictor.epsilon() / speed).max(t_max / MAX_RAY_STEPS as f64);
+        let mut line = predictor.line(&mean[..k], &step[..k])?;
+        let mut state_at = |t: f64| -> Result<State, PredictError> {
+            *evaluations += 1;
+            let (v, _) = predictor.verdicts_on_line(&mut line, t)?;
+            Ok(State::of(&v, self.verdict))
+        };
+        let mass = |t: f64| self.chi2.cdf(t * t);
+        let mut ray = Tally::default();
+        let mut t0 = 0.0;
+        let mut s0 = state_at(0.0)?;
+        let mut from = 0.0;
+        let mut seen_inside = !s0.has(State::BEYOND);
+        let mut changes = 0usize;
+        while t0 < t_max {
+            let t1 = (t0 + h).min(t_max);
+            let s1 = state_at(t1)?;
+            if s1 != s0 && changes < MAX_RAY_STEPS {
+                // Bisect the first change of any verdict to 1e-10 of the whitened radius, then
+                // go on from it (another may follow within the step).
+                changes += 1;
+                let (mut lo, mut hi) = (t0, t1);
+                let mut s_hi = s1;
+                while hi - lo > 1e-10 * t_max {
+                    let mid = 0.5 * (lo + hi);
+                    let s_mid = state_at(mid)?;
+                    if s_mid == s0 {
+                        lo = mid;
+                    } else {
+                        hi = mid;
+                        s_hi = s_mid;
+                    }
+                }
+                ray.add(s0, mass(hi) - mass(from));
+                from = hi;
+                s0 = s_hi;
+                t0 = hi;
+            } else {
+                t0 = t1;
+            }
+            if !s0.has(State::BEYOND) {
+                seen_inside = true;
+            } else if seen_inside {
+                // The sampled region is a ball: once a line has left it, it never comes back.
+                break;
+            }
+        }
+        ray.add(s0, 1.0 - mass(from));
+        Ok(ray)
+    }
+}
