@@ -1,6 +1,6 @@
 //! Refinement by any simulator: the ask/tell files and the JSON-lines simulator protocol.
 //!
-//! A refinement is a sequence of *steps* ([`crate::sampler`]): a batch of independent points,
+//! A refinement is a sequence of *steps* ([`crate::refine`]): a batch of independent points,
 //! planned from the file alone, whose outcomes land as one new generation. Everything here
 //! hands those points to something other than a built-in subtask:
 //!
@@ -34,9 +34,7 @@ use std::sync::Mutex;
 use serde::{Deserialize, Serialize};
 
 use crate::db::{self, Contents, Database, DbError};
-use crate::sampler::{
-    apply_step, budget_left, plan_step, Planned, RefineError, RefineParams, Step,
-};
+use crate::refine::{apply_step, budget_left, plan_step, Planned, RefineError, RefineParams, Step};
 use crate::subtask::{ErrorAxis, Outcome, OutputAxis, StatusFlags, Subtask, SubtaskError};
 
 /// The format tag of an ask file's first line.

@@ -20,7 +20,7 @@
 //! - [`predict`]: the success verdicts and the output error for any input error;
 //! - [`integrate`]: the success probability for an error density (paper eq. 5), with its
 //!   standard error and bracket;
-//! - [`sampler`]: refinement with more simulations where they change answers most;
+//! - [`refine`]: refinement with more simulations where they change answers most;
 //! - [`validate`] and [`plot`]: the paper's validation against real simulations, with pictures;
 //! - [`external`]: refinement by any simulator: ask/tell files and the JSON-lines simulator
 //!   protocol;
@@ -43,7 +43,7 @@ pub mod plan;
 pub mod plot;
 pub mod predict;
 pub mod radial;
-pub mod sampler;
+pub mod refine;
 pub mod smooth;
 pub mod subtask;
 pub mod validate;

@@ -3,7 +3,7 @@
 //! layout*), and what the samples of one ray say about success (its *boundaries*).
 //!
 //! Every module that reads or writes samples (build, plan/import, criterion, predict, the
-//! sampler, the file format) goes through this one, so the layout is written down once:
+//! refinement, the file format) goes through this one, so the layout is written down once:
 //!
 //! - index 0 is the origin, shared by every ray;
 //! - step `i` (1-based) of direction `k` is index `1 + k * steps + (i - 1)`, at scaled radius

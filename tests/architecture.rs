@@ -15,7 +15,7 @@ const LAYERS: &[&[&str]] = &[
     &["criterion", "smooth"],
     &["predict"],
     &["integrate"],
-    &["sampler", "validate"],
+    &["refine", "validate"],
     &["plot", "wire", "external"],
     &["daemon"],
     &["fuzzing"],

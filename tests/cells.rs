@@ -529,7 +529,7 @@ fn walk_equals_brute_force_on_refined_lattices() {
     use latticedb::build::build;
     use latticedb::db::{self, Database};
     use latticedb::radial::RadialSchedule;
-    use latticedb::sampler::{refine_file, RefineParams};
+    use latticedb::refine::{refine_file, RefineParams};
     use latticedb::subtask::analytic::Star;
     let dir = tempfile::tempdir().unwrap();
     for (dims, set, budget) in [

@@ -370,7 +370,7 @@ fn a_replaced_database_is_swapped_in_between_requests() {
     let client = daemon.connect();
     let e = [0.01, 0.0];
     assert_eq!(client.predict(&e).unwrap().generation, 1);
-    // A new generation written atomically over the served file, as the sampler will.
+    // A new generation written atomically over the served file, as refinement does.
     let db = Database::open(&daemon.path).unwrap();
     let mut contents = db::Contents::from_database(&db);
     contents.metadata.generation = 2;

@@ -139,7 +139,7 @@ fn run(cli: Cli) -> Result<()> {
                 watch_interval: Duration::from_secs(1),
                 refine: refine.then(|| latticedb::daemon::RefineConfig {
                     threads: 1,
-                    params: latticedb::sampler::RefineParams {
+                    params: latticedb::refine::RefineParams {
                         max_simulations: 1_000_000,
                         ..Default::default()
                     },

@@ -1,4 +1,4 @@
-//! The `refine` command: the background sampler, standalone, with a progress bar; by a
+//! The `refine` command: refinement, standalone, with a progress bar; by a
 //! persistent external simulator (`--simulator`); or one step at a time for any simulator or a
 //! cluster (`--ask`, `--tell`).
 
@@ -67,7 +67,7 @@ pub(crate) struct RefineArgs {
 pub(crate) fn refine_command(args: &RefineArgs) -> Result<()> {
     use indicatif::{ProgressBar, ProgressStyle};
     use latticedb::external::{self, Asked, ExternalSimulator, Told};
-    use latticedb::sampler::{refine_file, RefineParams};
+    use latticedb::refine::{refine_file, RefineParams};
     let database = Database::open(&args.file)?;
     let meta = database.metadata().clone();
     if !(args.growth.is_finite() && args.growth > 0.0) {

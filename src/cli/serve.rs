@@ -126,7 +126,7 @@ pub(crate) fn serve_command(args: &ServeArgs) -> Result<()> {
         watch_interval: Duration::from_millis(args.watch_interval_ms.max(10)),
         refine: args.refine.then(|| daemon::RefineConfig {
             threads: args.refine_threads.max(1),
-            params: latticedb::sampler::RefineParams {
+            params: latticedb::refine::RefineParams {
                 max_simulations: args.refine_max_simulations,
                 tolerance: args.refine_tolerance,
                 sigma: (!args.refine_sigma.is_empty()).then(|| args.refine_sigma.clone()),

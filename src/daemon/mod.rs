@@ -8,7 +8,7 @@
 //! mode the daemon sleeps until there is work.
 //!
 //! Parts: [`answers`] turns a request into its response (pure, unit-tested), `ports` moves them
-//! through iceoryx2, `refiner` refines the served files in the background; this module starts
+//! through iceoryx2, `refine` refines the served files in the background; this module starts
 //! and stops the threads and watches the files.
 //!
 //! Threads: one answers info, predict and batch requests of every database; another answers
@@ -22,7 +22,6 @@
 //! place, truncating or deleting it changes no answer; only a valid replacement is swapped in,
 //! and an unusable one is logged once per change of the file.
 
-use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, RwLock};
@@ -35,7 +34,7 @@ use tracing::{info, warn};
 pub mod answers;
 mod cleanup;
 mod ports;
-mod refiner;
+mod refine;
 
 pub use answers::Loaded;
 use ports::Role;
@@ -105,7 +104,7 @@ pub struct RefineConfig {
     /// Simulation threads (niced to the lowest priority, so serving keeps its cores).
     pub threads: usize,
     /// Budget, tolerance and growth, per file.
-    pub params: crate::sampler::RefineParams,
+    pub params: crate::refine::RefineParams,
 }
 
 /// Why the daemon could not start or stopped.
@@ -201,13 +200,6 @@ pub fn database_name(path: &Path) -> String {
         .unwrap_or_default()
 }
 
-/// What identifies a file version on disk (a rename gives a new inode). Never opens the file
-/// (a FIFO renamed over a served file must not block the watcher).
-fn stamp(path: &Path) -> Option<(u64, u64, i64, i64)> {
-    let m = std::fs::metadata(path).ok()?;
-    Some((m.ino(), m.len(), m.mtime(), m.mtime_nsec()))
-}
-
 /// Runs the daemon until SIGINT or SIGTERM (or `stop` is set), then returns after the serving
 /// threads have finished their current requests.
 pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonError> {
@@ -225,7 +217,7 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
         if served.iter().any(|s: &Arc<Served>| s.name == name) {
             return Err(DaemonError::DuplicateName(name));
         }
-        stamps.push(stamp(path));
+        stamps.push(crate::db::stamp(path));
         let db = Database::open(path)?;
         info!(name, path = %path.display(), generation = db.generation(), dims = db.dims(), "serving");
         served.push(Arc::new(Served {
@@ -300,9 +292,9 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
         let (files, stop, refine) = (config.files.clone(), Arc::clone(&stop), refine.clone());
         std::thread::Builder::new()
             .name("latticedb-refine".into())
-            .spawn(move || refiner::refine_in_background(&files, &refine, &stop))
+            .spawn(move || refine::refine_in_background(&files, &refine, &stop))
             .map_err(|source| DaemonError::System {
-                context: "spawning the refiner",
+                context: "spawning the background refinement",
                 source,
             })?;
     }
@@ -310,7 +302,7 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
     let mut last_check = Instant::now();
     let mut last_cleanup = Instant::now();
     // The version of each file last found unusable, so that it is logged once, not every tick.
-    let mut refused: Vec<Option<(u64, u64, i64, i64)>> = vec![None; served.len()];
+    let mut refused: Vec<Option<crate::db::FileStamp>> = vec![None; served.len()];
     while !stop.load(Ordering::SeqCst) {
         std::thread::sleep(Duration::from_millis(20));
         if last_cleanup.elapsed() >= Duration::from_secs(1) {
@@ -324,7 +316,7 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
         }
         last_check = Instant::now();
         for ((s, old), refused) in served.iter().zip(stamps.iter_mut()).zip(refused.iter_mut()) {
-            let new = stamp(&s.path);
+            let new = crate::db::stamp(&s.path);
             if new.is_none() || new == *old || new == *refused {
                 continue;
             }

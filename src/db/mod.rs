@@ -25,6 +25,7 @@
 
 pub mod format;
 pub mod metadata;
+pub mod refinement;
 pub mod upgrade;
 
 use std::fs::{self, File};
@@ -39,7 +40,8 @@ use crate::radial::{Boundary, RadialSchedule, Rays, RaysRef, SampleLayout};
 use crate::subtask::StatusFlags;
 
 pub use format::{encode, Section, FORMAT_VERSION, MAGIC, SECTION_ALIGN};
-pub use metadata::{Metadata, Refinement, RefinementRound};
+pub use metadata::Metadata;
+pub use refinement::{Refinement, RefinementRound};
 
 use format::Plan;
 
@@ -211,6 +213,15 @@ impl Contents {
     pub fn simulations(&self) -> u64 {
         simulations(&self.flags, self.metadata.refinement.as_ref())
     }
+
+    /// Unit scales (physical per lattice unit), one per error coordinate.
+    pub fn scales(&self) -> Vec<f64> {
+        self.metadata
+            .error_axes
+            .iter()
+            .map(|a| a.physical_per_lattice_unit)
+            .collect()
+    }
 }
 
 /// An output error as the file stores it: rounded to the nearest f32, or `None` where it is not
@@ -341,6 +352,29 @@ impl std::ops::Deref for Frozen {
 pub fn write_atomic(path: &Path, contents: &Contents) -> Result<(), DbError> {
     let bytes = encode(contents)?;
     write_bytes_atomic(path, &bytes)
+}
+
+/// What identifies a version of a file on disk: inode, length and modification time (a
+/// rename gives a new inode). Never opens the file, so a FIFO renamed over a served file cannot
+/// block whoever watches it. `None` if it cannot be read.
+pub fn stamp(path: &Path) -> Option<FileStamp> {
+    use std::os::unix::fs::MetadataExt;
+    let m = std::fs::metadata(path).ok()?;
+    Some(FileStamp {
+        inode: m.ino(),
+        len: m.len(),
+        modified_s: m.mtime(),
+        modified_ns: m.mtime_nsec(),
+    })
+}
+
+/// See [`stamp`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FileStamp {
+    inode: u64,
+    len: u64,
+    modified_s: i64,
+    modified_ns: i64,
 }
 
 /// Checks that `path` can be written as a file: not a directory or other non-file, and its

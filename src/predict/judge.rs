@@ -75,6 +75,28 @@ impl Predictor<'_> {
         (p, corner_radius)
     }
 
+    /// The radius along the unit direction `u` (scaled units) where the boundary verdict first
+    /// changes going out from the origin: the corners' boundary radii interpolated in closed
+    /// form on a simple cell, the first crossing of the signed distances elsewhere; D where it
+    /// never changes (or `u` cannot be located). Where refinement starts a new direction's
+    /// boundary search.
+    pub fn boundary_radius_along(&self, u: &[f64]) -> f64 {
+        let d = self.max_radius();
+        let Ok(location) = self.cells.locate(u) else {
+            return d;
+        };
+        // Just off the origin, so that the nearest change is the first one outwards.
+        let r = 1e-9 * d;
+        let sums = self.corner_sums(&location, r, location.weight_sum);
+        let gathered = if sums.simple {
+            None
+        } else {
+            CellRays::gather(self, &location)
+        };
+        self.boundary_at(&location, r, 1.0, &sums, gathered.as_ref())
+            .1
+    }
+
     /// One pass over the corners: the conservative sum, the harmonic boundary sum, whether the
     /// cell is simple, and the optimistic verdict at `r`. `weight_sum` is `sum(w)` of the unit
     /// direction.

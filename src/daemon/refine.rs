@@ -1,4 +1,4 @@
-//! The daemon's background refiner (`serve --refine`): the served files are refined round by
+//! The daemon's background refinement (`serve --refine`): the served files are refined round by
 //! round, in turn, on threads at the lowest scheduling priority; every step is written
 //! atomically and swapped in by the file watcher like any replaced file.
 
@@ -49,7 +49,7 @@ pub(super) fn refine_in_background(files: &[PathBuf], config: &RefineConfig, sto
             Err(e) => warn!(path = %path.display(), "not refined: {e}"),
         }
     }
-    let params = crate::sampler::RefineParams {
+    let params = crate::refine::RefineParams {
         max_rounds: 1,
         ..config.params.clone()
     };
@@ -60,13 +60,7 @@ pub(super) fn refine_in_background(files: &[PathBuf], config: &RefineConfig, sto
                 return;
             }
             let result = pool.install(|| {
-                crate::sampler::refine_file(
-                    &path,
-                    subtask.as_ref(),
-                    &params,
-                    &mut |_, _| {},
-                    &|| {},
-                )
+                crate::refine::refine_file(&path, subtask.as_ref(), &params, &mut |_, _| {}, &|| {})
             });
             match result {
                 Ok(summary) => match summary.rounds.last() {

@@ -1,4 +1,4 @@
-//! The background sampler against the analytic star, whose exact boundary is known: every
+//! Refinement against the analytic star, whose exact boundary is known: every
 //! boundary stays bracketed by its simulations and within the tolerance, splitting adds
 //! directions where the lattice is coarse and sharpens the predicted boundary, every step is a
 //! valid new generation with the round's history, the budget is honoured across reruns, filling simulates what splitting skipped, an
@@ -16,7 +16,7 @@ use latticedb::db::{self, Contents, Database};
 use latticedb::lattice;
 use latticedb::predict::Predictor;
 use latticedb::radial::RadialSchedule;
-use latticedb::sampler::{check_subtask, plan_step, refine_file, Planned, RefineParams};
+use latticedb::refine::{check_subtask, plan_step, refine_file, Planned, RefineParams};
 use latticedb::subtask::analytic::{GroundTruth, Star};
 use latticedb::subtask::{StatusFlags, Subtask};
 use rand::{Rng, SeedableRng};
@@ -139,7 +139,7 @@ fn refinement_sharpens_the_boundary_and_keeps_every_invariant() {
     let bisecting = refinement
         .round
         .as_ref()
-        .is_some_and(|r| r.phase == latticedb::db::metadata::Phase::Bisect);
+        .is_some_and(|r| r.phase == latticedb::db::refinement::Phase::Bisect);
     assert!(
         wide == 0 || bisecting,
         "{wide} brackets wider than the tolerance outside a bisection"
@@ -254,7 +254,7 @@ fn generation_on_disk(path: &Path) -> u64 {
 #[test]
 fn a_refinement_killed_with_sigkill_leaves_the_last_generation_intact_and_a_rerun_goes_on() {
     let dir = tempfile::tempdir().unwrap();
-    let name = format!("sampler-kill-{}", std::process::id());
+    let name = format!("refine-kill-{}", std::process::id());
     let path = star_db(
         dir.path(),
         &format!("{name}.ldb"),
@@ -318,7 +318,7 @@ fn a_refinement_killed_with_sigkill_leaves_the_last_generation_intact_and_a_reru
 #[test]
 fn a_daemon_refining_in_the_background_serves_each_new_generation() {
     let dir = tempfile::tempdir().unwrap();
-    let name = format!("sampler-serve-{}", std::process::id());
+    let name = format!("refine-serve-{}", std::process::id());
     let path = star_db(
         dir.path(),
         &format!("{name}.ldb"),
