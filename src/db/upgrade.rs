@@ -184,7 +184,7 @@ fn read_v1(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
             "implausible sizes: K={k}, M={m}, N={n}, cells={c}, steps={steps}"
         )));
     }
-    let samples = 1 + n * steps;
+    let samples = SampleLayout::new(n, steps).samples();
     let guide = crate::cells::guide_len(k, header.guide_resolution.clamp(1, 64));
     let expected = [
         n * k * 8,
@@ -409,7 +409,7 @@ fn section_sizes(header: &super::format::Header, cells: &[usize]) -> Vec<Option<
         header.outputs as usize,
         header.directions as usize,
     );
-    let samples = 1 + n * header.radial_steps as usize;
+    let samples = SampleLayout::new(n, header.radial_steps as usize).samples();
     let guide = crate::cells::guide_len(k, header.guide_resolution);
     let mut sizes = vec![Some(n * k * 8)];
     sizes.extend(cells.iter().map(|&bytes| Some(bytes)));
