@@ -4,6 +4,7 @@
 //!
 //! The concepts, each in its module, lowest layer first (ARCHITECTURE.md has the bird's-eye
 //! view and the layers; `tests/architecture.rs` keeps them one-way):
+//! - [`input`]: every file a user hands the program, read with the same checks and caps;
 //! - [`lattice`]: direction sets on the unit sphere (the paper's Lovisolo-da Silva construction,
 //!   the circle, the icosahedron and its geodesic subdivisions);
 //! - [`cells`]: their triangulation into spherical simplices, and the location of any direction
@@ -37,6 +38,7 @@ pub mod daemon;
 pub mod db;
 pub mod external;
 pub mod fuzzing;
+pub mod input;
 pub mod integrate;
 pub mod lattice;
 pub mod plan;

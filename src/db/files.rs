@@ -45,7 +45,7 @@ pub fn check_writable(path: &Path) -> Result<(), DbError> {
         Ok(m) if !m.is_file() => {
             return Err(DbError::NotAFile {
                 path: path.to_path_buf(),
-                kind: file_kind(&m.file_type()),
+                kind: crate::input::file_kind(&m.file_type()),
             })
         }
         _ => {}
@@ -55,7 +55,7 @@ pub fn check_writable(path: &Path) -> Result<(), DbError> {
         Ok(m) if m.is_dir() => Ok(()),
         Ok(m) => Err(DbError::NotAFile {
             path: dir,
-            kind: file_kind(&m.file_type()),
+            kind: crate::input::file_kind(&m.file_type()),
         }),
         Err(error) => Err(DbError::Io { path: dir, error }),
     }
@@ -100,54 +100,8 @@ pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<(), DbError> {
     result.map_err(io)
 }
 
-/// What a non-regular file is, for messages.
-pub fn file_kind(t: &std::fs::FileType) -> &'static str {
-    use std::os::unix::fs::FileTypeExt;
-    if t.is_dir() {
-        "a directory"
-    } else if t.is_fifo() {
-        "a FIFO (named pipe)"
-    } else if t.is_socket() {
-        "a socket"
-    } else if t.is_block_device() {
-        "a block device"
-    } else if t.is_char_device() {
-        "a character device"
-    } else if t.is_symlink() {
-        "a symbolic link"
-    } else if t.is_file() {
-        "a regular file"
-    } else {
-        "not a regular file"
-    }
-}
-
-/// Opens `path` for reading if, and only if, it is a regular file, without blocking: the type
-/// is checked before the open (opening a FIFO for reading would wait for a writer) and again
-/// on the open descriptor (a FIFO renamed over the path in between is opened non-blocking and
-/// refused). Returns the file and its length.
+/// Opens `path` for reading if, and only if, it is a regular file, without blocking (see
+/// [`crate::input::open_regular`]). Returns the file and its length.
 pub fn open_regular(path: &Path) -> Result<(File, u64), DbError> {
-    use std::os::unix::fs::OpenOptionsExt;
-    let io = |error| DbError::Io {
-        path: path.to_path_buf(),
-        error,
-    };
-    let not_a_file = |m: &fs::Metadata| DbError::NotAFile {
-        path: path.to_path_buf(),
-        kind: file_kind(&m.file_type()),
-    };
-    let before = fs::metadata(path).map_err(io)?;
-    if !before.is_file() {
-        return Err(not_a_file(&before));
-    }
-    let file = fs::OpenOptions::new()
-        .read(true)
-        .custom_flags(libc::O_NONBLOCK)
-        .open(path)
-        .map_err(io)?;
-    let meta = file.metadata().map_err(io)?;
-    if !meta.is_file() {
-        return Err(not_a_file(&meta));
-    }
-    Ok((file, meta.len()))
+    Ok(crate::input::open_regular(path)?)
 }

@@ -41,9 +41,7 @@ use crate::subtask::StatusFlags;
 
 pub use database::Database;
 pub use encode::encode;
-pub use files::{
-    check_writable, file_kind, open_regular, stamp, write_atomic, write_bytes_atomic, FileStamp,
-};
+pub use files::{check_writable, open_regular, stamp, write_atomic, write_bytes_atomic, FileStamp};
 pub use format::{Section, FORMAT_VERSION, MAGIC, SECTION_ALIGN};
 pub use metadata::Metadata;
 pub use refinement::{Refinement, RefinementRound};
@@ -145,6 +143,20 @@ pub enum DbError {
     /// The contents to be written are inconsistent.
     #[error("cannot write database: {0}")]
     Inconsistent(String),
+    /// An input that is too large or malformed as text (see [`crate::input`]).
+    #[error(transparent)]
+    Input(crate::input::InputError),
+}
+
+impl From<crate::input::InputError> for DbError {
+    fn from(e: crate::input::InputError) -> DbError {
+        use crate::input::InputError;
+        match e {
+            InputError::Io { path, error } => DbError::Io { path, error },
+            InputError::NotAFile { path, kind } => DbError::NotAFile { path, kind },
+            other => DbError::Input(other),
+        }
+    }
 }
 
 fn version_advice(found: u32) -> String {

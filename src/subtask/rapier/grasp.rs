@@ -162,184 +162,221 @@ impl Grasp {
             .clone()
     }
 
-    /// Runs one episode for a 6D pose error (metres, radians).
+    /// Runs one episode for a 6D pose error (metres, radians): the scene built (fixture, part,
+    /// gripper, in that order: the insertion order is part of the simulation), the motion
+    /// executed, the outcome judged.
     fn run(&self, pose_error: &[f64; 6]) -> Episode {
         let p = &self.params;
         let mut world = p.sim.world();
-        let r = p.part_radius_cm as f32;
-        let half_len = 0.5 * p.part_length_cm as f32;
         // The part rests on the pocket floor with its axis at z = 0.
         let part_centre = Vector::ZERO;
         let offset = error_transform(pose_error, part_centre);
-
-        // Fixture: a block with a pocket, as a compound of floor and four walls.
-        let depth = p.pocket_depth_cm as f32;
-        let half_w = r + p.pocket_clearance_cm as f32;
-        let half_l = half_len + p.pocket_clearance_cm as f32;
-        let outer = 4.0f32.max(half_l + 1.5);
-        let floor_top = -r;
-        let wall_bottom = floor_top;
-        let wall_top = floor_top + depth;
-        let wall_h = 0.5 * (wall_top - wall_bottom);
-        let wall_z = 0.5 * (wall_top + wall_bottom);
-        let cuboid = |hx: f32, hy: f32, hz: f32| SharedShape::cuboid(hx, hy, hz);
-        let at = |x: f32, y: f32, z: f32| Pose::from_translation(Vector::new(x, y, z));
-        let side = 0.5 * (outer - half_w);
-        let end = 0.5 * (outer - half_l);
-        let fixture_shapes = vec![
-            (at(0.0, 0.0, floor_top - 1.0), cuboid(outer, outer, 1.0)),
-            (
-                at(-(half_w + side), 0.0, wall_z),
-                cuboid(side, outer, wall_h),
-            ),
-            (at(half_w + side, 0.0, wall_z), cuboid(side, outer, wall_h)),
-            (at(0.0, half_l + end, wall_z), cuboid(half_w, end, wall_h)),
-            (
-                at(0.0, -(half_l + end), wall_z),
-                cuboid(half_w, end, wall_h),
-            ),
-        ];
         world.insert(
             RigidBodyBuilder::fixed().pose(offset),
-            ColliderBuilder::compound(fixture_shapes)
+            fixture(p)
                 .friction(p.fixture_friction as f32)
                 .friction_combine_rule(CoefficientCombineRule::Min)
                 .collision_groups(InteractionGroups::new(FIXTURE, PART, Default::default())),
         );
-
-        // Part: a cylinder along y (Rapier's cylinders are y-aligned).
-        let volume_cm3 = std::f32::consts::PI * r * r * 2.0 * half_len;
-        let (part, part_collider) = world.insert(
-            RigidBodyBuilder::dynamic()
-                .pose(offset * Pose::from_translation(part_centre))
-                .ccd_enabled(false),
-            ColliderBuilder::cylinder(half_len, r)
-                .density(p.part_mass_kg as f32 / volume_cm3)
-                .friction(p.finger_friction.max(p.fixture_friction) as f32)
-                .friction_combine_rule(CoefficientCombineRule::Min)
-                .collision_groups(InteractionGroups::new(
-                    PART,
-                    FIXTURE | GRIPPER,
-                    Default::default(),
-                )),
-        );
-
-        // Gripper: kinematic palm, two fingers on prismatic joints along x.
-        let [ft, fw, fl] = p.finger_size_cm.map(|v| v as f32);
-        let finger_z = p.fingertip_height_cm as f32 + 0.5 * fl;
-        let palm_half = Vector::new(p.finger_open_cm as f32 + ft + 0.5, 0.5 * fw + 0.5, 0.5);
-        let palm_grasp_z = p.fingertip_height_cm as f32 + fl + palm_half.z;
-        let approach = p.approach_cm as f32;
-        let palm_start = Vector::new(0.0, 0.0, palm_grasp_z + approach);
-        let gripper_groups = InteractionGroups::new(GRIPPER, PART, Default::default());
-        let (palm, palm_collider) = world.insert(
-            RigidBodyBuilder::kinematic_position_based().translation(palm_start),
-            ColliderBuilder::cuboid(palm_half.x, palm_half.y, palm_half.z)
-                .collision_groups(gripper_groups),
-        );
-        let finger_volume = ft * fw * fl;
-        let open_x = p.finger_open_cm as f32 + 0.5 * ft;
-        let force = (p.finger_force_n * CM_PER_M) as f32;
-        let mut fingers = Vec::new();
-        for sign in [-1.0f32, 1.0] {
-            let local = Vector::new(sign * open_x, 0.0, finger_z - palm_grasp_z);
-            let (finger, collider) = world.insert(
-                RigidBodyBuilder::dynamic()
-                    .translation(palm_start + local)
-                    .ccd_enabled(false),
-                ColliderBuilder::cuboid(0.5 * ft, 0.5 * fw, 0.5 * fl)
-                    .density(p.finger_mass_kg as f32 / finger_volume)
-                    .friction(p.finger_friction as f32)
-                    .friction_combine_rule(CoefficientCombineRule::Min)
-                    .collision_groups(gripper_groups),
-            );
-            // Joint axis points from the finger towards the centre: positive motor velocity
-            // closes. Limits: from fully open (0) to the centre.
-            let axis = Vector::new(-sign, 0.0, 0.0);
-            let joint = PrismaticJointBuilder::new(axis)
-                .local_anchor1(local)
-                .local_anchor2(Vector::ZERO)
-                .limits([0.0, open_x - 0.5 * ft])
-                .motor_model(MotorModel::ForceBased)
-                .motor_velocity(-p.finger_speed_cm_s as f32, 1.0e4)
-                .motor_max_force(force)
-                .contacts_enabled(false);
-            let handle = world.insert_impulse_joint(palm, finger, joint);
-            fingers.push((handle, collider));
-        }
-
-        let dt = p.sim.dt_s;
-        let steps = |seconds: f64| (seconds / dt).round().max(1.0) as usize;
-        let [descend_s, close_s, lift_s, hold_s] = p.phases_s;
-        let mut flags = StatusFlags::default();
-        let touching = |world: &PhysicsWorld, c: ColliderHandle| {
-            collider_distance(world, c, part_collider) < p.contact_threshold_cm as f32
-        };
-        let mut failed = false;
-        // Descend with the fingers held open.
-        let n = steps(descend_s);
-        'episode: {
-            for i in 1..=n {
-                let z = palm_start.z - approach * i as f32 / n as f32;
-                world.bodies[palm].set_next_kinematic_translation(Vector::new(0.0, 0.0, z));
-                world.step();
-                let hit = |c: ColliderHandle| {
-                    collider_distance(&world, c, part_collider) < APPROACH_CONTACT_CM
-                };
-                if hit(palm_collider) || fingers.iter().any(|&(_, c)| hit(c)) {
-                    flags = flags.with(APPROACH_COLLISION);
-                    break 'episode;
-                }
-            }
-            // Close.
-            for &(joint, _) in &fingers {
-                if let Some(j) = world.impulse_joints.get_mut(joint, true) {
-                    j.data
-                        .set_motor_velocity(JointAxis::LinX, p.finger_speed_cm_s as f32, 1.0e4);
-                }
-            }
-            for _ in 0..steps(close_s) {
-                world.step();
-            }
-            // Lift and hold.
-            let n = steps(lift_s);
-            for i in 1..=n {
-                let z = palm_grasp_z + approach * i as f32 / n as f32;
-                world.bodies[palm].set_next_kinematic_translation(Vector::new(0.0, 0.0, z));
-                world.step();
-            }
-            for _ in 0..steps(hold_s) {
-                world.step();
-            }
-        }
-        if !world_is_finite(&world) {
-            failed = true;
-        }
-        let palm_pose = *world.bodies[palm].position();
+        let (part, part_collider) = insert_part(&mut world, p, offset, part_centre);
+        let gripper = insert_gripper(&mut world, p);
+        let approach_collided = execute(&mut world, p, &gripper, part_collider);
+        let palm_pose = *world.bodies[gripper.palm].position();
         let part_pose = *world.bodies[part].position();
         let part_in_palm = palm_pose.inv_mul(&part_pose);
-        if failed || !part_in_palm.is_finite() {
+        if !world_is_finite(&world) || !part_in_palm.is_finite() {
             return Episode {
                 flags: StatusFlags::SIMULATION_FAILED,
                 part_in_palm,
             };
         }
-        if !flags.contains(APPROACH_COLLISION) {
-            let touches = fingers
+        let flags = if approach_collided {
+            APPROACH_COLLISION
+        } else {
+            let touches = gripper
+                .fingers
                 .iter()
-                .filter(|&&(_, c)| touching(&world, c))
+                .filter(|&&(_, c)| {
+                    collider_distance(&world, c, part_collider) < p.contact_threshold_cm as f32
+                })
                 .count();
-            flags = flags.with(match touches {
+            match touches {
                 2 => StatusFlags::SUCCESS,
                 1 => ONE_FINGER,
                 _ => LOST,
-            });
-        }
+            }
+        };
         Episode {
-            flags,
+            flags: StatusFlags::default().with(flags),
             part_in_palm,
         }
     }
+}
+
+/// The gripper's bodies and where its palm moves.
+struct Gripper {
+    palm: RigidBodyHandle,
+    palm_collider: ColliderHandle,
+    /// Each finger's joint and collider.
+    fingers: Vec<(ImpulseJointHandle, ColliderHandle)>,
+    palm_start: Vector,
+    palm_grasp_z: f32,
+}
+
+/// The fixture: a block with a pocket, as a compound of floor and four walls.
+fn fixture(p: &GraspParams) -> ColliderBuilder {
+    let r = p.part_radius_cm as f32;
+    let half_len = 0.5 * p.part_length_cm as f32;
+    let depth = p.pocket_depth_cm as f32;
+    let half_w = r + p.pocket_clearance_cm as f32;
+    let half_l = half_len + p.pocket_clearance_cm as f32;
+    let outer = 4.0f32.max(half_l + 1.5);
+    let floor_top = -r;
+    let wall_bottom = floor_top;
+    let wall_top = floor_top + depth;
+    let wall_h = 0.5 * (wall_top - wall_bottom);
+    let wall_z = 0.5 * (wall_top + wall_bottom);
+    let cuboid = |hx: f32, hy: f32, hz: f32| SharedShape::cuboid(hx, hy, hz);
+    let at = |x: f32, y: f32, z: f32| Pose::from_translation(Vector::new(x, y, z));
+    let side = 0.5 * (outer - half_w);
+    let end = 0.5 * (outer - half_l);
+    ColliderBuilder::compound(vec![
+        (at(0.0, 0.0, floor_top - 1.0), cuboid(outer, outer, 1.0)),
+        (
+            at(-(half_w + side), 0.0, wall_z),
+            cuboid(side, outer, wall_h),
+        ),
+        (at(half_w + side, 0.0, wall_z), cuboid(side, outer, wall_h)),
+        (at(0.0, half_l + end, wall_z), cuboid(half_w, end, wall_h)),
+        (
+            at(0.0, -(half_l + end), wall_z),
+            cuboid(half_w, end, wall_h),
+        ),
+    ])
+}
+
+/// The part: a cylinder along y (Rapier's cylinders are y-aligned), at `centre` moved by the
+/// error's `offset`.
+fn insert_part(
+    world: &mut PhysicsWorld,
+    p: &GraspParams,
+    offset: Pose,
+    centre: Vector,
+) -> (RigidBodyHandle, ColliderHandle) {
+    let r = p.part_radius_cm as f32;
+    let half_len = 0.5 * p.part_length_cm as f32;
+    let volume_cm3 = std::f32::consts::PI * r * r * 2.0 * half_len;
+    world.insert(
+        RigidBodyBuilder::dynamic()
+            .pose(offset * Pose::from_translation(centre))
+            .ccd_enabled(false),
+        ColliderBuilder::cylinder(half_len, r)
+            .density(p.part_mass_kg as f32 / volume_cm3)
+            .friction(p.finger_friction.max(p.fixture_friction) as f32)
+            .friction_combine_rule(CoefficientCombineRule::Min)
+            .collision_groups(InteractionGroups::new(
+                PART,
+                FIXTURE | GRIPPER,
+                Default::default(),
+            )),
+    )
+}
+
+/// The gripper: a kinematic palm at its start above the grasp pose, two fingers on prismatic
+/// joints along x, held open by their motors.
+fn insert_gripper(world: &mut PhysicsWorld, p: &GraspParams) -> Gripper {
+    let [ft, fw, fl] = p.finger_size_cm.map(|v| v as f32);
+    let finger_z = p.fingertip_height_cm as f32 + 0.5 * fl;
+    let palm_half = Vector::new(p.finger_open_cm as f32 + ft + 0.5, 0.5 * fw + 0.5, 0.5);
+    let palm_grasp_z = p.fingertip_height_cm as f32 + fl + palm_half.z;
+    let palm_start = Vector::new(0.0, 0.0, palm_grasp_z + p.approach_cm as f32);
+    let gripper_groups = InteractionGroups::new(GRIPPER, PART, Default::default());
+    let (palm, palm_collider) = world.insert(
+        RigidBodyBuilder::kinematic_position_based().translation(palm_start),
+        ColliderBuilder::cuboid(palm_half.x, palm_half.y, palm_half.z)
+            .collision_groups(gripper_groups),
+    );
+    let finger_volume = ft * fw * fl;
+    let open_x = p.finger_open_cm as f32 + 0.5 * ft;
+    let force = (p.finger_force_n * CM_PER_M) as f32;
+    let mut fingers = Vec::new();
+    for sign in [-1.0f32, 1.0] {
+        let local = Vector::new(sign * open_x, 0.0, finger_z - palm_grasp_z);
+        let (finger, collider) = world.insert(
+            RigidBodyBuilder::dynamic()
+                .translation(palm_start + local)
+                .ccd_enabled(false),
+            ColliderBuilder::cuboid(0.5 * ft, 0.5 * fw, 0.5 * fl)
+                .density(p.finger_mass_kg as f32 / finger_volume)
+                .friction(p.finger_friction as f32)
+                .friction_combine_rule(CoefficientCombineRule::Min)
+                .collision_groups(gripper_groups),
+        );
+        // Joint axis points from the finger towards the centre: positive motor velocity
+        // closes. Limits: from fully open (0) to the centre.
+        let axis = Vector::new(-sign, 0.0, 0.0);
+        let joint = PrismaticJointBuilder::new(axis)
+            .local_anchor1(local)
+            .local_anchor2(Vector::ZERO)
+            .limits([0.0, open_x - 0.5 * ft])
+            .motor_model(MotorModel::ForceBased)
+            .motor_velocity(-p.finger_speed_cm_s as f32, 1.0e4)
+            .motor_max_force(force)
+            .contacts_enabled(false);
+        let handle = world.insert_impulse_joint(palm, finger, joint);
+        fingers.push((handle, collider));
+    }
+    Gripper {
+        palm,
+        palm_collider,
+        fingers,
+        palm_start,
+        palm_grasp_z,
+    }
+}
+
+/// The motion: descend with the fingers held open (aborted, returning true, as soon as the
+/// gripper touches the part), close, lift and hold.
+fn execute(
+    world: &mut PhysicsWorld,
+    p: &GraspParams,
+    g: &Gripper,
+    part_collider: ColliderHandle,
+) -> bool {
+    let dt = p.sim.dt_s;
+    let steps = |seconds: f64| (seconds / dt).round().max(1.0) as usize;
+    let [descend_s, close_s, lift_s, hold_s] = p.phases_s;
+    let approach = p.approach_cm as f32;
+    let n = steps(descend_s);
+    for i in 1..=n {
+        let z = g.palm_start.z - approach * i as f32 / n as f32;
+        world.bodies[g.palm].set_next_kinematic_translation(Vector::new(0.0, 0.0, z));
+        world.step();
+        let hit =
+            |c: ColliderHandle| collider_distance(world, c, part_collider) < APPROACH_CONTACT_CM;
+        if hit(g.palm_collider) || g.fingers.iter().any(|&(_, c)| hit(c)) {
+            return true;
+        }
+    }
+    for &(joint, _) in &g.fingers {
+        if let Some(j) = world.impulse_joints.get_mut(joint, true) {
+            j.data
+                .set_motor_velocity(JointAxis::LinX, p.finger_speed_cm_s as f32, 1.0e4);
+        }
+    }
+    for _ in 0..steps(close_s) {
+        world.step();
+    }
+    let n = steps(lift_s);
+    for i in 1..=n {
+        let z = g.palm_grasp_z + approach * i as f32 / n as f32;
+        world.bodies[g.palm].set_next_kinematic_translation(Vector::new(0.0, 0.0, z));
+        world.step();
+    }
+    for _ in 0..steps(hold_s) {
+        world.step();
+    }
+    false
 }
 
 /// Output axes of a pose difference.

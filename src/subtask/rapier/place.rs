@@ -126,88 +126,13 @@ impl Place {
         &self.params
     }
 
+    /// Runs one episode for a 6D pose error (metres, radians): the sprung pin, then the part
+    /// (the insertion order is part of the simulation), the motion, the judgement.
     fn run(&self, pose_error: &[f64; 6]) -> Outcome {
         let p = &self.params;
         let mut world = p.sim.world();
-        let up = Rotation::from_rotation_x(std::f32::consts::FRAC_PI_2); // y-aligned -> z
         let tip_z = (p.pin_height_cm + p.tip_height_cm) as f32;
-
-        // Fixture: pin on a critically damped 6-DOF spring to a fixed anchor at its base.
-        let anchor = world.insert_body(RigidBodyBuilder::fixed());
-        let pin_r = p.pin_radius_cm as f32;
-        let shaft_half = 0.5 * p.pin_height_cm as f32;
-        let tip_half = 0.5 * p.tip_height_cm as f32;
-        let pin_volume =
-            std::f32::consts::PI * pin_r * pin_r * (2.0 * shaft_half + tip_half * 2.0 / 3.0);
-        let pin_shapes = vec![
-            (
-                Pose::from_parts(Vector::new(0.0, 0.0, shaft_half), up),
-                SharedShape::cylinder(shaft_half, pin_r),
-            ),
-            (
-                Pose::from_parts(Vector::new(0.0, 0.0, 2.0 * shaft_half + tip_half), up),
-                SharedShape::cone(tip_half, pin_r),
-            ),
-        ];
-        let part_groups =
-            InteractionGroups::new(Group::GROUP_2, Group::GROUP_1, Default::default());
-        let pin_groups = InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, Default::default());
-        let (pin, _pin_collider) = world.insert(
-            RigidBodyBuilder::dynamic()
-                .gravity_scale(0.0)
-                .ccd_enabled(false),
-            ColliderBuilder::compound(pin_shapes)
-                .density(p.pin_mass_kg as f32 / pin_volume)
-                .friction(p.friction as f32)
-                .collision_groups(pin_groups),
-        );
-        let mass = world.bodies[pin].mass() as f64;
-        let inertia_about_base = {
-            // Principal inertia about the centre of mass plus the parallel-axis term to the base.
-            let b = &world.bodies[pin];
-            let com = b.center_of_mass().z as f64;
-            let i = b.mass_properties().local_mprops.principal_inertia().x as f64;
-            i + mass * com * com
-        };
-        let k_lin = 1.0 / p.linear_compliance_m_per_n; // N/m = kg/s^2, unit-free in length
-        let k_ang = CM_PER_M * CM_PER_M / p.rotational_compliance_per_nm; // N m/rad -> kg cm^2/s^2
-        let c_lin = 2.0 * (k_lin * mass).sqrt();
-        let c_ang = 2.0 * (k_ang * inertia_about_base).sqrt();
-        let mut spring = GenericJointBuilder::new(JointAxesMask::empty());
-        for axis in [JointAxis::LinX, JointAxis::LinY, JointAxis::LinZ] {
-            spring = spring
-                .motor_model(axis, MotorModel::ForceBased)
-                .motor_position(axis, 0.0, k_lin as f32, c_lin as f32);
-        }
-        for axis in [JointAxis::AngX, JointAxis::AngY, JointAxis::AngZ] {
-            spring = spring
-                .motor_model(axis, MotorModel::ForceBased)
-                .motor_position(axis, 0.0, k_ang as f32, c_ang as f32);
-        }
-        world.insert_impulse_joint(anchor, pin, spring.contacts_enabled(false));
-
-        // Part: a tube of flat staves around the bore, capped by a solid cylinder; local origin
-        // at the bore's mouth, axis +z.
-        let r_out = p.part_radius_cm as f32;
-        let r_bore = p.bore_radius_cm as f32;
-        let bore_half = 0.5 * p.bore_depth_cm as f32;
-        let n = p.bore_staves.max(6);
-        let half_width = r_out * (std::f32::consts::PI / n as f32).tan();
-        let mut part_shapes = Vec::with_capacity(n + 1);
-        for s in 0..n {
-            let angle = std::f32::consts::TAU * s as f32 / n as f32;
-            let radial = 0.5 * (r_out + r_bore);
-            let centre = Vector::new(radial * angle.cos(), radial * angle.sin(), bore_half);
-            part_shapes.push((
-                Pose::from_parts(centre, Rotation::from_rotation_z(angle)),
-                SharedShape::cuboid(0.5 * (r_out - r_bore), half_width, bore_half),
-            ));
-        }
-        let cap_half = 0.5 * (p.part_length_cm - p.bore_depth_cm) as f32;
-        part_shapes.push((
-            Pose::from_parts(Vector::new(0.0, 0.0, 2.0 * bore_half + cap_half), up),
-            SharedShape::cylinder(cap_half, r_out),
-        ));
+        let pin = insert_sprung_pin(&mut world, p);
         let target_mouth_z = tip_z - p.target_depth_cm as f32;
         let target = Pose::from_translation(Vector::new(0.0, 0.0, target_mouth_z));
         let offset = error_transform(pose_error, target.translation);
@@ -216,11 +141,14 @@ impl Place {
         let lifted = |h: f32| Pose::from_translation(Vector::new(0.0, 0.0, h)) * planned;
         let (part, _part_collider) = world.insert(
             RigidBodyBuilder::kinematic_position_based().pose(lifted(approach)),
-            ColliderBuilder::compound(part_shapes)
+            part(p)
                 .friction(p.friction as f32)
-                .collision_groups(part_groups),
+                .collision_groups(InteractionGroups::new(
+                    Group::GROUP_2,
+                    Group::GROUP_1,
+                    Default::default(),
+                )),
         );
-
         let dt = p.sim.dt_s;
         let steps = |seconds: f64| (seconds / dt).round().max(1.0) as usize;
         let n = steps(p.phases_s[0]);
@@ -240,30 +168,125 @@ impl Place {
                 output: vec![0.0; 5],
             };
         }
-        let tip = pin_pose.transform_point(Vector::new(0.0, 0.0, tip_z));
-        let q = part_pose.inverse_transform_point(tip);
-        let lateral = (q.x * q.x + q.y * q.y).sqrt();
-        let depth = q.z;
-        let pin_axis = pin_pose.rotation * Vector::Z;
-        let part_axis = part_pose.rotation * Vector::Z;
-        let tilt = pin_axis.dot(part_axis).clamp(-1.0, 1.0).acos();
-        let flags = if lateral >= r_bore {
-            MISSED
-        } else if (depth as f64) < p.required_depth_cm {
-            SHALLOW
-        } else {
-            StatusFlags::SUCCESS
-        };
-        Outcome {
-            flags,
-            output: vec![
-                depth as f64 / CM_PER_M,
-                q.x as f64 / CM_PER_M,
-                q.y as f64 / CM_PER_M,
-                tilt as f64,
-                pin_pose.translation.length() as f64 / CM_PER_M,
-            ],
-        }
+        judge(p, &pin_pose, &part_pose)
+    }
+}
+
+/// The rotation that turns Rapier's y-aligned cylinders and cones upright (z).
+fn upright() -> Rotation {
+    Rotation::from_rotation_x(std::f32::consts::FRAC_PI_2)
+}
+
+/// The fixture: a pin with a cone tip on a critically damped 6-DOF spring to a fixed anchor at
+/// its base.
+fn insert_sprung_pin(world: &mut PhysicsWorld, p: &PlaceParams) -> RigidBodyHandle {
+    let up = upright();
+    let anchor = world.insert_body(RigidBodyBuilder::fixed());
+    let pin_r = p.pin_radius_cm as f32;
+    let shaft_half = 0.5 * p.pin_height_cm as f32;
+    let tip_half = 0.5 * p.tip_height_cm as f32;
+    let pin_volume =
+        std::f32::consts::PI * pin_r * pin_r * (2.0 * shaft_half + tip_half * 2.0 / 3.0);
+    let pin_shapes = vec![
+        (
+            Pose::from_parts(Vector::new(0.0, 0.0, shaft_half), up),
+            SharedShape::cylinder(shaft_half, pin_r),
+        ),
+        (
+            Pose::from_parts(Vector::new(0.0, 0.0, 2.0 * shaft_half + tip_half), up),
+            SharedShape::cone(tip_half, pin_r),
+        ),
+    ];
+    let pin_groups = InteractionGroups::new(Group::GROUP_1, Group::GROUP_2, Default::default());
+    let (pin, _pin_collider) = world.insert(
+        RigidBodyBuilder::dynamic()
+            .gravity_scale(0.0)
+            .ccd_enabled(false),
+        ColliderBuilder::compound(pin_shapes)
+            .density(p.pin_mass_kg as f32 / pin_volume)
+            .friction(p.friction as f32)
+            .collision_groups(pin_groups),
+    );
+    let mass = world.bodies[pin].mass() as f64;
+    let inertia_about_base = {
+        // Principal inertia about the centre of mass plus the parallel-axis term to the base.
+        let b = &world.bodies[pin];
+        let com = b.center_of_mass().z as f64;
+        let i = b.mass_properties().local_mprops.principal_inertia().x as f64;
+        i + mass * com * com
+    };
+    let k_lin = 1.0 / p.linear_compliance_m_per_n; // N/m = kg/s^2, unit-free in length
+    let k_ang = CM_PER_M * CM_PER_M / p.rotational_compliance_per_nm; // N m/rad -> kg cm^2/s^2
+    let c_lin = 2.0 * (k_lin * mass).sqrt();
+    let c_ang = 2.0 * (k_ang * inertia_about_base).sqrt();
+    let mut spring = GenericJointBuilder::new(JointAxesMask::empty());
+    for axis in [JointAxis::LinX, JointAxis::LinY, JointAxis::LinZ] {
+        spring = spring
+            .motor_model(axis, MotorModel::ForceBased)
+            .motor_position(axis, 0.0, k_lin as f32, c_lin as f32);
+    }
+    for axis in [JointAxis::AngX, JointAxis::AngY, JointAxis::AngZ] {
+        spring = spring
+            .motor_model(axis, MotorModel::ForceBased)
+            .motor_position(axis, 0.0, k_ang as f32, c_ang as f32);
+    }
+    world.insert_impulse_joint(anchor, pin, spring.contacts_enabled(false));
+    pin
+}
+
+/// The part: a tube of flat staves around the bore, capped by a solid cylinder; local origin
+/// at the bore's mouth, axis +z.
+fn part(p: &PlaceParams) -> ColliderBuilder {
+    let r_out = p.part_radius_cm as f32;
+    let r_bore = p.bore_radius_cm as f32;
+    let bore_half = 0.5 * p.bore_depth_cm as f32;
+    let n = p.bore_staves.max(6);
+    let half_width = r_out * (std::f32::consts::PI / n as f32).tan();
+    let mut part_shapes = Vec::with_capacity(n + 1);
+    for s in 0..n {
+        let angle = std::f32::consts::TAU * s as f32 / n as f32;
+        let radial = 0.5 * (r_out + r_bore);
+        let centre = Vector::new(radial * angle.cos(), radial * angle.sin(), bore_half);
+        part_shapes.push((
+            Pose::from_parts(centre, Rotation::from_rotation_z(angle)),
+            SharedShape::cuboid(0.5 * (r_out - r_bore), half_width, bore_half),
+        ));
+    }
+    let cap_half = 0.5 * (p.part_length_cm - p.bore_depth_cm) as f32;
+    part_shapes.push((
+        Pose::from_parts(Vector::new(0.0, 0.0, 2.0 * bore_half + cap_half), upright()),
+        SharedShape::cylinder(cap_half, r_out),
+    ));
+    ColliderBuilder::compound(part_shapes)
+}
+
+/// The outcome of the final poses: where the pin's tip is in the part's frame (inside the bore
+/// deep enough, or not), the tilt between their axes and how far the fixture was pushed.
+fn judge(p: &PlaceParams, pin_pose: &Pose, part_pose: &Pose) -> Outcome {
+    let tip_z = (p.pin_height_cm + p.tip_height_cm) as f32;
+    let tip = pin_pose.transform_point(Vector::new(0.0, 0.0, tip_z));
+    let q = part_pose.inverse_transform_point(tip);
+    let lateral = (q.x * q.x + q.y * q.y).sqrt();
+    let depth = q.z;
+    let pin_axis = pin_pose.rotation * Vector::Z;
+    let part_axis = part_pose.rotation * Vector::Z;
+    let tilt = pin_axis.dot(part_axis).clamp(-1.0, 1.0).acos();
+    let flags = if lateral >= p.bore_radius_cm as f32 {
+        MISSED
+    } else if (depth as f64) < p.required_depth_cm {
+        SHALLOW
+    } else {
+        StatusFlags::SUCCESS
+    };
+    Outcome {
+        flags,
+        output: vec![
+            depth as f64 / CM_PER_M,
+            q.x as f64 / CM_PER_M,
+            q.y as f64 / CM_PER_M,
+            tilt as f64,
+            pin_pose.translation.length() as f64 / CM_PER_M,
+        ],
     }
 }
 

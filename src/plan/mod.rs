@@ -14,16 +14,18 @@
 //! Import applies the validation of a simulated build: every id of the plan exactly once, finite
 //! values, one output length throughout; the first bad line is named in the error.
 
-use std::io::{BufRead, Write};
+mod import;
+
+use std::io::Write;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
 use crate::cells::Cells;
-use crate::db::{metadata::creation_time, Contents, Metadata};
+use crate::input::{self, InputError};
 use crate::lattice::{self, DirectionSet, Family};
-use crate::radial::{RadialSchedule, Rays, SampleLayout};
-use crate::subtask::{ErrorAxis, OutputAxis, StatusFlags, Unit};
+use crate::radial::{RadialSchedule, SampleLayout};
+use crate::subtask::{ErrorAxis, StatusFlags};
 
 /// The format tag of a plan's first line.
 pub const PLAN_FORMAT: &str = "latticedb-plan";
@@ -55,6 +57,11 @@ pub struct PlanHeader {
     pub max_radius: f64,
     /// Number of samples (lines after the header).
     pub samples: u64,
+    /// CRC-32 of the sample lines as written (each with its `\n`): a plan changed after it was
+    /// written is refused where it is read (`simulate`, `import`), and any tool can check it.
+    /// Absent in plans written before it was recorded, whose lines are still checked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub samples_crc: Option<u32>,
 }
 
 /// One sample line of a plan.
@@ -149,6 +156,9 @@ pub enum PlanError {
     /// Output axes given do not fit the outcomes.
     #[error("{0}")]
     Axes(String),
+    /// A file that is no regular file, too large, or not text (see [`crate::input`]).
+    #[error(transparent)]
+    Input(#[from] InputError),
 }
 
 /// The header and the triangulated lattice of a plan.
@@ -217,8 +227,8 @@ impl Plan {
             .map_err(|e| PlanError::Lattice(e.to_string()))?;
         check_axes(&error_axes, schedule.max_radius)?;
         let cells = Cells::build(set).map_err(|e| PlanError::Lattice(e.to_string()))?;
-        let samples = 1 + set.len() as u64 * schedule.steps() as u64;
-        Ok(Plan {
+        let samples = SampleLayout::new(set.len(), schedule.steps()).samples() as u64;
+        let mut plan = Plan {
             rays_may_stop: false,
             header: PlanHeader {
                 format: PLAN_FORMAT.into(),
@@ -232,9 +242,12 @@ impl Plan {
                 epsilon: schedule.epsilon,
                 max_radius: schedule.max_radius,
                 samples,
+                samples_crc: None,
             },
             cells,
-        })
+        };
+        plan.header.samples_crc = Some(plan.samples_crc());
+        Ok(plan)
     }
 
     /// Rebuilds the plan of a header (the lattice is deterministic), checking that this machine
@@ -259,6 +272,13 @@ impl Plan {
                     .into(),
             ));
         }
+        let samples = SampleLayout::new(set.len(), schedule.steps()).samples() as u64;
+        if header.samples != samples {
+            return Err(PlanError::Lattice(format!(
+                "the header says {} samples; its lattice and radial schedule have {samples}",
+                header.samples
+            )));
+        }
         Ok(Plan {
             header,
             cells,
@@ -266,29 +286,79 @@ impl Plan {
         })
     }
 
-    /// Reads the header line of a plan file and rebuilds the plan.
+    /// Reads a plan file: its header line, from which the plan is rebuilt, then every sample
+    /// line, each of which must be the sample the header implies (a plan changed after it was
+    /// written would import outcomes measured at other points than the database records).
     pub fn read(path: &Path) -> Result<Plan, PlanError> {
-        let file = std::fs::File::open(path).map_err(|error| PlanError::Io {
+        let bad = |line: usize, detail: String| PlanError::BadLine {
             path: path.display().to_string(),
-            error,
-        })?;
-        let mut first = String::new();
-        std::io::BufReader::new(file)
-            .read_line(&mut first)
-            .map_err(|error| PlanError::Io {
-                path: path.display().to_string(),
-                error,
-            })?;
+            line,
+            detail,
+        };
+        let mut lines = input::lines(path)?;
+        let (_, first) = lines
+            .next()
+            .ok_or_else(|| bad(1, "an empty file, not a plan".into()))??;
         #[derive(Deserialize)]
         struct Line1 {
             plan: PlanHeader,
         }
-        let line: Line1 = serde_json::from_str(&first).map_err(|e| PlanError::BadLine {
-            path: path.display().to_string(),
-            line: 1,
-            detail: format!("not a plan header ({e})"),
-        })?;
-        Plan::from_header(line.plan)
+        let line: Line1 =
+            serde_json::from_str(&first).map_err(|e| bad(1, format!("not a plan header ({e})")))?;
+        let plan = Plan::from_header(line.plan)?;
+        let mut hasher = crc32fast::Hasher::new();
+        let mut id = 0u64;
+        for line in lines {
+            let (number, text) = line?;
+            if text.trim().is_empty() {
+                continue;
+            }
+            if id >= plan.header.samples || text != plan.sample_line(id) {
+                return Err(bad(
+                    number,
+                    format!(
+                        "not sample {id} of the {} the header implies: the plan was changed \
+                         after it was written (write it again with `latticedb plan`)",
+                        plan.header.samples
+                    ),
+                ));
+            }
+            hasher.update(text.as_bytes());
+            hasher.update(b"\n");
+            id += 1;
+        }
+        if id != plan.header.samples {
+            return Err(bad(
+                id as usize + 2,
+                format!("{id} sample lines of {} (a cut file?)", plan.header.samples),
+            ));
+        }
+        if plan
+            .header
+            .samples_crc
+            .is_some_and(|crc| crc != hasher.finalize())
+        {
+            return Err(bad(
+                1,
+                "the header's samples_crc is not its samples' checksum".into(),
+            ));
+        }
+        Ok(plan)
+    }
+
+    /// Sample `id`'s line as [`Self::write`] writes it (without its `\n`).
+    fn sample_line(&self, id: u64) -> String {
+        serde_json::to_string(&self.sample(id)).expect("a sample serialises")
+    }
+
+    /// The CRC-32 of every sample line with its `\n` ([`PlanHeader::samples_crc`]).
+    fn samples_crc(&self) -> u32 {
+        let mut hasher = crc32fast::Hasher::new();
+        for id in 0..self.header.samples {
+            hasher.update(self.sample_line(id).as_bytes());
+            hasher.update(b"\n");
+        }
+        hasher.finalize()
     }
 
     /// The schedule.
@@ -335,7 +405,7 @@ impl Plan {
         serde_json::to_writer(&mut out, &serde_json::json!({ "plan": self.header }))?;
         out.write_all(b"\n")?;
         for id in 0..self.header.samples {
-            serde_json::to_writer(&mut out, &self.sample(id))?;
+            out.write_all(self.sample_line(id).as_bytes())?;
             out.write_all(b"\n")?;
         }
         out.flush()
@@ -356,206 +426,5 @@ impl Plan {
     /// hex and the sample count, both from the header).
     pub fn identity(&self) -> String {
         format!("{:08x}-{}", self.header.directions_crc, self.header.samples)
-    }
-
-    /// Builds the database contents from an outcomes file for this plan. `output_axes`: names
-    /// and units of `e_y` (default: the built-in subtask's when the plan names one, else
-    /// `y1..yM`, dimensionless).
-    pub fn import(
-        self,
-        outcomes: &Path,
-        output_axes: Option<Vec<OutputAxis>>,
-    ) -> Result<Contents, PlanError> {
-        let ones = vec![1.0; output_axes.as_ref().map_or(0, |a| a.len())];
-        self.import_converted(outcomes, output_axes, &ones)
-    }
-
-    /// [`Self::import`] with each output value multiplied by `to_si[j]` (outcomes given in mm
-    /// are stored in metres). `to_si` has one factor per output axis (ignored without axes).
-    pub fn import_converted(
-        self,
-        outcomes: &Path,
-        output_axes: Option<Vec<OutputAxis>>,
-        to_si: &[f64],
-    ) -> Result<Contents, PlanError> {
-        // A plan made for a built-in subtask imports into the very database `build` writes.
-        let builtin =
-            crate::subtask::builtin_for(&self.header.subtask, &self.header.subtask_parameters)
-                .ok()
-                .filter(|t| {
-                    t.parameters() == self.header.subtask_parameters
-                        && t.error_axes() == self.header.error_axes.as_slice()
-                });
-        let given_outputs = output_axes.is_some();
-        if let Some(axes) = &output_axes {
-            check_axis_names(
-                "output",
-                &axes.iter().map(|a| a.name.as_str()).collect::<Vec<_>>(),
-            )?;
-        }
-        let output_axes =
-            output_axes.or_else(|| builtin.as_ref().map(|t| t.output_axes().to_vec()));
-        let identity = self.identity();
-        let path = outcomes.display().to_string();
-        let file = std::fs::File::open(outcomes).map_err(|error| PlanError::Io {
-            path: path.clone(),
-            error,
-        })?;
-        let samples = self.header.samples as usize;
-        let mut flags = vec![0u32; samples];
-        let mut outputs: Vec<f32> = Vec::new();
-        let mut seen_at = vec![0usize; samples];
-        let mut m = output_axes.as_ref().map(|a| a.len());
-        let bad = |line: usize, detail: String| PlanError::BadLine {
-            path: path.clone(),
-            line,
-            detail,
-        };
-        for (n, line) in std::io::BufReader::new(file).lines().enumerate() {
-            let number = n + 1;
-            let line = line.map_err(|error| PlanError::Io {
-                path: path.clone(),
-                error,
-            })?;
-            if line.trim().is_empty() {
-                continue;
-            }
-            let o: OutcomeLine = serde_json::from_str(&line).map_err(|e| {
-                bad(
-                    number,
-                    format!(
-                        "{e} (an outcome line is {{\"id\": .., \"flags\": .. or \"success\": true|false, \"e_y\": [..]}}, optionally \"plan\"; NaN and infinity are not JSON: report a failed execution with its flags)"
-                    ),
-                )
-            })?;
-            if let Some(p) = &o.plan {
-                if *p != identity {
-                    return Err(bad(
-                        number,
-                        format!("the outcome is for plan {p}, this plan is {identity}"),
-                    ));
-                }
-            }
-            let id = o.id as usize;
-            if id >= samples {
-                return Err(bad(
-                    number,
-                    format!("sample id {id} is not in the plan (0..{samples})"),
-                ));
-            }
-            if seen_at[id] != 0 {
-                return Err(bad(
-                    number,
-                    format!("sample {id} again (first on line {})", seen_at[id]),
-                ));
-            }
-            let f = outcome_flags(o.flags, o.success).map_err(|d| bad(number, d))?;
-            let m = *m.get_or_insert(o.e_y.len());
-            if m == 0 || o.e_y.len() != m {
-                let expected = if given_outputs {
-                    format!("--outputs names {m} axes")
-                } else if builtin.is_some() {
-                    format!("the subtask {} has {m} outputs", self.header.subtask)
-                } else {
-                    format!("the first outcome line has {m}")
-                };
-                return Err(bad(
-                    number,
-                    format!("e_y has {} values, but {expected}", o.e_y.len()),
-                ));
-            }
-            if let Some(i) = o.e_y.iter().position(|v| !v.is_finite()) {
-                return Err(bad(number, format!("e_y[{i}] is not finite")));
-            }
-            if outputs.is_empty() {
-                outputs = vec![0.0; samples * m];
-            }
-            seen_at[id] = number;
-            flags[id] = f;
-            for (j, v) in o.e_y.iter().enumerate() {
-                let si = v * to_si.get(j).copied().unwrap_or(1.0);
-                outputs[id * m + j] = crate::db::store_output(si).ok_or_else(|| {
-                    bad(
-                        number,
-                        format!(
-                            "e_y[{j}] is {si:e} in SI units, beyond the f32 range the database \
-                             stores"
-                        ),
-                    )
-                })?;
-            }
-        }
-        if self.rays_may_stop && m.is_some() && seen_at[0] != 0 {
-            // Fill each ray beyond its first observed failure.
-            let m = m.unwrap_or(0);
-            let layout = self.layout();
-            for k in 0..layout.directions {
-                // A failed origin ends every ray at once.
-                let mut failed_at = (flags[0] & StatusFlags::SUCCESS.0 == 0).then_some(0);
-                for i in layout.ray(k) {
-                    match (seen_at[i] != 0, failed_at) {
-                        (true, None) if flags[i] & StatusFlags::SUCCESS.0 == 0 => {
-                            failed_at = Some(i)
-                        }
-                        (false, Some(f)) => {
-                            seen_at[i] = usize::MAX;
-                            flags[i] = StatusFlags::UNSIMULATED.0;
-                            let failure = outputs[f * m..(f + 1) * m].to_vec();
-                            outputs[i * m..(i + 1) * m].copy_from_slice(&failure);
-                        }
-                        _ => {}
-                    }
-                }
-            }
-        }
-        if let Some(id) = seen_at.iter().position(|&s| s == 0) {
-            if self.rays_may_stop {
-                return Err(PlanError::MissingBeforeFailure {
-                    path,
-                    id: id as u64,
-                });
-            }
-            return Err(PlanError::Missing {
-                path,
-                id: id as u64,
-                samples: samples as u64,
-            });
-        }
-        let m = m.unwrap_or(0);
-        let output_axes = output_axes.unwrap_or_else(|| {
-            (1..=m)
-                .map(|i| OutputAxis::new(&format!("y{i}"), Unit::Dimensionless))
-                .collect()
-        });
-        let schedule = self.schedule();
-        let rays = Rays::from_grid(&flags, &self.layout(), &schedule);
-        let metadata = Metadata {
-            subtask: self.header.subtask.clone(),
-            subtask_parameters: self.header.subtask_parameters.clone(),
-            error_axes: self.header.error_axes.clone(),
-            output_axes,
-            lattice: self.header.lattice,
-            hull_jitter: self.cells.jitter(),
-            epsilon: self.header.epsilon,
-            max_radius: self.header.max_radius,
-            simulator: match &builtin {
-                Some(task) => task.simulator(),
-                None => {
-                    serde_json::json!({ "imported_from": outcomes.file_name().map(|n| n.to_string_lossy().into_owned()) })
-                }
-            },
-            samples: samples as u64,
-            created_unix_s: creation_time(),
-            generation: 1,
-            refinement: None,
-        };
-        Ok(Contents {
-            metadata,
-            cells: self.cells,
-            radial_steps: schedule.steps() as u32,
-            flags,
-            outputs,
-            rays,
-        })
     }
 }
