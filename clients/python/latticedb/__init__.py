@@ -11,12 +11,12 @@ ctypes mirrors of the Rust ones (`latticedb.wire`).
 
 import ctypes
 import time
-from dataclasses import dataclass
 
 import iceoryx2 as iox2
 import numpy as np
 
 from . import wire
+from ._answers import Info, Prediction, Predictions, Probability
 
 __all__ = [
     "Client",
@@ -42,19 +42,18 @@ _PREDICT_RESPONSE = np.dtype(wire.PredictResponse)
 RESEND_AFTER_S = 1.5
 MAX_BACKOFF_S = 0.2
 # Batch requests one `predict_batch` keeps in flight at once (the daemon admits 4 per client
-# and service by default), and the pause between two polls for a batch's answer: the daemon
-# computes a batch on every core, and a client that polls without pause takes one of them
-# (2026-12-17, 6D/1004 batches of 1024 on 2 cores: 0.80 M/s one request at a time, 0.92 M/s
-# two in flight, 0.97 M/s two in flight with the pause; 1.6 M/s once the answers were copied
-# once into the result instead of per request and then concatenated).
+# and service by default): with two, the daemon computes the next while this client reads an
+# answer and writes the request after. And the pause between two polls for a batch's answer:
+# the daemon computes a batch on every core, and a client that polls without pause takes one
+# of them.
 BATCHES_IN_FLIGHT = 2
 BATCH_POLL_PAUSE_S = 2e-5
 # A waiting call polls without pause for BUSY_POLL_S (a predict is answered well within it),
 # then pauses a sixteenth of the time it has waited, between the batch pause and
 # MAX_POLL_PAUSE_S: every wake-up takes a core from the daemon's workers for a while, and a
-# probability request computes for tens to hundreds of milliseconds (2026-12-18, 2 cores,
-# 6D/1004, 10^6 QMC points through the daemon: see bench/README.md). The Rust client does the
-# same (`poll_pause`).
+# probability request computes for tens to hundreds of milliseconds: a pause that grows with
+# the wait leaves the workers their cores, and the answer is still noticed within about 6 % of
+# the time it took. The Rust client does the same (`poll_pause`).
 BUSY_POLL_S = 2e-3
 MAX_POLL_PAUSE_S = 1e-3
 # The node name of the daemon's serving nodes (latticedb_ipc_types::DAEMON_NODE_NAME).
@@ -95,76 +94,6 @@ class Full(RuntimeError):
 
 class MissingService(RuntimeError):
     """The daemon serving the database has no usable service of this kind."""
-
-
-@dataclass
-class Info:
-    subtask: str
-    dims: int
-    output_dims: int
-    directions: int
-    samples: int
-    simulations: int
-    scales: np.ndarray
-    epsilon_lattice_units: float
-    max_radius_lattice_units: float
-    default_verdict: str  # the verdict `Prediction.success` carries ("cautious")
-    default_probability_verdict: str  # what probabilities integrate by default ("smooth")
-    generation: int
-
-
-@dataclass
-class Prediction:
-    known: bool
-    success: bool  # the default verdict: the cautious one (corners read at r sqrt(sum w))
-    success_boundary: bool  # the unbiased boundary (corners read at the error's own radius)
-    success_conservative: bool
-    success_optimistic: bool
-    success_interpolated: float  # indicator at the corner radius (NaN beyond the ball)
-    radius_lattice_units: float
-    boundary_radius_lattice_units: float
-    margin_lattice_units: float
-    unbiased_boundary_radius_lattice_units: float
-    conservative_boundary_radius_lattice_units: float
-    e_y_extrapolated: bool
-    cell: int
-    e_y: np.ndarray
-    generation: int
-
-
-@dataclass
-class Predictions:
-    """Predictions for n errors (`predict_batch`), one numpy array per field."""
-
-    known: np.ndarray
-    success: np.ndarray
-    success_boundary: np.ndarray
-    success_conservative: np.ndarray
-    success_optimistic: np.ndarray
-    success_interpolated: np.ndarray
-    radius_lattice_units: np.ndarray
-    boundary_radius_lattice_units: np.ndarray
-    margin_lattice_units: np.ndarray
-    unbiased_boundary_radius_lattice_units: np.ndarray
-    conservative_boundary_radius_lattice_units: np.ndarray
-    e_y_extrapolated: np.ndarray
-    cell: np.ndarray
-    e_y: np.ndarray  # (n, M)
-    generation: int
-
-    def __len__(self):
-        return len(self.known)
-
-
-@dataclass
-class Probability:
-    probability: float
-    standard_error: float  # of the estimator
-    probability_conservative: float  # the bracket the representation allows: low end
-    probability_optimistic: float  # high end
-    mass_beyond: float
-    samples: int
-    generation: int
 
 
 def _verdict_name(code):
@@ -469,7 +398,8 @@ class Client:
 
             return send
 
-        # The answers, copied once from shared memory into their rows.
+        # The answers, copied once from shared memory into their rows (not copied out per
+        # request and then concatenated, which would copy them twice).
         r = np.empty(n, dtype=_PREDICT_RESPONSE)
 
         def take(response, index):

@@ -1,0 +1,77 @@
+"""The daemon's answers as the client returns them: a database's `Info`, one `Prediction`, the
+`Predictions` for a batch (one numpy array per field) and a success `Probability`. Plain data:
+`latticedb.Client` fills them from the wire responses, whose status it checks first."""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Info:
+    subtask: str
+    dims: int
+    output_dims: int
+    directions: int
+    samples: int
+    simulations: int
+    scales: np.ndarray
+    epsilon_lattice_units: float
+    max_radius_lattice_units: float
+    default_verdict: str  # the verdict `Prediction.success` carries ("cautious")
+    default_probability_verdict: str  # what probabilities integrate by default ("smooth")
+    generation: int
+
+
+@dataclass
+class Prediction:
+    known: bool
+    success: bool  # the default verdict: the cautious one (corners read at r sqrt(sum w))
+    success_boundary: bool  # the unbiased boundary (corners read at the error's own radius)
+    success_conservative: bool
+    success_optimistic: bool
+    success_interpolated: float  # indicator at the corner radius (NaN beyond the ball)
+    radius_lattice_units: float
+    boundary_radius_lattice_units: float
+    margin_lattice_units: float
+    unbiased_boundary_radius_lattice_units: float
+    conservative_boundary_radius_lattice_units: float
+    e_y_extrapolated: bool
+    cell: int
+    e_y: np.ndarray
+    generation: int
+
+
+@dataclass
+class Predictions:
+    """Predictions for n errors (`predict_batch`), one numpy array per field."""
+
+    known: np.ndarray
+    success: np.ndarray
+    success_boundary: np.ndarray
+    success_conservative: np.ndarray
+    success_optimistic: np.ndarray
+    success_interpolated: np.ndarray
+    radius_lattice_units: np.ndarray
+    boundary_radius_lattice_units: np.ndarray
+    margin_lattice_units: np.ndarray
+    unbiased_boundary_radius_lattice_units: np.ndarray
+    conservative_boundary_radius_lattice_units: np.ndarray
+    e_y_extrapolated: np.ndarray
+    cell: np.ndarray
+    e_y: np.ndarray  # (n, M)
+    generation: int
+
+    def __len__(self):
+        return len(self.known)
+
+
+@dataclass
+class Probability:
+    probability: float
+    standard_error: float  # of the estimator
+    probability_conservative: float  # the bracket the representation allows: low end
+    probability_optimistic: float  # high end
+    mass_beyond: float
+    samples: int
+    generation: int
