@@ -5,6 +5,7 @@
 //! The concepts, each in its module, lowest layer first (ARCHITECTURE.md has the bird's-eye
 //! view and the layers; `tests/architecture.rs` keeps them one-way):
 //! - [`input`]: every file a user hands the program, read with the same checks and caps;
+//! - [`progress`]: progress of long commands, on a terminal or in a log;
 //! - [`lattice`]: direction sets on the unit sphere (the paper's Lovisolo-da Silva construction,
 //!   the circle, the icosahedron and its geodesic subdivisions);
 //! - [`cells`]: their triangulation into spherical simplices, and the location of any direction
@@ -44,6 +45,7 @@ pub mod lattice;
 pub mod plan;
 pub mod plot;
 pub mod predict;
+pub mod progress;
 pub mod radial;
 pub mod refine;
 pub mod smooth;

@@ -78,6 +78,69 @@ pub struct SmoothBoundary {
 /// Directions evaluated together (a multiple of the vector width).
 const CHUNK: usize = 16;
 
+/// The kernel weights interpolating `g - mean` at the `directions` (rows of `k`): the kernel
+/// matrix factorised in place (one N x N matrix at peak: 245 MB for the 5 537 directions of a
+/// refined 6D lattice). Close directions (refined lattices) can make it numerically singular,
+/// so a failed factorisation is retried with a small ridge on the diagonal, at the cost of
+/// interpolating within it. `None` if even the largest ridge fails.
+fn kernel_weights(
+    directions: &[f64],
+    k: usize,
+    g: &[f64],
+    mean: f64,
+    support: f64,
+) -> Option<faer::Mat<f64>> {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::cholesky::llt;
+    let n = g.len();
+    let chord = |i: usize, j: usize| -> f64 {
+        let (a, b) = (
+            &directions[i * k..(i + 1) * k],
+            &directions[j * k..(j + 1) * k],
+        );
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| (x - y) * (x - y))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let kernel_matrix = |ridge: f64| {
+        faer::Mat::<f64>::from_fn(n, n, |i, j| {
+            let v = kernel(chord(i, j) / support);
+            if i == j {
+                v + ridge
+            } else {
+                v
+            }
+        })
+    };
+    let par = faer::Par::Seq;
+    let mut scratch = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(
+        n,
+        par,
+        Default::default(),
+    ));
+    for ridge in [0.0, 1e-10, 1e-8, 1e-6] {
+        let mut m = kernel_matrix(ridge);
+        let factored = llt::factor::cholesky_in_place(
+            m.as_mut(),
+            Default::default(),
+            par,
+            MemStack::new(&mut scratch),
+            Default::default(),
+        );
+        if factored.is_err() {
+            continue;
+        }
+        let mut x = faer::Mat::<f64>::from_fn(n, 1, |i, _| g[i] - mean);
+        llt::solve::solve_in_place(m.as_ref(), x.as_mut(), par, MemStack::new(&mut []));
+        if (0..n).all(|i| x[(i, 0)].is_finite()) {
+            return Some(x);
+        }
+    }
+    None
+}
+
 /// Wendland's C2 kernel of `t = chord / support`: `(1 - t)^4 (4 t + 1)` up to `t = 1`, 0
 /// beyond (without a branch, so that evaluations vectorise).
 #[inline]
@@ -110,60 +173,8 @@ impl SmoothBoundary {
         let covering = cells.covering_radius_rad();
         let support = (SUPPORT_IN_COVERING_RADII * 2.0 * (0.5 * covering).sin()).max(1e-6);
         let directions = &cells.directions[..n * k];
-        let chord = |i: usize, j: usize| -> f64 {
-            let (a, b) = (
-                &directions[i * k..(i + 1) * k],
-                &directions[j * k..(j + 1) * k],
-            );
-            a.iter()
-                .zip(b)
-                .map(|(x, y)| (x - y) * (x - y))
-                .sum::<f64>()
-                .sqrt()
-        };
-        // The kernel matrix is factorised in place (one N x N matrix at peak: 245 MB for the
-        // 5 537 directions of a refined 6D lattice); close directions (refined lattices) can
-        // make it numerically singular, so a failed factorisation is retried with a small
-        // ridge on the diagonal, at the cost of interpolating within it.
-        let kernel_matrix = |ridge: f64| {
-            faer::Mat::<f64>::from_fn(n, n, |i, j| {
-                let v = kernel(chord(i, j) / support);
-                if i == j {
-                    v + ridge
-                } else {
-                    v
-                }
-            })
-        };
-        use faer::dyn_stack::{MemBuffer, MemStack};
-        use faer::linalg::cholesky::llt;
-        let par = faer::Par::Seq;
-        let mut scratch = MemBuffer::new(llt::factor::cholesky_in_place_scratch::<f64>(
-            n,
-            par,
-            Default::default(),
-        ));
-        let mut solved = None;
-        for ridge in [0.0, 1e-10, 1e-8, 1e-6] {
-            let mut m = kernel_matrix(ridge);
-            let factored = llt::factor::cholesky_in_place(
-                m.as_mut(),
-                Default::default(),
-                par,
-                MemStack::new(&mut scratch),
-                Default::default(),
-            );
-            if factored.is_err() {
-                continue;
-            }
-            let mut x = faer::Mat::<f64>::from_fn(n, 1, |i, _| g[i] - mean);
-            llt::solve::solve_in_place(m.as_ref(), x.as_mut(), par, MemStack::new(&mut []));
-            if (0..n).all(|i| x[(i, 0)].is_finite()) {
-                solved = Some(x);
-                break;
-            }
-        }
-        let x = solved.ok_or(SmoothError::NotPositiveDefinite { directions: n })?;
+        let x = kernel_weights(directions, k, &g, mean, support)
+            .ok_or(SmoothError::NotPositiveDefinite { directions: n })?;
         let padded = n.div_ceil(CHUNK) * CHUNK;
         let mut columns = vec![0.0; k * padded];
         for j in 0..n {

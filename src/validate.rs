@@ -4,7 +4,6 @@
 //! the histogram of the signed distance to the conservative boundary per class (negative
 //! inside, as in the paper).
 
-use indicatif::{ProgressBar, ProgressStyle};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -13,6 +12,7 @@ use serde::Serialize;
 
 use crate::db::Database;
 use crate::predict::{Predictor, Status, Verdict};
+use crate::progress::Progress;
 use crate::subtask::{Subtask, SubtaskError};
 
 /// The knobs of a validation run.
@@ -272,6 +272,84 @@ pub fn validate(
     subtask: &dyn Subtask,
     params: &ValidateParams,
 ) -> Result<Validation, ValidateError> {
+    check_params(db, subtask, params)?;
+    let errors = perturbations(&params.sigma, params.seed, params.perturbations);
+    let started = std::time::Instant::now();
+    let (truths, outputs) = ground_truth(subtask, params, &errors)?;
+    let simulation_seconds = started.elapsed().as_secs_f64();
+    let base = Predictor::new(db);
+    let model = base
+        .fit_smooth()
+        .map_err(|e| ValidateError::BadParams(format!("the smooth boundary: {e}")))?;
+    let predictor = base.with_smooth(&model);
+    let mut perturbations = Vec::with_capacity(errors.len());
+    let mut confusions = [Confusion::default(); Verdict::ALL.len()];
+    let mut beyond = 0;
+    let mut outputs_seen = OutputErrors::new(db.output_dims());
+    for ((error, (success, flags)), output) in errors.into_iter().zip(truths).zip(&outputs) {
+        let (p, e_y) = predictor.predict(&error)?;
+        let is_beyond = p.status == Status::Unknown;
+        beyond += is_beyond as usize;
+        let boundary = if params.corner_exponent == 0.0 {
+            p.verdict(Verdict::Boundary)
+        } else {
+            base.boundary_at_corner_exponent(&error, params.corner_exponent)?
+        };
+        let predicted = |v: Verdict| {
+            if v == Verdict::Boundary {
+                boundary
+            } else {
+                p.verdict(v)
+            }
+        };
+        for (c, v) in confusions.iter_mut().zip(Verdict::ALL) {
+            c.add(predicted(v), success);
+        }
+        if success && !is_beyond && !p.e_y_extrapolated && output.len() == e_y.len() {
+            outputs_seen.add(&e_y, &base.e_y_at_own_radius(&error)?, output);
+        }
+        perturbations.push(Perturbation {
+            error,
+            success,
+            flags,
+            predicted_cautious: predicted(Verdict::Cautious),
+            predicted_boundary: predicted(Verdict::Boundary),
+            predicted_conservative: predicted(Verdict::Conservative),
+            predicted_interpolated: predicted(Verdict::Interpolated),
+            predicted_optimistic: predicted(Verdict::Optimistic),
+            predicted_smooth: predicted(Verdict::Smooth),
+            beyond: is_beyond,
+            distance_lattice_units: -p.conservative_margin_lattice_units(),
+        });
+    }
+    let histogram = histogram(&perturbations, 40);
+    let [cautious, boundary, conservative, interpolated, optimistic, smooth] = confusions;
+    Ok(Validation {
+        subtask: subtask.name().to_string(),
+        directions: db.direction_count(),
+        sigma: params.sigma.clone(),
+        seed: params.seed,
+        perturbations,
+        cautious,
+        boundary,
+        conservative,
+        interpolated,
+        optimistic,
+        smooth,
+        outputs: outputs_seen.accuracy(),
+        beyond,
+        histogram,
+        simulation_seconds,
+    })
+}
+
+/// Refuses a subtask of another dimension, unusable standard deviations or perturbation
+/// counts.
+fn check_params(
+    db: &Database,
+    subtask: &dyn Subtask,
+    params: &ValidateParams,
+) -> Result<(), ValidateError> {
     let k = db.dims();
     if subtask.error_dims() != k {
         return Err(ValidateError::BadParams(format!(
@@ -291,22 +369,20 @@ pub fn validate(
             params.perturbations
         )));
     }
-    let errors = perturbations(&params.sigma, params.seed, params.perturbations);
-    let bar = if params.progress {
-        let bar = ProgressBar::new(errors.len() as u64);
-        bar.set_style(
-            ProgressStyle::with_template(
-                "validate [{elapsed_precise}] {wide_bar} {pos}/{len} simulations ({per_sec}, ETA {eta})",
-            )
-            .expect("valid template"),
-        );
-        bar
-    } else {
-        ProgressBar::hidden()
-    };
-    let started = std::time::Instant::now();
+    Ok(())
+}
+
+/// Ground truth per perturbation: (success, flags) and the simulated output, from the cache
+/// file when it holds these perturbations of this subtask, else simulated (and cached).
+type Outcomes = (Vec<(bool, u32)>, Vec<Vec<f64>>);
+
+fn ground_truth(
+    subtask: &dyn Subtask,
+    params: &ValidateParams,
+    errors: &[Vec<f64>],
+) -> Result<Outcomes, ValidateError> {
     let cached = params.truth.as_ref().and_then(|path| {
-        let text = std::fs::read_to_string(path).ok()?;
+        let text = crate::input::read_text(path).ok()?;
         let t: Truth = serde_json::from_str(&text).ok()?;
         (t.subtask == subtask.name()
             && t.subtask_parameters == subtask.parameters()
@@ -316,125 +392,87 @@ pub fn validate(
             && t.outputs.len() == params.perturbations)
             .then_some((t.outcomes, t.outputs))
     });
-    let (truths, outputs): (Vec<(bool, u32)>, Vec<Vec<f64>>) = match cached {
-        Some(cached) => cached,
-        None => {
-            let simulated = simulate_all(subtask, &errors, &bar)?;
-            let truths: Vec<(bool, u32)> = simulated.iter().map(|(s, f, _)| (*s, *f)).collect();
-            let outputs: Vec<Vec<f64>> = simulated.into_iter().map(|(_, _, y)| y).collect();
-            if let Some(path) = &params.truth {
-                let t = Truth {
-                    subtask: subtask.name().to_string(),
-                    subtask_parameters: subtask.parameters(),
-                    sigma: params.sigma.clone(),
-                    seed: params.seed,
-                    outcomes: truths.clone(),
-                    outputs: outputs.clone(),
-                };
-                let bytes =
-                    serde_json::to_vec(&t).map_err(|e| ValidateError::BadParams(e.to_string()))?;
-                crate::db::write_bytes_atomic(path, &bytes).map_err(|e| {
-                    ValidateError::BadParams(format!("writing the ground truth: {e}"))
-                })?;
-            }
-            (truths, outputs)
-        }
-    };
-    bar.finish_and_clear();
-    let simulation_seconds = started.elapsed().as_secs_f64();
-    let base = Predictor::new(db);
-    let model = base
-        .fit_smooth()
-        .map_err(|e| ValidateError::BadParams(format!("the smooth boundary: {e}")))?;
-    let predictor = base.with_smooth(&model);
-    let mut perturbations = Vec::with_capacity(errors.len());
-    let mut confusions = [Confusion::default(); Verdict::ALL.len()];
-    let mut beyond = 0;
-    let m = db.output_dims();
-    let mut squares = (vec![0.0; m], vec![0.0; m], vec![0.0; m]);
-    let mut compared = 0;
-    for ((error, (success, flags)), output) in errors.into_iter().zip(truths).zip(&outputs) {
-        let (p, e_y) = predictor.predict(&error)?;
-        let is_beyond = p.status == Status::Unknown;
-        beyond += is_beyond as usize;
-        let boundary = if params.corner_exponent == 0.0 {
-            p.verdict(Verdict::Boundary)
-        } else {
-            base.boundary_at_corner_exponent(&error, params.corner_exponent)?
-        };
-        for (c, v) in confusions.iter_mut().zip(Verdict::ALL) {
-            c.add(
-                if v == Verdict::Boundary {
-                    boundary
-                } else {
-                    p.verdict(v)
-                },
-                success,
-            );
-        }
-        if success && !is_beyond && !p.e_y_extrapolated && output.len() == m {
-            let own = base.e_y_at_own_radius(&error)?;
-            for i in 0..m {
-                squares.0[i] += (e_y[i] - output[i]).powi(2);
-                squares.1[i] += (own[i] - output[i]).powi(2);
-                squares.2[i] += output[i].powi(2);
-            }
-            compared += 1;
-        }
-        perturbations.push(Perturbation {
-            error,
-            success,
-            flags,
-            predicted_cautious: p.verdict(Verdict::Cautious),
-            predicted_boundary: boundary,
-            predicted_conservative: p.verdict(Verdict::Conservative),
-            predicted_interpolated: p.verdict(Verdict::Interpolated),
-            predicted_optimistic: p.verdict(Verdict::Optimistic),
-            predicted_smooth: p.verdict(Verdict::Smooth),
-            beyond: is_beyond,
-            distance_lattice_units: -p.conservative_margin_lattice_units(),
-        });
+    if let Some(cached) = cached {
+        return Ok(cached);
     }
-    let relative = |errors: &[f64]| {
-        let per_axis: Vec<f64> = errors
-            .iter()
-            .zip(&squares.2)
-            .filter(|(_, t)| **t > 0.0)
-            .map(|(e, t)| e / t)
-            .collect();
-        (per_axis.iter().sum::<f64>() / per_axis.len().max(1) as f64).sqrt()
-    };
-    let outputs = (compared > 0).then(|| OutputAccuracy {
-        relative_rmse_at_corner_radius: relative(&squares.0),
-        relative_rmse_at_own_radius: relative(&squares.1),
-        compared,
-    });
-    let histogram = histogram(&perturbations, 40);
-    let [cautious, boundary, conservative, interpolated, optimistic, smooth] = confusions;
-    Ok(Validation {
-        subtask: subtask.name().to_string(),
-        directions: db.direction_count(),
-        sigma: params.sigma.clone(),
-        seed: params.seed,
-        perturbations,
-        cautious,
-        boundary,
-        conservative,
-        interpolated,
-        optimistic,
-        smooth,
-        outputs,
-        beyond,
-        histogram,
-        simulation_seconds,
-    })
+    let bar = Progress::new(
+        "validate",
+        "simulations",
+        errors.len() as u64,
+        0,
+        params.progress,
+    );
+    let simulated = simulate_all(subtask, errors, &bar)?;
+    bar.finish();
+    let truths: Vec<(bool, u32)> = simulated.iter().map(|(s, f, _)| (*s, *f)).collect();
+    let outputs: Vec<Vec<f64>> = simulated.into_iter().map(|(_, _, y)| y).collect();
+    if let Some(path) = &params.truth {
+        let t = Truth {
+            subtask: subtask.name().to_string(),
+            subtask_parameters: subtask.parameters(),
+            sigma: params.sigma.clone(),
+            seed: params.seed,
+            outcomes: truths.clone(),
+            outputs: outputs.clone(),
+        };
+        let bytes = serde_json::to_vec(&t).map_err(|e| ValidateError::BadParams(e.to_string()))?;
+        crate::db::write_bytes_atomic(path, &bytes)
+            .map_err(|e| ValidateError::BadParams(format!("writing the ground truth: {e}")))?;
+    }
+    Ok((truths, outputs))
+}
+
+/// Sums of squares of the predicted outputs' errors (read at the corner radius and at the own
+/// radius) and of the simulated outputs, per output coordinate.
+struct OutputErrors {
+    corner: Vec<f64>,
+    own: Vec<f64>,
+    simulated: Vec<f64>,
+    compared: usize,
+}
+
+impl OutputErrors {
+    fn new(m: usize) -> OutputErrors {
+        OutputErrors {
+            corner: vec![0.0; m],
+            own: vec![0.0; m],
+            simulated: vec![0.0; m],
+            compared: 0,
+        }
+    }
+
+    fn add(&mut self, at_corner: &[f64], at_own: &[f64], simulated: &[f64]) {
+        for i in 0..simulated.len() {
+            self.corner[i] += (at_corner[i] - simulated[i]).powi(2);
+            self.own[i] += (at_own[i] - simulated[i]).powi(2);
+            self.simulated[i] += simulated[i].powi(2);
+        }
+        self.compared += 1;
+    }
+
+    fn accuracy(&self) -> Option<OutputAccuracy> {
+        let relative = |errors: &[f64]| {
+            let per_axis: Vec<f64> = errors
+                .iter()
+                .zip(&self.simulated)
+                .filter(|(_, t)| **t > 0.0)
+                .map(|(e, t)| e / t)
+                .collect();
+            (per_axis.iter().sum::<f64>() / per_axis.len().max(1) as f64).sqrt()
+        };
+        (self.compared > 0).then(|| OutputAccuracy {
+            relative_rmse_at_corner_radius: relative(&self.corner),
+            relative_rmse_at_own_radius: relative(&self.own),
+            compared: self.compared,
+        })
+    }
 }
 
 /// Simulates every perturbation on the rayon pool.
 fn simulate_all(
     subtask: &dyn Subtask,
     errors: &[Vec<f64>],
-    bar: &ProgressBar,
+    bar: &Progress,
 ) -> Result<Vec<(bool, u32, Vec<f64>)>, ValidateError> {
     errors
         .par_iter()

@@ -6,7 +6,7 @@ use std::path::Path;
 
 /// The layers, lowest first. A module may use any module of a strictly lower layer.
 const LAYERS: &[&[&str]] = &[
-    &["input", "lattice"],
+    &["input", "lattice", "progress"],
     &["cells"],
     &["subtask"],
     &["radial"],

@@ -12,7 +12,7 @@
 //! else is reported (with its line number) instead of being guessed around.
 
 use std::fs::{File, OpenOptions};
-use std::io::{Read, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -107,6 +107,33 @@ pub struct Checkpoint {
 /// Samples already finished, by index: `(flags, e_y)`.
 pub type Finished = Vec<Option<(u32, Vec<f64>)>>;
 
+impl CheckpointHeader {
+    /// The header of a build of `subtask` on `set`'s `cells` with `schedule`, created now.
+    pub fn of(
+        subtask: &dyn crate::subtask::Subtask,
+        set: &crate::lattice::DirectionSet,
+        cells: &crate::cells::Cells,
+        schedule: crate::radial::RadialSchedule,
+    ) -> CheckpointHeader {
+        let layout =
+            crate::radial::SampleLayout::new(cells.as_ref().direction_count(), schedule.steps());
+        CheckpointHeader {
+            format: CHECKPOINT_FORMAT.to_string(),
+            version: CHECKPOINT_VERSION,
+            subtask: subtask.name().to_string(),
+            subtask_parameters: subtask.parameters(),
+            lattice: set.family(),
+            directions_crc: crc32fast::hash(bytemuck::cast_slice(cells.directions())),
+            dims: set.dims(),
+            output_dims: subtask.output_dims(),
+            epsilon: schedule.epsilon,
+            max_radius: schedule.max_radius,
+            samples: layout.samples() as u64,
+            created_unix_s: crate::db::metadata::creation_time(),
+        }
+    }
+}
+
 impl Checkpoint {
     /// The checkpoint path used for an output file: `out.ldb` -> `out.ldb.ckpt`.
     pub fn path_for(out: &Path) -> PathBuf {
@@ -141,55 +168,16 @@ impl Checkpoint {
             };
             return Ok((checkpoint, header.clone(), vec![None; samples]));
         }
-        let mut text = Vec::new();
-        File::open(path)
-            .and_then(|mut f| f.read_to_end(&mut text))
-            .map_err(io)?;
-        let corrupt = |line: usize, detail: String| CheckpointError::Corrupt {
-            path: path.to_path_buf(),
-            line,
-            detail,
-        };
-        let mut lines = text.split_inclusive(|&b| b == b'\n');
-        let first = lines.next().unwrap_or_default();
-        let stored: CheckpointHeader = serde_json::from_slice(first)
-            .map_err(|e| corrupt(1, format!("not a checkpoint header ({e})")))?;
-        check_same(path, header, &stored)?;
-        let mut finished: Finished = vec![None; samples];
-        let mut good_len = first.len();
-        let lines: Vec<&[u8]> = lines.collect();
-        for (n, line) in lines.iter().enumerate() {
-            let number = n + 2;
-            let last = n + 1 == lines.len();
-            let parsed = if line.ends_with(b"\n") {
-                serde_json::from_slice::<Record>(line).map_err(|e| e.to_string())
-            } else {
-                Err("incomplete line".to_string())
-            };
-            let record = match parsed {
-                Ok(r) => r,
-                // A kill mid-write tears the last line only: drop it.
-                Err(_) if last => break,
-                Err(e) => return Err(corrupt(number, e)),
-            };
-            let index = record.i as usize;
-            if index >= samples {
-                return Err(corrupt(number, format!("sample {index} out of range")));
+        // A checkpoint is our own file beside the output: regular, and at most about the
+        // size of the samples' records (bounded like any input).
+        let text = crate::input::read_bytes(path, crate::input::MAX_FILE_BYTES).map_err(|e| {
+            CheckpointError::Corrupt {
+                path: path.to_path_buf(),
+                line: 0,
+                detail: e.to_string(),
             }
-            if record.y.len() != header.output_dims || record.y.iter().any(|v| !v.is_finite()) {
-                return Err(corrupt(number, format!("bad output {:?}", record.y)));
-            }
-            match &finished[index] {
-                Some(prev) if *prev != (record.f, record.y.clone()) => {
-                    return Err(corrupt(
-                        number,
-                        format!("sample {index} recorded twice, differently"),
-                    ));
-                }
-                _ => finished[index] = Some((record.f, record.y)),
-            }
-            good_len += line.len();
-        }
+        })?;
+        let (stored, finished, good_len) = read_records(path, header, &text)?;
         let file = OpenOptions::new().write(true).open(path).map_err(io)?;
         // Cut a torn last line so that new records start on a fresh line.
         file.set_len(good_len as u64).map_err(io)?;
@@ -280,4 +268,60 @@ fn check_same(
             field,
         }),
     }
+}
+
+/// The header and the finished samples of a checkpoint's `text`, and the length of its
+/// complete lines (a torn last line, which a kill mid-write leaves, is dropped).
+fn read_records(
+    path: &Path,
+    header: &CheckpointHeader,
+    text: &[u8],
+) -> Result<(CheckpointHeader, Finished, usize), CheckpointError> {
+    let samples = header.samples as usize;
+    let corrupt = |line: usize, detail: String| CheckpointError::Corrupt {
+        path: path.to_path_buf(),
+        line,
+        detail,
+    };
+    let mut lines = text.split_inclusive(|&b| b == b'\n');
+    let first = lines.next().unwrap_or_default();
+    let stored: CheckpointHeader = serde_json::from_slice(first)
+        .map_err(|e| corrupt(1, format!("not a checkpoint header ({e})")))?;
+    check_same(path, header, &stored)?;
+    let mut finished: Finished = vec![None; samples];
+    let mut good_len = first.len();
+    let lines: Vec<&[u8]> = lines.collect();
+    for (n, line) in lines.iter().enumerate() {
+        let number = n + 2;
+        let last = n + 1 == lines.len();
+        let parsed = if line.ends_with(b"\n") {
+            serde_json::from_slice::<Record>(line).map_err(|e| e.to_string())
+        } else {
+            Err("incomplete line".to_string())
+        };
+        let record = match parsed {
+            Ok(r) => r,
+            // A kill mid-write tears the last line only: drop it.
+            Err(_) if last => break,
+            Err(e) => return Err(corrupt(number, e)),
+        };
+        let index = record.i as usize;
+        if index >= samples {
+            return Err(corrupt(number, format!("sample {index} out of range")));
+        }
+        if record.y.len() != header.output_dims || record.y.iter().any(|v| !v.is_finite()) {
+            return Err(corrupt(number, format!("bad output {:?}", record.y)));
+        }
+        match &finished[index] {
+            Some(prev) if *prev != (record.f, record.y.clone()) => {
+                return Err(corrupt(
+                    number,
+                    format!("sample {index} recorded twice, differently"),
+                ));
+            }
+            _ => finished[index] = Some((record.f, record.y)),
+        }
+        good_len += line.len();
+    }
+    Ok((stored, finished, good_len))
 }

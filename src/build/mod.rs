@@ -10,8 +10,9 @@ pub mod checkpoint;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
+
+use crate::progress::Progress;
 
 use checkpoint::{Checkpoint, CheckpointError, CheckpointHeader};
 
@@ -120,10 +121,6 @@ pub fn build_with(
     options: &BuildOptions,
 ) -> Result<Contents, BuildError> {
     let schedule = RadialSchedule::new(schedule.epsilon, schedule.max_radius)?;
-    let RadialSchedule {
-        epsilon,
-        max_radius,
-    } = schedule;
     if set.dims() != subtask.error_dims() {
         return Err(BuildError::DimensionMismatch {
             lattice: set.dims(),
@@ -131,85 +128,31 @@ pub fn build_with(
         });
     }
     let cells = Cells::build(set)?;
-    let view = cells.as_ref();
-    let n = view.direction_count();
-    let steps = schedule.steps();
-    let m = subtask.output_dims();
-    let axes = subtask.error_axes();
-    let layout = SampleLayout::new(n, steps);
-    let samples = layout.samples();
-    let header = CheckpointHeader {
-        format: checkpoint::CHECKPOINT_FORMAT.to_string(),
-        version: checkpoint::CHECKPOINT_VERSION,
-        subtask: subtask.name().to_string(),
-        subtask_parameters: subtask.parameters(),
-        lattice: set.family(),
-        directions_crc: crc32fast::hash(bytemuck::cast_slice(cells.directions())),
-        dims: set.dims(),
-        output_dims: m,
-        epsilon,
-        max_radius,
-        samples: samples as u64,
-        created_unix_s: crate::db::metadata::creation_time(),
-    };
+    let layout = SampleLayout::new(cells.as_ref().direction_count(), schedule.steps());
+    let header = CheckpointHeader::of(subtask, set, &cells, schedule);
     let (writer, header, mut finished) = match &options.checkpoint {
         Some(path) => {
             let (c, h, f) = Checkpoint::open(path, &header)?;
             (Some(Mutex::new(c)), h, f)
         }
-        None => (None, header.clone(), vec![None; samples]),
+        None => (None, header.clone(), vec![None; layout.samples()]),
     };
-    let todo: Vec<usize> = (0..samples).filter(|&i| finished[i].is_none()).collect();
-    let bar = if options.progress {
-        let bar = ProgressBar::new(samples as u64);
-        bar.set_style(
-            ProgressStyle::with_template(
-                "{msg} [{elapsed_precise}] {wide_bar} {pos}/{len} samples ({per_sec}, ETA {eta})",
-            )
-            .expect("valid template"),
-        );
-        bar.set_message(subtask.name().to_string());
-        bar.set_position((samples - todo.len()) as u64);
-        bar.reset_eta();
-        bar
-    } else {
-        ProgressBar::hidden()
+    let run = Run {
+        subtask,
+        cells: &cells,
+        schedule,
+        layout,
+        writer: writer.as_ref(),
     };
-    let done: Vec<(usize, u32, Vec<f64>)> = todo
-        .into_par_iter()
-        .map(|index| {
-            let scaled = layout.point(view.directions, view.dims, &schedule, index);
-            let physical: Vec<f64> = axes
-                .iter()
-                .zip(&scaled)
-                .map(|(a, s)| a.to_physical(*s))
-                .collect();
-            let outcome = subtask
-                .simulate(&physical)
-                .map_err(|source| BuildError::Simulation {
-                    sample: index,
-                    source,
-                })?;
-            // Every output must be storable: finite, and within f32's range (see
-            // `db::store_output`); a checkpoint keeps the f64 values, converted below.
-            if outcome.output.len() != m || crate::db::first_unstorable(&outcome.output).is_some() {
-                return Err(BuildError::BadOutcome {
-                    sample: index,
-                    detail: format!("{:?}", outcome.output),
-                });
-            }
-            if let Some(writer) = &writer {
-                writer.lock().unwrap_or_else(|e| e.into_inner()).record(
-                    index,
-                    outcome.flags.0,
-                    &outcome.output,
-                )?;
-            }
-            bar.inc(1);
-            Ok((index, outcome.flags.0, outcome.output))
-        })
-        .collect::<Result<_, BuildError>>()?;
-    bar.finish_and_clear();
+    let bar = Progress::new(
+        subtask.name(),
+        "samples",
+        layout.samples() as u64,
+        finished.iter().filter(|f| f.is_some()).count() as u64,
+        options.progress,
+    );
+    let done = run.simulate_missing(&finished, &bar)?;
+    bar.finish();
     if let Some(writer) = writer {
         writer
             .into_inner()
@@ -219,8 +162,110 @@ pub fn build_with(
     for (index, f, y) in done {
         finished[index] = Some((f, y));
     }
-    let mut flags = Vec::with_capacity(samples);
-    let mut outputs = vec![0.0f32; samples * m];
+    let (flags, outputs) = stored_samples(finished, subtask.output_dims())?;
+    let rays = Rays::from_grid(&flags, &layout, &schedule);
+    let metadata = Metadata {
+        subtask: subtask.name().to_string(),
+        subtask_parameters: subtask.parameters(),
+        error_axes: subtask.error_axes().to_vec(),
+        output_axes: subtask.output_axes().to_vec(),
+        lattice: set.family(),
+        hull_jitter: cells.jitter(),
+        epsilon: schedule.epsilon,
+        max_radius: schedule.max_radius,
+        simulator: subtask.simulator(),
+        samples: layout.samples() as u64,
+        created_unix_s: header.created_unix_s,
+        generation: 1,
+        refinement: None,
+    };
+    Ok(Contents {
+        metadata,
+        cells,
+        radial_steps: schedule.steps() as u32,
+        flags,
+        outputs,
+        rays,
+    })
+}
+
+/// What every sample's simulation of one build shares.
+struct Run<'a> {
+    subtask: &'a dyn Subtask,
+    cells: &'a Cells,
+    schedule: RadialSchedule,
+    layout: SampleLayout,
+    writer: Option<&'a Mutex<Checkpoint>>,
+}
+
+impl Run<'_> {
+    /// Simulates every sample not `finished` yet, in parallel, each recorded in the checkpoint
+    /// as it completes: (index, flags, outputs).
+    fn simulate_missing(
+        &self,
+        finished: &[Option<(u32, Vec<f64>)>],
+        bar: &Progress,
+    ) -> Result<Vec<(usize, u32, Vec<f64>)>, BuildError> {
+        let todo: Vec<usize> = (0..finished.len())
+            .filter(|&i| finished[i].is_none())
+            .collect();
+        todo.into_par_iter()
+            .map(|index| {
+                let outcome = self.simulate(index)?;
+                bar.inc(1);
+                Ok((index, outcome.flags.0, outcome.output))
+            })
+            .collect()
+    }
+
+    /// Simulates sample `index` and records it in the checkpoint.
+    fn simulate(&self, index: usize) -> Result<crate::subtask::Outcome, BuildError> {
+        let view = self.cells.as_ref();
+        let scaled = self
+            .layout
+            .point(view.directions, view.dims, &self.schedule, index);
+        let physical: Vec<f64> = self
+            .subtask
+            .error_axes()
+            .iter()
+            .zip(&scaled)
+            .map(|(a, s)| a.to_physical(*s))
+            .collect();
+        let outcome =
+            self.subtask
+                .simulate(&physical)
+                .map_err(|source| BuildError::Simulation {
+                    sample: index,
+                    source,
+                })?;
+        // Every output must be storable: finite, and within f32's range (see
+        // `db::store_output`); a checkpoint keeps the f64 values, converted below.
+        if outcome.output.len() != self.subtask.output_dims()
+            || crate::db::first_unstorable(&outcome.output).is_some()
+        {
+            return Err(BuildError::BadOutcome {
+                sample: index,
+                detail: format!("{:?}", outcome.output),
+            });
+        }
+        if let Some(writer) = self.writer {
+            writer.lock().unwrap_or_else(|e| e.into_inner()).record(
+                index,
+                outcome.flags.0,
+                &outcome.output,
+            )?;
+        }
+        Ok(outcome)
+    }
+}
+
+/// Every sample's flags and its `m` outputs as stored (f32).
+fn stored_samples(
+    finished: Vec<Option<(u32, Vec<f64>)>>,
+    m: usize,
+) -> Result<(Vec<u32>, Vec<f32>), BuildError> {
+    let mut flags = Vec::with_capacity(finished.len());
+    let mut outputs = vec![0.0f32; finished.len() * m];
     for (index, sample) in finished.into_iter().enumerate() {
         let (f, y) = sample.expect("every sample finished");
         flags.push(f);
@@ -231,28 +276,5 @@ pub fn build_with(
             detail: format!("{y:?} (not finite in f32, the stored type)"),
         })?;
     }
-    let rays = Rays::from_grid(&flags, &layout, &schedule);
-    let metadata = Metadata {
-        subtask: subtask.name().to_string(),
-        subtask_parameters: subtask.parameters(),
-        error_axes: axes.to_vec(),
-        output_axes: subtask.output_axes().to_vec(),
-        lattice: set.family(),
-        hull_jitter: cells.jitter(),
-        epsilon,
-        max_radius,
-        simulator: subtask.simulator(),
-        samples: samples as u64,
-        created_unix_s: header.created_unix_s,
-        generation: 1,
-        refinement: None,
-    };
-    Ok(Contents {
-        metadata,
-        cells,
-        radial_steps: steps as u32,
-        flags,
-        outputs,
-        rays,
-    })
+    Ok((flags, outputs))
 }

@@ -4,6 +4,7 @@
 
 use anyhow::{bail, Result};
 use latticedb::db::Database;
+use latticedb::refine::RefineParams;
 use latticedb::subtask::analytic::Costly;
 use latticedb::subtask::{self, Subtask};
 use serde_json::json;
@@ -65,9 +66,7 @@ pub(crate) struct RefineArgs {
 }
 
 pub(crate) fn refine_command(args: &RefineArgs) -> Result<()> {
-    use indicatif::{ProgressBar, ProgressStyle};
-    use latticedb::external::{self, Asked, ExternalSimulator, Told};
-    use latticedb::refine::{refine_file, RefineParams};
+    use latticedb::refine::refine_file;
     let database = Database::open(&args.file)?;
     let meta = database.metadata().clone();
     if !(args.growth.is_finite() && args.growth > 0.0) {
@@ -86,76 +85,28 @@ pub(crate) fn refine_command(args: &RefineArgs) -> Result<()> {
         sigma: per_coordinate(&args.sigma, meta.error_axes.len())?,
     };
     if args.ask {
-        let out = args.out.as_ref().expect("clap requires --out");
-        let report = match external::ask(&database, &params, out)? {
-            Asked::Step { id, points } => json!({
-                "status": "asked", "step": id, "points": points,
-                "out": out.display().to_string(), "generation": meta.generation,
-            }),
-            Asked::Converged => json!({"status": "converged", "generation": meta.generation}),
-            Asked::BudgetSpent => json!({"status": "budget spent", "generation": meta.generation}),
-        };
-        return print_report(&report, args.json);
+        return ask_command(args, &database, &params);
     }
     if let Some(outcomes) = &args.tell {
-        let report = match external::tell(&database, &params, outcomes)? {
-            Told::Applied {
-                generation,
-                outcomes,
-                missing,
-                round_finished,
-            } => json!({
-                "status": "applied", "generation": generation, "outcomes": outcomes,
-                "missing": missing, "round_finished": round_finished,
-            }),
-            Told::AlreadyApplied { generation } => {
-                json!({"status": "already applied, nothing changed", "generation": generation})
-            }
-        };
-        return print_report(&report, args.json);
+        return tell_command(args, &database, &params, outcomes);
     }
     // refine_file reads the file itself, step by step.
     drop(database);
-    let task: Box<dyn Subtask> = match &args.simulator {
-        Some(command) => Box::new(ExternalSimulator::start(command, &meta)?),
-        None => subtask::builtin_for(&meta.subtask, &meta.subtask_parameters).map_err(|e| {
-            anyhow::anyhow!(
-                "{e}: the database's subtask {:?} is not built into latticedb; refine it with \
-                 --simulator 'CMD' (a simulator speaking the JSON-lines protocol) or step by \
-                 step with --ask and --tell",
-                meta.subtask
-            )
-        })?,
-    };
-    let task: Box<dyn Subtask> = if args.emulated_cost_ms == 0 {
-        task
-    } else {
-        Box::new(Costly::new(
-            task,
-            Duration::from_millis(args.emulated_cost_ms),
-        ))
-    };
+    let task = refine_subtask(args, &meta)?;
     let already = meta.refinement.as_ref().map(|r| r.simulations).unwrap_or(0);
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        let bar = ProgressBar::new(args.max_simulations as u64);
-        bar.set_style(
-            ProgressStyle::with_template(
-                "refine [{elapsed_precise}] {wide_bar} {pos}/{len} simulations ({per_sec}, ETA {eta}) {msg}",
-            )
-            .expect("valid template"),
-        );
-        bar.set_position(already.min(args.max_simulations as u64));
-        bar.reset_eta();
-        bar
-    };
+    let bar = latticedb::progress::Progress::new(
+        "refine",
+        "simulations",
+        args.max_simulations as u64,
+        already,
+        !args.quiet,
+    );
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(args.threads.unwrap_or(0))
         .build()?;
     let started = Instant::now();
     let mut on_round = |round: &latticedb::db::RefinementRound, next: &latticedb::db::Contents| {
-        bar.set_message(format!(
+        bar.message(format!(
             "round {}: {} directions, generation {}",
             round.round,
             next.cells.as_ref().direction_count(),
@@ -172,7 +123,7 @@ pub(crate) fn refine_command(args: &RefineArgs) -> Result<()> {
             &on_simulation,
         )
     })?;
-    bar.finish_and_clear();
+    bar.finish();
     let out = json!({
         "file": args.file.display().to_string(),
         "rounds": summary.rounds,
@@ -182,4 +133,70 @@ pub(crate) fn refine_command(args: &RefineArgs) -> Result<()> {
         "elapsed_s": started.elapsed().as_secs_f64(),
     });
     print_report(&out, args.json)
+}
+
+/// `refine --ask`: the next step's points to `--out`.
+fn ask_command(args: &RefineArgs, database: &Database, params: &RefineParams) -> Result<()> {
+    use latticedb::external::{self, Asked};
+    let generation = database.generation();
+    let out = args.out.as_ref().expect("clap requires --out");
+    let report = match external::ask(database, params, out)? {
+        Asked::Step { id, points } => json!({
+            "status": "asked", "step": id, "points": points,
+            "out": out.display().to_string(), "generation": generation,
+        }),
+        Asked::Converged => json!({"status": "converged", "generation": generation}),
+        Asked::BudgetSpent => json!({"status": "budget spent", "generation": generation}),
+    };
+    print_report(&report, args.json)
+}
+
+/// `refine --tell`: the outcomes in `outcomes` landed as the next generation.
+fn tell_command(
+    args: &RefineArgs,
+    database: &Database,
+    params: &RefineParams,
+    outcomes: &std::path::Path,
+) -> Result<()> {
+    use latticedb::external::{self, Told};
+    let report = match external::tell(database, params, outcomes)? {
+        Told::Applied {
+            generation,
+            outcomes,
+            missing,
+            round_finished,
+        } => json!({
+            "status": "applied", "generation": generation, "outcomes": outcomes,
+            "missing": missing, "round_finished": round_finished,
+        }),
+        Told::AlreadyApplied { generation } => {
+            json!({"status": "already applied, nothing changed", "generation": generation})
+        }
+    };
+    print_report(&report, args.json)
+}
+
+/// What simulates the refinement: `--simulator`, or the built-in subtask the file records,
+/// slowed to `--emulated-cost-ms` per simulation if asked.
+fn refine_subtask(args: &RefineArgs, meta: &latticedb::db::Metadata) -> Result<Box<dyn Subtask>> {
+    use latticedb::external::ExternalSimulator;
+    let task: Box<dyn Subtask> = match &args.simulator {
+        Some(command) => Box::new(ExternalSimulator::start(command, meta)?),
+        None => subtask::builtin_for(&meta.subtask, &meta.subtask_parameters).map_err(|e| {
+            anyhow::anyhow!(
+                "{e}: the database's subtask {:?} is not built into latticedb; refine it with \
+                 --simulator 'CMD' (a simulator speaking the JSON-lines protocol) or step by \
+                 step with --ask and --tell",
+                meta.subtask
+            )
+        })?,
+    };
+    Ok(if args.emulated_cost_ms == 0 {
+        task
+    } else {
+        Box::new(Costly::new(
+            task,
+            Duration::from_millis(args.emulated_cost_ms),
+        ))
+    })
 }

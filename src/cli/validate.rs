@@ -30,7 +30,8 @@ pub(crate) struct ValidateArgs {
     /// Seed of the perturbations.
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,
-    /// Directory for report.json and the pictures (default: validation-NAME next to FILE).
+    /// Directory for report.json and the pictures (default: validation-NAME in the current
+    /// directory).
     #[arg(long)]
     pub(crate) out: Option<PathBuf>,
     /// Reuse (or write) the simulated ground truth of these perturbations in this file, to
@@ -59,18 +60,7 @@ pub(crate) struct ValidateArgs {
 pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
     let database = Database::open(&args.file)?;
     let meta = database.metadata();
-    let task: Box<dyn subtask::Subtask> = match &args.simulator {
-        Some(command) => Box::new(latticedb::external::ExternalSimulator::start(
-            command, meta,
-        )?),
-        None => subtask::builtin_for(&meta.subtask, &meta.subtask_parameters).map_err(|e| {
-            anyhow::anyhow!(
-                "{e}: the database's subtask {:?} is not built into latticedb; validate it with \
-                 --simulator 'CMD' (a simulator speaking the JSON-lines protocol)",
-                meta.subtask
-            )
-        })?,
-    };
+    let task = validation_subtask(args, meta)?;
     let k = database.dims();
     let sigma = match per_coordinate(&args.sigma, k)? {
         None => database
@@ -90,44 +80,16 @@ pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
     };
     let name = database_name(&args.file);
     let validation = validate(&database, task.as_ref(), &params)?;
+    // In the working directory, not beside the database (which may be a shipped one in data/).
     let dir = args
         .out
         .clone()
-        .unwrap_or_else(|| args.file.with_file_name(format!("validation-{name}")));
-    let title = format!(
-        "{} on {} directions",
-        meta.subtask,
-        database.direction_count()
-    );
-    let mut pictures = Vec::new();
-    if !args.no_report {
-        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        pictures = plot::histogram(&dir.join("histogram"), &validation, &title)?;
-    }
-    if k == 2 && !args.no_report {
-        let overlay = match &args.overlay {
-            Some(path) => {
-                let other = Database::open(path)?;
-                if other.metadata().subtask != meta.subtask {
-                    bail!(
-                        "--overlay {} is a {} database, not {}",
-                        path.display(),
-                        other.metadata().subtask,
-                        meta.subtask
-                    );
-                }
-                Some(other)
-            }
-            None => None,
-        };
-        pictures.extend(plot::regions(
-            &dir.join("regions"),
-            &validation,
-            &database,
-            overlay.as_ref(),
-            &title,
-        )?);
-    }
+        .unwrap_or_else(|| PathBuf::from(format!("validation-{name}")));
+    let pictures = if args.no_report {
+        Vec::new()
+    } else {
+        draw(args, &database, &validation, &dir)?
+    };
     let summary = json!({
         "name": name,
         "subtask": meta.subtask,
@@ -157,41 +119,113 @@ pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&summary)?);
     } else {
-        outln!(
-            "{} ({} directions), {} perturbations, sigma {:?}",
-            meta.subtask,
-            database.direction_count(),
-            validation.conservative.total(),
-            validation.sigma
-        );
-        for (name, c) in [
-            ("cautious (default)", &validation.cautious),
-            ("boundary", &validation.boundary),
-            ("conservative", &validation.conservative),
-            ("interpolated", &validation.interpolated),
-            ("optimistic", &validation.optimistic),
-            ("smooth", &validation.smooth),
-        ] {
-            outln!(
-                "{name:<19} correct {:6.2} %  successes found {:6.2} %  FP among failures {:5.2} %",
-                100.0 * c.accuracy(),
-                100.0 * (1.0 - c.false_negative_rate()),
-                100.0 * c.false_positive_rate()
-            );
+        print_summary(&database, &validation, &dir)?;
+    }
+    Ok(())
+}
+
+/// What simulates the perturbations: `--simulator`, or the built-in subtask the file records.
+fn validation_subtask(
+    args: &ValidateArgs,
+    meta: &latticedb::db::Metadata,
+) -> Result<Box<dyn subtask::Subtask>> {
+    Ok(match &args.simulator {
+        Some(command) => Box::new(latticedb::external::ExternalSimulator::start(
+            command, meta,
+        )?),
+        None => subtask::builtin_for(&meta.subtask, &meta.subtask_parameters).map_err(|e| {
+            anyhow::anyhow!(
+                "{e}: the database's subtask {:?} is not built into latticedb; validate it with \
+                 --simulator 'CMD' (a simulator speaking the JSON-lines protocol)",
+                meta.subtask
+            )
+        })?,
+    })
+}
+
+/// The pictures into `dir`: the histogram, and in 2D the regions (with `--overlay`'s).
+fn draw(
+    args: &ValidateArgs,
+    database: &Database,
+    validation: &latticedb::validate::Validation,
+    dir: &std::path::Path,
+) -> Result<Vec<PathBuf>> {
+    let meta = database.metadata();
+    let title = format!(
+        "{} on {} directions",
+        meta.subtask,
+        database.direction_count()
+    );
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut pictures = plot::histogram(&dir.join("histogram"), validation, &title)?;
+    if database.dims() != 2 {
+        return Ok(pictures);
+    }
+    let overlay = match &args.overlay {
+        Some(path) => {
+            let other = Database::open(path)?;
+            if other.metadata().subtask != meta.subtask {
+                bail!(
+                    "--overlay {} is a {} database, not {}",
+                    path.display(),
+                    other.metadata().subtask,
+                    meta.subtask
+                );
+            }
+            Some(other)
         }
-        if let Some(o) = &validation.outputs {
-            outln!(
-                "e_y relative RMSE over {} successes: {:.4} at the corner radius, {:.4} at the own radius",
-                o.compared, o.relative_rmse_at_corner_radius, o.relative_rmse_at_own_radius
-            );
-        }
+        None => None,
+    };
+    pictures.extend(plot::regions(
+        &dir.join("regions"),
+        validation,
+        database,
+        overlay.as_ref(),
+        &title,
+    )?);
+    Ok(pictures)
+}
+
+/// The summary as text: each verdict's rates, the output error, what lay beyond D.
+fn print_summary(
+    database: &Database,
+    validation: &latticedb::validate::Validation,
+    dir: &std::path::Path,
+) -> Result<()> {
+    outln!(
+        "{} ({} directions), {} perturbations, sigma {:?}",
+        database.metadata().subtask,
+        database.direction_count(),
+        validation.conservative.total(),
+        validation.sigma
+    );
+    for (name, c) in [
+        ("cautious (default)", &validation.cautious),
+        ("boundary", &validation.boundary),
+        ("conservative", &validation.conservative),
+        ("interpolated", &validation.interpolated),
+        ("optimistic", &validation.optimistic),
+        ("smooth", &validation.smooth),
+    ] {
         outln!(
-            "beyond D: {}; simulations took {:.1} s; report and pictures in {}",
-            validation.beyond,
-            validation.simulation_seconds,
-            dir.display()
+            "{name:<19} correct {:6.2} %  successes found {:6.2} %  FP among failures {:5.2} %",
+            100.0 * c.accuracy(),
+            100.0 * (1.0 - c.false_negative_rate()),
+            100.0 * c.false_positive_rate()
         );
     }
+    if let Some(o) = &validation.outputs {
+        outln!(
+            "e_y relative RMSE over {} successes: {:.4} at the corner radius, {:.4} at the own radius",
+            o.compared, o.relative_rmse_at_corner_radius, o.relative_rmse_at_own_radius
+        );
+    }
+    outln!(
+        "beyond D: {}; simulations took {:.1} s; report and pictures in {}",
+        validation.beyond,
+        validation.simulation_seconds,
+        dir.display()
+    );
     Ok(())
 }
 

@@ -35,6 +35,7 @@ pub mod answers;
 mod cleanup;
 mod ports;
 mod refine;
+mod watch;
 
 pub use answers::Loaded;
 use ports::Role;
@@ -203,31 +204,8 @@ pub fn database_name(path: &Path) -> String {
 /// Runs the daemon until SIGINT or SIGTERM (or `stop` is set), then returns after the serving
 /// threads have finished their current requests.
 pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonError> {
-    if config.files.is_empty() {
-        return Err(DaemonError::NoDatabases);
-    }
-    let mut served = Vec::new();
-    // Each file's version is taken before it is opened, not after serving starts: a file
-    // replaced between the two (a client can be answered, and a writer can rename a new
-    // generation over the file, before the watcher's first look) is then seen as replaced at
-    // the first check, never missed. At worst the same version is opened twice.
-    let mut stamps = Vec::new();
-    for path in &config.files {
-        let name = database_name(path);
-        if served.iter().any(|s: &Arc<Served>| s.name == name) {
-            return Err(DaemonError::DuplicateName(name));
-        }
-        stamps.push(crate::db::stamp(path));
-        let db = Database::open(path)?;
-        info!(name, path = %path.display(), generation = db.generation(), dims = db.dims(), "serving");
-        served.push(Arc::new(Served {
-            name,
-            path: path.clone(),
-            current: RwLock::new(Arc::new(Loaded::new(db))),
-        }));
-    }
+    let (served, stamps) = open_served(&config.files)?;
     set_log_level_from_env_or(LogLevel::Error);
-    // Resources of a daemon killed with SIGKILL are stale: remove them before creating ours.
     // Our own handlers (not iceoryx2's): SIGINT and SIGTERM set `stop`, whatever the nodes do.
     for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
         signal_hook::flag::register(signal, Arc::clone(&stop)).map_err(|source| {
@@ -244,50 +222,12 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
             context: "creating the node".into(),
             source: e.into(),
         })?;
-    // Leftovers of processes killed before the daemon started; the loop below goes on
+    // Resources of processes killed before the daemon started (a daemon killed with SIGKILL
+    // among them) are stale: remove them before creating ours. The watch loop goes on
     // reclaiming those of clients killed while it serves.
     let mut cleanup = cleanup::Cleanup::default();
     cleanup.run(&main_node);
-
-    let ready = Arc::new(std::sync::Barrier::new(3));
-    let mut threads = Vec::new();
-    for role in [Role::Cheap, Role::Probability] {
-        let (served, stop, ready, config) = (
-            served.clone(),
-            Arc::clone(&stop),
-            Arc::clone(&ready),
-            config.clone(),
-        );
-        threads.push(
-            std::thread::Builder::new()
-                .name(format!("latticedb-{role:?}").to_lowercase())
-                .spawn(move || {
-                    let result = ports::serve_role(role, &served, &config, &stop, &ready);
-                    if let Err(e) = &result {
-                        stop.store(true, Ordering::SeqCst);
-                        // Do not leave the main thread waiting on the barrier.
-                        warn!("{role:?} thread failed: {e}");
-                    }
-                    result
-                })
-                .map_err(|source| DaemonError::System {
-                    context: "spawning a serving thread",
-                    source,
-                })?,
-        );
-    }
-    // A thread that failed before the barrier sets `stop`; poll instead of blocking forever.
-    let barrier_wait = {
-        let ready = Arc::clone(&ready);
-        std::thread::spawn(move || ready.wait())
-    };
-    while !barrier_wait.is_finished() && !stop.load(Ordering::SeqCst) {
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    if !stop.load(Ordering::SeqCst) {
-        info!(databases = served.len(), "ready");
-    }
-
+    let threads = start_serving(&served, config, &stop)?;
     if let Some(refine) = &config.refine {
         let (files, stop, refine) = (config.files.clone(), Arc::clone(&stop), refine.clone());
         std::thread::Builder::new()
@@ -298,11 +238,9 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
                 source,
             })?;
     }
-
+    let mut watcher = watch::Watcher::new(&served, stamps);
     let mut last_check = Instant::now();
     let mut last_cleanup = Instant::now();
-    // The version of each file last found unusable, so that it is logged once, not every tick.
-    let mut refused: Vec<Option<crate::db::FileStamp>> = vec![None; served.len()];
     while !stop.load(Ordering::SeqCst) {
         std::thread::sleep(Duration::from_millis(20));
         if last_cleanup.elapsed() >= Duration::from_secs(1) {
@@ -311,36 +249,9 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
             last_cleanup = Instant::now();
             cleanup.run(&main_node);
         }
-        if last_check.elapsed() < config.watch_interval {
-            continue;
-        }
-        last_check = Instant::now();
-        for ((s, old), refused) in served.iter().zip(stamps.iter_mut()).zip(refused.iter_mut()) {
-            let new = crate::db::stamp(&s.path);
-            if new.is_none() || new == *old || new == *refused {
-                continue;
-            }
-            match Database::open(&s.path) {
-                Ok(db) => {
-                    info!(
-                        name = s.name,
-                        generation = db.generation(),
-                        "database replaced; swapping"
-                    );
-                    *s.current.write().unwrap_or_else(|e| e.into_inner()) =
-                        Arc::new(Loaded::new(db));
-                    *old = new;
-                    *refused = None;
-                }
-                Err(e) => {
-                    warn!(
-                        name = s.name,
-                        "replacement not usable, still serving generation {}: {e}",
-                        s.get().db.generation()
-                    );
-                    *refused = new;
-                }
-            }
+        if last_check.elapsed() >= config.watch_interval {
+            last_check = Instant::now();
+            watcher.check();
         }
     }
     info!("termination requested; stopping");
@@ -354,4 +265,81 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
     }
     info!("stopped");
     result
+}
+
+/// Opens every file to serve, with each file's version as it was before it was opened: a file
+/// replaced between the two (a client can be answered, and a writer can rename a new
+/// generation over the file, before the watcher's first look) is then seen as replaced at the
+/// first check, never missed. At worst the same version is opened twice.
+fn open_served(
+    files: &[PathBuf],
+) -> Result<(Vec<Arc<Served>>, Vec<Option<crate::db::FileStamp>>), DaemonError> {
+    if files.is_empty() {
+        return Err(DaemonError::NoDatabases);
+    }
+    let mut served = Vec::new();
+    let mut stamps = Vec::new();
+    for path in files {
+        let name = database_name(path);
+        if served.iter().any(|s: &Arc<Served>| s.name == name) {
+            return Err(DaemonError::DuplicateName(name));
+        }
+        stamps.push(crate::db::stamp(path));
+        let db = Database::open(path)?;
+        info!(name, path = %path.display(), generation = db.generation(), dims = db.dims(), "serving");
+        served.push(Arc::new(Served {
+            name,
+            path: path.clone(),
+            current: RwLock::new(Arc::new(Loaded::new(db))),
+        }));
+    }
+    Ok((served, stamps))
+}
+
+/// A serving thread's handle.
+type ServingThread = std::thread::JoinHandle<Result<(), DaemonError>>;
+
+/// Starts the serving threads (one per [`Role`]) and returns once they all serve, saying so
+/// ("ready"), or once one of them has failed (it sets `stop`).
+fn start_serving(
+    served: &[Arc<Served>],
+    config: &DaemonConfig,
+    stop: &Arc<AtomicBool>,
+) -> Result<Vec<ServingThread>, DaemonError> {
+    let ready = Arc::new(std::sync::Barrier::new(3));
+    let mut threads = Vec::new();
+    for role in [Role::Cheap, Role::Probability] {
+        let (served, stop, ready, config) = (
+            served.to_vec(),
+            Arc::clone(stop),
+            Arc::clone(&ready),
+            config.clone(),
+        );
+        threads.push(
+            std::thread::Builder::new()
+                .name(format!("latticedb-{role:?}").to_lowercase())
+                .spawn(move || {
+                    let result = ports::serve_role(role, &served, &config, &stop, &ready);
+                    if let Err(e) = &result {
+                        // Do not leave the main thread waiting on the barrier.
+                        stop.store(true, Ordering::SeqCst);
+                        warn!("{role:?} thread failed: {e}");
+                    }
+                    result
+                })
+                .map_err(|source| DaemonError::System {
+                    context: "spawning a serving thread",
+                    source,
+                })?,
+        );
+    }
+    // A thread that failed before the barrier sets `stop`; poll instead of blocking forever.
+    let barrier_wait = std::thread::spawn(move || ready.wait());
+    while !barrier_wait.is_finished() && !stop.load(Ordering::SeqCst) {
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    if !stop.load(Ordering::SeqCst) {
+        info!(databases = served.len(), "ready");
+    }
+    Ok(threads)
 }

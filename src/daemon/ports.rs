@@ -87,10 +87,6 @@ const BATCHES_PER_ROUND: usize = 1;
 /// Success probabilities, milliseconds each.
 const PROBABILITIES_PER_ROUND: usize = 1;
 
-/// A database's handler: answers what is waiting for it, up to a bound per service, and returns
-/// how many. With `Poll::Predict` the cheap handler looks at its predict service alone.
-type Handler = Box<dyn FnMut(Poll) -> Result<usize, DaemonError>>;
-
 /// Which of a database's services a round looks at.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Poll {
@@ -108,152 +104,235 @@ enum Poll {
 /// before either is looked at cost nothing that matters.
 const PREDICT_ONLY_ROUNDS: u32 = 8;
 
-fn cheap_handler(
-    node: &Node<ipc::Service>,
-    s: &Arc<Served>,
-    config: &DaemonConfig,
-) -> Result<Handler, DaemonError> {
-    let limits = &config.limits;
-    let base = |kind: &str| wire::service_name(&s.name, kind);
-    let info = server!(
-        node,
-        base("info"),
-        limits,
-        wire::InfoRequest,
-        wire::InfoResponse
-    )
-    .create()
-    .map_err(ipc("info server"))?;
-    let predict = server!(
-        node,
-        base("predict"),
-        limits,
+/// The ports of one database that a serving thread answers, by role.
+enum Handler {
+    Cheap(Box<Cheap>),
+    Probability(Box<Probabilities>),
+}
+
+impl Handler {
+    /// Answers what is waiting, up to a bound per service, and returns how many. With
+    /// `Poll::Predict` the cheap handler looks at its predict service alone.
+    fn handle(&mut self, poll: Poll) -> Result<usize, DaemonError> {
+        match self {
+            Handler::Cheap(c) => c.handle(poll),
+            Handler::Probability(p) => p.handle(),
+        }
+    }
+}
+
+/// A database's info, predict and batch servers.
+struct Cheap {
+    served: Arc<Served>,
+    info:
+        iceoryx2::port::server::Server<ipc::Service, wire::InfoRequest, (), wire::InfoResponse, ()>,
+    predict: iceoryx2::port::server::Server<
+        ipc::Service,
         wire::PredictRequest,
-        wire::PredictResponse
-    )
-    .create()
-    .map_err(ipc("predict server"))?;
-    // The batch response is a slice the daemon allocates: at most one request's worth.
-    let batch = server!(
-        node,
-        base("batch"),
-        limits,
+        (),
+        wire::PredictResponse,
+        (),
+    >,
+    batch: iceoryx2::port::server::Server<
+        ipc::Service,
         wire::BatchRequest,
-        [wire::PredictResponse]
-    )
-    .initial_max_slice_len(wire::BATCH_CAPACITY)
-    .create()
-    .map_err(ipc("batch server"))?;
-    let s = Arc::clone(s);
-    let max_batch = limits.max_batch;
-    let mut answers_buffer: Vec<wire::PredictResponse> = Vec::with_capacity(wire::BATCH_CAPACITY);
-    Ok(Box::new(move |poll| {
+        (),
+        [wire::PredictResponse],
+        (),
+    >,
+    max_batch: usize,
+    /// The batch answers, kept between requests.
+    answers: Vec<wire::PredictResponse>,
+}
+
+impl Cheap {
+    fn open(
+        node: &Node<ipc::Service>,
+        s: &Arc<Served>,
+        config: &DaemonConfig,
+    ) -> Result<Cheap, DaemonError> {
+        let limits = &config.limits;
+        let base = |kind: &str| wire::service_name(&s.name, kind);
+        let info = server!(
+            node,
+            base("info"),
+            limits,
+            wire::InfoRequest,
+            wire::InfoResponse
+        )
+        .create()
+        .map_err(ipc("info server"))?;
+        let predict = server!(
+            node,
+            base("predict"),
+            limits,
+            wire::PredictRequest,
+            wire::PredictResponse
+        )
+        .create()
+        .map_err(ipc("predict server"))?;
+        // The batch response is a slice the daemon allocates: at most one request's worth.
+        let batch = server!(
+            node,
+            base("batch"),
+            limits,
+            wire::BatchRequest,
+            [wire::PredictResponse]
+        )
+        .initial_max_slice_len(wire::BATCH_CAPACITY)
+        .create()
+        .map_err(ipc("batch server"))?;
+        Ok(Cheap {
+            served: Arc::clone(s),
+            info,
+            predict,
+            batch,
+            max_batch: limits.max_batch,
+            answers: Vec::with_capacity(wire::BATCH_CAPACITY),
+        })
+    }
+
+    fn handle(&mut self, poll: Poll) -> Result<usize, DaemonError> {
         let mut handled = 0;
-        for _ in 0..CHEAP_PER_ROUND {
-            if poll == Poll::Predict {
-                break;
+        if poll == Poll::All {
+            for _ in 0..CHEAP_PER_ROUND {
+                let Some(request) = self.info.receive().map_err(ipc("info receive"))? else {
+                    break;
+                };
+                let loaded = self.served.get();
+                if let Err(e) = request.send_copy(answers::info(&loaded.db, request.payload())) {
+                    warn!("info response not delivered: {e:?}");
+                }
+                handled += 1;
             }
-            let Some(request) = info.receive().map_err(ipc("info receive"))? else {
-                break;
-            };
-            let loaded = s.get();
-            if let Err(e) = request.send_copy(answers::info(&loaded.db, request.payload())) {
-                warn!("info response not delivered: {e:?}");
-            }
-            handled += 1;
         }
         for _ in 0..CHEAP_PER_ROUND {
-            let Some(request) = predict.receive().map_err(ipc("predict receive"))? else {
+            let Some(request) = self.predict.receive().map_err(ipc("predict receive"))? else {
                 break;
             };
-            let loaded = s.get();
+            let loaded = self.served.get();
             if let Err(e) = request.send_copy(answers::predict(&loaded.db, request.payload())) {
                 warn!("predict response not delivered: {e:?}");
             }
             handled += 1;
         }
-        for _ in 0..BATCHES_PER_ROUND {
-            if poll == Poll::Predict {
-                break;
+        if poll == Poll::All {
+            for _ in 0..BATCHES_PER_ROUND {
+                if !self.answer_batch()? {
+                    break;
+                }
+                handled += 1;
             }
-            let Some(request) = batch.receive().map_err(ipc("batch receive"))? else {
-                break;
-            };
-            let loaded = s.get();
-            answers::batch(
-                &loaded.db,
-                request.payload(),
-                max_batch,
-                &mut answers_buffer,
-            );
-            let sent = request
-                .loan_slice_uninit(answers_buffer.len())
-                .map_err(|e| format!("{e:?}"))
-                .and_then(|r| {
-                    r.write_from_slice(&answers_buffer)
-                        .send()
-                        .map_err(|e| format!("{e:?}"))
-                });
-            if let Err(e) = sent {
-                warn!(
-                    "batch response of {} not delivered: {e}",
-                    answers_buffer.len()
-                );
-            }
-            handled += 1;
         }
         Ok(handled)
-    }))
+    }
+
+    /// Answers one batch request if one is waiting.
+    fn answer_batch(&mut self) -> Result<bool, DaemonError> {
+        let Some(request) = self.batch.receive().map_err(ipc("batch receive"))? else {
+            return Ok(false);
+        };
+        let loaded = self.served.get();
+        answers::batch(
+            &loaded.db,
+            request.payload(),
+            self.max_batch,
+            &mut self.answers,
+        );
+        let sent = request
+            .loan_slice_uninit(self.answers.len())
+            .map_err(|e| format!("{e:?}"))
+            .and_then(|r| {
+                r.write_from_slice(&self.answers)
+                    .send()
+                    .map_err(|e| format!("{e:?}"))
+            });
+        if let Err(e) = sent {
+            warn!(
+                "batch response of {} not delivered: {e}",
+                self.answers.len()
+            );
+        }
+        Ok(true)
+    }
 }
 
-fn probability_handler(
-    node: &Node<ipc::Service>,
-    s: &Arc<Served>,
-    config: &DaemonConfig,
-) -> Result<Handler, DaemonError> {
-    let limits = &config.limits;
-    let base = |kind: &str| wire::service_name(&s.name, kind);
-    let server = server!(
-        node,
-        base("probability"),
-        limits,
+/// A database's probability servers (Gaussian or box, and empirical samples).
+struct Probabilities {
+    served: Arc<Served>,
+    server: iceoryx2::port::server::Server<
+        ipc::Service,
         wire::ProbabilityRequest,
-        wire::ProbabilityResponse
-    )
-    .create()
-    .map_err(ipc("probability server"))?;
-    let empirical = server!(
-        node,
-        base("probability-empirical"),
-        limits,
+        (),
+        wire::ProbabilityResponse,
+        (),
+    >,
+    empirical: iceoryx2::port::server::Server<
+        ipc::Service,
         wire::EmpiricalRequest,
-        wire::ProbabilityResponse
-    )
-    .create()
-    .map_err(ipc("empirical probability server"))?;
-    let s = Arc::clone(s);
-    let max_samples = limits.max_samples;
-    Ok(Box::new(move |_| {
+        (),
+        wire::ProbabilityResponse,
+        (),
+    >,
+    max_samples: usize,
+}
+
+impl Probabilities {
+    fn open(
+        node: &Node<ipc::Service>,
+        s: &Arc<Served>,
+        config: &DaemonConfig,
+    ) -> Result<Probabilities, DaemonError> {
+        let limits = &config.limits;
+        let base = |kind: &str| wire::service_name(&s.name, kind);
+        let server = server!(
+            node,
+            base("probability"),
+            limits,
+            wire::ProbabilityRequest,
+            wire::ProbabilityResponse
+        )
+        .create()
+        .map_err(ipc("probability server"))?;
+        let empirical = server!(
+            node,
+            base("probability-empirical"),
+            limits,
+            wire::EmpiricalRequest,
+            wire::ProbabilityResponse
+        )
+        .create()
+        .map_err(ipc("empirical probability server"))?;
+        Ok(Probabilities {
+            served: Arc::clone(s),
+            server,
+            empirical,
+            max_samples: limits.max_samples,
+        })
+    }
+
+    fn handle(&mut self) -> Result<usize, DaemonError> {
         let mut handled = 0;
         for _ in 0..PROBABILITIES_PER_ROUND {
-            let Some(request) = server.receive().map_err(ipc("probability receive"))? else {
+            let Some(request) = self.server.receive().map_err(ipc("probability receive"))? else {
                 break;
             };
-            let loaded = s.get();
-            let response = answers::probability(&loaded, request.payload(), max_samples);
+            let loaded = self.served.get();
+            let response = answers::probability(&loaded, request.payload(), self.max_samples);
             if let Err(e) = request.send_copy(response) {
                 warn!("probability response not delivered: {e:?}");
             }
             handled += 1;
         }
         for _ in 0..PROBABILITIES_PER_ROUND {
-            let Some(request) = empirical
+            let Some(request) = self
+                .empirical
                 .receive()
                 .map_err(ipc("empirical probability receive"))?
             else {
                 break;
             };
-            let loaded = s.get();
+            let loaded = self.served.get();
             let response = answers::empirical(&loaded, request.payload());
             if let Err(e) = request.send_copy(response) {
                 warn!("empirical probability response not delivered: {e:?}");
@@ -261,7 +340,7 @@ fn probability_handler(
             handled += 1;
         }
         Ok(handled)
-    }))
+    }
 }
 
 /// Serves `role` for every database until `stop` is set; `ready` is passed once every service
@@ -283,10 +362,13 @@ pub(super) fn serve_role(
     let mut handlers = Vec::new();
     for s in served {
         let (bell, handler) = match role {
-            Role::Cheap => ("doorbell", cheap_handler(&node, s, config)?),
+            Role::Cheap => (
+                "doorbell",
+                Handler::Cheap(Box::new(Cheap::open(&node, s, config)?)),
+            ),
             Role::Probability => (
                 "doorbell-probability",
-                probability_handler(&node, s, config)?,
+                Handler::Probability(Box::new(Probabilities::open(&node, s, config)?)),
             ),
         };
         listeners.push(doorbell(
@@ -313,6 +395,18 @@ pub(super) fn serve_role(
         Role::Cheap => config.wait,
         Role::Probability => WaitMode::Events,
     };
+    answer_until_stopped(wait, &mut handlers, &listeners, &waitset, stop)
+}
+
+/// The serving loop: a round over every handler, then, if nothing was waiting, a spin or a
+/// wait for a doorbell.
+fn answer_until_stopped(
+    wait: WaitMode,
+    handlers: &mut [Handler],
+    listeners: &[Listener<ipc::Service>],
+    waitset: &WaitSet<ipc::Service>,
+    stop: &AtomicBool,
+) -> Result<(), DaemonError> {
     let mut idle_rounds = 0u32;
     let mut rounds = 0u32;
     while !stop.load(Ordering::Relaxed) {
@@ -325,7 +419,7 @@ pub(super) fn serve_role(
         rounds = rounds.wrapping_add(1);
         let mut handled = 0;
         for h in handlers.iter_mut() {
-            handled += h(poll)?;
+            handled += h.handle(poll)?;
         }
         if handled > 0 {
             continue;
@@ -348,7 +442,7 @@ pub(super) fn serve_role(
                         Duration::from_millis(wire::daemon_defaults::UNRUNG_WAIT_MS),
                     )
                     .map_err(ipc("waiting"))?;
-                for l in &listeners {
+                for l in listeners {
                     let _ = l.try_wait(|_| {});
                 }
             }

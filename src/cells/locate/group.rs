@@ -54,6 +54,18 @@ const EMPTY_LOCATION: Location = Location {
     weight_sum: 0.0,
 };
 
+/// The walks of one group, side by side.
+struct Walks<const K: usize> {
+    /// Each direction scaled into f32 range (the objective is scale invariant).
+    u32s: [[f32; K]; GROUP],
+    cell: [usize; GROUP],
+    /// The objective at `cell`.
+    here: [f32; GROUP],
+    steps: [usize; GROUP],
+    /// Walks started (their direction was valid and their start cell readable).
+    active: [bool; GROUP],
+}
+
 /// [`locate_group`] for a dimension fixed at compile time; slots already holding an error are
 /// skipped.
 fn locate_group_k<const K: usize>(
@@ -62,12 +74,39 @@ fn locate_group_k<const K: usize>(
     out: &mut [Result<Location, CellsError>],
 ) {
     let n = us.len();
-    let budget = step_budget(cells);
-    let mut u32s = [[0.0f32; K]; GROUP];
-    let mut cell = [0usize; GROUP];
-    let mut here = [0.0f32; GROUP];
-    let mut steps = [0usize; GROUP];
-    let mut active = [false; GROUP];
+    let mut walks = start_walks::<K>(cells, us, out);
+    // One greedy step of every walk still going, until none is.
+    let mut going = walks.active;
+    while step_walks(cells, &mut walks, &mut going, n) {}
+    for q in 0..n {
+        if out[q].is_err() {
+            continue;
+        }
+        let u: &[f64; K] = us[q][..K].try_into().expect("K <= MAX_DIMS");
+        let found = if walks.active[q] {
+            finish_k::<K>(cells, u, walks.cell[q], walks.steps[q])
+        } else {
+            None
+        };
+        out[q] = Ok(found.unwrap_or_else(|| locate_brute(cells, &u[..])));
+    }
+}
+
+/// Each valid direction's walk at its guide bucket's cell.
+#[inline(always)]
+fn start_walks<const K: usize>(
+    cells: &CellsRef<'_>,
+    us: &[[f64; MAX_DIMS]],
+    out: &[Result<Location, CellsError>],
+) -> Walks<K> {
+    let n = us.len();
+    let mut walks = Walks {
+        u32s: [[0.0f32; K]; GROUP],
+        cell: [0usize; GROUP],
+        here: [0.0f32; GROUP],
+        steps: [0usize; GROUP],
+        active: [false; GROUP],
+    };
     for q in 0..n {
         if out[q].is_err() {
             continue;
@@ -75,67 +114,63 @@ fn locate_group_k<const K: usize>(
         let u: &[f64; K] = us[q][..K].try_into().expect("K <= MAX_DIMS");
         let largest = u.iter().fold(0.0f64, |m, x| m.max(x.abs()));
         for i in 0..K {
-            u32s[q][i] = (u[i] / largest) as f32;
+            walks.u32s[q][i] = (u[i] / largest) as f32;
         }
-        cell[q] = cells
+        walks.cell[q] = cells
             .guide
             .get(guide_bucket(u, cells.guide_resolution))
             .map_or(0, |&c| c as usize);
-        active[q] = true;
+        walks.active[q] = true;
     }
     for q in 0..n {
-        if active[q] {
-            match record_k::<K>(cells, cell[q]) {
-                Some(record) => here[q] = objective32(record, &u32s[q]),
-                None => active[q] = false,
+        if walks.active[q] {
+            match record_k::<K>(cells, walks.cell[q]) {
+                Some(record) => walks.here[q] = objective32(record, &walks.u32s[q]),
+                None => walks.active[q] = false,
             }
         }
     }
-    // One greedy step of every walk still going, until none is.
-    let mut going = active;
-    loop {
-        let mut any = false;
-        for q in 0..n {
-            if !going[q] {
-                continue;
-            }
-            let Some(record) = record_k::<K>(cells, cell[q]) else {
-                going[q] = false;
-                continue;
-            };
-            // Branch-free choice of the best neighbour: a mispredicted comparison would throw
-            // away the other walks' reads already in flight.
-            let mut best = (here[q], K);
-            for j in 0..K {
-                let o = record_k::<K>(cells, neighbour_of(record, K, j) as usize)
-                    .map_or(f32::NEG_INFINITY, |theirs| objective32(theirs, &u32s[q]));
-                let better = o > best.0;
-                best.0 = if better { o } else { best.0 };
-                best.1 = if better { j } else { best.1 };
-            }
-            if best.1 == K || steps[q] >= budget {
-                going[q] = false;
-            } else {
-                cell[q] = neighbour_of(record, K, best.1) as usize;
-                here[q] = best.0;
-                steps[q] += 1;
-                any = true;
-            }
-        }
-        if !any {
-            break;
-        }
-    }
+    walks
+}
+
+/// One greedy step of every walk still `going`; whether any moved.
+#[inline(always)]
+fn step_walks<const K: usize>(
+    cells: &CellsRef<'_>,
+    walks: &mut Walks<K>,
+    going: &mut [bool; GROUP],
+    n: usize,
+) -> bool {
+    let budget = step_budget(cells);
+    let mut any = false;
     for q in 0..n {
-        if out[q].is_err() {
+        if !going[q] {
             continue;
         }
-        let u: &[f64; K] = us[q][..K].try_into().expect("K <= MAX_DIMS");
-        let found = if active[q] {
-            finish_k::<K>(cells, u, cell[q], steps[q])
-        } else {
-            None
+        let Some(record) = record_k::<K>(cells, walks.cell[q]) else {
+            going[q] = false;
+            continue;
         };
-        out[q] = Ok(found.unwrap_or_else(|| locate_brute(cells, &u[..])));
+        // Branch-free choice of the best neighbour: a mispredicted comparison would throw
+        // away the other walks' reads already in flight.
+        let mut best = (walks.here[q], K);
+        for j in 0..K {
+            let o = record_k::<K>(cells, neighbour_of(record, K, j) as usize)
+                .map_or(f32::NEG_INFINITY, |theirs| {
+                    objective32(theirs, &walks.u32s[q])
+                });
+            let better = o > best.0;
+            best.0 = if better { o } else { best.0 };
+            best.1 = if better { j } else { best.1 };
+        }
+        if best.1 == K || walks.steps[q] >= budget {
+            going[q] = false;
+        } else {
+            walks.cell[q] = neighbour_of(record, K, best.1) as usize;
+            walks.here[q] = best.0;
+            walks.steps[q] += 1;
+            any = true;
+        }
     }
+    any
 }
