@@ -26,7 +26,8 @@
 //! - [`validate`] and [`plot`]: the paper's validation against real simulations, with pictures;
 //! - [`external`]: refinement by any simulator: ask/tell files and the JSON-lines simulator
 //!   protocol;
-//! - [`wire`]: conversions between the library's types and the daemon's wire types;
+//! - [`convert`]: conversions between the library's types and the daemon's wire types (the
+//!   `latticedb-ipc-types` crate, "the wire" everywhere else);
 //! - [`daemon`]: serving databases over iceoryx2 shared memory;
 //! - [`fuzzing`]: entry points for the fuzz harness (cargo-fuzz targets and `tests/fuzz.rs`).
 
@@ -34,6 +35,7 @@
 
 pub mod build;
 pub mod cells;
+pub mod convert;
 pub mod criterion;
 pub mod daemon;
 pub mod db;
@@ -51,4 +53,3 @@ pub mod refine;
 pub mod smooth;
 pub mod subtask;
 pub mod validate;
-pub mod wire;

@@ -8,17 +8,11 @@ use super::CellsRef;
 use crate::lattice;
 
 /// Largest guide: 2 MB (buckets cost 4 bytes each). A refined 6D lattice of 7 000 directions
-/// has about a million cells: the former cap of 2^22 buckets gave its guide 12 MB, an eighth of
-/// the file, and a guide that large misses the cache like the records do. Measured on a refined
-/// 6D star of 536 k cells (2026-12-17): a cap of 2^20 and the 54-byte records together took the
-/// file from 44.0 to 35.9 MB, and the walks that then started further away cost 2.5 % more
-/// instructions per prediction (callgrind: 3 711 to 3 802). Halving it again (2^20 -> 2^19, a
-/// 6D grid of 8 instead of 9 per face: 2.83 -> 1.57 MB) takes 1.26 MB off every 6D lattice of
-/// more than 131 k cells: the refined grasps of 6 922 and 8 653 directions went from 69.3 to
-/// 68.1 MB and 86.8 to 85.6 MB, for +1.2 % and +1.6 % instructions per prediction (3 484 ->
-/// 3 525, 3 510 -> 3 567) and -0.3 % on the refined star (3 470 -> 3 459), no difference in
-/// time the host could show (2026-12-17). Lattices of fewer cells, 6D/1004 among them, keep
-/// their guides bit for bit.
+/// has about a million cells, and a guide sized by cells alone would be an eighth of its file
+/// and miss the cache like the records do. Beyond the cap, walks start a step or so further
+/// from their cell: about 1-2 % more instructions per prediction on refined 6D lattices, no
+/// time measurable, for a file a megabyte or more smaller. Lattices of fewer cells, 6D/1004
+/// among them, are below the cap.
 const MAX_GUIDE_BUCKETS: usize = 1 << 19;
 
 /// Guide buckets aimed at per cell (4 bytes each) while the guide stays small.
@@ -30,9 +24,9 @@ const BUCKETS_PER_CELL_LARGE: usize = 4;
 /// Up to this many buckets (1 MB) a guide of [`BUCKETS_PER_CELL`] is kept; beyond, a guide of
 /// [`BUCKETS_PER_CELL_LARGE`] (but not less than this). A finer guide starts walks nearer
 /// their cell, but once it outgrows a core's cache its own reads miss like the records': on
-/// the 6D/1004 star database, half the buckets (2 834 352 -> 807 k bytes, the file 9.74 ->
-/// 7.71 MB) cost 2 % more instructions per prediction (3 615 -> 3 695) and no measurable time
-/// (2026-12-16). Small lattices (2D, 3D, 6D/98) keep their guides bit for bit.
+/// the 6D/1004 lattice the coarser guide costs about 2 % more instructions per prediction and
+/// no measurable time, for a file a fifth smaller. Small lattices (2D, 3D, 6D/98) are below
+/// this size.
 const SMALL_GUIDE_BUCKETS: usize = 1 << 18;
 
 /// Number of guide buckets for a resolution: `2K * resolution^(K-1)`.

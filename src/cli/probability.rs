@@ -8,7 +8,7 @@ use latticedb::integrate::{
     integrate, integrate_empirical, Density, Estimator, Gaussian, IntegrationParams, Verdict,
 };
 use latticedb::predict::Predictor;
-use latticedb::wire::ProbabilityQuery;
+use latticedb::convert::ProbabilityQuery;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -229,18 +229,18 @@ fn probability_served(name: &str, args: &ProbabilityArgs) -> Result<()> {
             verdict,
             criterion,
         } => {
-            let criterion = latticedb::wire::criterion_to_wire(criterion.as_ref())?;
+            let criterion = latticedb::convert::criterion_to_wire(criterion.as_ref())?;
             (
                 client.success_probability_empirical(
                     &samples,
-                    latticedb::wire::verdict_code(verdict),
+                    latticedb::convert::verdict_code(verdict),
                     &criterion,
                 )?,
                 verdict,
             )
         }
         Question::Density(q) => (
-            client.success_probability(&latticedb::wire::probability_request(&q)?)?,
+            client.success_probability(&latticedb::convert::probability_request(&q)?)?,
             q.params.verdict,
         ),
     };
@@ -252,7 +252,7 @@ fn probability_served(name: &str, args: &ProbabilityArgs) -> Result<()> {
         mass_beyond: r.mass_beyond,
         samples: r.samples,
         replicates: r.replicates,
-        estimator: latticedb::wire::estimator_from_code(r.estimator),
+        estimator: latticedb::convert::estimator_from_code(r.estimator),
         verdict,
         generation: r.generation,
         elapsed: started.elapsed(),

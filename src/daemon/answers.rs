@@ -71,7 +71,7 @@ impl Loaded {
 
 /// `info`.
 pub fn info(db: &Database, request: &wire::InfoRequest) -> wire::InfoResponse {
-    let mut response = crate::wire::info_response(db);
+    let mut response = crate::convert::info_response(db);
     if request.layout_version != wire::LAYOUT_VERSION {
         response.header.status = wire::Status::BadLayout as u32;
     }
@@ -194,7 +194,7 @@ fn response(
 ) -> wire::PredictResponse {
     let error = |status| wire::PredictResponse::error(status, generation);
     match answer {
-        Ok(p) => crate::wire::predict_response(p, e_y, generation),
+        Ok(p) => crate::convert::predict_response(p, e_y, generation),
         Err(PredictError::NonFinite { .. } | PredictError::TooLarge) => {
             error(wire::Status::NonFinite)
         }
@@ -249,16 +249,17 @@ pub fn probability(
     max_samples: usize,
 ) -> wire::ProbabilityResponse {
     let db = &loaded.db;
-    let result = crate::wire::probability_query(request, db.dims(), db.output_dims(), max_samples)
-        .and_then(|query| {
-            with_predictor(
-                loaded,
-                query.criterion.as_ref(),
-                query.params.verdict,
-                |predictor| integrate::integrate(predictor, &query.density, &query.params),
-            )
-        });
-    crate::wire::probability_response(result, db.generation())
+    let result =
+        crate::convert::probability_query(request, db.dims(), db.output_dims(), max_samples)
+            .and_then(|query| {
+                with_predictor(
+                    loaded,
+                    query.criterion.as_ref(),
+                    query.params.verdict,
+                    |predictor| integrate::integrate(predictor, &query.density, &query.params),
+                )
+            });
+    crate::convert::probability_response(result, db.generation())
 }
 
 /// `probability-empirical`: a chunk of an empirical error set, read where the client wrote it.
@@ -281,17 +282,16 @@ pub fn empirical(loaded: &Loaded, request: &wire::EmpiricalRequest) -> wire::Pro
     if values.iter().any(|v| !v.is_finite()) {
         return fail(wire::Status::NonFinite);
     }
-    let Some(verdict) = crate::wire::verdict_from_code(request.verdict) else {
+    let Some(verdict) = crate::convert::verdict_from_code(request.verdict) else {
         return fail(wire::Status::BadRequest);
     };
-    let result = crate::wire::criterion_from_wire(&request.criterion, db.output_dims()).and_then(
-        |criterion| {
+    let result = crate::convert::criterion_from_wire(&request.criterion, db.output_dims())
+        .and_then(|criterion| {
             with_predictor(loaded, criterion.as_ref(), verdict, |predictor| {
                 integrate::integrate_empirical(predictor, k, values, verdict)
             })
-        },
-    );
-    crate::wire::probability_response(result, generation)
+        });
+    crate::convert::probability_response(result, generation)
 }
 
 #[cfg(test)]
@@ -436,7 +436,7 @@ mod tests {
         let (_dir, loaded) = star();
         let mut q = gaussian_request(wire::verdict::SMOOTH, 0.5);
         let query =
-            crate::wire::probability_query(&q, 3, loaded.db.output_dims(), 1 << 20).unwrap();
+            crate::convert::probability_query(&q, 3, loaded.db.output_dims(), 1 << 20).unwrap();
         assert_eq!(query.params.verdict, Verdict::Smooth);
         let library =
             integrate::integrate(&Predictor::new(&loaded.db), &query.density, &query.params)

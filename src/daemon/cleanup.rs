@@ -6,15 +6,15 @@
 //! (`<root>/nodes/<node id>/`): an empty file created owner read-write, synced to disk, then
 //! made read-only to say it is complete. iceoryx2 0.10 lists only complete tags when it cleans
 //! up a dead node, but removes the node's directory only when it is empty. A process killed
-//! inside that window (the sync makes it milliseconds wide; 9 of 40 processes killed at random
-//! while opening services in a loop, measured here on 2026-12-17) leaves a node no cleanup can
+//! inside that window (the sync makes it milliseconds wide; about one in four of the processes
+//! killed at random while opening services in a loop) leaves a node no cleanup can
 //! remove, tried again by every process that cleans up, for as long as the machine runs. The
 //! tag being unfinished means its owner died before it used the service or the port (iceoryx2
 //! writes the tag first), so removing it loses nothing; iceoryx2's next cleanup then removes
 //! the node.
 //!
 //! A service's static configuration is written the same way, and a daemon killed while it
-//! creates its services (2 of 25 killed at random during start-up) leaves one unfinished for
+//! creates its services (a few in a hundred killed at random during start-up) leaves one unfinished for
 //! good: every later open or create of that service waits for it to finish and fails with
 //! `HangsInCreation`, so the daemon could not be started again until someone deleted the file.
 //! [`remove_hanging_service`] removes that file before the daemon creates the service.

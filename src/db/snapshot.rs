@@ -13,7 +13,7 @@ const HUGE_PAGE: usize = 2 << 20;
 /// and every walk step lands on a random one; under a VM each TLB miss is a two-level page
 /// walk. The kernel backs with huge pages only the aligned 2 MiB blocks that lie wholly inside
 /// a mapping, and an anonymous mapping starts wherever the kernel puts it: a 6.65 MB snapshot
-/// mapped as is got two huge pages and 2.4 MB of small ones (`/proc/PID/smaps`, 2026-12-18).
+/// mapped as is gets two huge pages and 2.4 MB of small ones (`/proc/PID/smaps` shows it).
 /// So a large file's mapping is made one huge page longer than its length rounded up to huge
 /// pages, and the file starts at the first boundary inside it. The pages before that boundary
 /// are never touched (no memory), and those after the file's end fill its last huge page.

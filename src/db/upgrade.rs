@@ -140,6 +140,84 @@ const SECTIONS_V1: usize = 11;
 
 /// Parses and checks a version-1 file and converts it to current [`Contents`].
 fn read_v1(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
+    let header_len = std::mem::size_of::<HeaderV1>();
+    let header = read_header_v1(path, bytes)?;
+    let (k, m, n, c, steps) = (
+        header.dims as usize,
+        header.outputs as usize,
+        header.directions as usize,
+        header.cells as usize,
+        header.radial_steps as usize,
+    );
+    let samples = SampleLayout::new(n, steps).samples();
+    let guide = crate::cells::guide_len(k, header.guide_resolution.clamp(1, 64));
+    let expected = [
+        n * k * 8,
+        c * k * 4,
+        c * k * k * 8,
+        c * k * 4,
+        n * 4,
+        guide * 4,
+        k * 8,
+        samples * 4,
+        samples * m * 8,
+        n * 8,
+    ];
+    let mut expected: Vec<Option<usize>> = expected.iter().map(|&e| Some(e)).collect();
+    expected.push(None);
+    let payloads = read_sections(path, bytes, header_len, &expected, "version-1 section")?;
+    let content = |detail: String| DbError::BadContent {
+        path: path.to_path_buf(),
+        section: "version-1 content",
+        detail,
+    };
+    let outputs = stored_outputs(payloads[8], m).map_err(content)?;
+    let mut metadata: Metadata =
+        serde_json::from_slice(payloads[10]).map_err(|e| content(e.to_string()))?;
+    let extra: MetadataV1Extra =
+        serde_json::from_slice(payloads[10]).map_err(|e| content(e.to_string()))?;
+    let corners = read::<u32>(payloads[1])
+        .iter()
+        .map(|&x| u16::try_from(x).map_err(|_| content(format!("corner index {x}"))))
+        .collect::<Result<Vec<u16>, _>>()?;
+    let cells = Cells::from_triangulation(
+        k,
+        metadata.hull_jitter,
+        read(payloads[0]),
+        corners,
+        read(payloads[3]),
+        read(payloads[4]),
+    )
+    .map_err(content)?;
+    // Version 1 recorded D as given, even where it was not a whole number of steps.
+    let schedule = RadialSchedule::new(header.epsilon, header.max_radius)
+        .map_err(|e| content(e.to_string()))?;
+    if schedule.steps() != steps {
+        return Err(content(format!(
+            "{steps} steps do not follow from epsilon {} and D {}",
+            header.epsilon, header.max_radius
+        )));
+    }
+    metadata.max_radius = schedule.max_radius;
+    let flags: Vec<u32> = read(payloads[7]);
+    let failures = extra
+        .refinement
+        .map(|r| r.failure_radii)
+        .filter(|f| f.len() == n)
+        .unwrap_or_else(|| vec![None; n]);
+    let rays = rays_v1(&flags, &read(payloads[9]), &failures, &schedule, n);
+    Ok(Contents {
+        metadata,
+        cells,
+        radial_steps: steps as u32,
+        flags,
+        outputs,
+        rays,
+    })
+}
+
+/// The header of a version-1 file, its checksum and counts checked.
+fn read_header_v1(path: &Path, bytes: &[u8]) -> Result<HeaderV1, DbError> {
     let bad = |detail: String| DbError::BadHeader {
         path: path.to_path_buf(),
         detail,
@@ -184,71 +262,23 @@ fn read_v1(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
             "implausible sizes: K={k}, M={m}, N={n}, cells={c}, steps={steps}"
         )));
     }
-    let samples = SampleLayout::new(n, steps).samples();
-    let guide = crate::cells::guide_len(k, header.guide_resolution.clamp(1, 64));
-    let expected = [
-        n * k * 8,
-        c * k * 4,
-        c * k * k * 8,
-        c * k * 4,
-        n * 4,
-        guide * 4,
-        k * 8,
-        samples * 4,
-        samples * m * 8,
-        n * 8,
-    ];
-    let mut expected: Vec<Option<usize>> = expected.iter().map(|&e| Some(e)).collect();
-    expected.push(None);
-    let payloads = read_sections(path, bytes, header_len, &expected, "version-1 section")?;
-    let directions: Vec<f64> = read(payloads[0]);
-    let corners32: Vec<u32> = read(payloads[1]);
-    let neighbours: Vec<u32> = read(payloads[3]);
-    let start: Vec<u32> = read(payloads[4]);
-    let flags: Vec<u32> = read(payloads[7]);
-    let radii: Vec<f64> = read(payloads[9]);
-    let content = |detail: String| DbError::BadContent {
-        path: path.to_path_buf(),
-        section: "version-1 content",
-        detail,
-    };
-    let outputs = stored_outputs(payloads[8], m).map_err(content)?;
-    let mut metadata: Metadata =
-        serde_json::from_slice(payloads[10]).map_err(|e| content(e.to_string()))?;
-    let extra: MetadataV1Extra =
-        serde_json::from_slice(payloads[10]).map_err(|e| content(e.to_string()))?;
-    let corners = corners32
-        .iter()
-        .map(|&x| u16::try_from(x).map_err(|_| content(format!("corner index {x}"))))
-        .collect::<Result<Vec<u16>, _>>()?;
-    let cells = Cells::from_triangulation(
-        k,
-        metadata.hull_jitter,
-        directions,
-        corners,
-        neighbours,
-        start,
-    )
-    .map_err(content)?;
-    // Version 1 recorded D as given, even where it was not a whole number of steps.
-    let schedule = RadialSchedule::new(header.epsilon, header.max_radius)
-        .map_err(|e| content(e.to_string()))?;
-    if schedule.steps() != steps {
-        return Err(content(format!(
-            "{steps} steps do not follow from epsilon {} and D {}",
-            header.epsilon, header.max_radius
-        )));
-    }
-    metadata.max_radius = schedule.max_radius;
-    let layout = SampleLayout::new(n, steps);
-    let failures = extra
-        .refinement
-        .map(|r| r.failure_radii)
-        .filter(|f| f.len() == n)
-        .unwrap_or_else(|| vec![None; n]);
+    Ok(header)
+}
+
+/// The rays of a version-1 file: each ray's boundaries from its simulated samples plus, for a
+/// refined ray, the bracket its metadata kept (`radii` as the last success, `failures` as the
+/// first failure).
+fn rays_v1(
+    flags: &[u32],
+    radii: &[f64],
+    failures: &[Option<f64>],
+    schedule: &RadialSchedule,
+    n: usize,
+) -> Rays {
+    let layout = SampleLayout::new(n, schedule.steps());
     let ok = StatusFlags::succeeded;
-    let origin = origin_success(&flags);
-    let rays = Rays::from_lists((0..n).map(|j| {
+    let origin = origin_success(flags);
+    Rays::from_lists((0..n).map(|j| {
         let mut observations: Vec<(f64, bool)> = layout
             .ray(j)
             .enumerate()
@@ -264,15 +294,7 @@ fn read_v1(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
         observations.sort_by(|a, b| a.0.total_cmp(&b.0));
         observations.dedup_by(|a, b| a.0 == b.0);
         boundaries_from_observations(origin, observations)
-    }));
-    Ok(Contents {
-        metadata,
-        cells,
-        radial_steps: steps as u32,
-        flags,
-        outputs,
-        rays,
-    })
+    }))
 }
 
 fn read<T: Pod>(b: &[u8]) -> Vec<T> {

@@ -28,10 +28,9 @@ where
             let sequence = SobolSequence::new(replicate_seed(params.seed, r));
             let mut u = [0.0; MAX_DIMS];
             // The chunk's points in Sobol order, judged a group at a time with their cell
-            // searches interleaved. (They were once sorted by direction, for when each search
-            // started from the previous point's cell; the groups start from the guide, and the
-            // sort cost 8 % of the instructions and measured slower, with as many last-level
-            // misses under a 4 MB cache: bench/README.md, figures of 2026-12-17 afternoon.)
+            // searches interleaved. (Sorting them by direction, so that each search starts from
+            // the previous point's cell, costs more than it saves now that each group's
+            // searches start from the guide: 8 % more instructions, as many cache misses.)
             let range = c * CHUNK..((c + 1) * CHUNK).min(per);
             let mut tally = Tally::default();
             let mut group = [[0.0f64; MAX_DIMS]; GROUP];

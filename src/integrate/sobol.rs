@@ -11,11 +11,10 @@ use crate::lattice::MAX_DIMS;
 /// into each set of four dimensions' scramble on every call, and shuffles the index once per
 /// set; those depend on the seed alone, or on the point alone, so they are done once here and
 /// once per point, from the crate's own parts in the same order: the same bits as `sample_4d`
-/// (a test compares them). callgrind, 6D/1004 QMC: 4 151 -> 4 092 instructions per point, then
-/// 3 856 with the Sobol sum by table ([`sobol_nibbles`]) and the paired quantiles
-/// ([`normal_quantiles`]), 3 627 with a diagonal Gaussian's transform by K products
-/// ([`Gaussian::transform`]); about 800 of those are not the prediction, most of them the
-/// scramble's multiplies (emulated in SSE2) and the quantiles.
+/// (a test compares them). With the Sobol sum by table ([`sobol_nibbles`]), the paired
+/// quantiles and a diagonal Gaussian's transform by K products, a point costs about a fifth of
+/// a 6D prediction on top of it, most of that the scramble's multiplies (emulated in SSE2) and
+/// the quantiles.
 pub(super) struct SobolSequence {
     /// The index shuffle's scramble.
     index_scramble: u32,

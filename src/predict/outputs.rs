@@ -39,8 +39,8 @@ impl Predictor<'_> {
     /// interpolated there if `indicator` (else 0), and writes `e_y` interpolated there into
     /// `e_y` if given (see the module documentation). The prediction's indicator and outputs
     /// are usually read at the same radius, and one pass reads each sample's flags and outputs
-    /// together (callgrind, 6D/1004: a pass for each with the samples kept on the stack
-    /// between them cost some 200 instructions more per prediction).
+    /// together (a pass for each, with the samples kept on the stack between them, costs some
+    /// 200 instructions more per 6D prediction).
     #[inline]
     pub(super) fn read_corners(
         &self,

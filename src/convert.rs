@@ -1,4 +1,4 @@
-//! The wire adapter: every conversion between the library's types and the daemon's wire types
+//! Conversions between the library's types and the daemon's wire types
 //! (`latticedb-ipc-types`), both directions, in one place. The daemon answers with it, the
 //! command line asks with it, and each code of the wire has one name here.
 //!
