@@ -4,13 +4,13 @@
 mod common;
 
 use std::io::Write;
-use std::path::Path;
-use std::process::{Command, Stdio};
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
 use latticedb::build::checkpoint::{Checkpoint, CheckpointError};
 use latticedb::build::{build, build_with, BuildError, BuildOptions};
-use latticedb::lattice;
+use latticedb::lattice::{self, DirectionSet};
 use latticedb::radial::RadialSchedule;
 use latticedb::subtask::analytic::Star;
 
@@ -19,38 +19,11 @@ const SCHEDULE: RadialSchedule = RadialSchedule {
     max_radius: 2.0,
 };
 
+/// The 3D star's build (841 samples) into `out`, each sample taking `cost_ms` more.
 fn build_args(out: &Path, cost_ms: u64) -> Vec<String> {
-    [
-        "build",
-        "--subtask",
-        "star",
-        "--dims",
-        "3",
-        "--family",
-        "geodesic",
-        "--count",
-        "42",
-        "--epsilon",
-        "0.1",
-        "--max-radius",
-        "2",
-        "--quiet",
-        "--emulated-cost-ms",
-        &cost_ms.to_string(),
-        "--out",
-        out.to_str().unwrap(),
-    ]
-    .iter()
-    .map(|s| s.to_string())
-    .collect()
-}
-
-/// The binary with a fixed creation time (the reproducible-builds convention the builder
-/// honours).
-fn latticedb(args: &[String]) -> Command {
-    let mut c = common::command(args);
-    c.env("SOURCE_DATE_EPOCH", "1765000000");
-    c
+    let mut args = common::star_3d_args(out);
+    args.extend(["--emulated-cost-ms".to_string(), cost_ms.to_string()]);
+    args
 }
 
 fn lines(path: &Path) -> usize {
@@ -66,7 +39,7 @@ fn a_killed_build_resumes_to_an_identical_file() {
     let ckpt = Checkpoint::path_for(&out);
     // 841 samples at 5 ms each: long enough to be killed part-way.
     let args = build_args(&out, 5);
-    let mut child = latticedb(&args)
+    let mut child = common::pinned(&args)
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -86,21 +59,16 @@ fn a_killed_build_resumes_to_an_identical_file() {
     assert!(!out.exists(), "no database from a killed build");
     assert!((59..841).contains(&kept), "{kept} samples kept");
 
-    // The same command again continues from the checkpoint.
-    let resumed = latticedb(&args).output().unwrap();
-    assert!(
-        resumed.status.success(),
-        "{}",
-        String::from_utf8_lossy(&resumed.stderr)
-    );
+    // The same command again continues from the checkpoint (both with the creation time
+    // pinned, as reproducible builds do).
+    common::ok(common::run_pinned(&args));
     assert!(
         !ckpt.exists(),
         "the checkpoint is removed once the file is written"
     );
 
     let fresh_out = dir.path().join("fresh.ldb");
-    let fresh = latticedb(&build_args(&fresh_out, 0)).output().unwrap();
-    assert!(fresh.status.success());
+    common::ok(common::run_pinned(&build_args(&fresh_out, 0)));
     let (a, b) = (
         std::fs::read(&out).unwrap(),
         std::fs::read(&fresh_out).unwrap(),
@@ -112,16 +80,25 @@ fn a_killed_build_resumes_to_an_identical_file() {
     );
 }
 
-#[test]
-fn a_torn_last_line_is_dropped_and_the_build_completes() {
-    let dir = tempfile::tempdir().unwrap();
-    let ckpt = dir.path().join("b.ckpt");
-    let task = Star::standard(2).unwrap();
-    let set = lattice::circle(8).unwrap();
+/// The 2D star on a circle of 8 and build options that checkpoint it to `dir/build.ckpt`.
+fn checkpointed(dir: &Path) -> (Star, DirectionSet, PathBuf, BuildOptions) {
+    let ckpt = dir.join("build.ckpt");
     let options = BuildOptions {
         checkpoint: Some(ckpt.clone()),
         progress: false,
     };
+    (
+        Star::standard(2).unwrap(),
+        lattice::circle(8).unwrap(),
+        ckpt,
+        options,
+    )
+}
+
+#[test]
+fn a_torn_last_line_is_dropped_and_the_build_completes() {
+    let dir = tempfile::tempdir().unwrap();
+    let (task, set, ckpt, options) = checkpointed(dir.path());
     let reference = build(&task, &set, SCHEDULE).unwrap();
     let full = build_with(&task, &set, SCHEDULE, &options).unwrap();
     assert_eq!(full.flags, reference.flags);
@@ -145,13 +122,7 @@ fn a_torn_last_line_is_dropped_and_the_build_completes() {
 #[test]
 fn damaged_or_foreign_checkpoints_are_refused() {
     let dir = tempfile::tempdir().unwrap();
-    let ckpt = dir.path().join("c.ckpt");
-    let task = Star::standard(2).unwrap();
-    let set = lattice::circle(8).unwrap();
-    let options = BuildOptions {
-        checkpoint: Some(ckpt.clone()),
-        progress: false,
-    };
+    let (task, set, ckpt, options) = checkpointed(dir.path());
     build_with(&task, &set, SCHEDULE, &options).unwrap();
     // Another schedule must not resume this checkpoint.
     let other = RadialSchedule {

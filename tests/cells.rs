@@ -1,16 +1,18 @@
 //! Cells and location: closed, non-degenerate triangulations; the walk agrees with brute force
 //! on random and on special directions (lattice vectors, antipodes, shared edges and faces).
 
+mod common;
+
 use std::collections::HashMap;
 use std::f64::consts::PI;
 use std::sync::OnceLock;
 
+use common::random_direction;
 use latticedb::cells::{corner_matrix, Cells, CellsError, CellsRef, Location};
 use latticedb::lattice::{self, DirectionSet};
 use proptest::prelude::*;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 use rayon::prelude::*;
 
 fn cells_6d_1004() -> &'static Cells {
@@ -37,13 +39,6 @@ fn small_sets() -> Vec<DirectionSet> {
         lattice::lovisolo(7, 1.0).unwrap(),
         lattice::lovisolo(8, 1.1).unwrap(),
     ]
-}
-
-/// A uniformly random unit direction (a normalised standard normal vector).
-fn random_direction(rng: &mut impl Rng, dims: usize) -> Vec<f64> {
-    let mut u: Vec<f64> = (0..dims).map(|_| rng.sample(StandardNormal)).collect();
-    lattice::normalise(&mut u);
-    u
 }
 
 /// Weights are non-negative, sum to one, and reconstruct the query direction.
@@ -526,9 +521,7 @@ fn walk_equals_brute_force_on_refined_lattices() {
     // Refinement appends directions at (jittered) cell centroids and triangulates again, so a
     // refined lattice is denser in some regions than in others: the walk must still find the
     // exit cell everywhere, in 3D and in 6D.
-    use latticedb::build::build;
-    use latticedb::db::{self, Database};
-    use latticedb::radial::RadialSchedule;
+    use latticedb::db::Database;
     use latticedb::refine::{refine_file, RefineParams};
     use latticedb::subtask::analytic::Star;
     let dir = tempfile::tempdir().unwrap();
@@ -537,12 +530,9 @@ fn walk_equals_brute_force_on_refined_lattices() {
         (6, lattice::lovisolo_with_count(6, 98).unwrap(), 1200),
     ] {
         let star = Star::standard(dims).unwrap();
-        let schedule = RadialSchedule {
-            epsilon: 0.1,
-            max_radius: 2.0,
-        };
-        let path = dir.path().join(format!("star-{dims}.ldb"));
-        db::write_atomic(&path, &build(&star, &set, schedule).unwrap()).unwrap();
+        let name = format!("star-{dims}.ldb");
+        let schedule = common::schedule(0.1, 2.0);
+        let (path, _) = common::database_in(dir.path(), &name, &star, &set, schedule);
         let params = RefineParams {
             max_simulations: budget,
             ..RefineParams::default()

@@ -1,33 +1,27 @@
 //! User success criteria S_Y over stored outcomes: recomputed radii, zero false positives of the
 //! conservative verdict under a new convex criterion, caching, and bad criteria.
 
+mod common;
+
 use std::sync::Arc;
 
-use latticedb::build::build;
+use common::schedule;
 use latticedb::criterion::{Criterion, CriterionCache, CriterionError, OutputBounds, SuccessTable};
 use latticedb::db::{self, Database};
 use latticedb::lattice;
 use latticedb::predict::{Predictor, Status};
-use latticedb::radial::RadialSchedule;
 use latticedb::subtask::analytic::Ellipsoid;
 use latticedb::subtask::{StatusFlags, Subtask};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn ellipsoid_db(dir: &tempfile::TempDir) -> (Ellipsoid, Database) {
+/// The 3D ellipsoid on the 42-direction geodesic lattice (eps 0.05, D 3), written and opened.
+fn ellipsoid_db() -> (Ellipsoid, Database) {
     let task = Ellipsoid::standard(3).unwrap();
-    let contents = build(
-        &task,
-        &lattice::geodesic(1).unwrap(),
-        RadialSchedule {
-            epsilon: 0.05,
-            max_radius: 3.0,
-        },
-    )
-    .unwrap();
-    let path = dir.path().join("e3.ldb");
-    db::write_atomic(&path, &contents).unwrap();
-    (task, Database::open(&path).unwrap())
+    let set = lattice::geodesic(1).unwrap();
+    // The snapshot outlives its file (and the temporary directory).
+    let (_dir, database) = common::database(&task, &set, schedule(0.05, 3.0));
+    (task, database)
 }
 
 /// |e_y,0| <= 0.4 on top of the recorded success: e_y is linear for the ellipsoid, so the new
@@ -44,8 +38,7 @@ fn tight() -> Criterion {
 
 #[test]
 fn the_default_criterion_reproduces_the_recorded_verdicts() {
-    let dir = tempfile::tempdir().unwrap();
-    let (_, database) = ellipsoid_db(&dir);
+    let (_, database) = ellipsoid_db();
     let table = SuccessTable::for_database(&Criterion::default(), &database).unwrap();
     assert_eq!(table.rays.offsets, database.rays().offsets);
     assert_eq!(table.rays.boundaries, database.rays().boundaries);
@@ -59,8 +52,7 @@ fn the_default_criterion_reproduces_the_recorded_verdicts() {
 
 #[test]
 fn a_tighter_criterion_shrinks_the_region_without_false_positives() {
-    let dir = tempfile::tempdir().unwrap();
-    let (task, database) = ellipsoid_db(&dir);
+    let (task, database) = ellipsoid_db();
     let criterion = tight();
     let table = SuccessTable::for_database(&criterion, &database).unwrap();
     let recorded = SuccessTable::for_database(&Criterion::default(), &database).unwrap();
@@ -97,7 +89,7 @@ fn a_tighter_criterion_shrinks_the_region_without_false_positives() {
         }
     }
     eprintln!(
-        "tight criterion: {inside} conservative positives, thresholded accuracy {:.3} over {checked}",
+        "tight criterion: {inside} conservative positives, default verdict's accuracy {:.3} over {checked}",
         agree as f64 / checked as f64
     );
     assert!(inside > 1000);
@@ -109,8 +101,7 @@ fn the_exact_origin_reads_the_closest_success_radius_of_every_source() {
     // At the origin no direction is given, so the conservative boundary is the smallest success
     // radius of any ray. The mapped database computes it once at open, owned contents and a
     // criterion's table when their predictor is made: all three must agree with a scan.
-    let dir = tempfile::tempdir().unwrap();
-    let (_, database) = ellipsoid_db(&dir);
+    let (_, database) = ellipsoid_db();
     let smallest = |radii: Vec<f64>| radii.into_iter().fold(f64::INFINITY, f64::min);
     let origin = [0.0; 3];
     let recorded = smallest(database.success_radii());
@@ -140,8 +131,7 @@ fn the_exact_origin_reads_the_closest_success_radius_of_every_source() {
 
 #[test]
 fn output_bounds_alone_can_decide() {
-    let dir = tempfile::tempdir().unwrap();
-    let (_, database) = ellipsoid_db(&dir);
+    let (_, database) = ellipsoid_db();
     let everything = Criterion {
         required_flags: 0,
         forbidden_flags: 0,
@@ -168,8 +158,7 @@ fn output_bounds_alone_can_decide() {
 
 #[test]
 fn the_cache_computes_each_criterion_once() {
-    let dir = tempfile::tempdir().unwrap();
-    let (_, database) = ellipsoid_db(&dir);
+    let (_, database) = ellipsoid_db();
     let cache = CriterionCache::new(2);
     let a = cache.get(&tight(), &database).unwrap();
     let b = cache.get(&tight(), &database).unwrap();
@@ -186,8 +175,7 @@ fn the_cache_computes_each_criterion_once() {
 
 #[test]
 fn bad_criteria_are_refused() {
-    let dir = tempfile::tempdir().unwrap();
-    let (_, database) = ellipsoid_db(&dir);
+    let (_, database) = ellipsoid_db();
     let short = Criterion {
         bounds: OutputBounds::Box {
             lower: vec![0.0],
@@ -241,25 +229,14 @@ fn bad_criteria_are_refused() {
     parsed.validate(3).unwrap();
     // A table from another database is refused by the predictor.
     let other = Ellipsoid::standard(3).unwrap();
-    let small = build(
-        &other,
-        &lattice::icosahedron(),
-        RadialSchedule {
-            epsilon: 0.5,
-            max_radius: 1.0,
-        },
-    )
-    .unwrap();
+    let small = common::built(&other, &lattice::icosahedron(), schedule(0.5, 1.0));
     let foreign = SuccessTable::evaluate(
         &Criterion::default(),
         &small.flags,
         &small.outputs,
         3,
         &small.layout(),
-        &RadialSchedule {
-            epsilon: 0.5,
-            max_radius: 1.0,
-        },
+        &small.schedule(),
     )
     .unwrap();
     assert!(Predictor::new(&database).with_criterion(&foreign).is_err());

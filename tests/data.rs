@@ -1,51 +1,116 @@
-//! The shipped databases in data/: each matches the code that would regenerate it (subtask
-//! parameters, engine settings, lattice, and re-simulated samples bit for bit), and a validation
+//! The shipped databases in data/: exactly the files data/regenerate.sh builds, each as its
+//! command describes it and matching the code that would regenerate it (subtask parameters,
+//! engine settings, lattice, and re-simulated samples bit for bit), and a validation
 //! against real simulations of the 2D grasp gives the paper's quality of prediction.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
 
 use latticedb::cells::Cells;
 use latticedb::db::Database;
 use latticedb::lattice;
 use latticedb::subtask;
 
-fn shipped() -> Vec<PathBuf> {
-    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("data");
-    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .filter(|p| p.extension().is_some_and(|e| e == "ldb"))
-        .collect();
-    files.sort();
-    files
+/// The `build` commands of data/regenerate.sh, each as its arguments (continued lines joined,
+/// `for VAR in VALUES; do ... done` loops expanded).
+fn regenerate_builds() -> Vec<Vec<String>> {
+    let script = std::fs::read_to_string(common::shipped("regenerate.sh")).unwrap();
+    let script = script.replace("\\\n", " ");
+    let words = |line: &str| {
+        line.split_whitespace()
+            .map(String::from)
+            .collect::<Vec<_>>()
+    };
+    let mut builds = Vec::new();
+    let mut looping: Option<(String, Vec<String>)> = None;
+    for line in script.lines().map(str::trim) {
+        if let Some(header) = line.strip_prefix("for ") {
+            let (var, values) = header.split_once(" in ").expect("for VAR in VALUES; do");
+            let values = values
+                .trim_end_matches("do")
+                .trim_end()
+                .trim_end_matches(';');
+            looping = Some((format!("${}", var.trim()), words(values)));
+        } else if line == "done" {
+            looping = None;
+        } else if let Some(command) = line.strip_prefix("$B build ") {
+            match &looping {
+                None => builds.push(words(command)),
+                Some((var, values)) => {
+                    builds.extend(values.iter().map(|v| words(&command.replace(var, v))))
+                }
+            }
+        }
+    }
+    builds
+}
+
+/// The value of `flag` in a command's arguments.
+fn value<'a>(args: &'a [String], flag: &str) -> &'a str {
+    let at = args.iter().position(|a| a == flag);
+    &args[at.unwrap_or_else(|| panic!("no {flag} in {args:?}")) + 1]
 }
 
 #[test]
-fn the_paper_s_2d_and_a_3d_database_are_shipped() {
-    let names: Vec<String> = shipped()
+fn data_holds_exactly_what_regenerate_sh_builds() {
+    let builds = regenerate_builds();
+    // The paper's 2D lattices (6 and 12 directions) for both scenes, and a 3D one for each.
+    let mut made: Vec<(String, String, String)> = builds
         .iter()
-        .map(|p| p.file_stem().unwrap().to_string_lossy().into_owned())
+        .map(|b| {
+            let v = |flag| value(b, flag).to_string();
+            (v("--subtask"), v("--dims"), v("--count"))
+        })
         .collect();
-    for want in [
-        "grasp-2d-6",
-        "grasp-2d-12",
-        "place-2d-6",
-        "place-2d-12",
-        "grasp-3d-42",
-    ] {
-        assert!(
-            names.iter().any(|n| n == want),
-            "data/{want}.ldb missing: {names:?}"
-        );
+    made.sort();
+    let of = |subtask: &str, dims: &str, count: &str| (subtask.into(), dims.into(), count.into());
+    for scene in ["grasp", "place"] {
+        for want in [
+            of(scene, "2", "6"),
+            of(scene, "2", "12"),
+            of(scene, "3", "42"),
+        ] {
+            assert!(made.contains(&want), "{want:?} not built: {made:?}");
+        }
     }
-    let total: u64 = shipped().iter().map(|p| p.metadata().unwrap().len()).sum();
+    // Every file of data/ is the script or one of its outputs, and every output is there.
+    let mut expected: Vec<String> = builds
+        .iter()
+        .map(|b| value(b, "--out").strip_prefix("data/").unwrap().to_string())
+        .collect();
+    expected.push("regenerate.sh".to_string());
+    expected.sort();
+    let mut listed: Vec<String> = std::fs::read_dir(common::repo("data"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    listed.sort();
+    assert_eq!(listed, expected, "data/ against data/regenerate.sh");
+    // Each file is the build its command describes.
+    for b in &builds {
+        let out = value(b, "--out");
+        let db = Database::open(common::repo(out)).unwrap();
+        let number = |flag| value(b, flag).parse::<f64>().unwrap();
+        let subtask = format!("{}-{}d", value(b, "--subtask"), value(b, "--dims"));
+        assert_eq!(db.metadata().subtask, subtask, "{out}");
+        assert_eq!(db.dims().to_string(), value(b, "--dims"), "{out}");
+        assert_eq!(
+            db.direction_count().to_string(),
+            value(b, "--count"),
+            "{out}"
+        );
+        assert_eq!(db.epsilon(), number("--epsilon"), "{out}");
+        assert_eq!(db.max_radius(), number("--max-radius"), "{out}");
+        assert_eq!(db.generation(), 1, "{out}: never refined");
+    }
+    let shipped = common::shipped_databases();
+    assert_eq!(shipped.len(), builds.len());
+    let total: u64 = shipped.iter().map(|p| p.metadata().unwrap().len()).sum();
     assert!(total < 4 << 20, "shipped data is {total} bytes");
 }
 
 #[test]
 fn shipped_databases_match_the_code_that_regenerates_them() {
-    for path in shipped() {
+    for path in common::shipped_databases() {
         let db = Database::open(&path).unwrap();
         let meta = db.metadata();
         let task = subtask::builtin_for(&meta.subtask, &meta.subtask_parameters)
@@ -70,13 +135,9 @@ fn shipped_databases_match_the_code_that_regenerates_them() {
             let scaled = db
                 .layout()
                 .point(db.cells().directions, db.dims(), &schedule, index);
-            let physical: Vec<f64> = meta
-                .error_axes
-                .iter()
-                .zip(&scaled)
-                .map(|(a, s)| a.to_physical(*s))
-                .collect();
-            let o = task.simulate(&physical).unwrap();
+            let o = task
+                .simulate(&common::to_physical(&*task, &scaled))
+                .unwrap();
             assert_eq!(
                 o.flags.0,
                 db.flags()[index],
@@ -104,21 +165,20 @@ fn validating_the_shipped_2d_grasp_reproduces_the_paper_s_quality() {
     // full run. The conservative region must be right at least as often as the paper's (96 %
     // with 12 directions) within the sampling error of 400 draws, and almost never optimistic.
     let dir = tempfile::tempdir().unwrap();
-    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/grasp-2d-12.ldb");
-    let overlay = Path::new(env!("CARGO_MANIFEST_DIR")).join("data/grasp-2d-6.ldb");
-    let out = Command::new(env!("CARGO_BIN_EXE_latticedb"))
-        .args(["validate", file.to_str().unwrap(), "--perturbations", "400"])
-        .args(["--sigma", "0.02", "--seed", "3", "--quiet", "--json"])
-        .args(["--overlay", overlay.to_str().unwrap()])
-        .args(["--out", dir.path().to_str().unwrap()])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let (file, overlay) = (
+        common::shipped("grasp-2d-12.ldb"),
+        common::shipped("grasp-2d-6.ldb"),
     );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = common::json(common::run(&common::args(
+        "validate --perturbations 400 --sigma 0.02 --seed 3 --quiet --json",
+        &[
+            common::s(&file),
+            "--overlay",
+            common::s(&overlay),
+            "--out",
+            common::s(dir.path()),
+        ],
+    )));
     let c = &v["conservative"];
     let accuracy = c["accuracy"].as_f64().unwrap();
     let fp = c["false_positive_rate_among_failures"].as_f64().unwrap();

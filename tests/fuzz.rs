@@ -9,7 +9,7 @@ use latticedb::daemon::answers::Loaded;
 use latticedb::db::{self, Database};
 use latticedb::fuzzing;
 use latticedb::lattice;
-use latticedb::subtask::analytic::{Holed, Star};
+use latticedb::subtask::analytic::Holed;
 use latticedb_ipc_types as wire;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -79,26 +79,14 @@ fn mutate(rng: &mut impl Rng, base: &[u8]) -> Vec<u8> {
 }
 
 fn bases() -> Vec<Vec<u8>> {
-    let star = common::built(
-        &Star::standard(3).unwrap(),
-        &lattice::icosahedron(),
-        0.25,
-        2.0,
-    );
+    let star = common::coarse_star_3d().contents;
     let holed = common::built(
         &Holed::standard(3).unwrap(),
         &lattice::geodesic(1).unwrap(),
-        0.1,
-        2.0,
+        common::schedule(0.1, 2.0),
     );
     let dir = tempfile::tempdir().unwrap();
-    let refined = dir.path().join("refined.ldb");
-    std::fs::copy(
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("tests/fixtures/star3-v1-refined.ldb"),
-        &refined,
-    )
-    .unwrap();
+    let refined = common::fixture_copy(dir.path(), "star3-v1-refined.ldb");
     db::upgrade::upgrade_file(&refined).unwrap();
     vec![
         db::encode(&star).unwrap(),
@@ -132,13 +120,7 @@ fn the_reader_holds_against_mutated_files() {
 #[test]
 fn every_request_handler_holds_against_arbitrary_and_forged_requests() {
     let dir = tempfile::tempdir().unwrap();
-    let contents = common::built(
-        &Star::standard(3).unwrap(),
-        &lattice::icosahedron(),
-        0.25,
-        2.0,
-    );
-    let (_, db) = common::written(dir.path(), "star.ldb", &contents);
+    let (_, db) = common::written(dir.path(), "star.ldb", &common::coarse_star_3d().contents);
     let loaded = Loaded::new(db);
     let mut rng = ChaCha8Rng::seed_from_u64(2);
     // Valid requests of every kind, to mutate.

@@ -4,26 +4,20 @@
 
 mod common;
 
-use common::scales;
-use latticedb::build::build;
+use common::{model, normal, schedule};
 use latticedb::integrate::{
     integrate, Density, Estimator, Gaussian, Integral, IntegrateError, IntegrationParams, Verdict,
 };
 use latticedb::lattice::{self, DirectionSet};
 use latticedb::predict::Predictor;
-use latticedb::radial::RadialSchedule;
 use latticedb::subtask::analytic::{Ellipsoid, Polytope};
 use latticedb::subtask::{unit_axes, StatusFlags, Subtask};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
 const MC_SAMPLES: usize = 1_000_000;
-
-fn normal(rng: &mut impl Rng) -> f64 {
-    rng.sample(rand_distr::StandardNormal)
-}
 
 /// Plain Monte Carlo of `P(success)` under N(mean, L L^T) by running the subtask itself: the
 /// reference the database's estimators are judged against. Returns (p, standard error).
@@ -152,17 +146,8 @@ fn estimators_agree_with_monte_carlo_on_an_exactly_represented_region() {
     ];
     for (set, k) in cases {
         let task = Polytope::new(&set, gauge).unwrap();
-        let contents = build(
-            &task,
-            &set,
-            RadialSchedule {
-                epsilon,
-                max_radius: 4.0,
-            },
-        )
-        .unwrap();
-        let sc = scales(&contents);
-        let predictor = Predictor::from_contents(&contents, &sc);
+        let model = model(&task, &set, schedule(epsilon, 4.0));
+        let predictor = model.predictor();
         for (label, mean, cov, chol) in gaussians(k) {
             let label = format!("polytope-{k}d {label}");
             let reference = monte_carlo(&task, &mean, &chol, MC_SAMPLES, k as u64);
@@ -195,17 +180,8 @@ fn a_ball_matches_the_chi_square_truth() {
     let (rho, n, sigma) = (1.25, 512, 0.8);
     let task = Ellipsoid::new(unit_axes(2), vec![rho, rho]).unwrap();
     let set = lattice::circle(n).unwrap();
-    let contents = build(
-        &task,
-        &set,
-        RadialSchedule {
-            epsilon: 0.1,
-            max_radius: 3.0,
-        },
-    )
-    .unwrap();
-    let sc = scales(&contents);
-    let predictor = Predictor::from_contents(&contents, &sc);
+    let model = model(&task, &set, schedule(0.1, 3.0));
+    let predictor = model.predictor();
     let chi2 = ChiSquared::new(2.0).unwrap();
     let upper = chi2.cdf((rho / sigma).powi(2));
     let lower = chi2.cdf((rho * (std::f64::consts::PI / n as f64).cos() / sigma).powi(2));
@@ -240,23 +216,14 @@ fn a_ball_matches_the_chi_square_truth() {
 }
 
 #[test]
-fn estimators_integrate_the_interpolant_on_a_curved_region() {
+fn estimators_agree_with_the_predictor_s_monte_carlo_on_a_curved_region() {
     // On the ellipsoid the database differs from the truth by its discretisation; the estimators
     // must still agree with a plain Monte Carlo run through the same predictor, and the bias
     // against the subtask is reported (not asserted: it is a property of the lattice).
     let task = Ellipsoid::standard(3).unwrap();
     let set = lattice::geodesic(2).unwrap();
-    let contents = build(
-        &task,
-        &set,
-        RadialSchedule {
-            epsilon: 0.05,
-            max_radius: 3.0,
-        },
-    )
-    .unwrap();
-    let sc = scales(&contents);
-    let predictor = Predictor::from_contents(&contents, &sc);
+    let model = model(&task, &set, schedule(0.05, 3.0));
+    let predictor = model.predictor();
     for (label, mean, cov, chol) in gaussians(3) {
         let density = Density::Gaussian(Gaussian::new(&mean, &cov).unwrap());
         // Plain MC through the predictor, with the same L.
@@ -300,30 +267,21 @@ fn estimators_integrate_the_interpolant_on_a_curved_region() {
 fn conservative_verdict_gives_a_lower_probability_on_a_convex_region() {
     let task = Ellipsoid::standard(3).unwrap();
     let set = lattice::geodesic(1).unwrap();
-    let contents = build(
-        &task,
-        &set,
-        RadialSchedule {
-            epsilon: 0.1,
-            max_radius: 3.0,
-        },
-    )
-    .unwrap();
-    let sc = scales(&contents);
-    let predictor = Predictor::from_contents(&contents, &sc);
+    let model = model(&task, &set, schedule(0.1, 3.0));
+    let predictor = model.predictor();
     let density = Density::Gaussian(Gaussian::diagonal(&[0.0; 3], &[0.6; 3]).unwrap());
     let mut params = IntegrationParams {
         samples: 1 << 16,
         ..Default::default()
     };
-    let interpolated = integrate(&predictor, &density, &params).unwrap();
+    let by_default = integrate(&predictor, &density, &params).unwrap();
     params.verdict = Verdict::Conservative;
     let conservative = integrate(&predictor, &density, &params).unwrap();
     let truth = {
         let chol = [0.6, 0.0, 0.0, 0.0, 0.6, 0.0, 0.0, 0.0, 0.6];
         monte_carlo(&task, &[0.0; 3], &chol, 200_000, 9)
     };
-    assert!(conservative.probability < interpolated.probability);
+    assert!(conservative.probability < by_default.probability);
     assert!(
         conservative.probability <= truth.0 + 3.0 * truth.1,
         "conservative {} above truth {}",
@@ -336,17 +294,8 @@ fn conservative_verdict_gives_a_lower_probability_on_a_convex_region() {
 fn mass_beyond_the_sampled_radius_is_reported_not_counted() {
     let task = Ellipsoid::standard(2).unwrap();
     let set = lattice::circle(24).unwrap();
-    let contents = build(
-        &task,
-        &set,
-        RadialSchedule {
-            epsilon: 0.1,
-            max_radius: 1.0,
-        },
-    )
-    .unwrap();
-    let sc = scales(&contents);
-    let predictor = Predictor::from_contents(&contents, &sc);
+    let model = model(&task, &set, schedule(0.1, 1.0));
+    let predictor = model.predictor();
     // A wide Gaussian: most mass lies beyond D = 1.
     let density = Density::Gaussian(Gaussian::diagonal(&[0.0; 2], &[2.0; 2]).unwrap());
     let chi2 = ChiSquared::new(2.0).unwrap();
@@ -389,7 +338,7 @@ fn mass_beyond_the_sampled_radius_is_reported_not_counted() {
 }
 
 #[test]
-fn bad_densities_are_errors_not_nans() {
+fn bad_gaussians_are_errors_not_nans() {
     let not_pd = Gaussian::new(&[0.0, 0.0], &[1.0, 2.0, 2.0, 1.0]);
     match not_pd {
         Err(IntegrateError::NotPositiveDefinite {
@@ -426,19 +375,13 @@ fn bad_densities_are_errors_not_nans() {
             other => panic!("{sigma}: {other:?}"),
         }
     }
+}
 
+#[test]
+fn densities_that_do_not_fit_are_errors_not_nans() {
     let task = Ellipsoid::standard(2).unwrap();
-    let contents = build(
-        &task,
-        &lattice::circle(8).unwrap(),
-        RadialSchedule {
-            epsilon: 0.5,
-            max_radius: 2.0,
-        },
-    )
-    .unwrap();
-    let sc = scales(&contents);
-    let predictor = Predictor::from_contents(&contents, &sc);
+    let model = model(&task, &lattice::circle(8).unwrap(), schedule(0.5, 2.0));
+    let predictor = model.predictor();
     let g3 = Density::Gaussian(Gaussian::diagonal(&[0.0; 3], &[1.0; 3]).unwrap());
     assert!(matches!(
         integrate(&predictor, &g3, &IntegrationParams::default()),

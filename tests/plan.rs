@@ -2,61 +2,45 @@
 //! `import`, give the same predictions as a direct build; bad outcome files name their first bad
 //! line. Also the `probability` and `query --criterion` commands on such files.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use common::{args, failed, json, ok, run as latticedb, s};
 use latticedb::db::Database;
 use latticedb::predict::Predictor;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-fn latticedb(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_latticedb"))
-        .args(args)
-        .output()
-        .expect("binary runs")
-}
-
-fn ok(out: Output) -> Output {
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-fn p(path: &Path) -> &str {
-    path.to_str().unwrap()
-}
-
-const LATTICE: [&str; 10] = [
-    "--dims",
-    "3",
-    "--family",
-    "geodesic",
-    "--count",
-    "42",
-    "--epsilon",
-    "0.1",
-    "--max-radius",
-    "2",
-];
-
+/// The 3D star built directly into `dir/direct.ldb`.
 fn direct_build(dir: &Path) -> PathBuf {
     let out = dir.join("direct.ldb");
-    let mut args = vec!["build", "--subtask", "star", "--quiet", "--out", p(&out)];
-    args.extend(LATTICE);
-    ok(latticedb(&args));
+    ok(latticedb(&common::star_3d_args(&out)));
     out
 }
 
+/// The 3D star's plan, `dir/star3.plan.jsonl`.
 fn make_plan(dir: &Path) -> PathBuf {
     let plan = dir.join("star3.plan.jsonl");
-    let mut args = vec!["plan", "--subtask", "star", "--out", p(&plan)];
-    args.extend(LATTICE);
-    ok(latticedb(&args));
+    let mut a = vec![
+        "plan".to_string(),
+        "--out".to_string(),
+        s(&plan).to_string(),
+    ];
+    a.extend(common::star_3d("0.1"));
+    ok(latticedb(&a));
     plan
+}
+
+/// `import` of `outcomes` for `plan` into `out`, with `extra` arguments.
+fn import(plan: &Path, outcomes: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut a = args(
+        "import --plan",
+        &[s(plan), "--outcomes", s(outcomes), "--out", s(out)],
+    );
+    a.extend(extra);
+    latticedb(&a)
 }
 
 /// Predictions of two databases agree at 5000 random errors (and their stored samples match).
@@ -99,7 +83,7 @@ fn plan_then_python_then_import_equals_a_direct_build() {
         "header and 1 + 42 * 20 samples"
     );
     let outcomes = dir.path().join("outcomes.jsonl");
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/scripts/external_star.py");
+    let script = common::repo("tests/scripts/external_star.py");
     let py = Command::new("python3")
         .arg(&script)
         .arg(&plan)
@@ -112,20 +96,10 @@ fn plan_then_python_then_import_equals_a_direct_build() {
         String::from_utf8_lossy(&py.stderr)
     );
     let imported = dir.path().join("imported.ldb");
-    ok(latticedb(&[
-        "import",
-        "--plan",
-        p(&plan),
-        "--outcomes",
-        p(&outcomes),
-        "--outputs",
-        "out_e1,out_e2,out_e3",
-        "--out",
-        p(&imported),
-    ]));
+    let outputs = ["--outputs", "out_e1,out_e2,out_e3"];
+    ok(import(&plan, &outcomes, &imported, &outputs));
     assert_same_predictions(&direct, &imported);
-    let info = ok(latticedb(&["info", p(&imported), "--json"]));
-    let v: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    let v = json(latticedb(&["info", s(&imported), "--json"]));
     assert_eq!(v["subtask"], "star-3d");
     assert_eq!(v["samples"], 841);
 }
@@ -137,138 +111,101 @@ fn sharded_simulate_then_import_equals_a_direct_build() {
     let plan = make_plan(dir.path());
     let mut all = String::new();
     for shard in ["0/3", "1/3", "2/3"] {
-        let out = ok(latticedb(&[
-            "simulate",
-            "--plan",
-            p(&plan),
-            "--subtask",
-            "star",
-            "--shard",
-            shard,
-        ]));
-        all.push_str(&String::from_utf8(out.stdout).unwrap());
+        let a = args(
+            "simulate --subtask star --plan",
+            &[s(&plan), "--shard", shard],
+        );
+        all.push_str(&common::text(latticedb(&a)));
     }
     let outcomes = dir.path().join("shards.jsonl");
     std::fs::write(&outcomes, all).unwrap();
     let imported = dir.path().join("sharded.ldb");
-    ok(latticedb(&[
-        "import",
-        "--plan",
-        p(&plan),
-        "--outcomes",
-        p(&outcomes),
-        "--out",
-        p(&imported),
-    ]));
+    ok(import(&plan, &outcomes, &imported, &[]));
     assert_same_predictions(&direct, &imported);
     // The wrong subtask for a plan is refused.
-    let wrong = latticedb(&["simulate", "--plan", p(&plan), "--subtask", "ellipsoid"]);
-    assert!(!wrong.status.success());
-    assert!(String::from_utf8_lossy(&wrong.stderr).contains("file was made for"));
+    let wrong = failed(latticedb(&[
+        "simulate",
+        "--plan",
+        s(&plan),
+        "--subtask",
+        "ellipsoid",
+    ]));
+    assert!(wrong.contains("file was made for"), "{wrong}");
+}
+
+/// Outcome files of the 3D star's plan, each with one fault (`good` holds its every line), and
+/// the message naming the fault's line.
+fn bad_outcome_files(good: &[&str]) -> Vec<(String, &'static str)> {
+    let with_line = |at: usize, line: &str| {
+        let mut lines: Vec<&str> = good.to_vec();
+        lines[at] = line;
+        lines.join("\n")
+    };
+    vec![
+        (good[..840].join("\n"), "no outcome for sample 840"),
+        (
+            format!("{}\n{}", good.join("\n"), good[7]),
+            "line 842: sample 7 again (first on line 8)",
+        ),
+        (
+            with_line(4, r#"{"id": 4, "flags": 1, "e_y": [0.1, 0.2]}"#),
+            "line 5: e_y has 2 values, but the subtask star-3d has 3 outputs",
+        ),
+        (
+            format!(
+                "{}\n{{\"id\": 9999, \"flags\": 1, \"e_y\": [0, 0, 0]}}",
+                good.join("\n")
+            ),
+            "line 842: sample id 9999 is not in the plan",
+        ),
+        (
+            with_line(0, r#"{"id": 0, "flags": 1, "e_y": [NaN, 0, 0]}"#),
+            "line 1:",
+        ),
+        (
+            with_line(0, r#"{"id": 0, "e_y": [0, 0, 0]}"#),
+            "line 1: missing flags",
+        ),
+    ]
 }
 
 #[test]
 fn bad_outcome_files_name_the_first_bad_line() {
     let dir = tempfile::tempdir().unwrap();
     let plan = make_plan(dir.path());
-    let good = ok(latticedb(&[
-        "simulate",
-        "--plan",
-        p(&plan),
-        "--subtask",
-        "star",
-    ]))
-    .stdout;
-    let good = String::from_utf8(good).unwrap();
+    let good = common::text(latticedb(&args(
+        "simulate --subtask star --plan",
+        &[s(&plan)],
+    )));
     let lines: Vec<&str> = good.lines().collect();
-    let cases: Vec<(String, &str)> = vec![
-        (lines[..840].join("\n"), "no outcome for sample 840"),
-        (
-            format!("{}\n{}", lines.join("\n"), lines[7]),
-            "line 842: sample 7 again (first on line 8)",
-        ),
-        (
-            lines
-                .iter()
-                .enumerate()
-                .map(|(i, l)| {
-                    if i == 4 {
-                        r#"{"id": 4, "flags": 1, "e_y": [0.1, 0.2]}"#.to_string()
-                    } else {
-                        l.to_string()
-                    }
-                })
-                .collect::<Vec<_>>()
-                .join("\n"),
-            "line 5: e_y has 2 values, but the subtask star-3d has 3 outputs",
-        ),
-        (
-            format!(
-                "{}\n{{\"id\": 9999, \"flags\": 1, \"e_y\": [0, 0, 0]}}",
-                lines.join("\n")
-            ),
-            "line 842: sample id 9999 is not in the plan",
-        ),
-        (
-            format!(
-                "{{\"id\": 0, \"flags\": 1, \"e_y\": [NaN, 0, 0]}}\n{}",
-                lines[1..].join("\n")
-            ),
-            "line 1:",
-        ),
-        (
-            format!(
-                "{{\"id\": 0, \"e_y\": [0, 0, 0]}}\n{}",
-                lines[1..].join("\n")
-            ),
-            "line 1: missing flags",
-        ),
-    ];
-    for (i, (text, expected)) in cases.iter().enumerate() {
+    for (i, (text, expected)) in bad_outcome_files(&lines).iter().enumerate() {
         let outcomes = dir.path().join(format!("bad{i}.jsonl"));
         std::fs::write(&outcomes, text).unwrap();
         let out_db = dir.path().join(format!("bad{i}.ldb"));
-        let out = latticedb(&[
-            "import",
-            "--plan",
-            p(&plan),
-            "--outcomes",
-            p(&outcomes),
-            "--out",
-            p(&out_db),
-        ]);
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(!out.status.success(), "case {i} accepted");
+        let stderr = failed(import(&plan, &outcomes, &out_db, &[]));
         assert!(stderr.contains(expected), "case {i}: {stderr}");
         assert!(!out_db.exists(), "case {i} wrote a file");
     }
-    // A plan that is not a plan.
+}
+
+#[test]
+fn a_plan_that_is_not_a_plan_is_refused_at_its_first_line() {
+    let dir = tempfile::tempdir().unwrap();
     let fake = dir.path().join("fake.jsonl");
     std::fs::write(&fake, "{\"id\": 0}\n").unwrap();
-    let out = latticedb(&[
-        "import",
-        "--plan",
-        p(&fake),
-        "--outcomes",
-        p(&fake),
-        "--out",
-        "x.ldb",
-    ]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("line 1: not a plan header"));
+    let stderr = failed(import(&fake, &fake, &dir.path().join("x.ldb"), &[]));
+    assert!(stderr.contains("line 1: not a plan header"), "{stderr}");
 }
 
 #[test]
 fn probability_and_criterion_queries_from_the_command_line() {
     let dir = tempfile::tempdir().unwrap();
     let db = dir.path().join("star3.ldb");
-    let mut args = vec!["build", "--subtask", "star", "--quiet", "--out", p(&db)];
-    args.extend(["--dims", "3", "--family", "geodesic", "--count", "42"]);
-    args.extend(["--epsilon", "0.05", "--max-radius", "2"]);
-    ok(latticedb(&args));
+    ok(latticedb(&common::star_3d_args_with_epsilon(&db, "0.05")));
     let run = |extra: &[&str]| -> serde_json::Value {
-        let mut a = vec!["probability", p(&db), "--json"];
+        let mut a = vec!["probability", s(&db), "--json"];
         a.extend(extra);
-        serde_json::from_slice(&ok(latticedb(&a)).stdout).unwrap()
+        json(latticedb(&a))
     };
     let qmc = run(&["--sigma", "0.5,0.5,0.5"]);
     let directional = run(&["--sigma", "0.5,0.5,0.5", "--estimator", "directional"]);
@@ -304,30 +241,26 @@ fn probability_and_criterion_queries_from_the_command_line() {
     ]);
     assert!(strict["probability"].as_f64().unwrap() < a);
     // Not positive definite: an error naming it, non-zero exit.
-    let bad = latticedb(&["probability", p(&db), "--cov", "1,2,0,2,1,0,0,0,1"]);
-    assert!(!bad.status.success());
-    assert!(String::from_utf8_lossy(&bad.stderr).contains("not positive definite"));
+    let bad = failed(latticedb(&[
+        "probability",
+        s(&db),
+        "--cov",
+        "1,2,0,2,1,0,0,0,1",
+    ]));
+    assert!(bad.contains("not positive definite"), "{bad}");
     // A criterion on a query.
-    let q = ok(latticedb(&[
-        "query",
-        p(&db),
-        "--error",
-        "0.5,0,0",
-        "--json",
+    let query = |extra: &[&str]| {
+        let mut a = args("query --error 0.5,0,0 --json", &[s(&db)]);
+        a.extend(extra);
+        json(latticedb(&a))
+    };
+    let v = query(&[
         "--criterion",
         r#"{"bounds": {"box": {"lower": [-0.3, -1e9, -1e9], "upper": [0.3, 1e9, 1e9]}}}"#,
-    ]));
-    let v: serde_json::Value = serde_json::from_slice(&q.stdout).unwrap();
+    ]);
     // e_y,0 = sin(0.5) ~ 0.48 is beyond the 0.3 bound: no longer a success.
     assert_eq!(v["success"], false);
-    let q = ok(latticedb(&[
-        "query",
-        p(&db),
-        "--error",
-        "0.5,0,0",
-        "--json",
-    ]));
-    let v: serde_json::Value = serde_json::from_slice(&q.stdout).unwrap();
+    let v = query(&[]);
     assert_eq!(v["success"], true);
 }
 

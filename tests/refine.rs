@@ -8,14 +8,12 @@
 mod common;
 
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use latticedb::build::build;
-use latticedb::db::{self, Contents, Database};
+use latticedb::db::{Contents, Database};
 use latticedb::lattice;
 use latticedb::predict::Predictor;
-use latticedb::radial::RadialSchedule;
 use latticedb::refine::{check_subtask, plan_step, refine_file, Planned, RefineParams};
 use latticedb::subtask::analytic::{GroundTruth, Star};
 use latticedb::subtask::{StatusFlags, Subtask};
@@ -25,20 +23,11 @@ use rand_chacha::ChaCha8Rng;
 const EPSILON: f64 = 0.2;
 const MAX_RADIUS: f64 = 2.0;
 
+/// The star of `set`'s dimension built on `set` (eps 0.2, D 2) into `dir/name`.
 fn star_db(dir: &Path, name: &str, set: &lattice::DirectionSet) -> std::path::PathBuf {
     let star = Star::standard(set.dims()).unwrap();
-    let contents = build(
-        &star,
-        set,
-        RadialSchedule {
-            epsilon: EPSILON,
-            max_radius: MAX_RADIUS,
-        },
-    )
-    .unwrap();
-    let path = dir.join(name);
-    db::write_atomic(&path, &contents).unwrap();
-    path
+    let schedule = common::schedule(EPSILON, MAX_RADIUS);
+    common::database_in(dir, name, &star, set, schedule).0
 }
 
 /// Mean |predicted conservative boundary - true boundary| over random directions.
@@ -60,27 +49,14 @@ fn boundary_error(db: &Database, star: &Star) -> f64 {
     sum / n as f64
 }
 
-#[test]
-fn refinement_sharpens_the_boundary_and_keeps_every_invariant() {
-    let dir = tempfile::tempdir().unwrap();
-    let path = star_db(dir.path(), "star.ldb", &lattice::geodesic(0).unwrap());
-    let star = Star::standard(3).unwrap();
-    let before = Database::open(&path).unwrap();
-    let error_before = boundary_error(&before, &star);
-    let n0 = before.direction_count();
-    drop(before);
-
-    let tolerance = EPSILON / 4.0;
-    let params = RefineParams {
-        max_simulations: 600,
-        tolerance: Some(tolerance),
-        ..Default::default()
-    };
+/// Refines `path` with `params` (a budget of 600): the budget is spent, and every round lands in
+/// a later generation; returns the rounds landed.
+fn refine_600(path: &Path, star: &Star, params: &RefineParams) -> usize {
     let mut generations = Vec::new();
     let summary = refine_file(
-        &path,
-        &star,
-        &params,
+        path,
+        star,
+        params,
         &mut |round, next| generations.push((round.clone(), next.metadata.generation)),
         &|| {},
     )
@@ -95,10 +71,14 @@ fn refinement_sharpens_the_boundary_and_keeps_every_invariant() {
         generations.windows(2).all(|w| w[0].1 < w[1].1),
         "every round lands in later generations"
     );
+    generations.len()
+}
 
-    let db = Database::open(&path).unwrap();
+/// The file's history accounts for the `rounds` landed and every simulation, and the refined
+/// lattice (grown from `n0` directions) has every sample and ray.
+fn check_history(db: &Database, rounds: usize, n0: usize) {
     let refinement = db.metadata().refinement.clone().unwrap();
-    assert_eq!(refinement.rounds.len(), generations.len());
+    assert_eq!(refinement.rounds.len(), rounds);
     // The completed rounds and the one the budget cut short account for every simulation.
     assert_eq!(
         refinement.rounds.iter().map(|r| r.simulations).sum::<u64>()
@@ -113,11 +93,14 @@ fn refinement_sharpens_the_boundary_and_keeps_every_invariant() {
     assert!(n > n0, "splitting added directions ({n0} -> {n})");
     assert_eq!(db.sample_count(), 1 + n * db.radial_steps());
     assert_eq!(db.rays().len(), n);
-    // The star is star-shaped: at most one boundary per ray, bracketed by a simulated success
-    // inside and a simulated failure outside the true boundary; within the tolerance but where
-    // the budget ran out (at most the last round's searches and the boundaries still open).
+}
+
+/// The star is star-shaped: at most one boundary per ray, bracketed by a simulated success
+/// inside and a simulated failure outside the true boundary; within `tolerance` but where the
+/// budget ran out (at most the last round's searches and the boundaries still open).
+fn check_brackets(db: &Database, star: &Star, tolerance: f64) {
     let mut wide = 0;
-    for j in 0..n {
+    for j in 0..db.direction_count() {
         let truth = star.boundary_radius(db.cells().direction(j));
         let ray = db.rays().ray(j);
         assert!(ray.len() <= 1, "direction {j}: {ray:?}");
@@ -136,6 +119,7 @@ fn refinement_sharpens_the_boundary_and_keeps_every_invariant() {
     }
     // Brackets stay wide only in a bisection the budget cut short; searched directions land
     // only once bracketed to the tolerance.
+    let refinement = db.metadata().refinement.clone().unwrap();
     let bisecting = refinement
         .round
         .as_ref()
@@ -144,7 +128,11 @@ fn refinement_sharpens_the_boundary_and_keeps_every_invariant() {
         wide == 0 || bisecting,
         "{wide} brackets wider than the tolerance outside a bisection"
     );
-    // Added directions' samples are unsimulated, their success implied by the radius.
+}
+
+/// The samples of the directions added after the first `n0` are unsimulated, their success
+/// implied by the radius.
+fn check_added_samples(db: &Database, n0: usize) {
     let steps = db.radial_steps();
     let radii = db.success_radii();
     for (j, radius) in radii.iter().enumerate().skip(n0) {
@@ -157,14 +145,12 @@ fn refinement_sharpens_the_boundary_and_keeps_every_invariant() {
             );
         }
     }
-    let error_after = boundary_error(&db, &star);
-    assert!(
-        error_after < 0.7 * error_before,
-        "mean boundary error {error_before} -> {error_after}"
-    );
-    // Predictions stay defined everywhere: unsimulated samples carry the previous
-    // generation's interpolated outputs.
-    let p = Predictor::new(&db);
+}
+
+/// Predictions stay defined everywhere: unsimulated samples carry the previous generation's
+/// interpolated outputs.
+fn check_predictions_defined(db: &Database) {
+    let p = Predictor::new(db);
     let mut rng = ChaCha8Rng::seed_from_u64(6);
     for _ in 0..500 {
         let e: Vec<f64> = (0..3).map(|_| rng.gen_range(-0.8..0.8)).collect();
@@ -175,20 +161,53 @@ fn refinement_sharpens_the_boundary_and_keeps_every_invariant() {
         );
         assert!(e_y.iter().all(|v| v.is_finite()), "{e:?}: {e_y:?}");
     }
-    let generation = db.metadata().generation;
-    drop(db);
+}
 
-    // The budget is the file's: a rerun with it does nothing, a larger one continues.
-    let again = refine_file(&path, &star, &params, &mut |_, _| {}, &|| {}).unwrap();
+/// The budget is the file's: a rerun with `params` does nothing, a larger one continues past
+/// `generation`.
+fn check_budget_is_the_file_s(path: &Path, star: &Star, params: &RefineParams, generation: u64) {
+    let again = refine_file(path, star, params, &mut |_, _| {}, &|| {}).unwrap();
     assert_eq!(again.stopped, "budget spent");
     assert!(again.rounds.is_empty());
     let more = RefineParams {
         max_simulations: 700,
-        ..params
+        ..params.clone()
     };
-    let more = refine_file(&path, &star, &more, &mut |_, _| {}, &|| {}).unwrap();
+    let more = refine_file(path, star, &more, &mut |_, _| {}, &|| {}).unwrap();
     assert_eq!(more.total_refinement_simulations, 700);
-    assert!(Database::open(&path).unwrap().metadata().generation > generation);
+    assert!(Database::open(path).unwrap().metadata().generation > generation);
+}
+
+#[test]
+fn refinement_sharpens_the_boundary_and_keeps_every_invariant() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = star_db(dir.path(), "star.ldb", &lattice::geodesic(0).unwrap());
+    let star = Star::standard(3).unwrap();
+    let before = Database::open(&path).unwrap();
+    let error_before = boundary_error(&before, &star);
+    let n0 = before.direction_count();
+    drop(before);
+
+    let tolerance = EPSILON / 4.0;
+    let params = RefineParams {
+        max_simulations: 600,
+        tolerance: Some(tolerance),
+        ..Default::default()
+    };
+    let rounds = refine_600(&path, &star, &params);
+    let db = Database::open(&path).unwrap();
+    check_history(&db, rounds, n0);
+    check_brackets(&db, &star, tolerance);
+    check_added_samples(&db, n0);
+    let error_after = boundary_error(&db, &star);
+    assert!(
+        error_after < 0.7 * error_before,
+        "mean boundary error {error_before} -> {error_after}"
+    );
+    check_predictions_defined(&db);
+    let generation = db.metadata().generation;
+    drop(db);
+    check_budget_is_the_file_s(&path, &star, &params, generation);
 }
 
 #[test]
@@ -254,27 +273,27 @@ fn generation_on_disk(path: &Path) -> u64 {
 #[test]
 fn a_refinement_killed_with_sigkill_leaves_the_last_generation_intact_and_a_rerun_goes_on() {
     let dir = tempfile::tempdir().unwrap();
-    let name = format!("refine-kill-{}", std::process::id());
+    let name = common::unique("refine-kill");
     let path = star_db(
         dir.path(),
         &format!("{name}.ldb"),
         &lattice::geodesic(1).unwrap(),
     );
-    let bin = env!("CARGO_BIN_EXE_latticedb");
     // Killed when dropped, also when an assertion fails.
-    let _daemon = common::Daemon::serving(dir, path.clone(), &["--watch-interval-ms", "50"]);
+    let daemon = common::Daemon::serving(dir, path.clone(), &["--watch-interval-ms", "50"]);
     let refine = |budget: &str| {
-        let mut c = Command::new(bin);
-        c.args([
+        let mut c = common::command(&[
             "refine",
-            path.to_str().unwrap(),
+            common::s(&path),
             "--quiet",
             "--emulated-cost-ms",
             "4",
-        ])
-        .args(["--max-simulations", budget, "--growth", "0.1"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null());
+            "--max-simulations",
+            budget,
+            "--growth",
+            "0.1",
+        ]);
+        c.stdout(Stdio::null()).stderr(Stdio::null());
         c
     };
     let mut child = refine("3000").spawn().unwrap();
@@ -296,16 +315,8 @@ fn a_refinement_killed_with_sigkill_leaves_the_last_generation_intact_and_a_reru
     assert!(recorded < 3000, "killed before the end ({recorded})");
     drop(db);
     // The daemon serves that generation.
-    let client =
-        latticedb_client::Client::connect_with_timeout(&name, Duration::from_secs(20)).unwrap();
-    let started = Instant::now();
-    while client.info().unwrap().generation != killed_at {
-        assert!(
-            started.elapsed() < Duration::from_secs(20),
-            "never swapped in"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    let client = daemon.connect();
+    common::wait_for_generation(&client, killed_at, Duration::from_secs(20));
     assert!(client.predict(&[0.3, 0.2, -0.1]).is_ok());
     // A rerun continues from it to the same total.
     let status = refine("3000").status().unwrap();
@@ -318,14 +329,14 @@ fn a_refinement_killed_with_sigkill_leaves_the_last_generation_intact_and_a_reru
 #[test]
 fn a_daemon_refining_in_the_background_serves_each_new_generation() {
     let dir = tempfile::tempdir().unwrap();
-    let name = format!("refine-serve-{}", std::process::id());
+    let name = common::unique("refine-serve");
     let path = star_db(
         dir.path(),
         &format!("{name}.ldb"),
         &lattice::geodesic(0).unwrap(),
     );
     let initial = Database::open(&path).unwrap().sample_count() as u64;
-    let _daemon = common::Daemon::serving(
+    let daemon = common::Daemon::serving(
         dir,
         path.clone(),
         &[
@@ -336,8 +347,7 @@ fn a_daemon_refining_in_the_background_serves_each_new_generation() {
             "300",
         ],
     );
-    let client =
-        latticedb_client::Client::connect_with_timeout(&name, Duration::from_secs(20)).unwrap();
+    let client = daemon.connect();
     let started = Instant::now();
     let mut generations = Vec::new();
     loop {
@@ -470,43 +480,29 @@ fn a_density_of_the_wrong_dimension_is_refused() {
     drop(db);
     // The command line: a wrong count is refused before anything is simulated, one value is
     // every coordinate's and lands in the history.
-    let bin = env!("CARGO_BIN_EXE_latticedb");
     let refine = |sigma: &str| {
-        Command::new(bin)
-            .args([
-                "refine",
-                path.to_str().unwrap(),
-                "--quiet",
-                "--sigma",
-                sigma,
-            ])
-            .args(["--max-simulations", "40"])
-            .output()
-            .unwrap()
+        common::run(&[
+            "refine",
+            common::s(&path),
+            "--quiet",
+            "--sigma",
+            sigma,
+            "--max-simulations",
+            "40",
+        ])
     };
-    let out = refine("0.5,0.5");
-    assert!(!out.status.success());
-    let stderr = String::from_utf8_lossy(&out.stderr);
+    let stderr = common::failed(refine("0.5,0.5"));
     assert!(stderr.contains("--sigma has 2 values"), "{stderr}");
     assert!(Database::open(&path)
         .unwrap()
         .metadata()
         .refinement
         .is_none());
-    let out = refine("0.5");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    common::ok(refine("0.5"));
     let db = Database::open(&path).unwrap();
     let rounds = &db.metadata().refinement.as_ref().unwrap().rounds;
     assert!(!rounds.is_empty());
     assert!(rounds.iter().all(|r| r.sigma == Some(vec![0.5; 3])));
-    let info = Command::new(bin)
-        .args(["info", path.to_str().unwrap(), "--json"])
-        .output()
-        .unwrap();
-    let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    let info = common::json(common::run(&["info", common::s(&path), "--json"]));
     assert_eq!(info["refinement_sigma"], serde_json::json!([0.5, 0.5, 0.5]));
 }

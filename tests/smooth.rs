@@ -4,9 +4,9 @@
 
 mod common;
 
-use common::{built, normal, random_direction};
+use common::{model, normal, random_direction, schedule};
 use latticedb::integrate::{integrate, Density, Estimator, Gaussian, IntegrationParams};
-use latticedb::predict::{Predictor, Verdict};
+use latticedb::predict::Verdict;
 use latticedb::smooth::SmoothBoundary;
 use latticedb::subtask::analytic::{Ellipsoid, GroundTruth, Star};
 use rand::SeedableRng;
@@ -14,8 +14,12 @@ use rand::SeedableRng;
 #[test]
 fn the_smooth_boundary_follows_a_curved_boundary_closer_than_the_corners() {
     let task = Ellipsoid::standard(3).unwrap();
-    let contents = built(&task, &latticedb::lattice::geodesic(1).unwrap(), 0.02, 2.0);
-    let predictor = Predictor::from_contents(&contents, &[1.0; 3]);
+    let model = model(
+        &task,
+        &latticedb::lattice::geodesic(1).unwrap(),
+        schedule(0.02, 2.0),
+    );
+    let predictor = model.predictor();
     let model = predictor.fit_smooth().unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let (mut smooth, mut corners, mut n) = (0.0, 0.0, 0);
@@ -44,8 +48,8 @@ fn the_smooth_probability_is_closer_to_the_truth_on_the_6d_star() {
     // which the star's lobes curve (docs/validation.md measures the same at 2^20 points).
     let task = Star::standard(6).unwrap();
     let set = latticedb::lattice::lovisolo_with_count(6, 1004).unwrap();
-    let contents = built(&task, &set, 0.1, 2.0);
-    let predictor = Predictor::from_contents(&contents, &[1.0; 6]);
+    let model = model(&task, &set, schedule(0.1, 2.0));
+    let predictor = model.predictor();
     let sigma = 0.6;
     let gaussian = Gaussian::diagonal(&[0.0; 6], &[sigma; 6]).unwrap();
     let at = |verdict| {

@@ -1,18 +1,16 @@
-//! Analytic subtasks: exact boundaries, non-convexity, determinism, units and input checks.
+//! Subtasks: the analytic ones' exact boundaries, non-convexity, units and input checks; a
+//! Rapier episode's outcome bit-identical on any thread.
 
+mod common;
+
+use std::sync::Arc;
+
+use common::physical_at;
 use latticedb::lattice;
 use latticedb::subtask::analytic::{Ellipsoid, GroundTruth, Star};
-use latticedb::subtask::{pose_axes, Subtask, SubtaskError, Unit};
+use latticedb::subtask::{self, pose_axes, Outcome, Subtask, SubtaskError, Unit};
 use proptest::prelude::*;
-
-/// The physical error at scaled radius `r` along scaled unit direction `u`.
-fn physical(task: &dyn Subtask, u: &[f64], r: f64) -> Vec<f64> {
-    task.error_axes()
-        .iter()
-        .zip(u)
-        .map(|(a, x)| a.to_physical(r * x))
-        .collect()
-}
+use rayon::prelude::*;
 
 fn subtasks(dims: usize) -> Vec<Box<dyn GroundTruthTask>> {
     vec![
@@ -35,10 +33,10 @@ proptest! {
         for task in subtasks(dims) {
             let r = task.boundary_radius(&u);
             prop_assert!(r > 0.0 && r.is_finite());
-            prop_assert!(task.simulate(&physical(&*task, &u, r * (1.0 - 1e-9))).unwrap().success());
-            prop_assert!(!task.simulate(&physical(&*task, &u, r * (1.0 + 1e-9))).unwrap().success());
+            prop_assert!(task.simulate(&physical_at(&*task, &u, r * (1.0 - 1e-9))).unwrap().success());
+            prop_assert!(!task.simulate(&physical_at(&*task, &u, r * (1.0 + 1e-9))).unwrap().success());
             // Star-shaped: everything closer along the ray succeeds too.
-            prop_assert!(task.simulate(&physical(&*task, &u, r * 0.5)).unwrap().success());
+            prop_assert!(task.simulate(&physical_at(&*task, &u, r * 0.5)).unwrap().success());
         }
     }
 }
@@ -61,7 +59,7 @@ fn origin_succeeds_and_outputs_have_the_right_shape() {
 fn star_region_is_not_convex() {
     // Two successful errors on neighbouring lobes whose midpoint lies in the notch between them.
     let star = Star::standard(2).unwrap();
-    let at = |angle: f64, r: f64| physical(&star, &[angle.cos(), angle.sin()], r);
+    let at = |angle: f64, r: f64| physical_at(&star, &[angle.cos(), angle.sin()], r);
     let (a, b) = (
         at(0.0, 1.3 * 1.5),
         at(2.0 * std::f64::consts::PI / 3.0, 1.3 * 1.5),
@@ -75,7 +73,7 @@ fn star_region_is_not_convex() {
     let u = [[1.0, 0.0], [-0.5, 0.75f64.sqrt()]];
     let p: Vec<Vec<f64>> = u
         .iter()
-        .map(|d| physical(&ell, d, 0.999 * ell.boundary_radius(d)))
+        .map(|d| physical_at(&ell, d, 0.999 * ell.boundary_radius(d)))
         .collect();
     let mid: Vec<f64> = p[0].iter().zip(&p[1]).map(|(x, y)| 0.5 * (x + y)).collect();
     assert!(ell.simulate(&mid).unwrap().success());
@@ -92,19 +90,45 @@ fn output_error_is_smooth_and_nonlinear() {
     assert!((e(1.000001) - e(1.0)).abs() < 1e-5);
 }
 
+/// An outcome's flags and the bits of its outputs (`==` on f64 would call -0.0 and 0.0 equal).
+fn bits(o: &Outcome) -> (u32, Vec<u64>) {
+    (o.flags.0, o.output.iter().map(|v| v.to_bits()).collect())
+}
+
 #[test]
-fn simulation_is_deterministic() {
-    let task = Star::standard(6).unwrap();
-    let x = [0.4, -0.7, 0.1, 0.4, -1.0, 0.17];
-    let a = task.simulate(&x).unwrap();
-    let b = std::thread::spawn(move || task.simulate(&x).unwrap())
-        .join()
+fn a_rapier_episode_is_bit_identical_on_another_thread_and_on_a_pool() {
+    // A closed form is deterministic by construction; a physics episode is where determinism
+    // can fail (state kept between episodes or per thread, a solver whose order depends on the
+    // pool). One 2D grasp episode (about 50 ms) 12 mm across the fingers, where the part slides
+    // in its pocket: contacts decide the outcome.
+    let task: Arc<dyn Subtask> = Arc::from(subtask::builtin("grasp", 2).unwrap());
+    let error = [0.012, 0.006];
+    let main = bits(&task.simulate(&error).unwrap());
+    let on_thread = {
+        let task = Arc::clone(&task);
+        std::thread::spawn(move || bits(&task.simulate(&error).unwrap()))
+            .join()
+            .unwrap()
+    };
+    assert_eq!(main, on_thread, "on another thread");
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
         .unwrap();
-    assert_eq!(a.flags, b.flags);
-    assert_eq!(
-        a.output.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-        b.output.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
-    );
+    let pooled: Vec<(u32, Vec<u64>)> = pool.install(|| {
+        (0..2)
+            .into_par_iter()
+            .map(|_| bits(&task.simulate(&error).unwrap()))
+            .collect()
+    });
+    for (run, got) in pooled.iter().enumerate() {
+        assert_eq!(&main, got, "run {run} on a rayon pool");
+    }
+    // Not a degenerate comparison: the part moved, and a micrometre more error changes the
+    // bits (the scene is in f32 centimetres: a nanometre would not).
+    assert!(main.1.iter().any(|&b| f64::from_bits(b) != 0.0), "{main:?}");
+    let nearby = bits(&task.simulate(&[error[0] + 1e-6, error[1]]).unwrap());
+    assert_ne!(main, nearby, "the outputs do not depend on the error");
 }
 
 #[test]

@@ -5,7 +5,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use latticedb::db::Database;
 use latticedb::integrate::{integrate, Density, Estimator, IntegrationParams};
@@ -96,8 +96,10 @@ pub fn run(args: &FingerprintArgs) -> Result<()> {
         args.files.clone()
     };
     for file in &files {
-        let db = Database::open(file).with_context(|| format!("opening {}", file.display()))?;
-        println!("{}", fingerprint(&db, args.errors)?);
+        println!(
+            "{}",
+            fingerprint(&setup::open_database(file)?, args.errors)?
+        );
     }
     Ok(())
 }
@@ -105,35 +107,79 @@ pub fn run(args: &FingerprintArgs) -> Result<()> {
 /// One line: the file's name and a hash of each family of answers.
 fn fingerprint(db: &Database, n: usize) -> Result<String> {
     let p = Predictor::new(db);
-    let m = p.output_dims();
+    let errors = errors(db, n);
+    let model = p.fit_smooth()?;
+    let smooth = p.with_smooth(&model);
+    let one_by_one = one_by_one(&p, &smooth, &errors)?;
+    let batch = batch(&p, &errors)?;
+    let probabilities = probabilities(db, &p)?;
+    let name = db
+        .path()
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    Ok(format!(
+        "{name}: single {:016x} smooth {:016x} verdicts {:016x} lines {:016x} batch {:016x} \
+         probabilities {:016x}",
+        one_by_one.single.0,
+        one_by_one.smooth.0,
+        one_by_one.verdicts.0,
+        one_by_one.lines.0,
+        batch.0,
+        probabilities.0
+    ))
+}
+
+/// `n` random errors inside the sampled region, with some beyond D, the origin, and some on a
+/// lattice direction among them.
+fn errors(db: &Database, n: usize) -> Vec<Vec<f64>> {
     let mut errors = setup::random_errors(db, n, 7);
-    // Some beyond D, the origin, and on a lattice direction.
     for (i, e) in errors.iter_mut().enumerate().step_by(97) {
         e.iter_mut()
             .for_each(|x| *x *= if i % 2 == 0 { 1.25 } else { 0.0 });
     }
-    let model = p.fit_smooth()?;
-    let smooth = p.with_smooth(&model);
+    errors
+}
 
-    let mut single = Hash::new();
-    let mut with_smooth = Hash::new();
-    let mut verdicts = Hash::new();
-    let mut lines = Hash::new();
-    for e in &errors {
+/// The hashes of the answers asked one error at a time.
+struct OneByOne {
+    /// `predict` without the smooth model.
+    single: Hash,
+    /// `predict` with it.
+    smooth: Hash,
+    /// `verdicts`.
+    verdicts: Hash,
+    /// `verdicts_on_line` at six steps along a line through each error.
+    lines: Hash,
+}
+
+fn one_by_one(p: &Predictor<'_>, smooth: &Predictor<'_>, errors: &[Vec<f64>]) -> Result<OneByOne> {
+    let mut h = OneByOne {
+        single: Hash::new(),
+        smooth: Hash::new(),
+        verdicts: Hash::new(),
+        lines: Hash::new(),
+    };
+    for e in errors {
         let (pred, e_y) = p.predict(e)?;
-        single.prediction(&pred, &e_y);
+        h.single.prediction(&pred, &e_y);
         let (pred, e_y) = smooth.predict(e)?;
-        with_smooth.prediction(&pred, &e_y);
+        h.smooth.prediction(&pred, &e_y);
         let (v, cell) = smooth.verdicts(e, None)?;
-        verdicts.verdicts(&v, cell);
+        h.verdicts.verdicts(&v, cell);
         let velocity: Vec<f64> = e.iter().rev().map(|x| x * 0.5 + 1e-4).collect();
         let mut line = smooth.line(e, &velocity)?;
         for step in 0..6 {
             let (v, cell) = smooth.verdicts_on_line(&mut line, f64::from(step) * 0.37)?;
-            lines.verdicts(&v, cell);
+            h.lines.verdicts(&v, cell);
         }
     }
+    Ok(h)
+}
 
+/// The hash of `predict_batch` over every error at once.
+fn batch(p: &Predictor<'_>, errors: &[Vec<f64>]) -> Result<Hash> {
+    let m = p.output_dims();
     let flat: Vec<f64> = errors.iter().flatten().copied().collect();
     let mut e_y = vec![0.0; errors.len() * m];
     let mut out = vec![Err(latticedb::predict::PredictError::TooLarge); errors.len()];
@@ -143,7 +189,12 @@ fn fingerprint(db: &Database, n: usize) -> Result<String> {
         let answer = answer.as_ref().map_err(|e| anyhow::anyhow!("{e}"))?;
         batch.prediction(answer, &e_y[i * m..(i + 1) * m]);
     }
+    Ok(batch)
+}
 
+/// The hash of the success probabilities of an off-centre Gaussian, for three verdicts with
+/// both estimators.
+fn probabilities(db: &Database, p: &Predictor<'_>) -> Result<Hash> {
     let sigma: Vec<f64> = db
         .scales()
         .iter()
@@ -163,7 +214,7 @@ fn fingerprint(db: &Database, n: usize) -> Result<String> {
                 verdict,
                 seed: 3,
             };
-            let i = integrate(&p, &gaussian, &params)?;
+            let i = integrate(p, &gaussian, &params)?;
             for x in [
                 i.probability,
                 i.standard_error,
@@ -176,14 +227,5 @@ fn fingerprint(db: &Database, n: usize) -> Result<String> {
             probabilities.word(i.evaluations as u64);
         }
     }
-    let name = db
-        .path()
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    Ok(format!(
-        "{name}: single {:016x} smooth {:016x} verdicts {:016x} lines {:016x} batch {:016x} \
-         probabilities {:016x}",
-        single.0, with_smooth.0, verdicts.0, lines.0, batch.0, probabilities.0
-    ))
+    Ok(probabilities)
 }

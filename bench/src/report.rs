@@ -1,11 +1,15 @@
-//! Percentile summaries (HdrHistogram), the human table, and the CDF picture.
+//! What every mode reports with: percentile summaries (HdrHistogram), the human tables, the CDF
+//! picture, the targets, and the choice between JSON and tables.
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{anyhow, Result};
+use anyhow::Result;
 use hdrhistogram::Histogram;
+use latticedb::plot::Picture;
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use serde::Serialize;
+use serde_json::Value;
 
 /// A latency histogram in nanoseconds (1 ns to 10 s, 3 significant digits).
 pub fn histogram() -> Histogram<u64> {
@@ -87,83 +91,75 @@ const COLOURS: [RGBColor; 8] = [
 
 /// Draws one CDF panel per (title, curves) side by side, to `stem.png` and `stem.svg`.
 pub fn cdf_picture(stem: &Path, panels: &[(String, Vec<Curve>)]) -> Result<Vec<PathBuf>> {
-    latticedb::plot::register_font();
     if let Some(dir) = stem.parent() {
         std::fs::create_dir_all(dir)?;
     }
     let size = (560 * panels.len().max(1) as u32, 460);
-    let png = stem.with_extension("png");
-    let svg = stem.with_extension("svg");
-    {
-        let root = BitMapBackend::new(&png, size).into_drawing_area();
-        draw(&root, panels).map_err(|e| anyhow!("{}: {e}", png.display()))?;
-        root.present()
-            .map_err(|e| anyhow!("{}: {e}", png.display()))?;
-    }
-    {
-        let root = SVGBackend::new(&svg, size).into_drawing_area();
-        draw(&root, panels).map_err(|e| anyhow!("{}: {e}", svg.display()))?;
-        root.present()
-            .map_err(|e| anyhow!("{}: {e}", svg.display()))?;
-    }
-    Ok(vec![png, svg])
+    Ok(latticedb::plot::save(stem, size, &CdfPicture(panels))?)
 }
 
-fn draw<DB: DrawingBackend>(
-    root: &DrawingArea<DB, plotters::coord::Shift>,
-    panels: &[(String, Vec<Curve>)],
-) -> Result<(), String> {
-    let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
-    root.fill(&WHITE).map_err(e)?;
-    let areas = root.split_evenly((1, panels.len().max(1)));
-    for (area, (title, curves)) in areas.iter().zip(panels) {
-        let lo = curves
-            .iter()
-            .flat_map(|c| c.points.iter().map(|p| p.0))
-            .fold(f64::INFINITY, f64::min)
-            .max(0.01);
-        let hi = curves
-            .iter()
-            .flat_map(|c| c.points.iter().map(|p| p.0))
-            .fold(0.0, f64::max)
-            .max(lo * 10.0);
-        let mut chart = ChartBuilder::on(area)
-            .caption(title, ("sans-serif", 20))
-            .margin(10)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d((lo * 0.8..hi * 1.2).log_scale(), 0.0..1.0)
-            .map_err(e)?;
-        chart
-            .configure_mesh()
-            .x_desc("round-trip latency (us, log scale)")
-            .y_desc("fraction of requests")
-            .label_style(("sans-serif", 13))
-            .draw()
-            .map_err(e)?;
-        for (i, c) in curves.iter().enumerate() {
-            let colour = COLOURS[i % COLOURS.len()];
-            chart
-                .draw_series(LineSeries::new(
-                    c.points.iter().copied(),
-                    colour.stroke_width(2),
-                ))
-                .map_err(e)?
-                .label(c.label.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
-                });
+/// The panels of the CDF picture, one per wait mode.
+struct CdfPicture<'a>(&'a [(String, Vec<Curve>)]);
+
+impl Picture for CdfPicture<'_> {
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), String> {
+        let e = |x: DrawingAreaErrorKind<DB::ErrorType>| x.to_string();
+        root.fill(&WHITE).map_err(e)?;
+        let areas = root.split_evenly((1, self.0.len().max(1)));
+        for (area, (title, curves)) in areas.iter().zip(self.0) {
+            draw_panel(area, title, curves).map_err(e)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 13))
-            .draw()
-            .map_err(e)?;
+        Ok(())
     }
-    Ok(())
+}
+
+/// One panel: the curves' CDFs over a logarithmic latency axis that spans them all.
+fn draw_panel<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    title: &str,
+    curves: &[Curve],
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let lo = curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.0))
+        .fold(f64::INFINITY, f64::min)
+        .max(0.01);
+    let hi = curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.0))
+        .fold(0.0, f64::max)
+        .max(lo * 10.0);
+    let mut chart = ChartBuilder::on(area)
+        .caption(title, ("sans-serif", 20))
+        .margin(10)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d((lo * 0.8..hi * 1.2).log_scale(), 0.0..1.0)?;
+    chart
+        .configure_mesh()
+        .x_desc("round-trip latency (us, log scale)")
+        .y_desc("fraction of requests")
+        .label_style(("sans-serif", 13))
+        .draw()?;
+    for (i, c) in curves.iter().enumerate() {
+        let colour = COLOURS[i % COLOURS.len()];
+        chart
+            .draw_series(LineSeries::new(
+                c.points.iter().copied(),
+                colour.stroke_width(2),
+            ))?
+            .label(c.label.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::LowerRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 13))
+        .draw()
 }
 
 /// One published target and how this run fared.
@@ -209,4 +205,22 @@ pub fn print_targets(targets: &[Target]) {
             if t.met { "met" } else { "MISSED" }
         );
     }
+}
+
+/// Seconds since the Unix epoch, for the report's `unix_time_s`.
+pub fn unix_time_s() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0)
+}
+
+/// Prints the report `out` as JSON when `json` is asked for, else the tables `tables` prints.
+pub fn emit(json: bool, out: &Value, tables: impl FnOnce()) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(out)?);
+    } else {
+        tables();
+    }
+    Ok(())
 }

@@ -12,6 +12,8 @@ use latticedb::radial::RadialSchedule;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use crate::Wait;
+
 /// The workspace root (the bench crate lives in `bench/`).
 pub fn workspace_root() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -29,9 +31,10 @@ pub fn cache_dir() -> PathBuf {
 }
 
 /// The 6D database of realistic size: the paper's 6D pose space on a 1004-direction lattice.
-/// Without `--db6` it is the analytic star subtask, built once into the cache (a few seconds):
-/// prediction cost depends on the lattice and the stored outcomes' shape, not on what produced
-/// them, and a Rapier 6D/1004 build takes 20 minutes.
+/// Without `--db6` it is the analytic star subtask, built once into the cache: prediction cost
+/// depends on the lattice and the stored outcomes' shape, not on what produced them, and the
+/// analytic subtask builds in seconds where a Rapier build of the same lattice takes many
+/// minutes.
 pub fn database_6d(given: Option<&Path>) -> Result<PathBuf> {
     if let Some(path) = given {
         return Ok(path.to_path_buf());
@@ -53,6 +56,11 @@ pub fn database_6d(given: Option<&Path>) -> Result<PathBuf> {
     };
     latticedb::build::build_file(subtask.as_ref(), &set, schedule, &path, false)?;
     Ok(path)
+}
+
+/// Opens the database at `path`, naming the file when it cannot.
+pub fn open_database(path: &Path) -> Result<Database> {
+    Database::open(path).with_context(|| format!("opening {}", path.display()))
 }
 
 /// The 2D database: the shipped 12-direction grasp unless `--db2` says otherwise.
@@ -111,6 +119,11 @@ impl Pinning {
     pub fn pin_client(&self) -> bool {
         self.enabled && pin(self.client)
     }
+
+    /// The core a server is pinned to, when pinning is done.
+    pub fn server_core(&self) -> Option<usize> {
+        self.enabled.then_some(self.server)
+    }
 }
 
 /// Pins the calling thread to `core`; threads spawned afterwards inherit it.
@@ -123,6 +136,29 @@ pub fn pin(core: usize) -> bool {
 pub struct Server {
     pub child: Child,
     pub what: String,
+}
+
+/// The start of a server child's command line: its hidden subcommand (`serve-daemon`,
+/// `serve-floor`, `serve-uds`), its wait mode and, when it is pinned, its core.
+pub fn server_args(subcommand: &str, wait: Wait, pin: Option<usize>) -> Vec<String> {
+    let mut args = vec![subcommand.to_string(), "--wait".into(), wait.name().into()];
+    if let Some(core) = pin {
+        args.push("--pin".into());
+        args.push(core.to_string());
+    }
+    args
+}
+
+/// How long a client waits for a server the bench has just started to come up (the Rust client
+/// also waits as long for each answer).
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(30);
+
+/// The Rust client connected to the daemon serving `name`, waiting for the daemon to come up.
+pub fn connect(name: &str) -> Result<latticedb_client::Client> {
+    Ok(latticedb_client::Client::connect_with_timeout(
+        name,
+        CONNECT_TIMEOUT,
+    )?)
 }
 
 impl Server {
@@ -188,6 +224,34 @@ use signal_hook::consts::signal::{SIGCONT, SIGSTOP, SIGTERM};
 
 extern "C" {
     fn kill(pid: i32, sig: i32) -> i32;
+}
+
+/// A private temporary directory under a name unique to this run, removed with everything in it
+/// when dropped (also when a measurement fails half-way).
+pub struct TempDir(PathBuf);
+
+impl TempDir {
+    /// `$TMPDIR/{prefix}-{pid}-{nanoseconds}`, created.
+    pub fn new(prefix: &str) -> std::io::Result<TempDir> {
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.subsec_nanos())
+            .unwrap_or(0);
+        let path = std::env::temp_dir().join(format!("{prefix}-{}-{nanos}", std::process::id()));
+        std::fs::create_dir_all(&path)?;
+        Ok(TempDir(path))
+    }
+
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
 
 /// A stop flag set by SIGINT or SIGTERM, for the server subcommands.

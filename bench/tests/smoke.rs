@@ -26,40 +26,7 @@ fn latency_and_throughput_report_every_figure() {
         "latency", "--quick", "--json", "--rounds", "1", "--block", "50", "--out", stem,
     ]);
     for mode in ["spin", "events"] {
-        let m = &latency["modes"][mode];
-        for key in [
-            "p50_ratio_to_floor",
-            "uds_p50_ratio",
-            "p999_ratio_to_p50",
-            "c_client_p50_ratio",
-        ] {
-            let v = m[key]
-                .as_f64()
-                .unwrap_or_else(|| panic!("{mode}.{key} in {m}"));
-            assert!(v.is_finite() && v > 0.0, "{mode}.{key} = {v}");
-        }
-        for transport in [
-            "floor",
-            "daemon_6d",
-            "c_client_6d",
-            "uds_6d",
-            "in_process_6d",
-            "daemon_2d",
-            "c_client_2d",
-        ] {
-            let t = &m["transports"][transport];
-            // 50 timed round trips per round, one measured round.
-            assert_eq!(t["count"], 50, "{mode}.{transport}: {t}");
-            let (min, p50, max) = (
-                t["min_us"].as_f64().unwrap(),
-                t["p50_us"].as_f64().unwrap(),
-                t["max_us"].as_f64().unwrap(),
-            );
-            assert!(
-                0.0 < min && min <= p50 && p50 <= max,
-                "{mode}.{transport}: {t}"
-            );
-        }
+        check_mode(mode, &latency["modes"][mode]);
     }
     assert_eq!(latency["databases"]["6d"]["directions"], 1004);
     assert_eq!(latency["databases"]["6d"]["dims"], 6);
@@ -80,8 +47,49 @@ fn latency_and_throughput_report_every_figure() {
             "{picture:?}"
         );
     }
+    check_throughput(&run(&["throughput", "--quick", "--json"]));
+    let _ = std::fs::remove_dir_all(&dir);
+}
 
-    let throughput = run(&["throughput", "--quick", "--json"]);
+/// One wait mode of the latency report: its ratios, and every transport's figures.
+fn check_mode(mode: &str, m: &serde_json::Value) {
+    for key in [
+        "p50_ratio_to_floor",
+        "uds_p50_ratio",
+        "p999_ratio_to_p50",
+        "c_client_p50_ratio",
+    ] {
+        let v = m[key]
+            .as_f64()
+            .unwrap_or_else(|| panic!("{mode}.{key} in {m}"));
+        assert!(v.is_finite() && v > 0.0, "{mode}.{key} = {v}");
+    }
+    for transport in [
+        "floor",
+        "daemon_6d",
+        "c_client_6d",
+        "uds_6d",
+        "in_process_6d",
+        "daemon_2d",
+        "c_client_2d",
+    ] {
+        let t = &m["transports"][transport];
+        // 50 timed round trips per round, one measured round.
+        assert_eq!(t["count"], 50, "{mode}.{transport}: {t}");
+        let (min, p50, max) = (
+            t["min_us"].as_f64().unwrap(),
+            t["p50_us"].as_f64().unwrap(),
+            t["max_us"].as_f64().unwrap(),
+        );
+        assert!(
+            0.0 < min && min <= p50 && p50 <= max,
+            "{mode}.{transport}: {t}"
+        );
+    }
+}
+
+/// The throughput report: every batch row, both estimators, every client level, the builds.
+fn check_throughput(throughput: &serde_json::Value) {
     let rows = throughput["batch_predict"]["daemon"].as_array().unwrap();
     assert_eq!(rows.len(), 7);
     assert!(rows
@@ -108,5 +116,4 @@ fn latency_and_throughput_report_every_figure() {
         .iter()
         .all(|l| l["latency"]["count"].as_u64().unwrap() > 0));
     assert_eq!(throughput["build"].as_array().unwrap().len(), 4);
-    let _ = std::fs::remove_dir_all(&dir);
 }

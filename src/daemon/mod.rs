@@ -271,9 +271,7 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
 /// replaced between the two (a client can be answered, and a writer can rename a new
 /// generation over the file, before the watcher's first look) is then seen as replaced at the
 /// first check, never missed. At worst the same version is opened twice.
-fn open_served(
-    files: &[PathBuf],
-) -> Result<(Vec<Arc<Served>>, Vec<Option<crate::db::FileStamp>>), DaemonError> {
+fn open_served(files: &[PathBuf]) -> Result<(Vec<Arc<Served>>, Vec<Stamp>), DaemonError> {
     if files.is_empty() {
         return Err(DaemonError::NoDatabases);
     }
@@ -295,6 +293,9 @@ fn open_served(
     }
     Ok((served, stamps))
 }
+
+/// A file's version as it was opened (`None`: unreadable).
+type Stamp = Option<crate::db::FileStamp>;
 
 /// A serving thread's handle.
 type ServingThread = std::thread::JoinHandle<Result<(), DaemonError>>;

@@ -89,103 +89,98 @@ fn build_examples(dir: &Path, static_lib: bool) -> PathBuf {
     build
 }
 
-#[test]
-fn c_and_cpp_examples_answer_as_the_library_does() {
-    let profile = profile_dir();
-    let latticedb = profile.join("latticedb");
-    assert!(
-        latticedb.exists() && lib_dir().join("liblatticedb_c.so").exists(),
-        "{} or liblatticedb_c.so missing: run `cargo test --workspace`",
-        latticedb.display()
-    );
-    let dir = tempfile::tempdir().unwrap();
-    let name = format!("t{}-c-client", std::process::id());
-    let db_path = dir.path().join(format!("{name}.ldb"));
-    std::fs::copy(
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/grasp-2d-12.ldb"),
-        &db_path,
-    )
-    .unwrap();
-    let _daemon = Daemon(
-        Command::new(&latticedb)
-            .arg("serve")
-            .arg(&db_path)
-            .env("RUST_LOG", "warn")
-            .stdout(Stdio::null())
-            .spawn()
-            .unwrap(),
-    );
-    let database = Database::open(&db_path).unwrap();
-    let predictor = Predictor::new(&database);
-    // Inside, on the boundary's two sides, beyond D, and the origin.
-    let errors = ["0.01,0.002", "-0.017,0.02", "0.025,-0.03", "0.2,0.1", "0,0"];
-    let check = |stdout: &str| {
-        let lines: Vec<&str> = stdout.lines().filter(|l| l.starts_with("known")).collect();
-        assert_eq!(lines.len(), errors.len(), "{stdout}");
-        for (line, text) in lines.iter().zip(errors) {
-            let e: Vec<f64> = text.split(',').map(|v| v.parse().unwrap()).collect();
-            let (p, e_y) = predictor.predict(&e).unwrap();
-            let fields: Vec<&str> = line.split_whitespace().collect();
-            assert_eq!(
-                fields[1],
-                if p.status == Status::Ok { "1" } else { "0" },
-                "{line}"
-            );
-            assert_eq!(fields[3], if p.success { "1" } else { "0" }, "{line}");
-            assert_eq!(
-                fields[5],
-                if p.success_conservative { "1" } else { "0" },
-                "{line}"
-            );
-            assert_eq!(fields[7], p.cell.to_string(), "{line}");
-            let margin = hex_float(fields[9]);
-            assert!(
-                margin.to_bits() == p.margin_lattice_units.to_bits()
-                    || (margin.is_nan() && p.margin_lattice_units.is_nan()),
-                "{line}: margin {margin} against {}",
-                p.margin_lattice_units
-            );
-            let got: Vec<f64> = fields[11..].iter().map(|v| hex_float(v)).collect();
-            if p.status == Status::Ok {
-                assert_eq!(
-                    got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-                    e_y.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
-                    "{line}"
-                );
-            }
-        }
-    };
-    for static_lib in [false, true] {
-        let build = build_examples(dir.path(), static_lib);
-        let run = |program: &str| {
-            ok(Command::new(build.join(program))
-                .arg(&name)
-                .args(errors)
-                .env("LD_LIBRARY_PATH", lib_dir()))
-        };
-        let c = run("predict");
-        assert!(c.starts_with("database grasp-2d dims 2 outputs"), "{c}");
-        check(&c);
-        for program in ["predict_cpp", "predict_cpp20"] {
-            if !build.join(program).exists() {
-                continue;
-            }
-            let cpp = run(program);
-            check(&cpp);
-            let probability = cpp.lines().find(|l| l.starts_with("probability")).unwrap();
-            let f: Vec<f64> = probability
-                .split_whitespace()
-                .skip(1)
-                .step_by(2)
-                .map(hex_float)
-                .collect();
-            assert!((0.0..=1.0).contains(&f[0]), "{probability}");
-            let refused = cpp.lines().find(|l| l.starts_with("refused")).unwrap();
-            assert!(refused.starts_with("refused 6:"), "{refused}");
+/// The errors every example is given: inside, on the boundary's two sides, beyond D, and the
+/// origin.
+const ERRORS: [&str; 5] = ["0.01,0.002", "-0.017,0.02", "0.025,-0.03", "0.2,0.1", "0,0"];
+
+/// A daemon serving a copy of the shipped 2D grasp under a name unique to this run.
+struct Served {
+    _daemon: Daemon,
+    name: String,
+    database: Database,
+}
+
+impl Served {
+    /// Starts `latticedb serve` on a copy in `dir`.
+    fn start(latticedb: &Path, dir: &Path) -> Served {
+        let name = format!("t{}-c-client", std::process::id());
+        let db_path = dir.join(format!("{name}.ldb"));
+        std::fs::copy(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/grasp-2d-12.ldb"),
+            &db_path,
+        )
+        .unwrap();
+        let daemon = Daemon(
+            Command::new(latticedb)
+                .arg("serve")
+                .arg(&db_path)
+                .env("RUST_LOG", "warn")
+                .stdout(Stdio::null())
+                .spawn()
+                .unwrap(),
+        );
+        Served {
+            _daemon: daemon,
+            name,
+            database: Database::open(&db_path).unwrap(),
         }
     }
-    // No daemon: a clear code and message, within the timeout.
-    let build = dir.path().join("shared");
+}
+
+/// An example's `known` lines, one per error of [`ERRORS`], against the library's answers.
+fn check_predictions(predictor: &Predictor<'_>, stdout: &str) {
+    let lines: Vec<&str> = stdout.lines().filter(|l| l.starts_with("known")).collect();
+    assert_eq!(lines.len(), ERRORS.len(), "{stdout}");
+    for (line, text) in lines.iter().zip(ERRORS) {
+        let e: Vec<f64> = text.split(',').map(|v| v.parse().unwrap()).collect();
+        check_line(predictor, line, &e);
+    }
+}
+
+/// One `known` line (`known K success S conservative C cell N margin M e_y ...`, the numbers
+/// in C's `%a`) against the library's prediction for `e`, bit for bit.
+fn check_line(predictor: &Predictor<'_>, line: &str, e: &[f64]) {
+    let (p, e_y) = predictor.predict(e).unwrap();
+    let flag = |b: bool| if b { "1" } else { "0" };
+    let fields: Vec<&str> = line.split_whitespace().collect();
+    assert_eq!(fields[1], flag(p.status == Status::Ok), "{line}");
+    assert_eq!(fields[3], flag(p.success), "{line}");
+    assert_eq!(fields[5], flag(p.success_conservative), "{line}");
+    assert_eq!(fields[7], p.cell.to_string(), "{line}");
+    let margin = hex_float(fields[9]);
+    assert!(
+        margin.to_bits() == p.margin_lattice_units.to_bits()
+            || (margin.is_nan() && p.margin_lattice_units.is_nan()),
+        "{line}: margin {margin} against {}",
+        p.margin_lattice_units
+    );
+    let got: Vec<f64> = fields[11..].iter().map(|v| hex_float(v)).collect();
+    if p.status == Status::Ok {
+        assert_eq!(
+            got.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            e_y.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            "{line}"
+        );
+    }
+}
+
+/// What only the C++ examples print: a probability, and a refused request as an exception
+/// with the library's code.
+fn check_cpp_extras(cpp: &str) {
+    let probability = cpp.lines().find(|l| l.starts_with("probability")).unwrap();
+    let f: Vec<f64> = probability
+        .split_whitespace()
+        .skip(1)
+        .step_by(2)
+        .map(hex_float)
+        .collect();
+    assert!((0.0..=1.0).contains(&f[0]), "{probability}");
+    let refused = cpp.lines().find(|l| l.starts_with("refused")).unwrap();
+    assert!(refused.starts_with("refused 6:"), "{refused}");
+}
+
+/// With no daemon, the C example fails with a clear code and message, within the timeout.
+fn check_no_daemon(build: &Path) {
     let out = Command::new(build.join("predict"))
         .args(["no-such-database-here", "0,0"])
         .env("LD_LIBRARY_PATH", lib_dir())
@@ -195,4 +190,38 @@ fn c_and_cpp_examples_answer_as_the_library_does() {
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("no daemon serves"), "{stderr}");
+}
+
+#[test]
+fn c_and_cpp_examples_answer_as_the_library_does() {
+    let latticedb = profile_dir().join("latticedb");
+    assert!(
+        latticedb.exists() && lib_dir().join("liblatticedb_c.so").exists(),
+        "{} or liblatticedb_c.so missing: run `cargo test --workspace`",
+        latticedb.display()
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let served = Served::start(&latticedb, dir.path());
+    let predictor = Predictor::new(&served.database);
+    for static_lib in [false, true] {
+        let build = build_examples(dir.path(), static_lib);
+        let run = |program: &str| {
+            ok(Command::new(build.join(program))
+                .arg(&served.name)
+                .args(ERRORS)
+                .env("LD_LIBRARY_PATH", lib_dir()))
+        };
+        let c = run("predict");
+        assert!(c.starts_with("database grasp-2d dims 2 outputs"), "{c}");
+        check_predictions(&predictor, &c);
+        for program in ["predict_cpp", "predict_cpp20"] {
+            if !build.join(program).exists() {
+                continue;
+            }
+            let cpp = run(program);
+            check_predictions(&predictor, &cpp);
+            check_cpp_extras(&cpp);
+        }
+    }
+    check_no_daemon(&dir.path().join("shared"));
 }

@@ -1,0 +1,290 @@
+//! Answers over IPC and from the command line equal the in-process ones, bit for bit: single,
+//! batched (longer than one request, whatever the requests in flight allowed), success
+//! probabilities, in spin mode, from 32 client processes, and across a swap of the served file.
+
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use latticedb::integrate::{self, Verdict};
+use latticedb::predict::{Predictor, Status as PredictionStatus};
+use latticedb_client::{gaussian, Client, ClientError};
+use latticedb_ipc_types as wire;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::common::{self, assert_answer, random_errors, Daemon};
+
+#[test]
+fn predictions_over_ipc_equal_in_process_ones_bit_for_bit() {
+    let daemon = Daemon::start("grasp-3d-42.ldb", "bits", &[]);
+    let db = daemon.database();
+    let client = daemon.connect();
+    let info = client.info().unwrap();
+    assert_eq!(info.subtask, "grasp-3d");
+    assert_eq!((info.dims, info.output_dims, info.directions), (3, 6, 42));
+    assert_eq!(info.scales, db.scales());
+    assert_eq!(info.simulations, db.sample_count() as u64, "never refined");
+    let errors = random_errors(&db, 2000, 1);
+    for e in &errors {
+        assert_answer(&db, e, &client.predict(e).unwrap());
+    }
+    let flat: Vec<f64> = errors.iter().flatten().copied().collect();
+    let batch = client.predict_batch(&flat).unwrap();
+    assert_eq!(batch.len(), errors.len());
+    for (e, p) in errors.iter().zip(&batch) {
+        assert_answer(&db, e, p);
+    }
+    daemon.terminate();
+}
+
+#[test]
+fn probabilities_over_ipc_equal_in_process_ones_bit_for_bit() {
+    let daemon = Daemon::start("grasp-3d-42.ldb", "bitsp", &[]);
+    let db = daemon.database();
+    let client = daemon.connect();
+    let errors = random_errors(&db, 2000, 1);
+    let flat: Vec<f64> = errors.iter().flatten().copied().collect();
+    // Success probability over IPC equals the in-process integration.
+    let cov = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4];
+    let over_ipc = client
+        .success_probability(&gaussian(&[0.0; 3], &cov, 1 << 14).unwrap())
+        .unwrap();
+    let local = integrate::integrate(
+        &Predictor::new(&db),
+        &integrate::Density::Gaussian(integrate::Gaussian::new(&[0.0; 3], &cov).unwrap()),
+        &integrate::IntegrationParams {
+            samples: 1 << 14,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(over_ipc.probability.to_bits(), local.probability.to_bits());
+    assert_eq!(
+        over_ipc.standard_error.to_bits(),
+        local.standard_error.to_bits()
+    );
+    // An empirical set (read by the daemon in the client's shared memory) likewise, under both
+    // verdicts and a user criterion.
+    let criterion = wire::Criterion {
+        kind: 2,
+        required_flags: 0,
+        forbidden_flags: 0,
+        reserved: 0,
+        a: [-0.01; wire::MAX_OUTPUTS],
+        b: [0.01; wire::MAX_OUTPUTS],
+    };
+    let table =
+        latticedb::criterion::SuccessTable::for_database(&latticedb_criterion_of(&criterion), &db)
+            .unwrap();
+    for (verdict, local_verdict) in [
+        (wire::verdict::INTERPOLATED, Verdict::Interpolated),
+        (wire::verdict::CONSERVATIVE, Verdict::Conservative),
+    ] {
+        for (wire_criterion, predictor) in [
+            (wire::Criterion::RECORDED, Predictor::new(&db)),
+            (
+                criterion,
+                Predictor::new(&db).with_criterion(&table).unwrap(),
+            ),
+        ] {
+            let over_ipc = client
+                .success_probability_empirical(&flat, verdict, &wire_criterion)
+                .unwrap();
+            let local =
+                integrate::integrate_empirical(&predictor, 3, &flat, local_verdict).unwrap();
+            assert_eq!(over_ipc.samples, errors.len() as u64);
+            assert_eq!(over_ipc.probability.to_bits(), local.probability.to_bits());
+            assert_eq!(over_ipc.mass_beyond.to_bits(), local.mass_beyond.to_bits());
+        }
+    }
+    daemon.terminate();
+}
+
+#[test]
+fn a_spinning_daemon_answers_every_service() {
+    // In spin mode the daemon busy-polls its services instead of sleeping on the doorbells
+    // (the other tests serve in events mode): every service must be answered, interleaved. It
+    // looks at predict in every round and at info and batch in every eighth, so a second
+    // client predicting without pause must not keep them from being answered.
+    let daemon = Daemon::start("grasp-3d-42.ldb", "spin", &["--wait", "spin"]);
+    let db = daemon.database();
+    let errors = random_errors(&db, 64, 5);
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    std::thread::scope(|scope| {
+        let busy = scope.spawn(|| {
+            let client = daemon.connect();
+            let mut answered = 0u64;
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                assert_answer(&db, &errors[0], &client.predict(&errors[0]).unwrap());
+                answered += 1;
+            }
+            answered
+        });
+        let client = daemon.connect();
+        for (i, e) in errors.iter().enumerate() {
+            assert_answer(&db, e, &client.predict(e).unwrap());
+            if i % 8 == 0 {
+                assert_eq!(client.info().unwrap().directions, 42);
+                let batch = client.predict_batch(&errors[i..i + 8].concat()).unwrap();
+                for (e, p) in errors[i..i + 8].iter().zip(&batch) {
+                    assert_answer(&db, e, p);
+                }
+                let cov = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4];
+                let p = client
+                    .success_probability(&gaussian(&[0.0; 3], &cov, 1 << 10).unwrap())
+                    .unwrap();
+                assert!((0.0..=1.0).contains(&p.probability));
+            }
+        }
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        assert!(busy.join().unwrap() > 0);
+    });
+    daemon.terminate();
+}
+
+/// The in-process criterion the wire criterion of kind 2 stands for (3D grasp: 6 outputs).
+fn latticedb_criterion_of(c: &wire::Criterion) -> latticedb::criterion::Criterion {
+    latticedb::convert::criterion_from_wire(c, 6)
+        .unwrap()
+        .expect("not the recorded criterion")
+}
+
+#[test]
+fn thirty_two_concurrent_client_processes_get_their_own_answers() {
+    let daemon = Daemon::start("place-2d-12.ldb", "many", &[]);
+    let db = daemon.database();
+    daemon.connect(); // wait until it serves
+    let errors = random_errors(&db, 32, 7);
+    let children: Vec<(Vec<f64>, Child)> = errors
+        .into_iter()
+        .map(|e| {
+            let arg = format!("{},{}", e[0], e[1]);
+            let child = Command::new(common::bin())
+                .args(["query", &daemon.name, "--json", "--error", &arg])
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap();
+            (e, child)
+        })
+        .collect();
+    for (e, child) in children {
+        let v = common::json(child.wait_with_output().unwrap());
+        assert_eq!(v["served_by"], "daemon");
+        let (p, e_y) = Predictor::new(&db).predict(&e).unwrap();
+        assert_eq!(v["success_conservative"], p.success_conservative);
+        assert_eq!(
+            v["margin"].as_f64().unwrap().to_bits(),
+            p.margin_lattice_units.to_bits()
+        );
+        if p.status == PredictionStatus::Ok {
+            let got: Vec<f64> = v["e_y"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
+            assert_eq!(got, e_y);
+        }
+    }
+    daemon.terminate();
+}
+
+#[test]
+fn a_replaced_database_is_swapped_in_between_requests() {
+    let daemon = Daemon::start("grasp-2d-6.ldb", "swap", &["--watch-interval-ms", "50"]);
+    let client = daemon.connect();
+    let e = [0.01, 0.0];
+    assert_eq!(client.predict(&e).unwrap().generation, 1);
+    // A new generation written atomically over the served file, as refinement does.
+    common::write_generation(&daemon.path, &daemon.database(), 2);
+    let started = Instant::now();
+    loop {
+        // Keep asking while the swap happens: every request must be answered.
+        let p = client.predict(&e).unwrap();
+        if p.generation == 2 {
+            break;
+        }
+        assert!(started.elapsed() < Duration::from_secs(20), "no swap");
+    }
+    assert_eq!(client.info().unwrap().generation, 2);
+    daemon.terminate();
+}
+
+/// A batch longer than one request is sent as several, kept in flight together, and answered
+/// in order; a daemon that admits a single request in flight per client gets them one at a
+/// time, with the same answers.
+#[test]
+fn a_long_batch_is_answered_in_order_whatever_the_requests_in_flight_allowed() {
+    for (test, extra) in [
+        ("inflight", &[][..]),
+        ("inflight1", &["--max-active-requests", "1"][..]),
+    ] {
+        let daemon = Daemon::start("grasp-2d-12.ldb", test, extra);
+        let db = daemon.database();
+        let client = daemon.connect();
+        let errors = random_errors(&db, 3 * wire::BATCH_CAPACITY + 17, 3);
+        let flat: Vec<f64> = errors.iter().flatten().copied().collect();
+        for _ in 0..3 {
+            let batch = client.predict_batch(&flat).unwrap();
+            assert_eq!(batch.len(), errors.len(), "{extra:?}");
+            for (e, p) in errors.iter().zip(&batch) {
+                assert_answer(&db, e, p);
+            }
+        }
+        daemon.terminate();
+    }
+}
+
+#[test]
+fn connecting_to_an_unserved_database_is_a_clear_error() {
+    let name = common::unique("nobody");
+    match Client::connect_with_timeout(&name, Duration::from_millis(200)) {
+        Err(e @ ClientError::NotServed { .. }) => {
+            assert!(e.to_string().contains("latticedb serve"), "{e}")
+        }
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn the_command_line_asks_a_daemon_when_given_a_name() {
+    let daemon = Daemon::start("place-2d-12.ldb", "cli", &[]);
+    daemon.connect();
+    let dir = tempfile::tempdir().unwrap();
+    let rows = dir.path().join("errors.csv");
+    let mut rng = ChaCha8Rng::seed_from_u64(4);
+    let text: Vec<String> = (0..3000)
+        .map(|_| {
+            format!(
+                "{},{}",
+                rng.gen_range(-0.02..0.02),
+                rng.gen_range(-0.02..0.02)
+            )
+        })
+        .collect();
+    std::fs::write(&rows, text.join("\n")).unwrap();
+    let criterion =
+        r#"{"bounds": {"box": {"lower": [-1, -0.001, -1, -1, -1], "upper": [1, 0.001, 1, 1, 1]}}}"#;
+    let run_with = |file: &str, density: &[&str]| -> serde_json::Value {
+        let mut a = vec!["probability", file, "--json", "--samples", "8192"];
+        a.extend(density);
+        a.extend(["--criterion", criterion]);
+        common::json(common::run(&a))
+    };
+    let path = daemon.path.to_str().unwrap();
+    let gaussian = ["--sigma", "0.004,0.004"];
+    let served = run_with(&daemon.name, &gaussian);
+    let local = run_with(path, &gaussian);
+    assert_eq!(served["served_by"], "daemon");
+    assert_eq!(served["probability"], local["probability"]);
+    assert_eq!(served["standard_error"], local["standard_error"]);
+    let empirical = ["--empirical", rows.to_str().unwrap()];
+    let served = run_with(&daemon.name, &empirical);
+    let local = run_with(path, &empirical);
+    assert_eq!(served["served_by"], "daemon");
+    assert_eq!(served["samples"], 3000);
+    assert_eq!(served["probability"], local["probability"]);
+    assert_eq!(served["mass_beyond"], local["mass_beyond"]);
+    daemon.terminate();
+}
