@@ -368,6 +368,53 @@ impl<'a> RaysRef<'a> {
     }
 }
 
+impl RaysRef<'_> {
+    /// Checks the rays against the samples they were derived from: every simulated sample
+    /// outside a bracket (or at one of its ends) has the state its ray's boundaries say it has
+    /// there (the origin's state, changed at each boundary passed; at a bracket's inner end the
+    /// near state, at its outer end the far one). A crafted file whose boundaries and flags
+    /// disagree would otherwise answer from one and integrate criteria from the other. O(S).
+    pub fn check_samples(
+        &self,
+        flags: &[u32],
+        layout: &SampleLayout,
+        schedule: &RadialSchedule,
+    ) -> Result<(), String> {
+        let origin = origin_success(flags);
+        for k in 0..self.len() {
+            let ray = self.ray(k);
+            let (mut passed, mut state) = (0, origin);
+            for (s, i) in layout.ray(k).enumerate() {
+                let flag = flags[i];
+                if flag & StatusFlags::UNSIMULATED.0 != 0 {
+                    continue;
+                }
+                let r = schedule.radius(s + 1);
+                while passed < ray.len() && r >= ray[passed].outer {
+                    passed += 1;
+                    state = !state;
+                }
+                if passed < ray.len() && r > ray[passed].inner {
+                    continue; // inside a bracket: either state is possible
+                }
+                if StatusFlags::succeeded(flag) != state {
+                    let (did, say) = if state {
+                        ("failed", "succeeds")
+                    } else {
+                        ("succeeded", "fails")
+                    };
+                    return Err(format!(
+                        "ray {k}: the sample at radius {r} (step {}) {did}, but the ray's \
+                         boundaries say it {say} there",
+                        s + 1
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
 /// The paper's success radius `d_k` of a ray: the largest radius up to which every observation
 /// succeeded (`D` if every one did, 0 if the origin failed). The conservative verdict uses it.
 #[inline]

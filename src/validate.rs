@@ -254,12 +254,12 @@ pub enum ValidateError {
     #[error("{0}")]
     BadParams(String),
     /// The subtask failed.
-    #[error("simulating perturbation {index}: {source}")]
+    #[error("simulating perturbation {index}: {cause}")]
     Simulation {
         /// Which perturbation.
         index: usize,
-        /// The cause.
-        source: SubtaskError,
+        /// The cause (named so that it is printed once: a source would be printed again).
+        cause: SubtaskError,
     },
     /// Prediction failed.
     #[error(transparent)]
@@ -480,7 +480,10 @@ fn simulate_all(
         .map(|(index, e)| {
             let o = subtask
                 .simulate(e)
-                .map_err(|source| ValidateError::Simulation { index, source })?;
+                .map_err(|source| ValidateError::Simulation {
+                    index,
+                    cause: source,
+                })?;
             bar.inc(1);
             Ok((o.success(), o.flags.0, o.output))
         })

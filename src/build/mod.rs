@@ -40,12 +40,12 @@ pub enum BuildError {
     #[error(transparent)]
     Cells(#[from] CellsError),
     /// A simulation failed.
-    #[error("simulating sample {sample}: {source}")]
+    #[error("simulating sample {sample}: {cause}")]
     Simulation {
         /// The sample index.
         sample: usize,
-        /// The cause.
-        source: SubtaskError,
+        /// The cause (named so that it is printed once: a source would be printed again).
+        cause: SubtaskError,
     },
     /// The checkpoint could not be used.
     #[error(transparent)]
@@ -236,7 +236,7 @@ impl Run<'_> {
                 .simulate(&physical)
                 .map_err(|source| BuildError::Simulation {
                     sample: index,
-                    source,
+                    cause: source,
                 })?;
         // Every output must be storable: finite, and within f32's range (see
         // `db::store_output`); a checkpoint keeps the f64 values, converted below.

@@ -207,6 +207,12 @@ impl Cells {
                 neighbours.len()
             ));
         }
+        // Checked before packing: a record keeps 24 bits of each, and a larger index would
+        // otherwise be cut to another cell's.
+        let count = corners.len() / k;
+        if let Some(n) = neighbours.iter().find(|&&n| n as usize >= count) {
+            return Err(format!("neighbour index {n} of {count} cells"));
+        }
         let cells = Cells::with_normals(dims, jitter, directions, &corners, &neighbours, start)
             .map_err(|cell| format!("cell {cell} is degenerate"))?;
         cells.as_ref().validate()?;

@@ -47,3 +47,15 @@ pub(crate) fn print_report(out: &serde_json::Value, as_json: bool) -> Result<()>
     }
     Ok(())
 }
+
+/// A duration given in seconds on the command line (`--timeout 2.5`): positive and finite.
+pub(crate) fn positive_seconds(text: &str) -> Result<std::time::Duration, String> {
+    let seconds: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("{text:?} is not a number of seconds"))?;
+    if !(seconds.is_finite() && seconds > 0.0 && seconds < 1e9) {
+        return Err(format!("{text} seconds: give a positive number of seconds"));
+    }
+    Ok(std::time::Duration::from_secs_f64(seconds))
+}

@@ -291,13 +291,8 @@ pub(crate) fn simulate_command(args: &SimulateArgs) -> Result<()> {
 
 /// Whether the file at `path` is an ask file (first line `{"ask": ..}`) rather than a plan.
 fn is_ask_file(path: &std::path::Path) -> Result<bool> {
-    use std::io::BufRead;
-    let file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
-    let mut first = String::new();
-    std::io::BufReader::new(file)
-        .read_line(&mut first)
-        .with_context(|| format!("reading {}", path.display()))?;
-    Ok(first.trim_start().starts_with("{\"ask\""))
+    let first = latticedb::input::lines(path)?.next().transpose()?;
+    Ok(first.is_some_and(|(_, line)| line.trim_start().starts_with("{\"ask\"")))
 }
 
 pub(crate) fn import_command(args: &ImportArgs) -> Result<()> {

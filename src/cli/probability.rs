@@ -2,13 +2,13 @@
 
 use anyhow::{bail, Context, Result};
 use clap::ValueEnum;
+use latticedb::convert::ProbabilityQuery;
 use latticedb::criterion::{Criterion, SuccessTable};
 use latticedb::db::Database;
 use latticedb::integrate::{
     integrate, integrate_empirical, Density, Estimator, Gaussian, IntegrationParams, Verdict,
 };
 use latticedb::predict::Predictor;
-use latticedb::convert::ProbabilityQuery;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -117,18 +117,18 @@ impl VerdictArg {
 
 pub(crate) fn parse_criterion(text: &str) -> Result<Criterion> {
     let json = match text.strip_prefix('@') {
-        Some(path) => std::fs::read_to_string(path)
-            .with_context(|| format!("reading the criterion file {path}"))?,
+        Some(path) => latticedb::input::read_text(Path::new(path))
+            .with_context(|| "reading the criterion file")?,
         None => text.to_string(),
     };
     Ok(Criterion::from_json(&json)?)
 }
 
 pub(crate) fn read_rows(path: &Path, dims: usize) -> Result<Vec<f64>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let mut values = Vec::new();
-    for (n, line) in text.lines().enumerate() {
+    for line in latticedb::input::lines(path)? {
+        let (number, line) = line?;
+        let n = number - 1;
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') {
             continue;

@@ -120,10 +120,11 @@ pub(crate) fn query_command(args: &QueryArgs) -> Result<()> {
 }
 
 /// One error of an `--errors` line: a JSON array, `{"e_x": [..]}`, or comma-separated numbers;
-/// `None` for a blank line or, if `first` (no error read yet), a CSV header. A line of names
-/// after the first error is refused rather than skipped: the answers are printed in order, one
-/// per error, and a skipped row (a missing value written as `NA`) would shift every answer
-/// after it onto the wrong error.
+/// `None` for a blank line or, if `first` (the first line that is not blank), a CSV header: a
+/// row of column names, each starting with a letter. Any other line that is no error is
+/// refused rather than skipped (a second header, a row of `0.001;0.002`): the answers are
+/// printed in order, one per error, and a skipped row (a missing value written as `NA`) would
+/// shift every answer after it onto the wrong error.
 fn parse_error_line(line: &str, first: bool) -> Result<Option<Vec<f64>>, String> {
     let t = line.trim();
     if t.is_empty() {
@@ -144,10 +145,18 @@ fn parse_error_line(line: &str, first: bool) -> Result<Option<Vec<f64>>, String>
     let parsed: Result<Vec<f64>, _> = t.split(',').map(|v| v.trim().parse::<f64>()).collect();
     match parsed {
         Ok(v) => Ok(Some(v)),
-        // A header row names the columns: nothing of it parses as a number.
-        Err(_) if first && t.split(',').all(|v| v.trim().parse::<f64>().is_err()) => Ok(None),
+        // A header row names the columns: each a name, none a number.
+        Err(_) if first && t.split(',').all(is_column_name) => Ok(None),
         Err(e) => Err(format!("not a number: {e}")),
     }
+}
+
+/// A CSV column name: starts with a letter, then letters, digits, `_`, `-` or `.`.
+fn is_column_name(field: &str) -> bool {
+    let f = field.trim();
+    f.chars().next().is_some_and(|c| c.is_alphabetic())
+        && f.chars()
+            .all(|c| c.is_alphanumeric() || matches!(c, '_' | '-' | '.' | ' '))
 }
 
 /// Predicts every error of `path` (`-`: stdin), printing JSON lines or CSV in order.
@@ -157,13 +166,14 @@ fn query_many(
     path: &std::path::Path,
     csv: bool,
 ) -> Result<()> {
-    use std::io::{BufRead, Write};
-    let input: Box<dyn BufRead> = if path.as_os_str() == "-" {
-        Box::new(std::io::stdin().lock())
+    use std::io::Write;
+    let input: Box<dyn Iterator<Item = _>> = if path.as_os_str() == "-" {
+        Box::new(latticedb::input::Lines::new(
+            std::io::stdin().lock(),
+            "standard input",
+        ))
     } else {
-        let file =
-            std::fs::File::open(path).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        Box::new(std::io::BufReader::new(file))
+        Box::new(latticedb::input::lines(path)?)
     };
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
@@ -178,17 +188,20 @@ fn query_many(
         writeln!(out, "{header}")?;
     }
     let mut first = true;
-    for (n, line) in input.lines().enumerate() {
-        let line = line.map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    for line in input {
+        let (number, line) = line?;
         let error = match parse_error_line(&line, first) {
             Ok(Some(e)) => e,
-            Ok(None) => continue,
-            Err(detail) => bail!("{} line {}: {detail}", path.display(), n + 1),
+            Ok(None) => {
+                first &= line.trim().is_empty();
+                continue;
+            }
+            Err(detail) => bail!("{} line {number}: {detail}", path.display()),
         };
         first = false;
         let (p, e_y) = predictor
             .predict(&error)
-            .map_err(|e| anyhow::anyhow!("{} line {}: {e}", path.display(), n + 1))?;
+            .map_err(|e| anyhow::anyhow!("{} line {number}: {e}", path.display()))?;
         let known = p.status == Status::Ok;
         let text = if csv {
             let b = |v: bool| {

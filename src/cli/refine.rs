@@ -33,6 +33,10 @@ pub(crate) struct RefineArgs {
     /// subtask.
     #[arg(long, value_name = "CMD")]
     pub(crate) simulator: Option<String>,
+    /// Seconds the `--simulator` may take to answer one request before it counts as hung (it
+    /// and everything it started are then ended, and the command fails).
+    #[arg(long, value_name = "SECONDS", default_value = "300", value_parser = super::positive_seconds)]
+    pub(crate) simulator_timeout: std::time::Duration,
     /// Refinement simulations the file may record in total (reruns continue towards it).
     #[arg(long, default_value_t = 10_000)]
     pub(crate) max_simulations: usize,
@@ -181,7 +185,11 @@ fn tell_command(
 fn refine_subtask(args: &RefineArgs, meta: &latticedb::db::Metadata) -> Result<Box<dyn Subtask>> {
     use latticedb::external::ExternalSimulator;
     let task: Box<dyn Subtask> = match &args.simulator {
-        Some(command) => Box::new(ExternalSimulator::start(command, meta)?),
+        Some(command) => Box::new(ExternalSimulator::start_with_timeout(
+            command,
+            meta,
+            args.simulator_timeout,
+        )?),
         None => subtask::builtin_for(&meta.subtask, &meta.subtask_parameters).map_err(|e| {
             anyhow::anyhow!(
                 "{e}: the database's subtask {:?} is not built into latticedb; refine it with \

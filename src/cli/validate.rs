@@ -19,6 +19,10 @@ pub(crate) struct ValidateArgs {
     /// database of another simulator is validated.
     #[arg(long, value_name = "CMD")]
     pub(crate) simulator: Option<String>,
+    /// Seconds the `--simulator` may take to answer one request before it counts as hung (it
+    /// and everything it started are then ended, and the command fails).
+    #[arg(long, value_name = "SECONDS", default_value = "300", value_parser = super::positive_seconds)]
+    pub(crate) simulator_timeout: std::time::Duration,
     /// Number of perturbations to simulate.
     #[arg(long, default_value_t = 4000)]
     pub(crate) perturbations: usize,
@@ -130,8 +134,10 @@ fn validation_subtask(
     meta: &latticedb::db::Metadata,
 ) -> Result<Box<dyn subtask::Subtask>> {
     Ok(match &args.simulator {
-        Some(command) => Box::new(latticedb::external::ExternalSimulator::start(
-            command, meta,
+        Some(command) => Box::new(latticedb::external::ExternalSimulator::start_with_timeout(
+            command,
+            meta,
+            args.simulator_timeout,
         )?),
         None => subtask::builtin_for(&meta.subtask, &meta.subtask_parameters).map_err(|e| {
             anyhow::anyhow!(
@@ -248,8 +254,7 @@ pub(crate) struct PlotCurvesArgs {
 }
 
 pub(crate) fn plot_curves_command(args: &PlotCurvesArgs) -> Result<()> {
-    let text = std::fs::read_to_string(&args.csv)
-        .with_context(|| format!("reading {}", args.csv.display()))?;
+    let text = latticedb::input::read_text(&args.csv)?;
     let mut series: Vec<latticedb::plot::Series> = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let line = line.trim();

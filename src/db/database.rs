@@ -129,6 +129,11 @@ impl Database {
         {
             return Err(self.bad(Section::Metadata, "epsilon or D differ from the header"));
         }
+        if let Some(refinement) = &meta.refinement {
+            refinement
+                .check(k, meta.max_radius)
+                .map_err(|detail| self.bad(Section::Metadata, detail))?;
+        }
         for (axis, scale) in meta.error_axes.iter().zip(self.scales()) {
             if !(scale.is_finite() && *scale > 0.0)
                 || axis.physical_per_lattice_unit.to_bits() != scale.to_bits()
@@ -153,6 +158,10 @@ impl Database {
         }
         self.rays()
             .validate(self.direction_count(), &self.schedule())
+            .and_then(|()| {
+                self.rays()
+                    .check_samples(self.flags(), &self.layout(), &self.schedule())
+            })
             .map_err(|detail| self.bad(Section::Boundaries, detail))?;
         Ok(())
     }

@@ -60,6 +60,91 @@ impl Refinement {
     pub fn total_simulations(&self) -> u64 {
         self.initial_simulations.saturating_add(self.simulations)
     }
+
+    /// Checks the record against its own rules, for a database of `dims` error coordinates
+    /// sampled to `max_radius` (D): rounds numbered 1, 2, ...; positive finite tolerances and
+    /// densities; the round in progress numbered next, its searches (only in the search
+    /// phase) of unit directions with brackets inside `[0, D]` and positive steps. A crafted
+    /// record could otherwise steer refinement into steps that never progress.
+    pub fn check(&self, dims: usize, max_radius: f64) -> Result<(), String> {
+        let positive = |x: f64| x.is_finite() && x > 0.0;
+        let density = |sigma: &Option<Vec<f64>>| match sigma {
+            Some(s) if s.len() != dims || !s.iter().all(|&x| positive(x)) => Err(format!(
+                "a refinement density of {s:?}: {dims} positive standard deviations expected"
+            )),
+            _ => Ok(()),
+        };
+        for (i, r) in self.rounds.iter().enumerate() {
+            if r.round != i as u64 + 1 || !positive(r.tolerance) {
+                return Err(format!(
+                    "refinement round {} (tolerance {}) is not round {} with a positive \
+                     tolerance",
+                    r.round,
+                    r.tolerance,
+                    i + 1
+                ));
+            }
+            density(&r.sigma)?;
+        }
+        let Some(round) = &self.round else {
+            return Ok(());
+        };
+        if round.number != self.rounds.len() as u64 + 1 || !positive(round.tolerance) {
+            return Err(format!(
+                "the refinement round in progress is round {} of tolerance {}; round {} with \
+                 a positive tolerance expected",
+                round.number,
+                round.tolerance,
+                self.rounds.len() + 1
+            ));
+        }
+        density(&round.sigma)?;
+        if (round.phase == Phase::Search) == round.searches.is_empty() {
+            return Err(format!(
+                "the round in progress is in phase {:?} with {} searches (searches belong to \
+                 the search phase, which has some)",
+                round.phase,
+                round.searches.len()
+            ));
+        }
+        for (i, s) in round.searches.iter().enumerate() {
+            s.check(dims, max_radius)
+                .map_err(|detail| format!("search {i} of the round in progress: {detail}"))?;
+        }
+        Ok(())
+    }
+}
+
+impl Search {
+    fn check(&self, dims: usize, max_radius: f64) -> Result<(), String> {
+        let norm = self.direction.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if self.direction.len() != dims || !(norm - 1.0).abs().le(&1e-9) {
+            return Err(format!(
+                "its direction has {} coordinates of norm {norm}; a unit vector of {dims} \
+                 expected",
+                self.direction.len()
+            ));
+        }
+        let within = |x: f64| x.is_finite() && (0.0..=max_radius).contains(&x);
+        if !(within(self.guess) && within(self.lo) && self.step.is_finite() && self.step > 0.0) {
+            return Err(format!(
+                "guess {}, lo {} and step {} must lie in [0, D = {max_radius}] (the step \
+                 positive)",
+                self.guess, self.lo, self.step
+            ));
+        }
+        match self.hi {
+            Some(hi) if !(within(hi) && hi > self.lo) => Err(format!(
+                "its bracket [{}, {hi}] is not inside [0, D = {max_radius}] in order",
+                self.lo
+            )),
+            None if matches!(self.stage, SearchStage::In | SearchStage::Bisect) => Err(format!(
+                "stage {:?} needs a failure radius, and there is none",
+                self.stage
+            )),
+            _ => Ok(()),
+        }
+    }
 }
 
 /// The phase of the round in progress.

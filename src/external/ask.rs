@@ -1,6 +1,5 @@
 //! The ask file: a step's points in physical units, for whoever computes them.
 
-use std::io::{BufRead, BufReader};
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -135,21 +134,13 @@ pub fn ask(database: &Database, params: &RefineParams, out: &Path) -> Result<Ask
 
 /// Reads the header of an ask file (for `latticedb simulate`) and its points.
 pub fn read_ask(path: &Path) -> Result<(AskHeader, Vec<AskLine>), ExternalError> {
-    let io = |error| ExternalError::Io {
-        path: path.to_path_buf(),
-        error,
-    };
     let bad = |line: usize, detail: String| ExternalError::BadLine {
         path: path.to_path_buf(),
         line,
         detail,
     };
-    let file = std::fs::File::open(path).map_err(io)?;
-    let mut lines = BufReader::new(file).lines();
-    let first = lines
-        .next()
-        .ok_or_else(|| bad(1, "empty file".into()))?
-        .map_err(io)?;
+    let mut lines = crate::input::lines(path)?;
+    let (_, first) = lines.next().ok_or_else(|| bad(1, "empty file".into()))??;
     #[derive(Deserialize)]
     struct First {
         ask: AskHeader,
@@ -167,16 +158,22 @@ pub fn read_ask(path: &Path) -> Result<(AskHeader, Vec<AskLine>), ExternalError>
         ));
     }
     let mut points = Vec::with_capacity(header.points.min(1 << 20));
-    for (n, line) in lines.enumerate() {
-        let line = line.map_err(io)?;
+    for line in lines {
+        let (number, line) = line?;
         if line.trim().is_empty() {
             continue;
         }
-        let point: AskLine = serde_json::from_str(&line).map_err(|e| bad(n + 2, e.to_string()))?;
+        let point: AskLine = serde_json::from_str(&line).map_err(|e| bad(number, e.to_string()))?;
         if point.step != header.step || point.id != points.len() as u64 {
             return Err(bad(
-                n + 2,
+                number,
                 "a point of another step, or out of order".into(),
+            ));
+        }
+        if points.len() >= header.points {
+            return Err(bad(
+                number,
+                format!("more points than the {} the header says", header.points),
             ));
         }
         points.push(point);

@@ -57,6 +57,9 @@ pub enum ExternalError {
     /// The database could not be read or written.
     #[error(transparent)]
     Db(#[from] DbError),
+    /// An input file that is no regular file, too large, or not text (see [`crate::input`]).
+    #[error(transparent)]
+    Input(#[from] crate::input::InputError),
     /// Planning or applying the step failed.
     #[error(transparent)]
     Refine(#[from] RefineError),

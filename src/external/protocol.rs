@@ -62,9 +62,10 @@ pub fn serve_protocol(
     input: impl BufRead,
     mut output: impl Write,
 ) -> Result<(), String> {
-    let mut lines = input.lines();
+    // Lines read with the input caps: an endless line costs a bounded buffer, then an error.
+    let mut lines = crate::input::Lines::new(input, "standard input");
     let subtask = match lines.next() {
-        Some(Ok(first)) => {
+        Some(Ok((_, first))) => {
             #[derive(Deserialize)]
             struct First {
                 hello: SimulatorHello,
@@ -84,7 +85,7 @@ pub fn serve_protocol(
         None => return Ok(()),
     };
     for line in lines {
-        let line = line.map_err(|e| e.to_string())?;
+        let (_, line) = line.map_err(|e| e.to_string())?;
         if line.trim().is_empty() {
             continue;
         }

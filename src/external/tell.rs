@@ -2,7 +2,6 @@
 //! generation written atomically.
 
 use std::collections::HashSet;
-use std::io::{BufRead, BufReader};
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
@@ -56,16 +55,11 @@ pub enum Told {
 
 /// The non-blank lines of an outcome file, with their 1-based numbers.
 fn outcome_lines(outcomes: &Path) -> Result<Vec<(usize, String)>, ExternalError> {
-    let io = |error| ExternalError::Io {
-        path: outcomes.to_path_buf(),
-        error,
-    };
-    let file = std::fs::File::open(outcomes).map_err(io)?;
     let mut lines = Vec::new();
-    for (n, line) in BufReader::new(file).lines().enumerate() {
-        let line = line.map_err(io)?;
+    for line in crate::input::lines(outcomes)? {
+        let (number, line) = line?;
         if !line.trim().is_empty() {
-            lines.push((n + 1, line));
+            lines.push((number, line));
         }
     }
     Ok(lines)

@@ -21,7 +21,10 @@ fn simulate_at(subtask: &dyn Subtask, point: &[f64]) -> Result<Outcome, RefineEr
         .collect();
     subtask
         .simulate(&error)
-        .map_err(|source| RefineError::Simulation { error, source })
+        .map_err(|source| RefineError::Simulation {
+            error,
+            cause: source,
+        })
 }
 
 /// Simulates every probe of `step` with `subtask`, in parallel; `on_simulation` is called
@@ -88,6 +91,18 @@ pub fn refine_file(
         };
         let outcomes = simulate_step(subtask, &step, on_simulation)?;
         let (next, record) = apply_step(&contents, &step, &outcomes)?;
+        if step.probes.is_empty() && record.is_none() {
+            // A step without simulations that ends no round changes nothing but the
+            // generation: the next plan would be the same step, forever.
+            return Err(RefineError::Mismatch(format!(
+                "{}: refinement made no progress at generation {} (round {}, phase {:?}); the \
+                 file's refinement record is not one refinement writes",
+                path.display(),
+                contents.metadata.generation,
+                step.round.number,
+                step.round.phase
+            )));
+        }
         if crate::db::stamp(path) != seen {
             return Err(RefineError::Mismatch(format!(
                 "{} was replaced by another writer during the refinement; its generation is \

@@ -168,12 +168,12 @@ pub enum RefineError {
     #[error(transparent)]
     Db(#[from] DbError),
     /// A simulation failed.
-    #[error("simulating at {error:?}: {source}")]
+    #[error("simulating at {error:?}: {cause}")]
     Simulation {
         /// The physical error.
         error: Vec<f64>,
-        /// The cause.
-        source: SubtaskError,
+        /// The cause (named so that it is printed once: a source would be printed again).
+        cause: SubtaskError,
     },
     /// The refined lattice could not be triangulated.
     #[error("re-triangulating the refined lattice: {0}")]

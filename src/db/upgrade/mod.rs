@@ -26,14 +26,17 @@ mod v1;
 use later::{read_v2, read_v3, read_v4};
 use v1::read_v1;
 
-use std::io::Read;
 use std::path::Path;
 
 use bytemuck::{Pod, Zeroable};
 
-use super::{open_regular, Contents, DbError, Metadata, MAGIC};
+use super::{Contents, DbError, Metadata, MAGIC};
 use crate::cells::Cells;
 use crate::radial::Rays;
+
+/// The largest file of an older format converted: far beyond any database those formats held
+/// (the largest, a 6D lattice of 1004 directions in format 1, was 36 MB).
+pub const MAX_OLD_FILE_BYTES: u64 = 1 << 30;
 
 /// What [`upgrade_file`] did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -50,13 +53,9 @@ pub enum Upgrade {
 /// Converts the file at `path` to the current format in place (atomically: a reader sees the
 /// old file or the new one).
 pub fn upgrade_file(path: &Path) -> Result<Upgrade, DbError> {
-    let (mut file, len) = open_regular(path)?;
-    let io = |error| DbError::Io {
-        path: path.to_path_buf(),
-        error,
-    };
-    let mut bytes = Vec::with_capacity(len as usize);
-    file.read_to_end(&mut bytes).map_err(io)?;
+    // Checked before anything is read or allocated: a sparse file of terabytes is refused by
+    // its size, not read into memory.
+    let bytes = crate::input::read_bytes(path, MAX_OLD_FILE_BYTES)?;
     if bytes.len() < 12 {
         return Err(DbError::TooShort {
             path: path.to_path_buf(),
@@ -208,6 +207,7 @@ fn convert(
     };
     let metadata: Metadata =
         serde_json::from_slice(metadata).map_err(|e| content(e.to_string()))?;
+    check_metadata(header, &metadata).map_err(content)?;
     let cells = Cells::from_triangulation(
         header.dims as usize,
         metadata.hull_jitter,
@@ -228,4 +228,30 @@ fn convert(
             boundaries: read(boundaries),
         },
     })
+}
+
+/// What the metadata of an old file must agree on with its header, as the current reader
+/// demands of a current file: the same epsilon and D (bit for bit), a schedule whose steps
+/// are the header's, and the same generation.
+fn check_metadata(header: &crate::db::format::Header, metadata: &Metadata) -> Result<(), String> {
+    let schedule = crate::radial::RadialSchedule {
+        epsilon: header.epsilon,
+        max_radius: header.max_radius,
+    };
+    schedule.check_recorded(header.radial_steps as usize)?;
+    if metadata.epsilon.to_bits() != header.epsilon.to_bits()
+        || metadata.max_radius.to_bits() != header.max_radius.to_bits()
+    {
+        return Err(format!(
+            "the metadata's epsilon {} and D {} are not the header's {} and {}",
+            metadata.epsilon, metadata.max_radius, header.epsilon, header.max_radius
+        ));
+    }
+    if metadata.generation != header.generation {
+        return Err(format!(
+            "the metadata's generation {} is not the header's {}",
+            metadata.generation, header.generation
+        ));
+    }
+    Ok(())
 }

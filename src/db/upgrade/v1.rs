@@ -100,6 +100,21 @@ pub(super) fn read_v1(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
         read(payloads[4]),
     )
     .map_err(content)?;
+    if metadata.epsilon.to_bits() != header.epsilon.to_bits()
+        || metadata.max_radius.to_bits() != header.max_radius.to_bits()
+        || metadata.generation != header.generation
+    {
+        return Err(content(format!(
+            "the metadata's epsilon {}, D {} and generation {} are not the header's {}, {} \
+             and {}",
+            metadata.epsilon,
+            metadata.max_radius,
+            metadata.generation,
+            header.epsilon,
+            header.max_radius,
+            header.generation
+        )));
+    }
     // Version 1 recorded D as given, even where it was not a whole number of steps.
     let schedule = RadialSchedule::new(header.epsilon, header.max_radius)
         .map_err(|e| content(e.to_string()))?;
