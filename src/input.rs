@@ -167,7 +167,13 @@ pub fn read_bytes(path: &Path, limit: u64) -> Result<Vec<u8>, InputError> {
 
 /// The whole of a regular text file of at most [`MAX_FILE_BYTES`].
 pub fn read_text(path: &Path) -> Result<String, InputError> {
-    let bytes = read_bytes(path, MAX_FILE_BYTES)?;
+    read_text_at_most(path, MAX_FILE_BYTES)
+}
+
+/// The whole of a regular text file of at most `limit` bytes (a document that is small by its
+/// nature, such as a success criterion, gets a cap of its own).
+pub fn read_text_at_most(path: &Path, limit: u64) -> Result<String, InputError> {
+    let bytes = read_bytes(path, limit)?;
     String::from_utf8(bytes).map_err(|e| {
         let before = &e.as_bytes()[..e.utf8_error().valid_up_to()];
         InputError::NotText {

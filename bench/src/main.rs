@@ -14,6 +14,7 @@
 mod c_client;
 mod fingerprint;
 mod floor;
+mod isolation;
 mod latency;
 mod memory;
 mod refining;
@@ -64,6 +65,8 @@ enum Command {
     Refining(refining::RefiningArgs),
     /// A gauge of the host: load latency by working-set size (pointer chase).
     Memory(memory::MemoryArgs),
+    /// Predictions at 1 kHz beside loops of batches and of probabilities, against idle.
+    Isolation(isolation::IsolationArgs),
     /// A hash of every answer on each database, to show a change keeps the same bits.
     Fingerprint(fingerprint::FingerprintArgs),
     /// (internal) The daemon, pinned, serving FILES.
@@ -122,6 +125,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Refining(args) => refining::run(&args),
         Command::Memory(args) => memory::run(&args),
         Command::Fingerprint(args) => fingerprint::run(&args),
+        Command::Isolation(args) => isolation::run(&args),
         Command::ServeDaemon {
             wait,
             refine,

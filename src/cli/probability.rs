@@ -20,6 +20,10 @@ use super::{per_coordinate, print_report};
 pub(crate) struct ProbabilityArgs {
     /// The database file, or the name of a database served by `latticedb serve`.
     pub(crate) file: PathBuf,
+    /// For a served database: how long to wait for its daemon to answer, seconds (a name no
+    /// daemon serves fails after this).
+    #[arg(long, value_name = "SECONDS", default_value = "5", value_parser = super::positive_seconds)]
+    pub(crate) timeout: Duration,
     /// Mean of a Gaussian error density, comma-separated, physical units (default: zero).
     #[arg(long, value_delimiter = ',', allow_hyphen_values = true)]
     pub(crate) mean: Vec<f64>,
@@ -117,7 +121,8 @@ impl VerdictArg {
 
 pub(crate) fn parse_criterion(text: &str) -> Result<Criterion> {
     let json = match text.strip_prefix('@') {
-        Some(path) => latticedb::input::read_text(Path::new(path))
+        // A criterion is a few hundred bytes of JSON.
+        Some(path) => latticedb::input::read_text_at_most(Path::new(path), 1 << 20)
             .with_context(|| "reading the criterion file")?,
         None => text.to_string(),
     };
@@ -220,7 +225,7 @@ fn question(args: &ProbabilityArgs, k: usize) -> Result<Question> {
 
 /// `probability NAME`: the same question asked of a daemon.
 fn probability_served(name: &str, args: &ProbabilityArgs) -> Result<()> {
-    let client = latticedb_client::Client::connect_with_timeout(name, Duration::from_secs(15))?;
+    let client = latticedb_client::Client::connect_with_timeout(name, args.timeout)?;
     let k = client.info()?.dims;
     let started = Instant::now();
     let (r, verdict) = match question(args, k)? {

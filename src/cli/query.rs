@@ -14,8 +14,13 @@ use super::{database_name, print_report};
 
 #[derive(clap::Args)]
 pub(crate) struct InfoArgs {
-    /// The database file.
+    /// The database file, or the name of a database served by `latticedb serve` (a file stem:
+    /// then what its daemon reports).
     pub(crate) file: PathBuf,
+    /// For a served database: how long to wait for its daemon to answer, seconds (a name no
+    /// daemon serves fails after this).
+    #[arg(long, value_name = "SECONDS", default_value = "5", value_parser = super::positive_seconds)]
+    pub(crate) timeout: Duration,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub(crate) json: bool,
@@ -25,6 +30,10 @@ pub(crate) struct InfoArgs {
 pub(crate) struct QueryArgs {
     /// The database file, or the name of a database served by `latticedb serve` (a file stem).
     pub(crate) file: PathBuf,
+    /// For a served database: how long to wait for its daemon to answer, seconds (a name no
+    /// daemon serves fails after this).
+    #[arg(long, value_name = "SECONDS", default_value = "5", value_parser = super::positive_seconds)]
+    pub(crate) timeout: Duration,
     /// The input error, comma-separated, in the database's physical units (one per axis).
     #[arg(
         long,
@@ -56,6 +65,9 @@ pub(crate) struct QueryArgs {
 }
 
 pub(crate) fn info_command(args: &InfoArgs) -> Result<()> {
+    if is_database_name(&args.file) {
+        return info_served(&args.file.to_string_lossy(), args);
+    }
     let database = Database::open(&args.file)?;
     let meta = database.metadata();
     let cells = database.cells();
@@ -91,6 +103,34 @@ pub(crate) fn info_command(args: &InfoArgs) -> Result<()> {
             .into_iter()
             .map(|(section, bytes)| (section.name().replace(' ', "_"), json!(bytes)))
             .collect::<serde_json::Map<_, _>>(),
+    });
+    print_report(&out, args.json)
+}
+
+/// `info NAME`: what the daemon serving `name` reports of the generation it serves.
+fn info_served(name: &str, args: &InfoArgs) -> Result<()> {
+    let client = latticedb_client::Client::connect_with_timeout(name, args.timeout)?;
+    let info = client.info()?;
+    let verdict = |code| {
+        latticedb::convert::verdict_from_code(code)
+            .map(|v| v.name())
+            .unwrap_or("unknown")
+    };
+    let out = json!({
+        "name": name,
+        "served_by": "daemon",
+        "subtask": info.subtask,
+        "dims": info.dims,
+        "outputs": info.output_dims,
+        "directions": info.directions,
+        "samples": info.samples,
+        "simulations": info.simulations,
+        "scales": info.scales,
+        "epsilon": info.epsilon_lattice_units,
+        "max_radius": info.max_radius_lattice_units,
+        "default_verdict": verdict(info.default_verdict),
+        "default_probability_verdict": verdict(info.default_probability_verdict),
+        "generation": info.generation,
     });
     print_report(&out, args.json)
 }
@@ -310,8 +350,7 @@ pub(crate) fn query_served(name: &str, args: &QueryArgs) -> Result<()> {
             "--criterion is not supported over IPC for single predictions; give the file instead"
         );
     }
-    // Generous: a busy machine (or a daemon still starting) may take seconds to answer first.
-    let client = latticedb_client::Client::connect_with_timeout(name, Duration::from_secs(15))?;
+    let client = latticedb_client::Client::connect_with_timeout(name, args.timeout)?;
     let mut p = client.predict(&args.error)?;
     let mut latency = serde_json::Value::Null;
     if args.repeat > 1 {

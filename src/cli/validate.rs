@@ -254,9 +254,10 @@ pub(crate) struct PlotCurvesArgs {
 }
 
 pub(crate) fn plot_curves_command(args: &PlotCurvesArgs) -> Result<()> {
-    let text = latticedb::input::read_text(&args.csv)?;
     let mut series: Vec<latticedb::plot::Series> = Vec::new();
-    for (n, line) in text.lines().enumerate() {
+    for line in latticedb::input::lines(&args.csv)? {
+        let (number, line) = line?;
+        let n = number - 1;
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') {
             continue;

@@ -98,7 +98,7 @@ pub fn predict(db: &Database, request: &wire::PredictRequest) -> wire::PredictRe
 
 /// Batches at least this long are predicted on the rayon pool (in chunks of this size): below
 /// it, handing work to other threads costs more than it saves.
-const PARALLEL_BATCH: usize = 128;
+pub(super) const PARALLEL_BATCH: usize = 128;
 
 /// `batch`: the answers of the request's `count` errors into `out` (cleared first; its capacity
 /// is reused). A count of 0 or beyond the request's capacity or the daemon's limit is answered

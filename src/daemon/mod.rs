@@ -22,6 +22,7 @@
 //! place, truncating or deleting it changes no answer; only a valid replacement is swapped in,
 //! and an unusable one is logged once per change of the file.
 
+use std::os::fd::AsRawFd;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, RwLock};
@@ -32,7 +33,9 @@ use latticedb_ipc_types::daemon_defaults as wire_defaults;
 use tracing::{info, warn};
 
 pub mod answers;
+mod batches;
 mod cleanup;
+mod pools;
 mod ports;
 mod refine;
 mod watch;
@@ -117,6 +120,18 @@ pub enum DaemonError {
     /// Two files with the same service name.
     #[error("two databases would both be served as {0:?} (names are file stems)")]
     DuplicateName(String),
+    /// Another daemon on this machine serves the name already.
+    #[error(
+        "{name:?} is served already, by the daemon of process {}; stop it first (its clients \
+         would not know which daemon answers them)",
+        pid.map_or("unknown".to_string(), |p| p.to_string())
+    )]
+    AlreadyServed {
+        /// The name.
+        name: String,
+        /// The other daemon's process id, if it could be read.
+        pid: Option<u32>,
+    },
     /// A database could not be opened.
     #[error(transparent)]
     Db(#[from] crate::db::DbError),
@@ -186,6 +201,44 @@ pub(crate) struct Served {
     name: String,
     path: PathBuf,
     current: RwLock<Arc<Loaded>>,
+    /// The name's claim, held while the daemon runs (see [`claim`]).
+    _claim: std::fs::File,
+}
+
+/// Claims `name` for this daemon, so that a second daemon of the same name refuses to start
+/// (it would be shadowed: clients keep the first daemon's answers). The claim is an exclusive
+/// `flock` on a file named after it in a directory of this user's, holding the owner's pid: the
+/// kernel drops it when the daemon exits however it exits (SIGKILL too), so no claim is stale.
+fn claim(name: &str) -> Result<std::fs::File, DaemonError> {
+    use std::io::{Read, Seek, Write};
+    use std::os::unix::fs::{DirBuilderExt, OpenOptionsExt};
+    let system = |context: &'static str| move |source| DaemonError::System { context, source };
+    // SAFETY: getuid(2) cannot fail.
+    let uid = unsafe { libc::getuid() };
+    let dir = std::env::temp_dir().join(format!("latticedb-{uid}"));
+    let _ = std::fs::DirBuilder::new().mode(0o700).create(&dir);
+    let mut file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .mode(0o600)
+        .open(dir.join(format!("{name}.served")))
+        .map_err(system("claiming the served name"))?;
+    // SAFETY: flock(2) on a descriptor this process owns.
+    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        let mut text = String::new();
+        let _ = file.read_to_string(&mut text);
+        return Err(DaemonError::AlreadyServed {
+            name: name.to_string(),
+            pid: text.trim().parse().ok(),
+        });
+    }
+    file.set_len(0)
+        .map_err(system("claiming the served name"))?;
+    file.rewind().map_err(system("claiming the served name"))?;
+    writeln!(file, "{}", std::process::id()).map_err(system("claiming the served name"))?;
+    Ok(file)
 }
 
 impl Served {
@@ -227,7 +280,8 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
     // reclaiming those of clients killed while it serves.
     let mut cleanup = cleanup::Cleanup::default();
     cleanup.run(&main_node);
-    let threads = start_serving(&served, config, &stop)?;
+    let pools = pools::Pools::new()?;
+    let threads = start_serving(&served, config, &pools, &stop)?;
     if let Some(refine) = &config.refine {
         let (files, stop, refine) = (config.files.clone(), Arc::clone(&stop), refine.clone());
         std::thread::Builder::new()
@@ -282,6 +336,7 @@ fn open_served(files: &[PathBuf]) -> Result<(Vec<Arc<Served>>, Vec<Stamp>), Daem
         if served.iter().any(|s: &Arc<Served>| s.name == name) {
             return Err(DaemonError::DuplicateName(name));
         }
+        let claimed = claim(&name)?;
         stamps.push(crate::db::stamp(path));
         let db = Database::open(path)?;
         info!(name, path = %path.display(), generation = db.generation(), dims = db.dims(), "serving");
@@ -289,6 +344,7 @@ fn open_served(files: &[PathBuf]) -> Result<(Vec<Arc<Served>>, Vec<Stamp>), Daem
             name,
             path: path.clone(),
             current: RwLock::new(Arc::new(Loaded::new(db))),
+            _claim: claimed,
         }));
     }
     Ok((served, stamps))
@@ -305,22 +361,24 @@ type ServingThread = std::thread::JoinHandle<Result<(), DaemonError>>;
 fn start_serving(
     served: &[Arc<Served>],
     config: &DaemonConfig,
+    pools: &Arc<pools::Pools>,
     stop: &Arc<AtomicBool>,
 ) -> Result<Vec<ServingThread>, DaemonError> {
     let ready = Arc::new(std::sync::Barrier::new(3));
     let mut threads = Vec::new();
     for role in [Role::Cheap, Role::Probability] {
-        let (served, stop, ready, config) = (
+        let (served, stop, ready, config, pools) = (
             served.to_vec(),
             Arc::clone(stop),
             Arc::clone(&ready),
             config.clone(),
+            Arc::clone(pools),
         );
         threads.push(
             std::thread::Builder::new()
                 .name(format!("latticedb-{role:?}").to_lowercase())
                 .spawn(move || {
-                    let result = ports::serve_role(role, &served, &config, &stop, &ready);
+                    let result = ports::serve_role(role, &served, &config, &pools, &stop, &ready);
                     if let Err(e) = &result {
                         // Do not leave the main thread waiting on the barrier.
                         stop.store(true, Ordering::SeqCst);

@@ -3,15 +3,18 @@
 //! this module only moves requests and responses.
 
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Barrier};
+use std::sync::{Arc, Barrier, Mutex};
 use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
+use iceoryx2_bb_posix::socket_pair::StreamingSocket;
 use latticedb_ipc_types as wire;
 use tracing::warn;
 
 use super::answers;
+use super::batches::Batches;
+use super::pools::Pools;
 use super::{DaemonConfig, DaemonError, IpcError, Served, WaitMode};
 
 /// Which requests a serving thread answers: the cheap ones (info, predict, batch) or the
@@ -23,7 +26,7 @@ pub(super) enum Role {
 }
 
 /// The context-carrying conversion of an iceoryx2 error.
-fn ipc<E: Into<IpcError>>(context: impl Into<String>) -> impl FnOnce(E) -> DaemonError {
+pub(super) fn ipc<E: Into<IpcError>>(context: impl Into<String>) -> impl FnOnce(E) -> DaemonError {
     let context = context.into();
     move |e| DaemonError::Ipc {
         context,
@@ -82,8 +85,6 @@ fn doorbell(
 /// predicting as fast as they can) would starve the others, and a new client's first `info`
 /// would go unanswered. About a millisecond of work each.
 const CHEAP_PER_ROUND: usize = 256;
-/// Batches of up to 1024 errors, a millisecond or two each.
-const BATCHES_PER_ROUND: usize = 1;
 /// Success probabilities, milliseconds each.
 const PROBABILITIES_PER_ROUND: usize = 1;
 
@@ -133,16 +134,7 @@ struct Cheap {
         wire::PredictResponse,
         (),
     >,
-    batch: iceoryx2::port::server::Server<
-        ipc::Service,
-        wire::BatchRequest,
-        (),
-        [wire::PredictResponse],
-        (),
-    >,
-    max_batch: usize,
-    /// The batch answers, kept between requests.
-    answers: Vec<wire::PredictResponse>,
+    batches: Batches,
 }
 
 impl Cheap {
@@ -150,6 +142,8 @@ impl Cheap {
         node: &Node<ipc::Service>,
         s: &Arc<Served>,
         config: &DaemonConfig,
+        pools: &Arc<Pools>,
+        wake: &Arc<Mutex<StreamingSocket>>,
     ) -> Result<Cheap, DaemonError> {
         let limits = &config.limits;
         let base = |kind: &str| wire::service_name(&s.name, kind);
@@ -186,9 +180,7 @@ impl Cheap {
             served: Arc::clone(s),
             info,
             predict,
-            batch,
-            max_batch: limits.max_batch,
-            answers: Vec::with_capacity(wire::BATCH_CAPACITY),
+            batches: Batches::new(s, batch, limits.max_batch, pools, wake),
         })
     }
 
@@ -216,44 +208,10 @@ impl Cheap {
             }
             handled += 1;
         }
-        if poll == Poll::All {
-            for _ in 0..BATCHES_PER_ROUND {
-                if !self.answer_batch()? {
-                    break;
-                }
-                handled += 1;
-            }
+        if poll == Poll::All || self.batches.computing() {
+            handled += self.batches.handle()?;
         }
         Ok(handled)
-    }
-
-    /// Answers one batch request if one is waiting.
-    fn answer_batch(&mut self) -> Result<bool, DaemonError> {
-        let Some(request) = self.batch.receive().map_err(ipc("batch receive"))? else {
-            return Ok(false);
-        };
-        let loaded = self.served.get();
-        answers::batch(
-            &loaded.db,
-            request.payload(),
-            self.max_batch,
-            &mut self.answers,
-        );
-        let sent = request
-            .loan_slice_uninit(self.answers.len())
-            .map_err(|e| format!("{e:?}"))
-            .and_then(|r| {
-                r.write_from_slice(&self.answers)
-                    .send()
-                    .map_err(|e| format!("{e:?}"))
-            });
-        if let Err(e) = sent {
-            warn!(
-                "batch response of {} not delivered: {e}",
-                self.answers.len()
-            );
-        }
-        Ok(true)
     }
 }
 
@@ -275,6 +233,7 @@ struct Probabilities {
         (),
     >,
     max_samples: usize,
+    pools: Arc<Pools>,
 }
 
 impl Probabilities {
@@ -282,6 +241,7 @@ impl Probabilities {
         node: &Node<ipc::Service>,
         s: &Arc<Served>,
         config: &DaemonConfig,
+        pools: &Arc<Pools>,
     ) -> Result<Probabilities, DaemonError> {
         let limits = &config.limits;
         let base = |kind: &str| wire::service_name(&s.name, kind);
@@ -308,6 +268,7 @@ impl Probabilities {
             server,
             empirical,
             max_samples: limits.max_samples,
+            pools: Arc::clone(pools),
         })
     }
 
@@ -318,7 +279,11 @@ impl Probabilities {
                 break;
             };
             let loaded = self.served.get();
-            let response = answers::probability(&loaded, request.payload(), self.max_samples);
+            let (payload, max_samples) = (request.payload(), self.max_samples);
+            let response = self
+                .pools
+                .probability
+                .install(|| answers::probability(&loaded, payload, max_samples));
             if let Err(e) = request.send_copy(response) {
                 warn!("probability response not delivered: {e:?}");
             }
@@ -333,7 +298,11 @@ impl Probabilities {
                 break;
             };
             let loaded = self.served.get();
-            let response = answers::empirical(&loaded, request.payload());
+            let payload = request.payload();
+            let response = self
+                .pools
+                .probability
+                .install(|| answers::empirical(&loaded, payload));
             if let Err(e) = request.send_copy(response) {
                 warn!("empirical probability response not delivered: {e:?}");
             }
@@ -349,6 +318,7 @@ pub(super) fn serve_role(
     role: Role,
     served: &[Arc<Served>],
     config: &DaemonConfig,
+    pools: &Arc<Pools>,
     stop: &AtomicBool,
     ready: &Barrier,
 ) -> Result<(), DaemonError> {
@@ -358,17 +328,23 @@ pub(super) fn serve_role(
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(ipc("creating the node"))?;
+    // The batch pool's way to wake this thread when a batch is computed.
+    let (woken, wake) = StreamingSocket::create_pair().map_err(|e| DaemonError::System {
+        context: "creating the batch wake-up socket",
+        source: std::io::Error::other(format!("{e:?}")),
+    })?;
+    let wake = Arc::new(Mutex::new(wake));
     let mut listeners = Vec::new();
     let mut handlers = Vec::new();
     for s in served {
         let (bell, handler) = match role {
             Role::Cheap => (
                 "doorbell",
-                Handler::Cheap(Box::new(Cheap::open(&node, s, config)?)),
+                Handler::Cheap(Box::new(Cheap::open(&node, s, config, pools, &wake)?)),
             ),
             Role::Probability => (
                 "doorbell-probability",
-                Handler::Probability(Box::new(Probabilities::open(&node, s, config)?)),
+                Handler::Probability(Box::new(Probabilities::open(&node, s, config, pools)?)),
             ),
         };
         listeners.push(doorbell(
@@ -387,6 +363,9 @@ pub(super) fn serve_role(
         .map(|l| waitset.attach_notification(l))
         .collect::<Result<Vec<_>, _>>()
         .map_err(ipc("attaching doorbells"))?;
+    let _woken_guard = waitset
+        .attach_notification(&woken)
+        .map_err(ipc("attaching the batch wake-up"))?;
     ready.wait();
     // Only the cheap thread spins: a probability request takes milliseconds, so a wake-up's
     // microseconds do not matter there, while a second spinning thread would take the core
@@ -395,7 +374,7 @@ pub(super) fn serve_role(
         Role::Cheap => config.wait,
         Role::Probability => WaitMode::Events,
     };
-    answer_until_stopped(wait, &mut handlers, &listeners, &waitset, stop)
+    answer_until_stopped(wait, &mut handlers, (&listeners, &woken), &waitset, stop)
 }
 
 /// The serving loop: a round over every handler, then, if nothing was waiting, a spin or a
@@ -403,7 +382,7 @@ pub(super) fn serve_role(
 fn answer_until_stopped(
     wait: WaitMode,
     handlers: &mut [Handler],
-    listeners: &[Listener<ipc::Service>],
+    (listeners, woken): (&[Listener<ipc::Service>], &StreamingSocket),
     waitset: &WaitSet<ipc::Service>,
     stop: &AtomicBool,
 ) -> Result<(), DaemonError> {
@@ -434,8 +413,8 @@ fn answer_until_stopped(
                 }
             }
             WaitMode::Events => {
-                // Wake on any doorbell, or after a while to check `stop`; drain the listeners
-                // so the next wait blocks again.
+                // Wake on any doorbell or finished batch, or after a while to check `stop`;
+                // drain the listeners and the wake-up socket so the next wait blocks again.
                 waitset
                     .wait_and_process_once_with_timeout(
                         |_| CallbackProgression::Continue,
@@ -445,6 +424,8 @@ fn answer_until_stopped(
                 for l in listeners {
                     let _ = l.try_wait(|_| {});
                 }
+                let mut drained = [0u8; 64];
+                while woken.try_receive(&mut drained).is_ok_and(|n| n > 0) {}
             }
         }
     }

@@ -10,13 +10,9 @@ use tracing::{info, warn};
 use super::RefineConfig;
 use crate::db::Database;
 
-/// Lowers the calling thread to the lowest scheduling priority (on Linux `nice(2)` applies to
-/// the calling thread only).
+/// Lowers the calling thread to the lowest scheduling priority.
 fn lowest_priority() {
-    // SAFETY: nice(2) has no memory effects; a failure leaves the priority as it was.
-    unsafe {
-        libc::nice(19);
-    }
+    super::pools::lower_priority(19);
 }
 
 /// One round per file in turn until every file is converged or out of budget, or the daemon

@@ -11,11 +11,14 @@
 //!   scaled to physical units;
 //! - `ask_tell.rs`: refinement steps asked, simulated and told through the command line;
 //! - `daemon.rs`: a guard that owns a daemon process, what its answers must equal, and swapping
-//!   in a new generation.
+//!   in a new generation;
+//! - `bounded.rs`: the binary run as hostile input would run it: under a deadline, its peak
+//!   memory measured, nothing left running.
 
 #![allow(dead_code, unused_imports)]
 
 mod ask_tell;
+mod bounded;
 mod cli;
 mod daemon;
 mod databases;
@@ -23,6 +26,7 @@ mod errors;
 mod paths;
 
 pub use ask_tell::*;
+pub use bounded::*;
 pub use cli::*;
 pub use daemon::*;
 pub use databases::*;

@@ -159,3 +159,48 @@ fn a_running_query_rides_through_a_daemon_restart() {
     assert_eq!(report["status"], "ok");
     daemon.terminate();
 }
+
+#[test]
+fn a_second_daemon_of_a_served_name_refuses_and_names_the_first() {
+    let daemon = Daemon::start("place-2d-12.ldb", "twice", &[]);
+    let client = daemon.connect();
+    let second = common::bounded(
+        &["serve", common::s(&daemon.path)],
+        None,
+        Duration::from_secs(20),
+    );
+    second.refused(
+        &format!(
+            "is served already, by the daemon of process {}",
+            daemon.child.id()
+        ),
+        200,
+    );
+    // The first goes on serving, and `info` by name asks it.
+    let db = daemon.database();
+    common::assert_answer(
+        &db,
+        &[0.001, 0.001],
+        &client.predict(&[0.001, 0.001]).unwrap(),
+    );
+    let info = common::json(common::run(&["info", &daemon.name, "--json"]));
+    assert_eq!(info["served_by"], "daemon");
+    assert_eq!(info["directions"], db.direction_count());
+    assert_eq!(info["generation"], db.generation());
+}
+
+#[test]
+fn a_name_nobody_serves_is_said_within_the_timeout() {
+    let name = common::unique("nobody");
+    for command in ["query", "probability", "info"] {
+        let mut args = vec![command, &name, "--timeout", "1"];
+        match command {
+            "query" => args.extend(["--error", "0.1,0.1"]),
+            "probability" => args.extend(["--sigma", "0.1"]),
+            _ => {}
+        }
+        let run = common::bounded(&args, None, Duration::from_secs(20));
+        run.refused("no latticedb daemon serves", 200);
+        assert!(run.elapsed < Duration::from_secs(4), "{command}: {run:?}");
+    }
+}

@@ -11,7 +11,13 @@
 //!   FIFOs, directories and devices given to the command line;
 //! - `load.rs`: a hundred clients against 64 places, a stalled daemon, a restart under a
 //!   running query;
-//! - `cli.rs`: the command line ends quietly, refuses clearly and never wraps.
+//! - `cli.rs`: the command line ends quietly, refuses clearly and never wraps;
+//! - `inputs.rs`: FIFOs, devices, sparse giants, endless lines, lying and changed files given to
+//!   every input surface of the command line;
+//! - `semantics.rs`: files whose sections disagree (boundaries and samples, a crafted refinement
+//!   record, old headers and their metadata);
+//! - `simulators.rs`: external simulators that hang, close their output, write endless lines or
+//!   outlive their shell.
 
 #[path = "../common/mod.rs"]
 mod common;
@@ -19,7 +25,10 @@ mod common;
 mod cli;
 mod files;
 mod forged;
+mod inputs;
 mod load;
+mod semantics;
+mod simulators;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;

@@ -1,0 +1,199 @@
+//! `isolation`: single predictions at 1 kHz beside a loop of 512-error batches and a loop of
+//! 2^22-sample success probabilities on the same daemon (the 6D/1004 star), against the same
+//! prediction loop on the daemon idle, in one run: phases idle / loaded / idle. What it shows is
+//! that no other request stalls a prediction (the targets: loaded p99 at most 2 ms, max at most
+//! 10 ms), and what the loads themselves achieved meanwhile.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::Result;
+use serde_json::json;
+
+use crate::report::{self, Summary, Target};
+use crate::setup::{self, Server};
+use crate::Wait;
+
+/// Options of `isolation`.
+#[derive(Debug, clap::Args)]
+pub struct IsolationArgs {
+    /// A short run (3 s phases instead of 15).
+    #[arg(long)]
+    pub quick: bool,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// The 6D database (default: the bench's 6D/1004 star, built once).
+    #[arg(long)]
+    pub db6: Option<PathBuf>,
+    /// Points of each probability request.
+    #[arg(long, default_value_t = 1 << 22)]
+    pub samples: u32,
+    /// How the daemon waits for requests.
+    #[arg(long, value_enum, default_value = "events")]
+    pub wait: Wait,
+}
+
+/// Runs `isolation`.
+pub fn run(args: &IsolationArgs) -> Result<()> {
+    let source = setup::database_6d(args.db6.as_deref())?;
+    let db = setup::open_database(&source)?;
+    let errors = setup::random_errors(&db, 4096, 17);
+    let phase = Duration::from_secs(if args.quick { 3 } else { 15 });
+    let dir = setup::TempDir::new("latticedb-bench-isolation")?;
+    let name = format!("bench{}-isolation", std::process::id());
+    let path = dir.path().join(format!("{name}.ldb"));
+    std::fs::copy(&source, &path)?;
+    let mut server_args = setup::server_args("serve-daemon", args.wait, None);
+    server_args.push(path.display().to_string());
+    let _daemon = Server::start("daemon", &server_args)?;
+    let client = setup::connect(&name)?;
+    let idle_before = paced_predictions(&client, &errors, phase)?;
+    let loads = Loads::start(&name, &errors, args.samples)?;
+    let loaded = paced_predictions(&client, &errors, phase)?;
+    let (batches, probabilities) = loads.stop()?;
+    let idle_after = paced_predictions(&client, &errors, phase)?;
+    let (before, during, after) = (
+        Summary::of(&idle_before),
+        Summary::of(&loaded),
+        Summary::of(&idle_after),
+    );
+    let targets = vec![
+        Target::at_most("loaded p99 (ms)", during.p99_us / 1000.0, 2.0),
+        Target::at_most("loaded max (ms)", during.max_us / 1000.0, 10.0),
+    ];
+    let out = json!({
+        "command": "isolation",
+        "database": source.display().to_string(),
+        "seconds_per_phase": phase.as_secs(),
+        "prediction_rate_hz": 1000,
+        "wait": args.wait.name(),
+        "idle_before": before,
+        "loaded": during,
+        "idle_after": after,
+        "loads": {
+            "batch_errors": 512,
+            "batches_answered": batches,
+            "probability_samples": args.samples,
+            "probabilities_answered": probabilities,
+        },
+        "targets": targets,
+        "unix_time_s": report::unix_time_s(),
+    });
+    report::emit(args.json, &out, || {
+        report::print_table(
+            &format!(
+                "predictions at 1 kHz ({} s a phase; during the loaded phase {batches} batches \
+                 of 512 and {probabilities} probabilities of {} points were answered)",
+                phase.as_secs(),
+                args.samples
+            ),
+            &[
+                ("idle before".into(), before),
+                ("loaded".into(), during),
+                ("idle after".into(), after),
+            ],
+        );
+        report::print_targets(&targets);
+    })
+}
+
+/// One prediction every millisecond for `duration` (each request sent on its tick, so a stall
+/// delays the requests behind it as a robot's control loop would see it), timed.
+fn paced_predictions(
+    client: &latticedb_client::Client,
+    errors: &[Vec<f64>],
+    duration: Duration,
+) -> Result<hdrhistogram::Histogram<u64>> {
+    let mut h = report::histogram();
+    let started = Instant::now();
+    let mut tick = 0u64;
+    while started.elapsed() < duration {
+        let due = started + Duration::from_millis(tick);
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        let t = Instant::now();
+        std::hint::black_box(client.predict(&errors[tick as usize % errors.len()])?);
+        h.record((t.elapsed().as_nanos() as u64).max(1))?;
+        tick += 1;
+    }
+    Ok(h)
+}
+
+/// One request of a load's loop.
+type Ask = Box<dyn Fn(&latticedb_client::Client) -> Result<()> + Send>;
+
+/// The loops of batches and probabilities, each a client of its own on a thread of its own.
+struct Loads {
+    stop: Arc<AtomicBool>,
+    threads: Vec<std::thread::JoinHandle<Result<()>>>,
+    batches: Arc<AtomicU64>,
+    probabilities: Arc<AtomicU64>,
+}
+
+impl Loads {
+    fn start(name: &str, errors: &[Vec<f64>], samples: u32) -> Result<Loads> {
+        let stop = Arc::new(AtomicBool::new(false));
+        let batches = Arc::new(AtomicU64::new(0));
+        let probabilities = Arc::new(AtomicU64::new(0));
+        let flat: Vec<f64> = errors.iter().take(512).flatten().copied().collect();
+        let dims = errors[0].len();
+        let mut covariance = vec![0.0; dims * dims];
+        for i in 0..dims {
+            covariance[i * dims + i] = 0.25;
+        }
+        let request = latticedb_client::gaussian(&vec![0.0; dims], &covariance, samples.into())?;
+        // Each loop connects on its own thread (a client's ports belong to the thread that
+        // opened them) and counts what it was answered.
+        let spawn = |count: &Arc<AtomicU64>, ask: Ask| {
+            let (stop, count, name) = (Arc::clone(&stop), Arc::clone(count), name.to_string());
+            std::thread::spawn(move || {
+                let client = setup::connect(&name)?;
+                while !stop.load(Ordering::Relaxed) {
+                    ask(&client)?;
+                    count.fetch_add(1, Ordering::Relaxed);
+                }
+                Ok(())
+            })
+        };
+        let threads = vec![
+            spawn(
+                &batches,
+                Box::new(move |c| {
+                    std::hint::black_box(c.predict_batch(&flat)?);
+                    Ok(())
+                }),
+            ),
+            spawn(
+                &probabilities,
+                Box::new(move |c| {
+                    std::hint::black_box(c.success_probability(&request)?);
+                    Ok(())
+                }),
+            ),
+        ];
+        Ok(Loads {
+            stop,
+            threads,
+            batches,
+            probabilities,
+        })
+    }
+
+    /// Stops both loops (each finishes its request in flight) and returns what they answered.
+    fn stop(self) -> Result<(u64, u64)> {
+        let counts = (
+            self.batches.load(Ordering::Relaxed),
+            self.probabilities.load(Ordering::Relaxed),
+        );
+        self.stop.store(true, Ordering::Relaxed);
+        for t in self.threads {
+            t.join()
+                .map_err(|_| anyhow::anyhow!("a load thread panicked"))??;
+        }
+        Ok(counts)
+    }
+}

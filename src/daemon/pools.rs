@@ -1,0 +1,62 @@
+//! The daemon's compute pools, by cost, so that no request waits behind a more expensive one:
+//! batches on a pool of their own at a lower scheduling priority than the serving threads,
+//! success probabilities on a pool at a lower one still. The cheap serving thread (info,
+//! predict) computes predictions itself, hands batches to their pool without waiting for them
+//! ([`super::batches`]) and runs at normal priority, so whatever the pools compute, the
+//! scheduler runs it at once when a prediction arrives. (The background refinement's threads
+//! run at the lowest priority, below both.)
+
+use std::sync::Arc;
+
+use super::DaemonError;
+
+/// The nice value of the batch pool's threads: below the serving threads, so that a prediction
+/// arriving while a batch computes is answered at once.
+const BATCH_NICE: i32 = 10;
+
+/// The nice value of the probability pool's threads: below every serving thread and batch,
+/// above the background refinement (19).
+const PROBABILITY_NICE: i32 = 15;
+
+/// Lowers the calling thread's scheduling priority by `increment` (on Linux `nice(2)` applies
+/// to the calling thread only).
+pub(super) fn lower_priority(increment: i32) {
+    // SAFETY: nice(2) has no memory effects; a failure leaves the priority as it was.
+    unsafe {
+        libc::nice(increment);
+    }
+}
+
+/// The two pools.
+pub(crate) struct Pools {
+    /// Batches of predictions.
+    pub(crate) batch: rayon::ThreadPool,
+    /// Success probabilities.
+    pub(crate) probability: rayon::ThreadPool,
+}
+
+impl Pools {
+    /// Pools of one thread per core each.
+    pub(super) fn new() -> Result<Arc<Pools>, DaemonError> {
+        let threads = std::thread::available_parallelism().map_or(2, |n| n.get());
+        let build = |name: &'static str, nice: i32| {
+            rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .thread_name(move |i| format!("latticedb-{name}-{i}"))
+                .start_handler(move |_| {
+                    if nice > 0 {
+                        lower_priority(nice)
+                    }
+                })
+                .build()
+                .map_err(|e| DaemonError::System {
+                    context: "starting a compute pool",
+                    source: std::io::Error::other(e),
+                })
+        };
+        Ok(Arc::new(Pools {
+            batch: build("batch", BATCH_NICE)?,
+            probability: build("probability", PROBABILITY_NICE)?,
+        }))
+    }
+}
