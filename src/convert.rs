@@ -300,10 +300,16 @@ pub fn integrate_status(e: &IntegrateError) -> wire::Status {
 }
 
 /// The wire answer for one prediction (`e_y`: its M outputs).
-pub fn predict_response(p: &Prediction, e_y: &[f64], generation: u64) -> wire::PredictResponse {
+pub fn predict_response(
+    p: &Prediction,
+    e_y: &[f64],
+    generation: u64,
+    verdict: Verdict,
+) -> wire::PredictResponse {
     let mut r = wire::PredictResponse::error(wire::Status::Ok, generation);
     r.known = (p.status == PredictionStatus::Ok) as u32;
-    r.success = p.success as u32;
+    r.verdict = verdict_code(verdict);
+    r.success = p.verdict(verdict) as u32;
     r.success_boundary = p.success_boundary as u32;
     r.success_conservative = p.success_conservative as u32;
     r.success_optimistic = p.success_optimistic as u32;

@@ -68,11 +68,11 @@ pub fn requests(loaded: &Loaded, bytes: &[u8]) {
     let db = &loaded.db;
     let info = answers::info(db, &read::<wire::InfoRequest>(bytes));
     known(info.header.status);
-    let predict = answers::predict(db, &read::<wire::PredictRequest>(bytes));
+    let predict = answers::predict(loaded, &read::<wire::PredictRequest>(bytes));
     known(predict.header.status);
     let batch: wire::BatchRequest = read(bytes);
     let mut out = Vec::new();
-    answers::batch(db, &batch, 65_536, &mut out);
+    answers::batch(loaded, &batch, 65_536, &mut out);
     let count = batch.count as usize;
     if out.len() == 1 && out[0].header.status != 0 {
         known(out[0].header.status);

@@ -127,6 +127,8 @@ fn every_request_handler_holds_against_arbitrary_and_forged_requests() {
     let mut predict = wire::PredictRequest {
         layout_version: wire::LAYOUT_VERSION,
         dims: 3,
+        verdict: wire::verdict::CAUTIOUS,
+        reserved: 0,
         error: [0.0; wire::MAX_DIMS],
     };
     predict.error[..3].copy_from_slice(&[0.2, -0.1, 0.3]);

@@ -134,6 +134,8 @@ impl FloorClient {
         c.call(&wire::PredictRequest {
             layout_version: wire::LAYOUT_VERSION,
             dims: 0,
+            verdict: wire::verdict::CAUTIOUS,
+            reserved: 0,
             error: [0.0; wire::MAX_DIMS],
         })?;
         Ok(c)

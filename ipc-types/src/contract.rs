@@ -245,6 +245,29 @@ const PROTOCOL: &[Rule] = &[
                `MAX_ACTIVE_REQUESTS` (`daemon_defaults`) requests in flight per service.",
     },
     Rule {
+        name: "waiting",
+        rule: "There is no response event: a client polls its pending response (iceoryx2's \
+               `receive` on it) until the response arrives. Polling without pause takes a core \
+               from the daemon on a small machine: spin for about 10 microseconds, then yield \
+               the core between polls, and after a few milliseconds sleep between polls for a \
+               sixteenth of the time waited so far (20 microseconds to 1 millisecond).",
+    },
+    Rule {
+        name: "ready",
+        rule: "A starting daemon creates each database's doorbells and its predict, batch, \
+               probability and probability-empirical services first and its `info` service \
+               last, once all the others exist: a client that finds `info` finds everything. \
+               Open `info` first; while it does not exist, no daemon serves the database (retry \
+               with a backoff, up to the client's timeout).",
+    },
+    Rule {
+        name: "daemon node",
+        rule: "The daemon's serving ports belong to nodes named `DAEMON_NODE_NAME` \
+               (`latticedb-daemon`); one daemon serves a name at a time (a second one refuses \
+               to start). A client that waits long for an answer can tell a busy daemon from a \
+               gone one by whether a live node of the info service's servers still exists.",
+    },
+    Rule {
         name: "status",
         rule: "Read `header.status` first: 0 is an answer, any other value is a refusal (see the \
                `status` codes) and the other fields carry nothing (NaN and zeros). \
@@ -253,9 +276,31 @@ const PROTOCOL: &[Rule] = &[
     },
     Rule {
         name: "restart",
-        rule: "A daemon that is replaced (a restart, or a file swapped under it) answers with a \
-               new `header.generation`; a request left unanswered for a while (the clients use \
-               1.5 s) is sent again on freshly opened ports, once.",
+        rule: "`header.instance` names the daemon that answered (drawn at its start, never 0): \
+               a restart, even on the same file, answers with another. `header.generation` is \
+               the served file's generation: it changes when the file is replaced by another \
+               generation (a refinement step, a rebuilt file renamed over it), not on a \
+               restart. A request left unanswered for a while (the clients use 1.5 s) whose \
+               daemon is gone (no live node of its servers) is sent again on freshly opened \
+               ports, once.",
+    },
+    Rule {
+        name: "statuses",
+        rule: "What a request's content gives: wrong `dims` 1; a NaN or infinite error, mean, \
+               covariance or box corner 2; a covariance not symmetric positive definite 3; a \
+               criterion of unknown kind, with a NaN, infinite or crossed bound (lower > upper) \
+               or a non-positive semi-axis 4; zero or too many samples or errors 5; an unknown \
+               density, estimator or verdict code, or a density box with lower >= upper on \
+               some axis 6; another layout version 7.",
+    },
+    Rule {
+        name: "empirical chunks",
+        rule: "An empirical set larger than one request goes in chunks; chunk i of n_i samples \
+               answers the fraction p_i of them predicted successes (n_i p_i is a whole number). \
+               The set's probability is P = sum(n_i p_i) / N with N = sum n_i, and its standard \
+               error the binomial one of the whole set, sqrt(P (1 - P) / N); the conservative, \
+               optimistic and beyond-D fractions combine like P. Report the largest generation \
+               seen; chunks answered by different instances came from different daemons.",
     },
     Rule {
         name: "trust",

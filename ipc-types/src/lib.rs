@@ -32,7 +32,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 wire_constants! {
     /// Version of the layout of every type here; bumped on any change.
-    pub const LAYOUT_VERSION: u32 = 2;
+    pub const LAYOUT_VERSION: u32 = 3;
 
     /// Largest error dimension K a request can carry.
     pub const MAX_DIMS: usize = 8;
@@ -79,31 +79,37 @@ wire_status! {
 
 wire_struct! {
     /// The common head of every response.
-    #[type_name("latticedb/ResponseHeader/v2")]
+    #[type_name("latticedb/ResponseHeader/v3")]
     pub struct ResponseHeader {
         /// A [`Status`] code.
         pub status: u32,
         /// [`LAYOUT_VERSION`] of the daemon.
         pub layout_version: u32,
-        /// The generation of the database that answered (changes when the file is replaced).
+        /// The generation of the database file that answered: 1 for a fresh build, one more for
+        /// each refinement step written. It changes when the file is replaced by another
+        /// generation, not when a daemon restarts on the same file (see `instance`).
         pub generation: u64,
+        /// The answering daemon's instance: a number drawn when it starts, never 0. A different
+        /// value than before means another daemon answers (a restart).
+        pub instance: u64,
     }
 }
 
 impl ResponseHeader {
-    /// A header with `status`.
+    /// A header with `status`, of instance 0 (the daemon stamps its own before it sends).
     pub fn new(status: Status, generation: u64) -> Self {
         ResponseHeader {
             status: status as u32,
             layout_version: LAYOUT_VERSION,
             generation,
+            instance: 0,
         }
     }
 }
 
 wire_struct! {
     /// Ask for a database's description.
-    #[type_name("latticedb/InfoRequest/v2")]
+    #[type_name("latticedb/InfoRequest/v3")]
     pub struct InfoRequest {
         /// [`LAYOUT_VERSION`] of the client.
         pub layout_version: u32,
@@ -114,7 +120,7 @@ wire_struct! {
 
 wire_struct! {
     /// A database's description.
-    #[type_name("latticedb/InfoResponse/v2")]
+    #[type_name("latticedb/InfoResponse/v3")]
     pub struct InfoResponse {
         /// Status and generation.
         pub header: ResponseHeader,
@@ -178,7 +184,7 @@ wire_codes! {
 
 wire_struct! {
     /// A success criterion `S_Y` over the stored outcomes, inline in a request.
-    #[type_name("latticedb/Criterion/v2")]
+    #[type_name("latticedb/Criterion/v3")]
     pub struct Criterion {
         /// A [`criterion`] kind code.
         pub kind: u32,
@@ -209,12 +215,16 @@ impl Criterion {
 
 wire_struct! {
     /// Predict the outcome of one input error.
-    #[type_name("latticedb/PredictRequest/v2")]
+    #[type_name("latticedb/PredictRequest/v3")]
     pub struct PredictRequest {
         /// [`LAYOUT_VERSION`] of the client.
         pub layout_version: u32,
         /// Number of error coordinates given (must equal the database's K).
         pub dims: u32,
+        /// The [`verdict`] code `success` answers (0, [`verdict::CAUTIOUS`], the default).
+        pub verdict: u32,
+        /// Zero.
+        pub reserved: u32,
         /// The input error, physical units (first `dims` used).
         pub error: [f64; MAX_DIMS],
     }
@@ -222,14 +232,18 @@ wire_struct! {
 
 wire_struct! {
     /// The prediction for one input error.
-    #[type_name("latticedb/PredictResponse/v2")]
+    #[type_name("latticedb/PredictResponse/v3")]
     pub struct PredictResponse {
         /// Status and generation.
         pub header: ResponseHeader,
         /// 1: inside the sampled ball; 0: beyond D ("unknown": only the radius and the
         /// boundaries are meaningful, every verdict is 0).
         pub known: u32,
-        /// 1 if the default verdict (the cautious verdict, [`verdict::CAUTIOUS`]) is success.
+        /// The [`verdict`] code `success` answers: the request's.
+        pub verdict: u32,
+        /// Zero.
+        pub reserved: u32,
+        /// 1 if the requested verdict (`verdict`) is success.
         pub success: u32,
         /// 1 if the paper's conservative polyhedral verdict holds.
         pub success_conservative: u32,
@@ -249,11 +263,11 @@ wire_struct! {
         pub success_interpolated: f64,
         /// Scaled radius of the input error, lattice units.
         pub radius_lattice_units: f64,
-        /// Where the default verdict changes along the input's direction, nearest to its radius,
-        /// lattice units.
+        /// Where the cautious verdict ([`verdict::CAUTIOUS`], whatever `verdict` asks) changes
+        /// along the input's direction, nearest to its radius, lattice units.
         pub boundary_radius_lattice_units: f64,
-        /// Signed distance to that boundary, lattice units (positive where the verdict is
-        /// success).
+        /// Signed distance to that boundary, lattice units (positive where the cautious verdict
+        /// is success).
         pub margin_lattice_units: f64,
         /// Where the unbiased boundary verdict changes along the input's direction, nearest to its
         /// radius, lattice units.
@@ -271,6 +285,8 @@ impl PredictResponse {
         PredictResponse {
             header: ResponseHeader::new(status, generation),
             known: 0,
+            verdict: 0,
+            reserved: 0,
             success: 0,
             success_conservative: 0,
             success_optimistic: 0,
@@ -335,7 +351,7 @@ wire_codes! {
 
 wire_struct! {
     /// Success probability (paper eq. 5) for an error density and a success criterion.
-    #[type_name("latticedb/ProbabilityRequest/v2")]
+    #[type_name("latticedb/ProbabilityRequest/v3")]
     pub struct ProbabilityRequest {
         /// [`LAYOUT_VERSION`] of the client.
         pub layout_version: u32,
@@ -368,7 +384,7 @@ wire_struct! {
     /// Predict the outcomes of up to [`BATCH_CAPACITY`] input errors in one round trip; the response
     /// is a slice of `count` [`PredictResponse`]s in the same order (a single element carrying the
     /// status when the request as a whole is refused).
-    #[type_name("latticedb/BatchRequest/v2")]
+    #[type_name("latticedb/BatchRequest/v3")]
     pub struct BatchRequest {
         /// [`LAYOUT_VERSION`] of the client.
         pub layout_version: u32,
@@ -385,7 +401,7 @@ wire_struct! {
     /// chunk's samples predicted successful (samples beyond the sampled radius D are reported in
     /// `mass_beyond`, never counted as successes), over `samples` samples: the answers of several
     /// chunks combine by weighting with their sample counts.
-    #[type_name("latticedb/EmpiricalRequest/v2")]
+    #[type_name("latticedb/EmpiricalRequest/v3")]
     pub struct EmpiricalRequest {
         /// [`LAYOUT_VERSION`] of the client.
         pub layout_version: u32,
@@ -404,7 +420,7 @@ wire_struct! {
 
 wire_struct! {
     /// A success probability.
-    #[type_name("latticedb/ProbabilityResponse/v2")]
+    #[type_name("latticedb/ProbabilityResponse/v3")]
     pub struct ProbabilityResponse {
         /// Status and generation.
         pub header: ResponseHeader,

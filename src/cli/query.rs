@@ -3,12 +3,12 @@
 use anyhow::{bail, Result};
 use latticedb::criterion::SuccessTable;
 use latticedb::db::{self, Database};
-use latticedb::predict::{Predictor, Status};
+use latticedb::predict::{Predictor, Status, Verdict};
 use serde_json::json;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use super::probability::parse_criterion;
+use super::probability::{parse_criterion, VerdictArg};
 use super::serve::is_database_name;
 use super::{database_name, print_report};
 
@@ -55,6 +55,9 @@ pub(crate) struct QueryArgs {
     /// Judge by this success criterion (JSON or @FILE; see `probability --help`).
     #[arg(long)]
     pub(crate) criterion: Option<String>,
+    /// The verdict `success` answers (the other verdicts are reported beside it).
+    #[arg(long, value_enum, default_value = "cautious")]
+    pub(crate) verdict: VerdictArg,
     /// For a served database: ask this many times and report round-trip latency percentiles
     /// (a first look; `bench/` measures systematically).
     #[arg(long, default_value_t = 1)]
@@ -149,12 +152,22 @@ pub(crate) fn query_command(args: &QueryArgs) -> Result<()> {
         }
         None => base,
     };
+    let verdict = args.verdict.verdict();
+    // The smooth verdict needs its model, fitted over every ray of this database (or of the
+    // criterion's table): once per command.
+    let model = (verdict == Verdict::Smooth)
+        .then(|| predictor.fit_smooth())
+        .transpose()?;
+    let predictor = match &model {
+        Some(model) => predictor.with_smooth(model),
+        None => predictor,
+    };
     if let Some(path) = &args.errors {
-        return query_many(&predictor, database.generation(), path, args.csv);
+        return query_many(&predictor, database.generation(), path, args.csv, verdict);
     }
     let (p, e_y) = predictor.predict(&args.error)?;
     print_report(
-        &report(&Answer::local(&p, &e_y, database.generation())),
+        &report(&Answer::local(&p, &e_y, database.generation(), verdict)),
         args.json,
     )
 }
@@ -205,6 +218,7 @@ fn query_many(
     generation: u64,
     path: &std::path::Path,
     csv: bool,
+    verdict: Verdict,
 ) -> Result<()> {
     use std::io::Write;
     let input: Box<dyn Iterator<Item = _>> = if path.as_os_str() == "-" {
@@ -254,7 +268,7 @@ fn query_many(
             let mut row = format!(
                 "{},{},{},{},{},{},{},{}",
                 if known { "ok" } else { "unknown" },
-                b(p.success),
+                b(p.verdict(verdict)),
                 b(p.success_boundary),
                 u8::from(p.success_conservative),
                 b(p.success_optimistic),
@@ -270,7 +284,7 @@ fn query_many(
             }
             row
         } else {
-            report(&Answer::local(&p, &e_y, generation)).to_string()
+            report(&Answer::local(&p, &e_y, generation, verdict)).to_string()
         };
         writeln!(out, "{text}")?;
     }
@@ -281,6 +295,7 @@ fn query_many(
 /// One answer, from a file or a daemon, as the report prints it.
 struct Answer<'a> {
     known: bool,
+    verdict: Verdict,
     success: bool,
     success_boundary: bool,
     success_conservative: bool,
@@ -300,10 +315,16 @@ struct Answer<'a> {
 /// outputs are null when the error lies beyond the sampled radius.
 impl<'a> Answer<'a> {
     /// The answer of a prediction made in this process.
-    fn local(p: &latticedb::predict::Prediction, e_y: &'a [f64], generation: u64) -> Answer<'a> {
+    fn local(
+        p: &latticedb::predict::Prediction,
+        e_y: &'a [f64],
+        generation: u64,
+        verdict: Verdict,
+    ) -> Answer<'a> {
         Answer {
             known: p.status == Status::Ok,
-            success: p.success,
+            verdict,
+            success: p.verdict(verdict),
             success_boundary: p.success_boundary,
             success_conservative: p.success_conservative,
             success_optimistic: p.success_optimistic,
@@ -324,7 +345,7 @@ fn report(a: &Answer<'_>) -> serde_json::Value {
     let known = |v: serde_json::Value| if a.known { v } else { json!(null) };
     json!({
         "status": if a.known { "ok" } else { "unknown" },
-        "verdict": latticedb::predict::DEFAULT_VERDICT.name(),
+        "verdict": a.verdict.name(),
         "success": known(json!(a.success)),
         "success_boundary": known(json!(a.success_boundary)),
         "success_conservative": a.success_conservative,
@@ -351,13 +372,14 @@ pub(crate) fn query_served(name: &str, args: &QueryArgs) -> Result<()> {
         );
     }
     let client = latticedb_client::Client::connect_with_timeout(name, args.timeout)?;
-    let mut p = client.predict(&args.error)?;
+    let verdict = latticedb::convert::verdict_code(args.verdict.verdict());
+    let mut p = client.predict_with(&args.error, verdict)?;
     let mut latency = serde_json::Value::Null;
     if args.repeat > 1 {
         let mut round_trips_ns: Vec<u64> = Vec::with_capacity(args.repeat as usize);
         for _ in 0..args.repeat {
             let started = Instant::now();
-            p = client.predict(&args.error)?;
+            p = client.predict_with(&args.error, verdict)?;
             round_trips_ns.push(started.elapsed().as_nanos() as u64);
         }
         round_trips_ns.sort_unstable();
@@ -375,6 +397,7 @@ pub(crate) fn query_served(name: &str, args: &QueryArgs) -> Result<()> {
     }
     let mut out = report(&Answer {
         known: p.known,
+        verdict: latticedb::convert::verdict_from_code(p.verdict).unwrap_or_default(),
         success: p.success,
         success_boundary: p.success_boundary,
         success_conservative: p.success_conservative,

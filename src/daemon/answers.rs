@@ -18,7 +18,7 @@ use crate::db::Database;
 use crate::integrate;
 use crate::predict::{PredictError, Prediction, Predictor, Verdict};
 use crate::smooth::SmoothBoundary;
-use std::sync::{Arc, OnceLock};
+use std::sync::Arc;
 
 /// A database as currently served, with its criterion cache.
 pub struct Loaded {
@@ -26,9 +26,11 @@ pub struct Loaded {
     pub db: Database,
     /// Success tables of the criteria asked for.
     pub criteria: CriterionCache,
-    /// The smooth boundary model of the recorded criterion, fitted on first use (about 0.1 s
-    /// in 6D/1004, seconds for a refined lattice of several thousand directions).
-    smooth: OnceLock<Option<SmoothBoundary>>,
+    /// The smooth boundary model of the recorded criterion, fitted when the database is loaded
+    /// (about 0.1 s in 6D/1004, seconds for a refined lattice of several thousand directions),
+    /// so that no prediction asking for the smooth verdict waits for it. `None` if it cannot be
+    /// fitted.
+    smooth: Option<SmoothBoundary>,
     /// The smooth models of user criteria (at most [`SMOOTH_MODELS`]), so a repeated request
     /// does not refit.
     smooth_by_criterion: CriterionCache<SmoothBoundary>,
@@ -41,10 +43,11 @@ const SMOOTH_MODELS: usize = 16;
 impl Loaded {
     /// A database with an empty cache (at most 64 criteria).
     pub fn new(db: Database) -> Loaded {
+        let smooth = Predictor::new(&db).fit_smooth().ok();
         Loaded {
             db,
             criteria: CriterionCache::new(64),
-            smooth: OnceLock::new(),
+            smooth,
             smooth_by_criterion: CriterionCache::new(SMOOTH_MODELS),
         }
     }
@@ -63,9 +66,17 @@ impl Loaded {
     /// The recorded criterion's smooth model (`None` if it cannot be fitted: integration then
     /// reports the error).
     fn smooth(&self) -> Option<&SmoothBoundary> {
-        self.smooth
-            .get_or_init(|| Predictor::new(&self.db).fit_smooth().ok())
-            .as_ref()
+        self.smooth.as_ref()
+    }
+
+    /// A predictor of the recorded criterion for `verdict`: with the smooth model attached
+    /// when `verdict` is the smooth one (`None` if that model could not be fitted).
+    fn predictor_for(&self, verdict: Verdict) -> Option<Predictor<'_>> {
+        let base = Predictor::new(&self.db);
+        match verdict {
+            Verdict::Smooth => self.smooth().map(|model| base.with_smooth(model)),
+            _ => Some(base),
+        }
     }
 }
 
@@ -79,7 +90,8 @@ pub fn info(db: &Database, request: &wire::InfoRequest) -> wire::InfoResponse {
 }
 
 /// `predict` (no allocation).
-pub fn predict(db: &Database, request: &wire::PredictRequest) -> wire::PredictResponse {
+pub fn predict(loaded: &Loaded, request: &wire::PredictRequest) -> wire::PredictResponse {
+    let db = &loaded.db;
     let generation = db.generation();
     let error = |status| wire::PredictResponse::error(status, generation);
     if request.layout_version != wire::LAYOUT_VERSION {
@@ -90,10 +102,16 @@ pub fn predict(db: &Database, request: &wire::PredictRequest) -> wire::PredictRe
     if request.dims as usize != k || m > wire::MAX_OUTPUTS {
         return error(wire::Status::BadDimension);
     }
-    let predictor = Predictor::new(db);
+    let Some(verdict) = crate::convert::verdict_from_code(request.verdict) else {
+        return error(wire::Status::BadRequest);
+    };
+    let Some(predictor) = loaded.predictor_for(verdict) else {
+        warn!("the smooth verdict was asked of a database whose smooth model cannot be fitted");
+        return error(wire::Status::Internal);
+    };
     let mut e_y = [0.0; wire::MAX_OUTPUTS];
     let answer = predictor.predict_into(&request.error[..k], &mut e_y[..m]);
-    response(&answer, &e_y[..m], generation)
+    response(&answer, &e_y[..m], generation, verdict)
 }
 
 /// Batches at least this long are predicted on the rayon pool (in chunks of this size): below
@@ -105,13 +123,13 @@ pub(super) const PARALLEL_BATCH: usize = 128;
 /// with one element carrying [`wire::Status::OverLimit`]; a wrong layout with one carrying
 /// [`wire::Status::BadLayout`].
 pub fn batch(
-    db: &Database,
+    loaded: &Loaded,
     request: &wire::BatchRequest,
     max_batch: usize,
     out: &mut Vec<wire::PredictResponse>,
 ) {
     out.clear();
-    let generation = db.generation();
+    let generation = loaded.db.generation();
     if request.layout_version != wire::LAYOUT_VERSION {
         out.push(wire::PredictResponse::error(
             wire::Status::BadLayout,
@@ -133,11 +151,11 @@ pub fn batch(
         wire::PredictResponse::error(wire::Status::Ok, generation),
     );
     if count < PARALLEL_BATCH {
-        predict_many(db, requests, out);
+        predict_many(loaded, requests, out);
     } else {
         out.par_chunks_mut(PARALLEL_BATCH)
             .zip(requests.par_chunks(PARALLEL_BATCH))
-            .for_each(|(slots, requests)| predict_many(db, requests, slots));
+            .for_each(|(slots, requests)| predict_many(loaded, requests, slots));
     }
 }
 
@@ -145,10 +163,11 @@ pub fn batch(
 /// [`Predictor::predict_group`] (the same answers as [`predict`], their cell searches
 /// interleaved); a request with a wrong layout or dimension gets its error status.
 fn predict_many(
-    db: &Database,
+    loaded: &Loaded,
     requests: &[wire::PredictRequest],
     slots: &mut [wire::PredictResponse],
 ) {
+    let db = &loaded.db;
     let generation = db.generation();
     let (k, m) = (db.dims(), db.output_dims());
     if m > wire::MAX_OUTPUTS {
@@ -158,7 +177,23 @@ fn predict_many(
         ));
         return;
     }
-    let predictor = Predictor::new(db);
+    // The smooth model only where a request of the chunk asks for it (it costs a sum over
+    // every direction per answer).
+    let any_smooth = requests.iter().any(|r| r.verdict == wire::verdict::SMOOTH);
+    let predictor = match loaded.predictor_for(if any_smooth {
+        Verdict::Smooth
+    } else {
+        Verdict::Cautious
+    }) {
+        Some(p) => p,
+        None => {
+            slots.fill(wire::PredictResponse::error(
+                wire::Status::Internal,
+                generation,
+            ));
+            return;
+        }
+    };
     let mut errors = [[0.0f64; wire::MAX_DIMS]; GROUP];
     let mut e_y = [0.0f64; GROUP * wire::MAX_OUTPUTS];
     let mut answers: [Result<Prediction, PredictError>; GROUP] =
@@ -166,22 +201,27 @@ fn predict_many(
     for (requests, slots) in requests.chunks(GROUP).zip(slots.chunks_mut(GROUP)) {
         // Requests that pass the checks `predict` makes go into the group; the rest are
         // answered with their status and left out.
-        let mut members = [0usize; GROUP];
+        let mut members = [(0usize, Verdict::Cautious); GROUP];
         let mut n = 0;
         for (i, r) in requests.iter().enumerate() {
-            if r.layout_version != wire::LAYOUT_VERSION {
-                slots[i] = wire::PredictResponse::error(wire::Status::BadLayout, generation);
+            let verdict = crate::convert::verdict_from_code(r.verdict);
+            let status = if r.layout_version != wire::LAYOUT_VERSION {
+                wire::Status::BadLayout
             } else if r.dims as usize != k {
-                slots[i] = wire::PredictResponse::error(wire::Status::BadDimension, generation);
+                wire::Status::BadDimension
+            } else if verdict.is_none() {
+                wire::Status::BadRequest
             } else {
                 errors[n] = r.error;
-                members[n] = i;
+                members[n] = (i, verdict.unwrap_or_default());
                 n += 1;
-            }
+                continue;
+            };
+            slots[i] = wire::PredictResponse::error(status, generation);
         }
         predictor.predict_group(&errors[..n], &mut e_y[..n * m], &mut answers[..n]);
-        for (q, &i) in members[..n].iter().enumerate() {
-            slots[i] = response(&answers[q], &e_y[q * m..(q + 1) * m], generation);
+        for (q, &(i, verdict)) in members[..n].iter().enumerate() {
+            slots[i] = response(&answers[q], &e_y[q * m..(q + 1) * m], generation, verdict);
         }
     }
 }
@@ -191,10 +231,11 @@ fn response(
     answer: &Result<Prediction, PredictError>,
     e_y: &[f64],
     generation: u64,
+    verdict: Verdict,
 ) -> wire::PredictResponse {
     let error = |status| wire::PredictResponse::error(status, generation);
     match answer {
-        Ok(p) => crate::convert::predict_response(p, e_y, generation),
+        Ok(p) => crate::convert::predict_response(p, e_y, generation, verdict),
         Err(PredictError::NonFinite { .. } | PredictError::TooLarge) => {
             error(wire::Status::NonFinite)
         }
@@ -343,6 +384,8 @@ mod tests {
         let mut r = wire::PredictRequest {
             layout_version: wire::LAYOUT_VERSION,
             dims: 3,
+            verdict: wire::verdict::CAUTIOUS,
+            reserved: 0,
             error: [0.0; wire::MAX_DIMS],
         };
         r.error[..3].copy_from_slice(&error);
@@ -352,17 +395,16 @@ mod tests {
     #[test]
     fn a_batch_answers_exactly_its_count_and_refuses_counts_beyond_its_capacity() {
         let (_dir, loaded) = star();
-        let db = &loaded.db;
         let mut request = wire::BatchRequest {
             layout_version: wire::LAYOUT_VERSION,
             count: 0,
             requests: [predict_request([0.1, 0.2, -0.3]); wire::BATCH_CAPACITY],
         };
-        let single = predict(db, &request.requests[0]);
+        let single = predict(&loaded, &request.requests[0]);
         let mut out = Vec::new();
         for count in [1, 7, wire::BATCH_CAPACITY] {
             request.count = count as u32;
-            batch(db, &request, 65_536, &mut out);
+            batch(&loaded, &request, 65_536, &mut out);
             assert_eq!(out.len(), count);
             // NaN fields (the unused outputs) compare unequal: compare what they print.
             assert!(out
@@ -371,17 +413,64 @@ mod tests {
         }
         for forged in [0, wire::BATCH_CAPACITY as u32 + 1, u32::MAX] {
             request.count = forged;
-            batch(db, &request, 65_536, &mut out);
+            batch(&loaded, &request, 65_536, &mut out);
             assert_eq!(out.len(), 1);
             assert_eq!(out[0].header.status, wire::Status::OverLimit as u32);
         }
         // The daemon's own limit below the capacity holds too.
         request.count = 8;
-        batch(db, &request, 4, &mut out);
+        batch(&loaded, &request, 4, &mut out);
         assert_eq!(out[0].header.status, wire::Status::OverLimit as u32);
         request.layout_version = 99;
-        batch(db, &request, 65_536, &mut out);
+        batch(&loaded, &request, 65_536, &mut out);
         assert_eq!(out[0].header.status, wire::Status::BadLayout as u32);
+    }
+
+    #[test]
+    fn each_request_answers_its_verdict_as_the_library_does_alone_or_in_a_batch() {
+        let (_dir, loaded) = star();
+        let model = Predictor::new(&loaded.db).fit_smooth().unwrap();
+        let library = Predictor::new(&loaded.db).with_smooth(&model);
+        let errors = [
+            [0.1, 0.2, -0.3],
+            [0.5, -0.4, 0.2],
+            [0.0, 0.9, 0.1],
+            [0.7, 0.7, 0.0],
+        ];
+        let mut request = wire::BatchRequest {
+            layout_version: wire::LAYOUT_VERSION,
+            count: 0,
+            requests: [predict_request([0.0; 3]); wire::BATCH_CAPACITY],
+        };
+        let mut out = Vec::new();
+        for verdict in Verdict::ALL {
+            let code = crate::convert::verdict_code(verdict);
+            for (i, e) in errors.iter().enumerate() {
+                let mut r = predict_request(*e);
+                r.verdict = code;
+                request.requests[i] = r;
+                let single = predict(&loaded, &r);
+                let (p, _) = library.predict(e).unwrap();
+                assert_eq!(single.verdict, code);
+                assert_eq!(
+                    single.success == 1,
+                    p.verdict(verdict),
+                    "{verdict:?} at {e:?}"
+                );
+            }
+            request.count = errors.len() as u32;
+            batch(&loaded, &request, 65_536, &mut out);
+            for (i, answer) in out.iter().enumerate() {
+                let single = predict(&loaded, &request.requests[i]);
+                assert_eq!(format!("{answer:?}"), format!("{single:?}"));
+            }
+        }
+        let mut unknown = predict_request(errors[0]);
+        unknown.verdict = 99;
+        assert_eq!(
+            predict(&loaded, &unknown).header.status,
+            wire::Status::BadRequest as u32
+        );
     }
 
     #[test]
@@ -463,17 +552,16 @@ mod tests {
     #[test]
     fn forged_predict_and_probability_fields_get_their_status() {
         let (_dir, loaded) = star();
-        let db = &loaded.db;
         let mut r = predict_request([0.1, 0.0, 0.0]);
         r.dims = 9;
         assert_eq!(
-            predict(db, &r).header.status,
+            predict(&loaded, &r).header.status,
             wire::Status::BadDimension as u32
         );
         r.dims = 3;
         r.error[2] = f64::INFINITY;
         assert_eq!(
-            predict(db, &r).header.status,
+            predict(&loaded, &r).header.status,
             wire::Status::NonFinite as u32
         );
         let q = gaussian_request(wire::verdict::BOUNDARY, 0.25);

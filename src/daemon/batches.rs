@@ -103,13 +103,13 @@ impl Batches {
         let mut buffer = self.spare.pop().unwrap_or_default();
         let (done, answers) = sync_channel(1);
         if (request.payload().count as usize) < answers::PARALLEL_BATCH {
-            answers::batch(&loaded.db, request.payload(), max_batch, &mut buffer);
+            answers::batch(&loaded, request.payload(), max_batch, &mut buffer);
             let _ = done.send(buffer);
         } else {
             let payload = Box::new(*request.payload());
             let wake = Arc::clone(&self.wake);
             self.pools.batch.spawn(move || {
-                answers::batch(&loaded.db, &payload, max_batch, &mut buffer);
+                answers::batch(&loaded, &payload, max_batch, &mut buffer);
                 let _ = done.send(buffer);
                 let _ = wake.lock().map(|w| w.try_send(&[1]));
             });
@@ -138,6 +138,10 @@ impl Batches {
                 }
             };
             let Pending { request, .. } = self.pending.swap_remove(i);
+            let mut answers = answers;
+            for a in answers.iter_mut() {
+                a.header.instance = self.served.instance;
+            }
             let delivered = request
                 .loan_slice_uninit(answers.len())
                 .map_err(|e| format!("{e:?}"))

@@ -203,6 +203,8 @@ pub(crate) struct Served {
     current: RwLock<Arc<Loaded>>,
     /// The name's claim, held while the daemon runs (see [`claim`]).
     _claim: std::fs::File,
+    /// This daemon's instance, in every response header (drawn at start, never 0).
+    pub(crate) instance: u64,
 }
 
 /// Claims `name` for this daemon, so that a second daemon of the same name refuses to start
@@ -331,6 +333,8 @@ fn open_served(files: &[PathBuf]) -> Result<(Vec<Arc<Served>>, Vec<Stamp>), Daem
     }
     let mut served = Vec::new();
     let mut stamps = Vec::new();
+    // Any value but 0; another at each start, so that clients can tell a restart.
+    let instance = rand::random::<u64>().max(1);
     for path in files {
         let name = database_name(path);
         if served.iter().any(|s: &Arc<Served>| s.name == name) {
@@ -345,6 +349,7 @@ fn open_served(files: &[PathBuf]) -> Result<(Vec<Arc<Served>>, Vec<Stamp>), Daem
             path: path.clone(),
             current: RwLock::new(Arc::new(Loaded::new(db))),
             _claim: claimed,
+            instance,
         }));
     }
     Ok((served, stamps))
@@ -364,13 +369,17 @@ fn start_serving(
     pools: &Arc<pools::Pools>,
     stop: &Arc<AtomicBool>,
 ) -> Result<Vec<ServingThread>, DaemonError> {
-    let ready = Arc::new(std::sync::Barrier::new(3));
+    let roles = [Role::Cheap, Role::Probability];
+    let startup = Arc::new(ports::Startup {
+        created: ports::Gate::new(roles.len()),
+        ready: ports::Gate::new(roles.len() + 1),
+    });
     let mut threads = Vec::new();
-    for role in [Role::Cheap, Role::Probability] {
-        let (served, stop, ready, config, pools) = (
+    for role in roles {
+        let (served, stop, startup, config, pools) = (
             served.to_vec(),
             Arc::clone(stop),
-            Arc::clone(&ready),
+            Arc::clone(&startup),
             config.clone(),
             Arc::clone(pools),
         );
@@ -378,9 +387,9 @@ fn start_serving(
             std::thread::Builder::new()
                 .name(format!("latticedb-{role:?}").to_lowercase())
                 .spawn(move || {
-                    let result = ports::serve_role(role, &served, &config, &pools, &stop, &ready);
+                    let result = ports::serve_role(role, &served, &config, &pools, &stop, &startup);
                     if let Err(e) = &result {
-                        // Do not leave the main thread waiting on the barrier.
+                        // Do not leave the other threads waiting at start-up.
                         stop.store(true, Ordering::SeqCst);
                         warn!("{role:?} thread failed: {e}");
                     }
@@ -392,12 +401,7 @@ fn start_serving(
                 })?,
         );
     }
-    // A thread that failed before the barrier sets `stop`; poll instead of blocking forever.
-    let barrier_wait = std::thread::spawn(move || ready.wait());
-    while !barrier_wait.is_finished() && !stop.load(Ordering::SeqCst) {
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    if !stop.load(Ordering::SeqCst) {
+    if startup.ready.pass(stop) {
         info!(databases = served.len(), "ready");
     }
     Ok(threads)

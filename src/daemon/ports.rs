@@ -2,8 +2,9 @@
 //! doorbells, one serving thread per role, and the wait loop. Answers come from [`answers`];
 //! this module only moves requests and responses.
 
+use std::sync::atomic::AtomicUsize;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{Arc, Barrier, Mutex};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
@@ -125,8 +126,10 @@ impl Handler {
 /// A database's info, predict and batch servers.
 struct Cheap {
     served: Arc<Served>,
-    info:
+    /// Opened last, once every other service of every database exists ([`Self::open_info`]).
+    info: Option<
         iceoryx2::port::server::Server<ipc::Service, wire::InfoRequest, (), wire::InfoResponse, ()>,
+    >,
     predict: iceoryx2::port::server::Server<
         ipc::Service,
         wire::PredictRequest,
@@ -147,15 +150,6 @@ impl Cheap {
     ) -> Result<Cheap, DaemonError> {
         let limits = &config.limits;
         let base = |kind: &str| wire::service_name(&s.name, kind);
-        let info = server!(
-            node,
-            base("info"),
-            limits,
-            wire::InfoRequest,
-            wire::InfoResponse
-        )
-        .create()
-        .map_err(ipc("info server"))?;
         let predict = server!(
             node,
             base("predict"),
@@ -178,21 +172,39 @@ impl Cheap {
         .map_err(ipc("batch server"))?;
         Ok(Cheap {
             served: Arc::clone(s),
-            info,
+            info: None,
             predict,
             batches: Batches::new(s, batch, limits.max_batch, pools, wake),
         })
     }
 
+    /// Opens the info service: the one a client opens first, so it is the last to appear.
+    fn open_info(
+        &mut self,
+        node: &Node<ipc::Service>,
+        config: &DaemonConfig,
+    ) -> Result<(), DaemonError> {
+        let limits = &config.limits;
+        let name = wire::service_name(&self.served.name, "info");
+        self.info = Some(
+            server!(node, name, limits, wire::InfoRequest, wire::InfoResponse)
+                .create()
+                .map_err(ipc("info server"))?,
+        );
+        Ok(())
+    }
+
     fn handle(&mut self, poll: Poll) -> Result<usize, DaemonError> {
         let mut handled = 0;
-        if poll == Poll::All {
+        if let (Poll::All, Some(info)) = (poll, &self.info) {
             for _ in 0..CHEAP_PER_ROUND {
-                let Some(request) = self.info.receive().map_err(ipc("info receive"))? else {
+                let Some(request) = info.receive().map_err(ipc("info receive"))? else {
                     break;
                 };
                 let loaded = self.served.get();
-                if let Err(e) = request.send_copy(answers::info(&loaded.db, request.payload())) {
+                let mut response = answers::info(&loaded.db, request.payload());
+                response.header.instance = self.served.instance;
+                if let Err(e) = request.send_copy(response) {
                     warn!("info response not delivered: {e:?}");
                 }
                 handled += 1;
@@ -203,7 +215,9 @@ impl Cheap {
                 break;
             };
             let loaded = self.served.get();
-            if let Err(e) = request.send_copy(answers::predict(&loaded.db, request.payload())) {
+            let mut response = answers::predict(&loaded, request.payload());
+            response.header.instance = self.served.instance;
+            if let Err(e) = request.send_copy(response) {
                 warn!("predict response not delivered: {e:?}");
             }
             handled += 1;
@@ -284,6 +298,8 @@ impl Probabilities {
                 .pools
                 .probability
                 .install(|| answers::probability(&loaded, payload, max_samples));
+            let mut response = response;
+            response.header.instance = self.served.instance;
             if let Err(e) = request.send_copy(response) {
                 warn!("probability response not delivered: {e:?}");
             }
@@ -303,6 +319,8 @@ impl Probabilities {
                 .pools
                 .probability
                 .install(|| answers::empirical(&loaded, payload));
+            let mut response = response;
+            response.header.instance = self.served.instance;
             if let Err(e) = request.send_copy(response) {
                 warn!("empirical probability response not delivered: {e:?}");
             }
@@ -312,15 +330,17 @@ impl Probabilities {
     }
 }
 
-/// Serves `role` for every database until `stop` is set; `ready` is passed once every service
-/// is open.
+/// Serves `role` for every database until `stop` is set. Every thread creates its services,
+/// then passes `startup.created`; the cheap thread then creates the info services (a client
+/// opens info first: it finds everything else already there), and every thread passes
+/// `startup.ready`.
 pub(super) fn serve_role(
     role: Role,
     served: &[Arc<Served>],
     config: &DaemonConfig,
     pools: &Arc<Pools>,
     stop: &AtomicBool,
-    ready: &Barrier,
+    startup: &Startup,
 ) -> Result<(), DaemonError> {
     let node_name = NodeName::new(wire::DAEMON_NODE_NAME).map_err(ipc("the node name"))?;
     let node = NodeBuilder::new()
@@ -366,7 +386,17 @@ pub(super) fn serve_role(
     let _woken_guard = waitset
         .attach_notification(&woken)
         .map_err(ipc("attaching the batch wake-up"))?;
-    ready.wait();
+    if !startup.created.pass(stop) {
+        return Ok(());
+    }
+    for h in handlers.iter_mut() {
+        if let Handler::Cheap(c) = h {
+            c.open_info(&node, config)?;
+        }
+    }
+    if !startup.ready.pass(stop) {
+        return Ok(());
+    }
     // Only the cheap thread spins: a probability request takes milliseconds, so a wake-up's
     // microseconds do not matter there, while a second spinning thread would take the core
     // the predict thread (or the client) needs on a small machine.
@@ -430,4 +460,40 @@ fn answer_until_stopped(
         }
     }
     Ok(())
+}
+
+/// A point every serving thread (and, for `ready`, the main thread) passes at start-up.
+pub(super) struct Startup {
+    /// Every thread has created its services (but info).
+    pub(super) created: Gate,
+    /// Every service exists: the daemon is ready.
+    pub(super) ready: Gate,
+}
+
+/// A barrier that gives up when the daemon stops (a thread that failed before it sets `stop`,
+/// and the others must not wait for it forever).
+pub(super) struct Gate {
+    arrived: AtomicUsize,
+    parties: usize,
+}
+
+impl Gate {
+    pub(super) fn new(parties: usize) -> Gate {
+        Gate {
+            arrived: AtomicUsize::new(0),
+            parties,
+        }
+    }
+
+    /// Arrives and waits for every party; false if `stop` was set first.
+    pub(super) fn pass(&self, stop: &AtomicBool) -> bool {
+        self.arrived.fetch_add(1, Ordering::SeqCst);
+        while self.arrived.load(Ordering::SeqCst) < self.parties {
+            if stop.load(Ordering::SeqCst) {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        true
+    }
 }

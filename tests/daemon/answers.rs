@@ -37,6 +37,36 @@ fn predictions_over_ipc_equal_in_process_ones_bit_for_bit() {
     daemon.terminate();
 }
 
+/// Every verdict asked per request, alone and in a batch, answers what the library's
+/// prediction says of that verdict (the smooth one with the model fitted here).
+#[test]
+fn each_verdict_asked_over_ipc_is_the_library_one() {
+    let daemon = Daemon::start("grasp-3d-42.ldb", "verdicts", &[]);
+    let db = daemon.database();
+    let client = daemon.connect();
+    let model = Predictor::new(&db).fit_smooth().unwrap();
+    let library = Predictor::new(&db).with_smooth(&model);
+    let errors = random_errors(&db, 300, 9);
+    let flat: Vec<f64> = errors.iter().flatten().copied().collect();
+    for verdict in latticedb::predict::Verdict::ALL {
+        let code = latticedb::convert::verdict_code(verdict);
+        let batch = client.predict_batch_with(&flat, code).unwrap();
+        for (e, in_batch) in errors.iter().zip(&batch) {
+            let (want, _) = library.predict(e).unwrap();
+            let single = client.predict_with(e, code).unwrap();
+            assert_eq!((single.verdict, in_batch.verdict), (code, code));
+            assert_eq!(
+                single.success,
+                want.verdict(verdict),
+                "{verdict:?} at {e:?}"
+            );
+            assert_eq!(in_batch.success, single.success, "{verdict:?} at {e:?}");
+        }
+    }
+    assert!(client.predict_with(&errors[0], 99).is_err());
+    daemon.terminate();
+}
+
 #[test]
 fn probabilities_over_ipc_equal_in_process_ones_bit_for_bit() {
     let daemon = Daemon::start("grasp-3d-42.ldb", "bitsp", &[]);

@@ -27,10 +27,17 @@ fn a_long_batch_rides_through_a_daemon_restart() {
             assert_answer(&db, e, p);
         }
     };
-    check(client.predict_batch(&flat).unwrap());
+    let first = client.predict_batch(&flat).unwrap();
+    check(first.clone());
     daemon.kill_hard();
     daemon.restart(&[]);
-    check(client.predict_batch(&flat).unwrap());
+    let again = client.predict_batch(&flat).unwrap();
+    // Another daemon on the same file: another instance, the same generation.
+    assert!(again
+        .iter()
+        .all(|p| p.instance != first[0].instance && p.instance != 0));
+    assert!(again.iter().all(|p| p.generation == first[0].generation));
+    check(again);
 
     daemon.kill_hard();
     let started = Instant::now();

@@ -195,6 +195,8 @@ fn forged_batch_counts_and_headers_get_a_status_while_other_clients_stay_bit_ide
         requests: [wire::PredictRequest {
             layout_version: wire::LAYOUT_VERSION,
             dims: 3,
+            verdict: wire::verdict::CAUTIOUS,
+            reserved: 0,
             error: [0.0; wire::MAX_DIMS],
         }; wire::BATCH_CAPACITY],
     });

@@ -163,6 +163,8 @@ fn wire_request(e: &[f64]) -> wire::PredictRequest {
     wire::PredictRequest {
         layout_version: wire::LAYOUT_VERSION,
         dims: e.len() as u32,
+        verdict: wire::verdict::CAUTIOUS,
+        reserved: 0,
         error,
     }
 }

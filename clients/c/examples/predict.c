@@ -1,5 +1,5 @@
 /* Predicts for the errors given on the command line and prints each answer, the floats as
- * hexadecimal (exact) and decimal:
+ * hexadecimal (exact), and its verdict by the smooth boundary model:
  *   predict NAME e1,e2,... [e1,e2,... ...]
  * (NAME: the database a latticedb daemon serves). Exit status 0 on success. */
 #include <stdio.h>
@@ -44,6 +44,10 @@ int main(int argc, char** argv) {
                p.success_conservative, p.cell, p.margin_lattice_units);
         for (unsigned j = 0; j < p.output_dims; j++) printf(" %a", p.e_y[j]);
         printf("\n");
+        /* The same error judged by the smooth verdict (a model over every ray). */
+        status = ldb_predict_verdict(client, error, dims, LDB_VERDICT_SMOOTH, &p);
+        if (status != LDB_OK) return fail(status);
+        printf("smooth %u verdict %u\n", p.success, p.verdict);
     }
     ldb_close(client);
     return 0;

@@ -158,6 +158,10 @@ typedef struct {
    * Generation of the database that answered.
    */
   uint64_t generation;
+  /**
+   * Instance of the daemon that answered (another after a restart).
+   */
+  uint64_t instance;
 } ldb_info;
 
 /**
@@ -169,7 +173,7 @@ typedef struct {
    */
   uint8_t known;
   /**
-   * The default verdict (cautious).
+   * The verdict asked for (`verdict`; cautious unless `ldb_predict_verdict` said otherwise).
    */
   uint8_t success;
   /**
@@ -197,6 +201,14 @@ typedef struct {
    */
   uint32_t cell;
   /**
+   * The verdict `success` answers (an `LDB_VERDICT_` code).
+   */
+  uint32_t verdict;
+  /**
+   * Zero.
+   */
+  uint32_t reserved;
+  /**
    * Success indicator interpolated at the corner radius, in [0, 1].
    */
   double success_interpolated;
@@ -205,11 +217,11 @@ typedef struct {
    */
   double radius_lattice_units;
   /**
-   * Where the default verdict changes along the error's direction, lattice units.
+   * Where the cautious verdict changes along the error's direction, lattice units.
    */
   double boundary_radius_lattice_units;
   /**
-   * Signed distance to it, lattice units (positive where the verdict is success).
+   * Signed distance to it, lattice units (positive where the cautious verdict is success).
    */
   double margin_lattice_units;
   /**
@@ -228,6 +240,10 @@ typedef struct {
    * Generation of the database that answered.
    */
   uint64_t generation;
+  /**
+   * Instance of the daemon that answered (another after a restart).
+   */
+  uint64_t instance;
 } ldb_prediction;
 
 /**
@@ -270,6 +286,10 @@ typedef struct {
    * Generation of the database that answered.
    */
   uint64_t generation;
+  /**
+   * Instance of the daemon that answered (another after a restart).
+   */
+  uint64_t instance;
 } ldb_probability;
 
 #ifdef __cplusplus
@@ -293,7 +313,8 @@ void ldb_close(ldb_client *client);
 int32_t ldb_describe(const ldb_client *client, ldb_info *out);
 
 /**
- * Predicts for one input error of `dims` coordinates (physical units). Does not allocate.
+ * Predicts the outcome of one input error of `dims` coordinates (physical units), `success`
+ * by the cautious verdict (the default).
  */
 int32_t ldb_predict(const ldb_client *client,
                     const double *error,
@@ -301,14 +322,34 @@ int32_t ldb_predict(const ldb_client *client,
                     ldb_prediction *out);
 
 /**
+ * `ldb_predict` with `success` by `verdict` (an `LDB_VERDICT_` code, `LDB_VERDICT_SMOOTH`
+ * among them).
+ */
+int32_t ldb_predict_verdict(const ldb_client *client,
+                            const double *error,
+                            uintptr_t dims,
+                            uint32_t verdict,
+                            ldb_prediction *out);
+
+/**
  * Predicts for `count` input errors of `dims` coordinates each (row-major, physical units),
- * writing `count` predictions to `out`.
+ * writing `count` predictions to `out`, `success` by the cautious verdict.
  */
 int32_t ldb_predict_batch(const ldb_client *client,
                           const double *errors,
                           uintptr_t count,
                           uintptr_t dims,
                           ldb_prediction *out);
+
+/**
+ * `ldb_predict_batch` with every `success` by `verdict` (an `LDB_VERDICT_` code).
+ */
+int32_t ldb_predict_batch_verdict(const ldb_client *client,
+                                  const double *errors,
+                                  uintptr_t count,
+                                  uintptr_t dims,
+                                  uint32_t verdict,
+                                  ldb_prediction *out);
 
 /**
  * The success probability for a Gaussian error density: `mean` (`dims` values) and covariance

@@ -77,24 +77,29 @@ public:
         return out;
     }
 
-    /// Predicts for one error of `dims` coordinates (physical units). Does not allocate.
-    Prediction predict(const double* error, std::size_t dims) const {
+    /// Predicts for one error of `dims` coordinates (physical units), `success` by `verdict`
+    /// (an `LDB_VERDICT_` code; the cautious verdict by default). Does not allocate.
+    Prediction predict(const double* error, std::size_t dims,
+                       uint32_t verdict = LDB_VERDICT_CAUTIOUS) const {
         Prediction out{};
-        detail::check(ldb_predict(handle_, error, dims, &out));
+        detail::check(ldb_predict_verdict(handle_, error, dims, verdict, &out));
         return out;
     }
 
     /// Predicts for a fixed-size error.
     template <std::size_t K>
-    Prediction predict(const std::array<double, K>& error) const {
-        return predict(error.data(), K);
+    Prediction predict(const std::array<double, K>& error,
+                       uint32_t verdict = LDB_VERDICT_CAUTIOUS) const {
+        return predict(error.data(), K, verdict);
     }
 
     /// Predicts for `count` errors of `dims` coordinates each (row-major).
     std::vector<Prediction> predict_batch(const double* errors, std::size_t count,
-                                          std::size_t dims) const {
+                                          std::size_t dims,
+                                          uint32_t verdict = LDB_VERDICT_CAUTIOUS) const {
         std::vector<Prediction> out(count);
-        detail::check(ldb_predict_batch(handle_, errors, count, dims, out.data()));
+        detail::check(
+            ldb_predict_batch_verdict(handle_, errors, count, dims, verdict, out.data()));
         return out;
     }
 

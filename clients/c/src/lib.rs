@@ -101,6 +101,8 @@ pub struct ldb_info {
     pub default_probability_verdict: u32,
     /// Generation of the database that answered.
     pub generation: u64,
+    /// Instance of the daemon that answered (another after a restart).
+    pub instance: u64,
 }
 
 /// One prediction.
@@ -109,7 +111,7 @@ pub struct ldb_info {
 pub struct ldb_prediction {
     /// 1 inside the sampled ball, 0 beyond it ("unknown": every verdict 0, the rest NaN).
     pub known: u8,
-    /// The default verdict (cautious).
+    /// The verdict asked for (`verdict`; cautious unless `ldb_predict_verdict` said otherwise).
     pub success: u8,
     /// The unbiased boundary verdict.
     pub success_boundary: u8,
@@ -123,13 +125,17 @@ pub struct ldb_prediction {
     pub output_dims: u16,
     /// The cell the error's direction falls in.
     pub cell: u32,
+    /// The verdict `success` answers (an `LDB_VERDICT_` code).
+    pub verdict: u32,
+    /// Zero.
+    pub reserved: u32,
     /// Success indicator interpolated at the corner radius, in [0, 1].
     pub success_interpolated: f64,
     /// Scaled radius of the error, lattice units.
     pub radius_lattice_units: f64,
-    /// Where the default verdict changes along the error's direction, lattice units.
+    /// Where the cautious verdict changes along the error's direction, lattice units.
     pub boundary_radius_lattice_units: f64,
-    /// Signed distance to it, lattice units (positive where the verdict is success).
+    /// Signed distance to it, lattice units (positive where the cautious verdict is success).
     pub margin_lattice_units: f64,
     /// Where the unbiased boundary verdict changes, lattice units.
     pub unbiased_boundary_radius_lattice_units: f64,
@@ -139,6 +145,8 @@ pub struct ldb_prediction {
     pub e_y: [f64; LDB_MAX_OUTPUTS],
     /// Generation of the database that answered.
     pub generation: u64,
+    /// Instance of the daemon that answered (another after a restart).
+    pub instance: u64,
 }
 
 /// A success probability.
@@ -163,6 +171,8 @@ pub struct ldb_probability {
     pub estimator: u32,
     /// Generation of the database that answered.
     pub generation: u64,
+    /// Instance of the daemon that answered (another after a restart).
+    pub instance: u64,
 }
 
 thread_local! {
@@ -229,6 +239,8 @@ fn to_c(p: &latticedb_client::Prediction) -> ldb_prediction {
         e_y_extrapolated: p.e_y_extrapolated as u8,
         output_dims: p.output_dims as u16,
         cell: p.cell,
+        verdict: p.verdict,
+        reserved: 0,
         success_interpolated: p.success_interpolated,
         radius_lattice_units: p.radius_lattice_units,
         boundary_radius_lattice_units: p.boundary_radius_lattice_units,
@@ -237,6 +249,7 @@ fn to_c(p: &latticedb_client::Prediction) -> ldb_prediction {
         conservative_boundary_radius_lattice_units: p.conservative_boundary_radius_lattice_units,
         e_y: p.e_y,
         generation: p.generation,
+        instance: p.instance,
     }
 }
 
@@ -251,6 +264,7 @@ fn probability_to_c(p: &latticedb_client::Probability) -> ldb_probability {
         replicates: p.replicates,
         estimator: p.estimator,
         generation: p.generation,
+        instance: p.instance,
     }
 }
 
@@ -312,17 +326,32 @@ pub unsafe extern "C" fn ldb_describe(client: *const ldb_client, out: *mut ldb_i
             default_verdict: info.default_verdict,
             default_probability_verdict: info.default_probability_verdict,
             generation: info.generation,
+            instance: info.instance,
         };
         Ok(())
     })
 }
 
-/// Predicts for one input error of `dims` coordinates (physical units). Does not allocate.
+/// Predicts the outcome of one input error of `dims` coordinates (physical units), `success`
+/// by the cautious verdict (the default).
 #[no_mangle]
 pub unsafe extern "C" fn ldb_predict(
     client: *const ldb_client,
     error: *const f64,
     dims: usize,
+    out: *mut ldb_prediction,
+) -> i32 {
+    ldb_predict_verdict(client, error, dims, LDB_VERDICT_CAUTIOUS, out)
+}
+
+/// `ldb_predict` with `success` by `verdict` (an `LDB_VERDICT_` code, `LDB_VERDICT_SMOOTH`
+/// among them).
+#[no_mangle]
+pub unsafe extern "C" fn ldb_predict_verdict(
+    client: *const ldb_client,
+    error: *const f64,
+    dims: usize,
+    verdict: u32,
     out: *mut ldb_prediction,
 ) -> i32 {
     guarded(|| {
@@ -336,20 +365,36 @@ pub unsafe extern "C" fn ldb_predict(
             )));
         }
         let error = values(error, dims)?;
-        let p = (*client).client.predict(error).map_err(failed)?;
+        let p = (*client)
+            .client
+            .predict_with(error, verdict)
+            .map_err(failed)?;
         *out = to_c(&p);
         Ok(())
     })
 }
 
 /// Predicts for `count` input errors of `dims` coordinates each (row-major, physical units),
-/// writing `count` predictions to `out`.
+/// writing `count` predictions to `out`, `success` by the cautious verdict.
 #[no_mangle]
 pub unsafe extern "C" fn ldb_predict_batch(
     client: *const ldb_client,
     errors: *const f64,
     count: usize,
     dims: usize,
+    out: *mut ldb_prediction,
+) -> i32 {
+    ldb_predict_batch_verdict(client, errors, count, dims, LDB_VERDICT_CAUTIOUS, out)
+}
+
+/// `ldb_predict_batch` with every `success` by `verdict` (an `LDB_VERDICT_` code).
+#[no_mangle]
+pub unsafe extern "C" fn ldb_predict_batch_verdict(
+    client: *const ldb_client,
+    errors: *const f64,
+    count: usize,
+    dims: usize,
+    verdict: u32,
     out: *mut ldb_prediction,
 ) -> i32 {
     guarded(|| {
@@ -366,7 +411,10 @@ pub unsafe extern "C" fn ldb_predict_batch(
             )));
         }
         let errors = values(errors, total)?;
-        let answers = (*client).client.predict_batch(errors).map_err(failed)?;
+        let answers = (*client)
+            .client
+            .predict_batch_with(errors, verdict)
+            .map_err(failed)?;
         let out = std::slice::from_raw_parts_mut(out, count);
         for (o, p) in out.iter_mut().zip(&answers) {
             *o = to_c(p);

@@ -164,6 +164,21 @@ fn check_line(predictor: &Predictor<'_>, line: &str, e: &[f64]) {
     }
 }
 
+/// The C example's `smooth S verdict V` lines (`ldb_predict_verdict`), one per error of
+/// [`ERRORS`], against the library's smooth verdict.
+fn check_smooth(database: &Database, stdout: &str) {
+    let model = Predictor::new(database).fit_smooth().unwrap();
+    let predictor = Predictor::new(database).with_smooth(&model);
+    let lines: Vec<&str> = stdout.lines().filter(|l| l.starts_with("smooth")).collect();
+    assert_eq!(lines.len(), ERRORS.len(), "{stdout}");
+    for (line, text) in lines.iter().zip(ERRORS) {
+        let e: Vec<f64> = text.split(',').map(|v| v.parse().unwrap()).collect();
+        let (p, _) = predictor.predict(&e).unwrap();
+        let want = u8::from(p.verdict(latticedb::predict::Verdict::Smooth));
+        assert_eq!(*line, format!("smooth {want} verdict 5"), "{text}");
+    }
+}
+
 /// What only the C++ examples print: a probability, and a refused request as an exception
 /// with the library's code.
 fn check_cpp_extras(cpp: &str) {
@@ -214,6 +229,7 @@ fn c_and_cpp_examples_answer_as_the_library_does() {
         let c = run("predict");
         assert!(c.starts_with("database grasp-2d dims 2 outputs"), "{c}");
         check_predictions(&predictor, &c);
+        check_smooth(&served.database, &c);
         for program in ["predict_cpp", "predict_cpp20"] {
             if !build.join(program).exists() {
                 continue;

@@ -17,6 +17,7 @@ import numpy as np
 
 from . import wire
 from ._answers import Info, Prediction, Predictions, Probability
+from ._errors import DaemonError, Full, MissingService, NotServed, check_status
 
 __all__ = [
     "Client",
@@ -68,41 +69,6 @@ def _variant(error):
 class _Retry(Exception):
     """A connection attempt found nothing final: no daemon yet, stale services, a daemon
     starting."""
-
-
-class DaemonError(RuntimeError):
-    """The daemon refused a request; `status` is the wire status code."""
-
-    def __init__(self, status):
-        self.status = status
-        super().__init__(f"the daemon refused the request: {wire.STATUS.get(status, status)}")
-
-
-class NotServed(RuntimeError):
-    """No daemon serves the database."""
-
-
-class Full(RuntimeError):
-    """The daemon serves the database but has no room for another client."""
-
-    def __init__(self, name, limit):
-        self.limit = limit
-        super().__init__(
-            f"the latticedb daemon serving {name!r} is full at {limit} clients; try again later"
-        )
-
-
-class MissingService(RuntimeError):
-    """The daemon serving the database has no usable service of this kind."""
-
-
-def _verdict_name(code):
-    return {v: k for k, v in wire.VERDICT.items()}.get(code, str(code))
-
-
-def _check(header):
-    if header.status != 0:
-        raise DaemonError(header.status)
 
 
 class Client:
@@ -306,7 +272,7 @@ class Client:
 
         timeout_s = self.timeout_s if timeout_s is None else timeout_s
         r = self._wait(send(), timeout_s).payload().contents
-        _check(r.header)
+        check_status(r.header)
         dims = min(r.dims, wire.MAX_DIMS)
         name = bytes(r.subtask).split(b"\0", 1)[0].decode("utf-8", "replace")
         return Info(
@@ -319,25 +285,30 @@ class Client:
             scales=np.array(r.scales[:dims]),
             epsilon_lattice_units=r.epsilon_lattice_units,
             max_radius_lattice_units=r.max_radius_lattice_units,
-            default_verdict=_verdict_name(r.default_verdict),
-            default_probability_verdict=_verdict_name(r.default_probability_verdict),
+            default_verdict=wire.verdict_name(r.default_verdict),
+            default_probability_verdict=wire.verdict_name(r.default_probability_verdict),
             generation=r.header.generation,
+            instance=r.header.instance,
         )
 
-    def predict(self, error):
-        """The prediction for one input error (physical units, K values)."""
+    def predict(self, error, verdict="cautious"):
+        """The prediction for one input error (physical units, K values); `success` answers
+        `verdict` (a key of `wire.VERDICT`; the boundary flags are always filled)."""
         e = np.asarray(error, dtype=np.float64).ravel()
         if e.size > wire.MAX_DIMS:
             raise ValueError(f"{e.size} coordinates; at most {wire.MAX_DIMS} fit a request")
-        request = wire.PredictRequest(layout_version=wire.LAYOUT_VERSION, dims=e.size)
+        request = wire.PredictRequest(
+            layout_version=wire.LAYOUT_VERSION, dims=e.size, verdict=wire.verdict_code(verdict)
+        )
         for i, v in enumerate(e):
             request.error[i] = v
         send = self._send_copy("predict", wire.PredictRequest, wire.PredictResponse, request)
         r = self._request(send, self.timeout_s).payload().contents
-        _check(r.header)
+        check_status(r.header)
         m = min(r.output_dims, wire.MAX_OUTPUTS)
         return Prediction(
             known=bool(r.known),
+            verdict=wire.verdict_name(r.verdict),
             success=bool(r.success),
             success_boundary=bool(r.success_boundary),
             success_conservative=bool(r.success_conservative),
@@ -352,9 +323,10 @@ class Client:
             cell=r.cell,
             e_y=np.array(r.e_y[:m]),
             generation=r.header.generation,
+            instance=r.header.instance,
         )
 
-    def predict_batch(self, errors):
+    def predict_batch(self, errors, verdict="cautious"):
         """Predictions for an (n, K) array of errors (physical units), sent as requests of up
         to `wire.BATCH_CAPACITY` errors each, `BATCHES_IN_FLIGHT` of them in flight at once
         (so that the daemon computes the next while this client reads an answer; one at a
@@ -362,7 +334,9 @@ class Client:
         is waited for as a single one is, and the rest of the batch then goes one at a time.
 
         The requests are written straight into shared memory and the responses read from it;
-        the result holds one numpy array per field (`Predictions`)."""
+        the result holds one numpy array per field (`Predictions`); `success` answers
+        `verdict`."""
+        code = wire.verdict_code(verdict)
         e = np.atleast_2d(np.asarray(errors, dtype=np.float64))
         n, k = e.shape
         if n == 0:
@@ -389,6 +363,8 @@ class Client:
                 )
                 requests["layout_version"] = wire.LAYOUT_VERSION
                 requests["dims"] = k
+                requests["verdict"] = code
+                requests["reserved"] = 0
                 requests["error"] = 0.0
                 requests["error"][:, :k] = chunk
                 del requests, head
@@ -447,6 +423,7 @@ class Client:
         m = int(min(r["output_dims"][0], wire.MAX_OUTPUTS))
         return Predictions(
             known=r["known"].astype(bool),
+            verdict=verdict,
             success=r["success"].astype(bool),
             success_boundary=r["success_boundary"].astype(bool),
             success_conservative=r["success_conservative"].astype(bool),
@@ -463,6 +440,7 @@ class Client:
             cell=r["cell"],
             e_y=r["e_y"][:, :m],
             generation=int(r["header"]["generation"][-1]),
+            instance=int(r["header"]["instance"][-1]),
         )
 
     def success_probability_empirical(self, samples, verdict="smooth", criterion=None):
@@ -477,7 +455,7 @@ class Client:
             raise ValueError("an empty sample set")
         per = max(wire.EMPIRICAL_CAPACITY // k, 1)
         counts = np.zeros(4)  # successes, conservative, optimistic, beyond
-        generation = 0
+        generation, instance = 0, 0
         for start in range(0, n, per):
             chunk = np.ascontiguousarray(x[start : start + per])
 
@@ -489,7 +467,7 @@ class Client:
                 request = loan.payload().contents
                 request.layout_version = wire.LAYOUT_VERSION
                 request.dims = k
-                request.verdict = wire.VERDICT[verdict]
+                request.verdict = wire.verdict_code(verdict)
                 request.samples = len(chunk)
                 request.criterion = criterion if criterion is not None else wire.Criterion()
                 ctypes.memmove(
@@ -504,7 +482,7 @@ class Client:
 
             t = max(self.timeout_s, 10.0)
             r = self._request(send, t, resend_after_s=t).payload().contents
-            _check(r.header)
+            check_status(r.header)
             m = len(chunk)
             counts += np.round(
                 np.array(
@@ -518,6 +496,7 @@ class Client:
                 * m
             )
             generation = r.header.generation
+            instance = r.header.instance
         p = counts / n
         return Probability(
             probability=p[0],
@@ -527,6 +506,7 @@ class Client:
             mass_beyond=p[3],
             samples=n,
             generation=generation,
+            instance=instance,
         )
 
     def success_probability(
@@ -545,7 +525,7 @@ class Client:
             dims=k,
             density=wire.DENSITY["gaussian"],
             estimator=wire.ESTIMATOR["directional" if directional else "qmc"],
-            verdict=wire.VERDICT[verdict],
+            verdict=wire.verdict_code(verdict),
             seed=seed,
             samples=samples,
         )
@@ -565,7 +545,7 @@ class Client:
 
     @staticmethod
     def _probability_result(r):
-        _check(r.header)
+        check_status(r.header)
         return Probability(
             probability=r.probability,
             standard_error=r.standard_error,
@@ -574,4 +554,5 @@ class Client:
             mass_beyond=r.mass_beyond,
             samples=r.samples,
             generation=r.header.generation,
+            instance=r.header.instance,
         )

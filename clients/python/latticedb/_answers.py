@@ -20,13 +20,15 @@ class Info:
     max_radius_lattice_units: float
     default_verdict: str  # the verdict `Prediction.success` carries ("cautious")
     default_probability_verdict: str  # what probabilities integrate by default ("smooth")
-    generation: int
+    generation: int  # of the database file answering
+    instance: int  # of the daemon answering: another value after a restart
 
 
 @dataclass
 class Prediction:
     known: bool
-    success: bool  # the default verdict: the cautious one (corners read at r sqrt(sum w))
+    verdict: str  # the verdict `success` answers (the request's; "cautious" by default)
+    success: bool  # under `verdict`
     success_boundary: bool  # the unbiased boundary (corners read at the error's own radius)
     success_conservative: bool
     success_optimistic: bool
@@ -40,6 +42,7 @@ class Prediction:
     cell: int
     e_y: np.ndarray
     generation: int
+    instance: int
 
 
 @dataclass
@@ -47,6 +50,7 @@ class Predictions:
     """Predictions for n errors (`predict_batch`), one numpy array per field."""
 
     known: np.ndarray
+    verdict: str
     success: np.ndarray
     success_boundary: np.ndarray
     success_conservative: np.ndarray
@@ -61,6 +65,7 @@ class Predictions:
     cell: np.ndarray
     e_y: np.ndarray  # (n, M)
     generation: int
+    instance: int
 
     def __len__(self):
         return len(self.known)
@@ -75,3 +80,4 @@ class Probability:
     mass_beyond: float
     samples: int
     generation: int
+    instance: int

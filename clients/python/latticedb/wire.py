@@ -1,4 +1,4 @@
-"""ctypes mirrors of the daemon's wire types (crate latticedb-ipc-types, layout version 2).
+"""ctypes mirrors of the daemon's wire types (crate latticedb-ipc-types, layout version 3).
 
 Each class announces the same iceoryx2 type name as the Rust type; `tests/test_layout.py`
 checks every size and field offset against `latticedb ipc-layout --json`.
@@ -6,7 +6,7 @@ checks every size and field offset against `latticedb ipc-layout --json`.
 
 import ctypes
 
-LAYOUT_VERSION = 2
+LAYOUT_VERSION = 3
 MAX_DIMS = 8
 MAX_OUTPUTS = 16
 NAME_BYTES = 64
@@ -27,7 +27,7 @@ STATUS = {
 }
 
 
-# Verdict codes (`ProbabilityRequest.verdict`, `EmpiricalRequest.verdict`,
+# Verdict codes (`PredictRequest.verdict`, `ProbabilityRequest.verdict`, `EmpiricalRequest.verdict`,
 # `InfoResponse.default_verdict`).
 VERDICT = {
     "cautious": 0,
@@ -37,6 +37,20 @@ VERDICT = {
     "optimistic": 4,
     "smooth": 5,
 }
+
+
+def verdict_name(code):
+    """The name of a verdict code (the code itself, as text, if unknown)."""
+    return {v: k for k, v in VERDICT.items()}.get(code, str(code))
+
+
+def verdict_code(verdict):
+    """The code of a verdict name; a ValueError naming the verdicts for another name."""
+    if verdict not in VERDICT:
+        raise ValueError(f"unknown verdict {verdict!r}; one of {', '.join(VERDICT)}")
+    return VERDICT[verdict]
+
+
 # Density codes (`ProbabilityRequest.density`).
 DENSITY = {"gaussian": 0, "uniform_box": 1}
 # Estimator codes (`ProbabilityRequest.estimator`).
@@ -55,21 +69,22 @@ def _named(name):
     return decorate
 
 
-@_named("latticedb/ResponseHeader/v2")
+@_named("latticedb/ResponseHeader/v3")
 class ResponseHeader(ctypes.Structure):
     _fields_ = [
         ("status", ctypes.c_uint32),
         ("layout_version", ctypes.c_uint32),
         ("generation", ctypes.c_uint64),
+        ("instance", ctypes.c_uint64),
     ]
 
 
-@_named("latticedb/InfoRequest/v2")
+@_named("latticedb/InfoRequest/v3")
 class InfoRequest(ctypes.Structure):
     _fields_ = [("layout_version", ctypes.c_uint32), ("reserved", ctypes.c_uint32)]
 
 
-@_named("latticedb/InfoResponse/v2")
+@_named("latticedb/InfoResponse/v3")
 class InfoResponse(ctypes.Structure):
     _fields_ = [
         ("header", ResponseHeader),
@@ -89,7 +104,7 @@ class InfoResponse(ctypes.Structure):
     ]
 
 
-@_named("latticedb/Criterion/v2")
+@_named("latticedb/Criterion/v3")
 class Criterion(ctypes.Structure):
     _fields_ = [
         ("kind", ctypes.c_uint32),
@@ -101,20 +116,24 @@ class Criterion(ctypes.Structure):
     ]
 
 
-@_named("latticedb/PredictRequest/v2")
+@_named("latticedb/PredictRequest/v3")
 class PredictRequest(ctypes.Structure):
     _fields_ = [
         ("layout_version", ctypes.c_uint32),
         ("dims", ctypes.c_uint32),
+        ("verdict", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
         ("error", ctypes.c_double * MAX_DIMS),
     ]
 
 
-@_named("latticedb/PredictResponse/v2")
+@_named("latticedb/PredictResponse/v3")
 class PredictResponse(ctypes.Structure):
     _fields_ = [
         ("header", ResponseHeader),
         ("known", ctypes.c_uint32),
+        ("verdict", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
         ("success", ctypes.c_uint32),
         ("success_conservative", ctypes.c_uint32),
         ("success_optimistic", ctypes.c_uint32),
@@ -132,7 +151,7 @@ class PredictResponse(ctypes.Structure):
     ]
 
 
-@_named("latticedb/ProbabilityRequest/v2")
+@_named("latticedb/ProbabilityRequest/v3")
 class ProbabilityRequest(ctypes.Structure):
     _fields_ = [
         ("layout_version", ctypes.c_uint32),
@@ -150,7 +169,7 @@ class ProbabilityRequest(ctypes.Structure):
     ]
 
 
-@_named("latticedb/BatchRequest/v2")
+@_named("latticedb/BatchRequest/v3")
 class BatchRequest(ctypes.Structure):
     """Up to BATCH_CAPACITY errors in one round trip (`count` used)."""
 
@@ -161,7 +180,7 @@ class BatchRequest(ctypes.Structure):
     ]
 
 
-@_named("latticedb/EmpiricalRequest/v2")
+@_named("latticedb/EmpiricalRequest/v3")
 class EmpiricalRequest(ctypes.Structure):
     """A chunk of an empirical error set: `samples` rows of `dims` values in `values`."""
 
@@ -175,7 +194,7 @@ class EmpiricalRequest(ctypes.Structure):
     ]
 
 
-@_named("latticedb/ProbabilityResponse/v2")
+@_named("latticedb/ProbabilityResponse/v3")
 class ProbabilityResponse(ctypes.Structure):
     _fields_ = [
         ("header", ResponseHeader),

@@ -161,6 +161,24 @@ def test_bad_requests_raise_with_their_status_and_the_daemon_goes_on(served):
     assert client.predict([0.0, 0.0, 0.0]).success
 
 
+def test_each_request_answers_the_verdict_it_asks_for(served):
+    _, path, client = served
+    rng = np.random.default_rng(7)
+    errors = rng.uniform(-0.04, 0.04, size=(6, 3))
+    for verdict in wire.VERDICT:
+        batch = client.predict_batch(errors, verdict=verdict)
+        assert batch.verdict == verdict
+        for i, error in enumerate(errors):
+            p = client.predict(error, verdict=verdict)
+            arg = ",".join(repr(float(v)) for v in error)
+            args = [BIN, "query", str(path), "--json", "--verdict", verdict, "--error", arg]
+            want = json.loads(subprocess.run(args, check=True, capture_output=True).stdout)
+            assert p.verdict == want["verdict"] == verdict
+            assert p.success == bool(want["success"]) == batch.success[i], (verdict, error)
+    with pytest.raises(ValueError, match="unknown verdict"):
+        client.predict(errors[0], verdict="lucky")
+
+
 def test_an_unserved_name_is_a_clear_error():
     with pytest.raises(latticedb.NotServed, match="latticedb serve"):
         latticedb.Client(f"py{os.getpid()}-nobody", timeout_s=0.2)
@@ -253,7 +271,11 @@ def test_a_long_batch_rides_through_a_daemon_restart(tmp_path):
 
         _kill_hard(daemon)
         daemon = _spawn(path)
-        check(client.predict_batch(errors))
+        again = client.predict_batch(errors)
+        check(again)
+        # Another daemon on the same file: another instance, the same generation.
+        assert again.instance not in (0, reference.instance)
+        assert again.generation == reference.generation
 
         _kill_hard(daemon)
         started = time.monotonic()

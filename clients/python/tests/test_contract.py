@@ -111,7 +111,10 @@ class Walker:
         self.node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
         self.ports, self.bells, self.seen = {}, {}, set()
         deadline = time.monotonic() + 20
-        for kind, s in SERVICES.items():
+        # The readiness rule: `info` is created last, so once it opens every other service
+        # opens at the first try.
+        for kind in ["info"] + [k for k in SERVICES if k != "info"]:
+            s = SERVICES[kind]
             name = iox2.ServiceName.new(s["name"].replace("{database}", database))
             while True:
                 try:
@@ -127,6 +130,7 @@ class Walker:
                         self.ports[kind] = service.client_builder().create()
                     break
                 except (iox2.EventOpenError, iox2.RequestResponseOpenError):
+                    assert kind == "info", f"{kind} missing once info exists"
                     assert time.monotonic() < deadline, f"{kind} never opened"
                     time.sleep(0.05)
         # Ready once info answers.
@@ -168,8 +172,9 @@ class Walker:
     def info(self, version=VERSION):
         return self.call("info", T["InfoRequest"](layout_version=version, reserved=0))
 
-    def predict(self, error, dims=None, version=VERSION):
-        r = T["PredictRequest"](layout_version=version, dims=len(error) if dims is None else dims)
+    def predict(self, error, dims=None, version=VERSION, verdict="cautious"):
+        code = CODES["verdict"][verdict] if isinstance(verdict, str) else verdict
+        r = T["PredictRequest"](layout_version=version, dims=len(error) if dims is None else dims, verdict=code)
         for i, v in enumerate(error):
             r.error[i] = v
         return self.call("predict", r)
@@ -225,15 +230,46 @@ def test_predict_follows_the_unit_and_unknown_conventions(daemon):
     assert walker.predict([0.0] * 4, version=VERSION - 1).header.status == STATUS["bad_layout"]
 
 
+def test_predict_answers_the_verdict_each_request_asks_for(daemon):
+    walker, db = daemon
+    flag_of = {"boundary": "success_boundary", "conservative": "success_conservative", "optimistic": "success_optimistic"}
+    points = [[0.3, -0.2, 0.1, 0.2], [0.0, 1.25, 0.0, 0.0], [0.9, 0.9, 0.0, 0.0], [0.0, 0.0, 1.8, 0.0]]
+    for u in points:
+        e = physical(u)
+        for verdict, code in CODES["verdict"].items():
+            r = walker.predict(e, verdict=verdict)
+            assert r.header.status == STATUS["ok"] and r.verdict == code, verdict
+            if verdict in flag_of:
+                assert r.success == getattr(r, flag_of[verdict]), (u, verdict)
+            elif verdict == "interpolated":
+                assert r.success == int(r.success_interpolated >= 0.5), u
+            want = json.loads(subprocess.run([BIN, "query", str(db), "--json", "--verdict", verdict, "--error",
+                                              ",".join(repr(v) for v in e)], check=True, capture_output=True).stdout)
+            assert want["verdict"] == verdict and bool(r.success) == want["success"], (u, verdict)
+    past = max(CODES["verdict"].values()) + 1
+    assert walker.predict(physical(points[0]), verdict=past).header.status == STATUS["bad_request"]
+
+
+def test_instance_names_the_daemon_and_generation_the_file(daemon):
+    walker, _ = daemon
+    answers = [walker.info(), walker.predict(physical([0.1, 0.0, 0.0, 0.0])), walker.call("probability", gaussian(0.5))]
+    instances = {a.header.instance for a in answers}
+    assert len(instances) == 1 and 0 not in instances
+    assert {a.header.generation for a in answers} == {1}
+
+
 def test_batch_answers_in_order_and_refuses_a_bad_count_as_a_whole(daemon):
     walker, _ = daemon
     errors = [physical([0.1, 0.0, 0.0, 0.0]), physical([0.0, 0.0, 1.9, 0.0]), physical([0.2, 0.2, 0.2, 0.2])]
+
+    verdicts = [CODES["verdict"]["cautious"]] * 3
 
     def fill(count, dims=(4, 3, 4)):
         def f(r):
             r.layout_version, r.count = VERSION, count
             for i, (e, k) in enumerate(zip(errors, dims)):
                 r.requests[i].layout_version, r.requests[i].dims = VERSION, k
+                r.requests[i].verdict = verdicts[i]
                 for j, v in enumerate(e):
                     r.requests[i].error[j] = v
         return f
@@ -245,6 +281,12 @@ def test_batch_answers_in_order_and_refuses_a_bad_count_as_a_whole(daemon):
     for count in (0, CONST["BATCH_CAPACITY"] + 1):
         refused = walker.batch(fill(count))
         assert [a.header.status for a in refused] == [STATUS["over_limit"]]
+    # A verdict per error: each answered as the single request of that verdict would be.
+    verdicts[:] = [CODES["verdict"]["optimistic"], CODES["verdict"]["smooth"], max(CODES["verdict"].values()) + 1]
+    answers = walker.batch(fill(3, dims=(4, 4, 4)))
+    assert [a.header.status for a in answers] == [STATUS["ok"], STATUS["ok"], STATUS["bad_request"]]
+    for a, e, v in zip(answers[:2], errors, verdicts):
+        assert bytes(a) == bytes(walker.predict(e, verdict=v))
 
 
 def test_probability_walks_every_density_estimator_verdict_and_criterion(daemon):
@@ -307,6 +349,19 @@ def test_probability_walks_every_density_estimator_verdict_and_criterion(daemon)
     assert refused(lambda q: setattr(q, "criterion", bad_kind)) == STATUS["unknown_criterion"]
     shared_bit = criterion("flags", flag["success"], flag["success"])
     assert refused(lambda q: setattr(q, "criterion", shared_bit)) == STATUS["unknown_criterion"]
+    nan_bound = criterion("box", flag["success"], 0, (math.nan, -1.0), (1.0, 1.0))
+    crossed = criterion("box", flag["success"], 0, (1.0, -1.0), (-1.0, 1.0))
+    flat = criterion("ellipsoid", flag["success"], 0, (0.0, 0.0), (1.0, 0.0))
+    for bad in (nan_bound, crossed, flat):
+        assert refused(lambda q, c=bad: setattr(q, "criterion", c)) == STATUS["unknown_criterion"]
+
+    def empty_box(q):
+        q.density = CODES["density"]["uniform_box"]
+        for i, s in enumerate(SCALES):
+            q.lower[i], q.upper[i] = -0.5 * s, 0.5 * s
+        q.upper[2] = q.lower[2]
+
+    assert refused(empty_box) == STATUS["bad_request"]
     assert refused(lambda q: setattr(q, "samples", 0)) == STATUS["over_limit"]
     assert refused(lambda q: setattr(q, "dims", 3)) == STATUS["bad_dimension"]
     assert refused(lambda q: setattr(q, "layout_version", VERSION + 1)) == STATUS["bad_layout"]
@@ -345,6 +400,12 @@ def test_empirical_chunks_follow_the_contract(daemon):
     assert chunk([[math.inf, 0, 0, 0]]).header.status == STATUS["non_finite"]
     assert chunk(rows, dims=3).header.status == STATUS["bad_dimension"]
     assert chunk(rows, version=0).header.status == STATUS["bad_layout"]
+    # Chunks combined as the contract says answer what the whole set answers in one request.
+    whole = chunk(rows)
+    parts = [chunk(rows[:1]), chunk(rows[1:])]
+    combined = sum(n * p.probability for n, p in zip((1, 3), parts)) / 4
+    assert combined == whole.probability
+    assert sum(n * p.mass_beyond for n, p in zip((1, 3), parts)) / 4 == whole.mass_beyond
     r = T["EmpiricalRequest"](layout_version=VERSION, dims=4, verdict=max(CODES["verdict"].values()) + 1, samples=1)
     assert walker.call("probability-empirical", r).header.status == STATUS["bad_request"]
 

@@ -33,6 +33,8 @@ pub struct Info {
     pub default_probability_verdict: u32,
     /// Generation of the database that answered.
     pub generation: u64,
+    /// Instance of the daemon that answered (another after a restart).
+    pub instance: u64,
 }
 
 impl Info {
@@ -60,6 +62,7 @@ impl Info {
             default_verdict: r.default_verdict,
             default_probability_verdict: r.default_probability_verdict,
             generation: r.header.generation,
+            instance: r.header.instance,
         })
     }
 }
@@ -69,9 +72,11 @@ impl Info {
 pub struct Prediction {
     /// Inside the sampled ball (false: "unknown", beyond D).
     pub known: bool,
-    /// The default verdict (see [`Info::default_verdict`]): the cautious verdict, the boundary
-    /// radius interpolated over the cell's corners read at `r sqrt(sum w)`.
+    /// The verdict asked for (`verdict`; by default the cautious verdict, the boundary radius
+    /// interpolated over the cell's corners read at `r sqrt(sum w)`).
     pub success: bool,
+    /// The [`wire::verdict`] code `success` answers.
+    pub verdict: u32,
     /// The unbiased boundary verdict (corners read at the error's own radius).
     pub success_boundary: bool,
     /// The paper's conservative verdict.
@@ -83,9 +88,9 @@ pub struct Prediction {
     pub success_interpolated: f64,
     /// Scaled radius of the input, lattice units.
     pub radius_lattice_units: f64,
-    /// Where the default verdict changes along the input's direction, lattice units.
+    /// Where the cautious verdict changes along the input's direction, lattice units.
     pub boundary_radius_lattice_units: f64,
-    /// Signed distance to it, lattice units (positive where the verdict is success).
+    /// Signed distance to it, lattice units (positive where the cautious verdict is success).
     pub margin_lattice_units: f64,
     /// Where the unbiased boundary verdict changes along the input's direction, lattice units.
     pub unbiased_boundary_radius_lattice_units: f64,
@@ -102,6 +107,8 @@ pub struct Prediction {
     pub output_dims: usize,
     /// Generation of the database that answered.
     pub generation: u64,
+    /// Instance of the daemon that answered (another after a restart).
+    pub instance: u64,
 }
 
 impl Prediction {
@@ -113,6 +120,7 @@ impl Prediction {
         Ok(Prediction {
             known: r.known != 0,
             success: r.success != 0,
+            verdict: r.verdict,
             success_boundary: r.success_boundary != 0,
             success_conservative: r.success_conservative != 0,
             success_optimistic: r.success_optimistic != 0,
@@ -128,6 +136,7 @@ impl Prediction {
             e_y: r.e_y,
             output_dims: (r.output_dims as usize).min(wire::MAX_OUTPUTS),
             generation: r.header.generation,
+            instance: r.header.instance,
         })
     }
 
@@ -159,6 +168,8 @@ pub struct Probability {
     pub estimator: u32,
     /// Generation of the database that answered.
     pub generation: u64,
+    /// Instance of the daemon that answered (another after a restart).
+    pub instance: u64,
 }
 
 impl Probability {
@@ -177,6 +188,7 @@ impl Probability {
             replicates: r.replicates,
             estimator: r.estimator,
             generation: r.header.generation,
+            instance: r.header.instance,
         })
     }
 }

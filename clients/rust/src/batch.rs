@@ -49,6 +49,16 @@ impl Client {
     /// daemon's recent answers suggest (`BatchPace`), so that its polling does not take a core
     /// from the daemon's workers, or polling and yielding the core where sleeps are slow.
     pub fn predict_batch(&self, errors: &[f64]) -> Result<Vec<Prediction>, ClientError> {
+        self.predict_batch_with(errors, wire::verdict::CAUTIOUS)
+    }
+
+    /// [`Self::predict_batch`] with every answer's `success` by `verdict` (a
+    /// [`wire::verdict`] code, [`wire::verdict::SMOOTH`] among them).
+    pub fn predict_batch_with(
+        &self,
+        errors: &[f64],
+        verdict: u32,
+    ) -> Result<Vec<Prediction>, ClientError> {
         let k = self.info.dims.max(1);
         if errors.is_empty() || errors.len() % k != 0 {
             return Err(ClientError::BadInput(format!(
@@ -58,7 +68,7 @@ impl Client {
         }
         let chunks: Vec<&[f64]> = errors.chunks(k * wire::BATCH_CAPACITY).collect();
         let mut out = Vec::with_capacity(errors.len() / k);
-        let (answered, daemon_gone) = self.predict_in_flight(&chunks, k, &mut out)?;
+        let (answered, daemon_gone) = self.predict_in_flight(&chunks, k, verdict, &mut out)?;
         if daemon_gone {
             self.reconnect(self.timeout.saturating_sub(RESEND_AFTER))?;
         }
@@ -68,7 +78,7 @@ impl Client {
                 RESEND_AFTER,
                 self.timeout,
                 self.waits.faster_for(n).yield_for(),
-                |c| self.send_batch(c, chunk),
+                |c| self.send_batch(c, chunk, verdict),
                 |p| receive_batch(p, n),
             )?);
         }
@@ -82,6 +92,7 @@ impl Client {
         &self,
         chunks: &[&[f64]],
         k: usize,
+        verdict: u32,
         out: &mut Vec<Prediction>,
     ) -> Result<(usize, bool), ClientError> {
         let connection = self.connection.borrow();
@@ -93,7 +104,7 @@ impl Client {
         let mut previous_answer: Option<Instant> = None;
         let mut answered = 0;
         while answered < chunks.len() {
-            self.send_batches(&connection, chunks, &mut in_flight)?;
+            self.send_batches(&connection, chunks, verdict, &mut in_flight)?;
             let Some((front, sent_at)) = in_flight.pending.front() else {
                 break;
             };
@@ -122,10 +133,11 @@ impl Client {
         &self,
         connection: &Connection,
         chunks: &[&[f64]],
+        verdict: u32,
         in_flight: &mut InFlight,
     ) -> Result<(), ClientError> {
         while in_flight.sent < chunks.len() && in_flight.pending.len() < in_flight.limit {
-            match self.send_batch(connection, chunks[in_flight.sent]) {
+            match self.send_batch(connection, chunks[in_flight.sent], verdict) {
                 Ok(p) => {
                     in_flight.pending.push_back((p, Instant::now()));
                     in_flight.sent += 1;
@@ -168,13 +180,18 @@ impl Client {
     }
 
     /// Sends the errors of `chunk` (at most [`wire::BATCH_CAPACITY`]) as one batch request.
-    fn send_batch(&self, c: &Connection, chunk: &[f64]) -> Result<PendingBatch, ClientError> {
+    fn send_batch(
+        &self,
+        c: &Connection,
+        chunk: &[f64],
+        verdict: u32,
+    ) -> Result<PendingBatch, ClientError> {
         let k = self.info.dims.max(1);
         {
             let mut buffer = self.batch_buffer.borrow_mut();
             buffer.count = (chunk.len() / k) as u32;
             for (slot, e) in buffer.requests.iter_mut().zip(chunk.chunks_exact(k)) {
-                *slot = Client::request(e)?;
+                *slot = Client::request(e, verdict)?;
             }
         }
         let port = c.batch_port()?;

@@ -102,8 +102,12 @@ impl Client {
         .and_then(|r| Info::from_wire(&r))
     }
 
-    /// The wire request for one error; more coordinates than a request holds are bad input.
-    pub(crate) fn request(error: &[f64]) -> Result<wire::PredictRequest, ClientError> {
+    /// The wire request for one error answered by `verdict`; more coordinates than a request
+    /// holds are bad input.
+    pub(crate) fn request(
+        error: &[f64],
+        verdict: u32,
+    ) -> Result<wire::PredictRequest, ClientError> {
         if error.len() > wire::MAX_DIMS {
             return Err(ClientError::BadInput(format!(
                 "{} error coordinates; at most {} fit a request",
@@ -113,13 +117,21 @@ impl Client {
         }
         let mut request = empty_request();
         request.dims = error.len() as u32;
+        request.verdict = verdict;
         request.error[..error.len()].copy_from_slice(error);
         Ok(request)
     }
 
-    /// Predicts the outcome of one input error (physical units). No allocation.
+    /// Predicts the outcome of one input error (physical units), `success` by the cautious
+    /// verdict (the default). No allocation.
     pub fn predict(&self, error: &[f64]) -> Result<Prediction, ClientError> {
-        let request = Client::request(error)?;
+        self.predict_with(error, wire::verdict::CAUTIOUS)
+    }
+
+    /// [`Self::predict`] with `success` by `verdict` (a [`wire::verdict`] code,
+    /// [`wire::verdict::SMOOTH`] among them).
+    pub fn predict_with(&self, error: &[f64], verdict: u32) -> Result<Prediction, ClientError> {
+        let request = Client::request(error, verdict)?;
         let r = self.call(
             RESEND_AFTER,
             self.timeout,
@@ -146,6 +158,8 @@ fn empty_request() -> wire::PredictRequest {
     wire::PredictRequest {
         layout_version: wire::LAYOUT_VERSION,
         dims: 0,
+        verdict: wire::verdict::CAUTIOUS,
+        reserved: 0,
         error: [0.0; wire::MAX_DIMS],
     }
 }

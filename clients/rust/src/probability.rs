@@ -123,6 +123,7 @@ fn combine(a: &Probability, b: &Probability) -> Probability {
         replicates: 1,
         estimator: a.estimator,
         generation: a.generation.max(b.generation),
+        instance: a.instance.max(b.instance),
     }
 }
 

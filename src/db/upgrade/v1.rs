@@ -100,30 +100,7 @@ pub(super) fn read_v1(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
         read(payloads[4]),
     )
     .map_err(content)?;
-    if metadata.epsilon.to_bits() != header.epsilon.to_bits()
-        || metadata.max_radius.to_bits() != header.max_radius.to_bits()
-        || metadata.generation != header.generation
-    {
-        return Err(content(format!(
-            "the metadata's epsilon {}, D {} and generation {} are not the header's {}, {} \
-             and {}",
-            metadata.epsilon,
-            metadata.max_radius,
-            metadata.generation,
-            header.epsilon,
-            header.max_radius,
-            header.generation
-        )));
-    }
-    // Version 1 recorded D as given, even where it was not a whole number of steps.
-    let schedule = RadialSchedule::new(header.epsilon, header.max_radius)
-        .map_err(|e| content(e.to_string()))?;
-    if schedule.steps() != steps {
-        return Err(content(format!(
-            "{steps} steps do not follow from epsilon {} and D {}",
-            header.epsilon, header.max_radius
-        )));
-    }
+    let schedule = schedule_v1(&header, &metadata, steps).map_err(content)?;
     metadata.max_radius = schedule.max_radius;
     let flags: Vec<u32> = read(payloads[7]);
     let failures = extra
@@ -140,6 +117,40 @@ pub(super) fn read_v1(path: &Path, bytes: &[u8]) -> Result<Contents, DbError> {
         outputs,
         rays,
     })
+}
+
+/// The radial schedule of a version-1 file, whose metadata must agree with its header (epsilon,
+/// D, generation) and whose step count must follow from epsilon and D.
+fn schedule_v1(
+    header: &HeaderV1,
+    metadata: &Metadata,
+    steps: usize,
+) -> Result<RadialSchedule, String> {
+    if metadata.epsilon.to_bits() != header.epsilon.to_bits()
+        || metadata.max_radius.to_bits() != header.max_radius.to_bits()
+        || metadata.generation != header.generation
+    {
+        return Err(format!(
+            "the metadata's epsilon {}, D {} and generation {} are not the header's {}, {} \
+             and {}",
+            metadata.epsilon,
+            metadata.max_radius,
+            metadata.generation,
+            header.epsilon,
+            header.max_radius,
+            header.generation
+        ));
+    }
+    // Version 1 recorded D as given, even where it was not a whole number of steps.
+    let schedule =
+        RadialSchedule::new(header.epsilon, header.max_radius).map_err(|e| e.to_string())?;
+    if schedule.steps() != steps {
+        return Err(format!(
+            "{steps} steps do not follow from epsilon {} and D {}",
+            header.epsilon, header.max_radius
+        ));
+    }
+    Ok(schedule)
 }
 
 /// The header of a version-1 file, its checksum and counts checked.
