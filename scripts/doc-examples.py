@@ -37,8 +37,8 @@ ones named). The rules, which the documents follow:
   a daemon that exits or never says it fails the document. At the end of the document it is
   stopped with SIGTERM and must exit 0 within 10 s. Daemons serve database names (file
   stems): the documents run one after the other, so a document's daemons are gone before the
-  next document starts its own. (A second daemon of a name already served says "ready" too:
-  the services admit two servers, a daemon and the one replacing it.)
+  next document starts its own. (A second daemon of a name already served refuses at once,
+  naming the first one's pid, so a leftover daemon fails the document.)
 - Every other command must exit 0 within 120 s. The first command that fails ends its
   document (the rest of it depends on what failed) and is printed with the document, the line
   number and its output; the other documents still run.
