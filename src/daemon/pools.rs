@@ -27,6 +27,20 @@ pub(super) fn lower_priority(increment: i32) {
     }
 }
 
+/// Marks the calling thread as a compute thread (`SCHED_BATCH`, at `nice`): the scheduler
+/// treats it as CPU-bound, so that when it wakes for a new task it never preempts the running
+/// thread (a serving thread, say) but waits for its turn. On failure it keeps the normal
+/// policy, at `nice` all the same.
+fn become_compute_thread(nice: i32) {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: sched_setscheduler(0, ..) changes the calling thread's policy and reads only
+    // `param`; a failure changes nothing.
+    unsafe {
+        libc::sched_setscheduler(0, libc::SCHED_BATCH, &param);
+    }
+    lower_priority(nice);
+}
+
 /// The two pools.
 pub(crate) struct Pools {
     /// Batches of predictions.
@@ -43,11 +57,7 @@ impl Pools {
             rayon::ThreadPoolBuilder::new()
                 .num_threads(threads)
                 .thread_name(move |i| format!("latticedb-{name}-{i}"))
-                .start_handler(move |_| {
-                    if nice > 0 {
-                        lower_priority(nice)
-                    }
-                })
+                .start_handler(move |_| become_compute_thread(nice))
                 .build()
                 .map_err(|e| DaemonError::System {
                     context: "starting a compute pool",
