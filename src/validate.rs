@@ -20,8 +20,13 @@ use crate::subtask::{Subtask, SubtaskError};
 pub struct ValidateParams {
     /// Number of perturbations (the paper: 4000).
     pub perturbations: usize,
-    /// Standard deviation per error coordinate, physical units (metres, radians).
+    /// Standard deviation per error coordinate, physical units (metres, radians); with
+    /// `uniform`, the semi-axes of the ellipsoid the perturbations fill.
     pub sigma: Vec<f64>,
+    /// Draw the perturbations uniformly in the ellipsoid of semi-axes `sigma` (for example the
+    /// sampled ball: D in every scaled coordinate) instead of from the normal distribution: a
+    /// check of the whole database, no density favoured.
+    pub uniform: bool,
     /// Seed of the perturbations.
     pub seed: u64,
     /// Draw a progress bar on stderr.
@@ -51,12 +56,41 @@ pub fn perturbations(sigma: &[f64], seed: u64, n: usize) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// Draws `n` perturbations uniformly in the ellipsoid of semi-axes `semi_axes` (physical
+/// units) with `seed`: a direction uniform on the sphere, a radius of `U^(1/K)`.
+pub fn uniform_perturbations(semi_axes: &[f64], seed: u64, n: usize) -> Vec<Vec<f64>> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let k = semi_axes.len() as f64;
+    (0..n)
+        .map(|_| {
+            let v: Vec<f64> = semi_axes
+                .iter()
+                .map(|_| rng.sample::<f64, _>(StandardNormal))
+                .collect();
+            let norm = v
+                .iter()
+                .map(|x| x * x)
+                .sum::<f64>()
+                .sqrt()
+                .max(f64::MIN_POSITIVE);
+            let radius = rng.gen::<f64>().powf(1.0 / k);
+            v.iter()
+                .zip(semi_axes)
+                .map(|(x, a)| x / norm * radius * a)
+                .collect()
+        })
+        .collect()
+}
+
 /// The ground truth of a validation run, as cached by [`ValidateParams::truth`].
 #[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
 struct Truth {
     subtask: String,
     subtask_parameters: serde_json::Value,
     sigma: Vec<f64>,
+    /// Uniform perturbations, not normal ones.
+    #[serde(default)]
+    uniform: bool,
     seed: u64,
     /// (subtask success, flags) per perturbation.
     outcomes: Vec<(bool, u32)>,
@@ -273,7 +307,11 @@ pub fn validate(
     params: &ValidateParams,
 ) -> Result<Validation, ValidateError> {
     check_params(db, subtask, params)?;
-    let errors = perturbations(&params.sigma, params.seed, params.perturbations);
+    let errors = if params.uniform {
+        uniform_perturbations(&params.sigma, params.seed, params.perturbations)
+    } else {
+        perturbations(&params.sigma, params.seed, params.perturbations)
+    };
     let started = std::time::Instant::now();
     let (truths, outputs) = ground_truth(subtask, params, &errors)?;
     let simulation_seconds = started.elapsed().as_secs_f64();
@@ -387,6 +425,7 @@ fn ground_truth(
         (t.subtask == subtask.name()
             && t.subtask_parameters == subtask.parameters()
             && t.sigma == params.sigma
+            && t.uniform == params.uniform
             && t.seed == params.seed
             && t.outcomes.len() == params.perturbations
             && t.outputs.len() == params.perturbations)
@@ -411,6 +450,7 @@ fn ground_truth(
             subtask: subtask.name().to_string(),
             subtask_parameters: subtask.parameters(),
             sigma: params.sigma.clone(),
+            uniform: params.uniform,
             seed: params.seed,
             outcomes: truths.clone(),
             outputs: outputs.clone(),

@@ -23,6 +23,33 @@ pub(crate) enum SubtaskArg {
     Ellipsoid,
     /// Analytic ball with an off-centre hole: not star-shaped (unitless axes).
     Holed,
+    /// Region suite: a rotated, anisotropic, off-centre ellipsoid (pose axes; needs --seed).
+    #[value(name = "suite-ellipsoid")]
+    SuiteEllipsoid,
+    /// Region suite: a rotated lobed star.
+    #[value(name = "suite-star")]
+    SuiteStar,
+    /// Region suite: a star with a narrow failure wedge.
+    #[value(name = "suite-wedge")]
+    SuiteWedge,
+    /// Region suite: a star with a failure cone.
+    #[value(name = "suite-cone")]
+    SuiteCone,
+    /// Region suite: a ball with an off-centre hole.
+    #[value(name = "suite-hole")]
+    SuiteHole,
+    /// Region suite: a thin slab.
+    #[value(name = "suite-slab")]
+    SuiteSlab,
+    /// Region suite: a core ball with lobes around it.
+    #[value(name = "suite-lobes")]
+    SuiteLobes,
+    /// Region suite: a polytope with corners.
+    #[value(name = "suite-corner")]
+    SuiteCorner,
+    /// Region suite: a boundary radius that jumps between neighbouring directions.
+    #[value(name = "suite-jump")]
+    SuiteJump,
 }
 
 impl SubtaskArg {
@@ -33,6 +60,15 @@ impl SubtaskArg {
             SubtaskArg::Star => "star",
             SubtaskArg::Ellipsoid => "ellipsoid",
             SubtaskArg::Holed => "holed",
+            SubtaskArg::SuiteEllipsoid => "suite-ellipsoid",
+            SubtaskArg::SuiteStar => "suite-star",
+            SubtaskArg::SuiteWedge => "suite-wedge",
+            SubtaskArg::SuiteCone => "suite-cone",
+            SubtaskArg::SuiteHole => "suite-hole",
+            SubtaskArg::SuiteSlab => "suite-slab",
+            SubtaskArg::SuiteLobes => "suite-lobes",
+            SubtaskArg::SuiteCorner => "suite-corner",
+            SubtaskArg::SuiteJump => "suite-jump",
         }
     }
 }
@@ -42,6 +78,9 @@ pub(crate) struct BuildArgs {
     /// The subtask to simulate.
     #[arg(long, value_enum)]
     pub(crate) subtask: SubtaskArg,
+    /// The instance of a region-suite family (`suite-*` subtasks only).
+    #[arg(long)]
+    pub(crate) seed: Option<u64>,
     #[command(flatten)]
     pub(crate) lattice: LatticeChoice,
     #[command(flatten)]
@@ -84,7 +123,7 @@ pub(crate) fn build_command(args: &BuildArgs) -> Result<()> {
     let set = make_directions(&args.lattice)?;
     let dims = args.lattice.dims;
     let cost = Duration::from_millis(args.emulated_cost_ms);
-    let subtask = make_subtask(args.subtask, dims, cost)?;
+    let subtask = make_subtask(args.subtask, args.seed, dims, cost)?;
     let schedule = args.radial.schedule();
     let started = Instant::now();
     let contents = build_file(subtask.as_ref(), &set, schedule, &args.out, !args.quiet)?;
@@ -100,10 +139,11 @@ pub(crate) fn build_command(args: &BuildArgs) -> Result<()> {
 
 pub(crate) fn make_subtask(
     kind: SubtaskArg,
+    seed: Option<u64>,
     dims: usize,
     cost: Duration,
 ) -> Result<Box<dyn Subtask>> {
-    let task = subtask::builtin(kind.kind(), dims)?;
+    let task = subtask::builtin_seeded(kind.kind(), dims, seed)?;
     Ok(if cost.is_zero() {
         task
     } else {

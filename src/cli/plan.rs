@@ -20,6 +20,9 @@ pub(crate) struct PlanArgs {
     /// Take name and error axes from a built-in subtask (then `simulate` can run the plan).
     #[arg(long, value_enum, conflicts_with = "axes")]
     pub(crate) subtask: Option<SubtaskArg>,
+    /// The instance of a region-suite family (`suite-*` subtasks only).
+    #[arg(long, requires = "subtask")]
+    pub(crate) seed: Option<u64>,
     /// Error axes as name:unit:scale, comma-separated (scale = physical amount per lattice
     /// unit), e.g. x:m:0.01,y:mm:10,yaw:deg:15. Units m, cm, mm, um, rad, mrad, deg, N, mN, kN
     /// or 1; the plan's points are in SI (metres, radians, newtons).
@@ -41,6 +44,9 @@ pub(crate) struct SimulateArgs {
     /// The built-in subtask to run (default: the one the plan or ask file names).
     #[arg(long, value_enum)]
     pub(crate) subtask: Option<SubtaskArg>,
+    /// The instance of a region-suite family given with --subtask.
+    #[arg(long, requires = "subtask")]
+    pub(crate) seed: Option<u64>,
     /// Only samples with id % N == I, given as I/N (for job arrays).
     #[arg(long, value_name = "I/N")]
     pub(crate) shard: Option<String>,
@@ -133,7 +139,7 @@ pub(crate) fn plan_command(args: &PlanArgs) -> Result<()> {
     let schedule = args.radial.schedule();
     let (name, parameters, axes) = match args.subtask {
         Some(kind) => {
-            let task = make_subtask(kind, args.lattice.dims, Duration::ZERO)?;
+            let task = make_subtask(kind, args.seed, args.lattice.dims, Duration::ZERO)?;
             (
                 task.name().to_string(),
                 task.parameters(),
@@ -184,13 +190,13 @@ fn parse_shard(shard: &Option<String>) -> Result<(u64, u64)> {
 
 /// The built-in subtask for a plan's or ask's recorded name and parameters, or the one given.
 fn subtask_for(
-    given: Option<SubtaskArg>,
+    given: Option<(SubtaskArg, Option<u64>)>,
     dims: usize,
     name: &str,
     parameters: &serde_json::Value,
 ) -> Result<Box<dyn Subtask>> {
     let task = match given {
-        Some(kind) => make_subtask(kind, dims, Duration::ZERO)?,
+        Some((kind, seed)) => make_subtask(kind, seed, dims, Duration::ZERO)?,
         None => latticedb::subtask::builtin_for(name, parameters).map_err(|e| {
             anyhow::anyhow!(
                 "{e}: {name:?} is not a built-in subtask; simulate the file with your own \
@@ -217,7 +223,7 @@ fn write_lines(out: &Option<PathBuf>, lines: Vec<String>) -> Result<()> {
 pub(crate) fn simulate_command(args: &SimulateArgs) -> Result<()> {
     use latticedb::external::{self, TellLine};
     if args.stdio {
-        let given = args.subtask;
+        let given = args.subtask.map(|k| (k, args.seed));
         let stdin = std::io::stdin().lock();
         let stdout = std::io::stdout().lock();
         return external::serve_protocol(
@@ -240,7 +246,7 @@ pub(crate) fn simulate_command(args: &SimulateArgs) -> Result<()> {
     if is_ask_file(path)? {
         let (header, points) = external::read_ask(path)?;
         let task = subtask_for(
-            args.subtask,
+            args.subtask.map(|k| (k, args.seed)),
             header.error_axes.len(),
             &header.subtask,
             &header.subtask_parameters,
@@ -263,7 +269,7 @@ pub(crate) fn simulate_command(args: &SimulateArgs) -> Result<()> {
     }
     let plan = Plan::read(path)?;
     let task = subtask_for(
-        args.subtask,
+        args.subtask.map(|k| (k, args.seed)),
         plan.header.error_axes.len(),
         &plan.header.subtask,
         &plan.header.subtask_parameters,

@@ -31,6 +31,10 @@ pub(crate) struct ValidateArgs {
     /// 0.05,0.05,0.05,1,1,1. Default: half the sampled radius D along every coordinate.
     #[arg(long, value_delimiter = ',', allow_negative_numbers = true)]
     pub(crate) sigma: Vec<f64>,
+    /// Draw the perturbations uniformly in the sampled ball (radius D in every scaled
+    /// coordinate) instead, or, with --sigma, in the ellipsoid of those semi-axes.
+    #[arg(long)]
+    pub(crate) uniform: bool,
     /// Seed of the perturbations.
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,
@@ -70,13 +74,14 @@ pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
         None => database
             .scales()
             .iter()
-            .map(|s| 0.5 * database.max_radius() * s)
+            .map(|s| if args.uniform { 1.0 } else { 0.5 } * database.max_radius() * s)
             .collect(),
         Some(sigma) => sigma,
     };
     let params = ValidateParams {
         perturbations: args.perturbations,
         sigma,
+        uniform: args.uniform,
         seed: args.seed,
         progress: !args.quiet,
         truth: args.truth.clone(),
@@ -100,6 +105,7 @@ pub(crate) fn validate_command(args: &ValidateArgs) -> Result<()> {
         "directions": database.direction_count(),
         "perturbations": validation.perturbations.len(),
         "sigma": validation.sigma,
+        "uniform": args.uniform,
         "seed": validation.seed,
         "default_verdict": latticedb::predict::DEFAULT_VERDICT.name(),
         "cautious": validation.cautious.summary(),

@@ -14,10 +14,13 @@
 //!
 //! [`analytic`] holds subtasks with exact ground truth (success regions with known boundary
 //! radius per direction) for tests and benchmarks; [`rapier`] the paper's two physical subtasks
-//! (grasp, place in fixture) simulated with the Rapier engine.
+//! (grasp, place in fixture) simulated with the Rapier engine; [`suite`] seeded families of
+//! analytic regions (wedges, cones, holes, slabs, lobes, corners, jumps, ...) for measuring
+//! over many shapes.
 
 pub mod analytic;
 pub mod rapier;
+pub mod suite;
 
 use serde::{Deserialize, Serialize};
 
@@ -291,13 +294,36 @@ pub fn builtin(kind: &str, dims: usize) -> Result<Box<dyn Subtask>, SubtaskError
         "star" => Box::new(analytic::Star::standard(dims)?),
         "ellipsoid" => Box::new(analytic::Ellipsoid::standard(dims)?),
         "holed" => Box::new(analytic::Holed::standard(dims)?),
+        other if suite::Family::of_kind(other).is_some() => {
+            return Err(SubtaskError::InvalidParameters(format!(
+                "{other} is a family of the region suite: give the instance's seed (--seed N)"
+            )))
+        }
         other => {
             return Err(SubtaskError::InvalidParameters(format!(
-                "unknown subtask {other:?} (built in: {})",
-                KINDS.join(", ")
+                "unknown subtask {other:?} (built in: {}, and the suite's {})",
+                KINDS.join(", "),
+                suite::Family::ALL.map(suite::Family::kind).join(", ")
             )))
         }
     })
+}
+
+/// Instance `seed` of the suite family `kind` (`suite-wedge`) in `dims` dimensions, or, for
+/// the other kinds, which take no seed, [`builtin`].
+pub fn builtin_seeded(
+    kind: &str,
+    dims: usize,
+    seed: Option<u64>,
+) -> Result<Box<dyn Subtask>, SubtaskError> {
+    match (suite::Family::of_kind(kind), seed) {
+        (Some(family), Some(seed)) => Ok(Box::new(suite::Region::new(family, dims, seed)?)),
+        (None, Some(_)) => Err(SubtaskError::InvalidParameters(format!(
+            "{kind} takes no seed (only the suite's families do: {})",
+            suite::Family::ALL.map(suite::Family::kind).join(", ")
+        ))),
+        _ => builtin(kind, dims),
+    }
 }
 
 /// The built-in subtask a database was built with, from its recorded name (`grasp-2d`),
@@ -315,7 +341,10 @@ pub fn builtin_for(
             "{name:?} is not a built-in subtask name (KIND-Kd)"
         )));
     };
-    let task = builtin(kind, dims)?;
+    let task: Box<dyn Subtask> = match suite::Region::recorded(name, parameters) {
+        Some(region) => Box::new(region?),
+        None => builtin(kind, dims)?,
+    };
     if &task.parameters() != parameters {
         return Err(SubtaskError::InvalidParameters(format!(
             "the database's {name} was built with other parameters than this binary's: recorded {parameters}, here {}",

@@ -1,0 +1,158 @@
+//! The region suite: every family's instances are seeded and re-created from their record,
+//! contain the origin, are neither empty nor everything within the sampled radius, and have
+//! the shape their family names (star-shaped or not); the command line builds one by family
+//! and seed and refuses a seed where none belongs.
+
+mod common;
+
+use common::{failed, json, ok, run, s};
+use latticedb::subtask::suite::{Family, Region};
+use latticedb::subtask::{self, Subtask};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// A uniformly random unit direction.
+fn direction(rng: &mut impl Rng, dims: usize) -> Vec<f64> {
+    loop {
+        let v: Vec<f64> = (0..dims)
+            .map(|_| rng.sample(rand_distr::StandardNormal))
+            .collect();
+        let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        if n > 1e-6 {
+            return v.iter().map(|x| x / n).collect();
+        }
+    }
+}
+
+/// The verdicts along a ray from the origin to radius 2, in 400 steps.
+fn along(region: &Region, u: &[f64]) -> Vec<bool> {
+    (0..=400)
+        .map(|i| {
+            let r = 2.0 * i as f64 / 400.0;
+            let s: Vec<f64> = u.iter().map(|x| x * r).collect();
+            region.inside_scaled(&s)
+        })
+        .collect()
+}
+
+/// Whether a ray's verdicts change more than once (success, failure, success again).
+fn reenters(verdicts: &[bool]) -> bool {
+    verdicts.windows(2).filter(|w| w[0] != w[1]).count() > 1
+}
+
+#[test]
+fn every_family_draws_regions_of_its_kind_around_the_origin() {
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for family in Family::ALL {
+        for dims in [3, 6] {
+            let mut reentering = 0;
+            for seed in 0..6 {
+                let region = Region::new(family, dims, seed).unwrap();
+                assert!(region.inside_scaled(&vec![0.0; dims]), "{family:?} {seed}");
+                let rays: Vec<Vec<bool>> = (0..300)
+                    .map(|_| along(&region, &direction(&mut rng, dims)))
+                    .collect();
+                let inside = rays.iter().flatten().filter(|v| **v).count();
+                let share = inside as f64 / (rays.len() * 401) as f64;
+                assert!(
+                    (0.03..0.97).contains(&share),
+                    "{family:?} {dims}D seed {seed}: {share} of the points along rays succeed"
+                );
+                if rays.iter().any(|r| reenters(r)) {
+                    reentering += 1;
+                }
+                if family.star_shaped() {
+                    assert!(
+                        rays.iter().all(|r| !reenters(r)),
+                        "{family:?} {dims}D seed {seed} is not star-shaped"
+                    );
+                }
+            }
+            if matches!(family, Family::Hole) {
+                assert!(
+                    reentering >= 4,
+                    "{family:?} {dims}D: {reentering} of 6 re-enter"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn an_instance_is_its_seed_and_is_re_created_from_its_record() {
+    for family in Family::ALL {
+        let a = Region::new(family, 6, 11).unwrap();
+        let again = Region::new(family, 6, 11).unwrap();
+        let other = Region::new(family, 6, 12).unwrap();
+        assert_eq!(a.parameters(), again.parameters());
+        assert_ne!(
+            a.parameters()["shape_checksum"],
+            other.parameters()["shape_checksum"],
+            "{family:?}: seeds 11 and 12 drew the same region"
+        );
+        let recorded = subtask::builtin_for(a.name(), &a.parameters()).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        for _ in 0..2000 {
+            let e: Vec<f64> = a
+                .error_axes()
+                .iter()
+                .map(|axis| axis.to_physical(rng.gen_range(-2.0..2.0)))
+                .collect();
+            assert_eq!(
+                a.simulate(&e).unwrap(),
+                recorded.simulate(&e).unwrap(),
+                "{family:?}"
+            );
+        }
+        // A record whose checksum is not this binary's draw is refused.
+        let mut forged = a.parameters();
+        forged["shape_checksum"] = "0000000000000000".into();
+        let refused = subtask::builtin_for(a.name(), &forged).err().unwrap();
+        assert!(
+            refused.to_string().contains("other parameters"),
+            "{refused}"
+        );
+    }
+}
+
+#[test]
+fn the_command_line_builds_an_instance_by_family_and_seed() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("wedge.ldb");
+    let base = [
+        "build",
+        "--dims",
+        "3",
+        "--family",
+        "geodesic",
+        "--count",
+        "42",
+        "--epsilon",
+        "0.25",
+        "--max-radius",
+        "2",
+        "--quiet",
+        "--out",
+    ];
+    let mut args: Vec<&str> = base.to_vec();
+    args.extend([s(&out), "--subtask", "suite-wedge", "--seed", "3"]);
+    ok(run(&args));
+    let info = json(ok(run(&["info", s(&out), "--json"])));
+    assert_eq!(info["subtask"], "suite-wedge-3d");
+    assert_eq!(info["subtask_parameters"]["seed"], 3);
+    // validate re-creates the instance from the file alone.
+    ok(run(&[
+        "validate",
+        s(&out),
+        "--perturbations",
+        "200",
+        "--no-report",
+        "--quiet",
+    ]));
+    let mut unseeded: Vec<&str> = base.to_vec();
+    unseeded.extend([s(&out), "--subtask", "suite-wedge"]);
+    assert!(failed(run(&unseeded)).contains("--seed"));
+    let mut seeded_star: Vec<&str> = base.to_vec();
+    seeded_star.extend([s(&out), "--subtask", "star", "--seed", "3"]);
+    assert!(failed(run(&seeded_star)).contains("takes no seed"));
+}
