@@ -104,3 +104,39 @@ fn the_smooth_probability_is_closer_to_the_truth_on_the_6d_star() {
     .unwrap();
     assert_eq!(attached.probability, smooth.probability);
 }
+
+#[test]
+fn the_smooth_verdict_never_claims_what_every_corner_has_ruled_out() {
+    // A narrow failure wedge on the coarse 6D lattice: the global fit overshoots beside it
+    // (unlimited, it claimed successes beyond every corner's simulated failure here), and the
+    // corners' own simulations limit it.
+    let task = latticedb::subtask::suite::Region::new(
+        latticedb::subtask::suite::Family::Wedge,
+        6,
+        0,
+    )
+    .unwrap();
+    let model = model(
+        &task,
+        &latticedb::lattice::lovisolo_with_count(6, 98).unwrap(),
+        schedule(0.1, 2.0),
+    );
+    let predictor = model.predictor();
+    let smooth = predictor.fit_smooth().unwrap();
+    let predictor = predictor.with_smooth(&smooth);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    let mut checked = 0;
+    for _ in 0..20_000 {
+        let e: Vec<f64> = predictor
+            .scales()
+            .iter()
+            .map(|s| 0.5 * s * normal(&mut rng))
+            .collect();
+        let (p, _) = predictor.predict(&e).unwrap();
+        if p.success_smooth == Some(true) {
+            assert!(p.success_optimistic, "smooth success beyond every corner at {e:?}");
+            checked += 1;
+        }
+    }
+    assert!(checked > 1000, "{checked} smooth successes");
+}

@@ -46,7 +46,7 @@ impl Predictor<'_> {
         let (unbiased, unbiased_boundary) = self.boundary_at(location, r, 1.0, &sums, gathered);
         let (success, boundary) = self.boundary_at(location, r, weight_sum.sqrt(), &sums, gathered);
         let conservative = r * sums.inverse_conservative <= 1.0;
-        let smooth = self.smooth_verdict(location, r, conservative, sums.simple, unbiased);
+        let smooth = self.smooth_verdict(location, r, conservative, &sums, unbiased);
         let signed = |ok: bool, b: f64| if ok { (b - r).abs() } else { -(b - r).abs() };
         let mut p = Prediction {
             status: Status::Ok,
@@ -151,16 +151,20 @@ impl Predictor<'_> {
         }
     }
 
-    /// The smooth model, within the bracket the representation allows (success where the
-    /// conservative verdict holds), where every corner has at most one boundary; elsewhere
-    /// (holes, a failing origin) the unbiased boundary's rule. `None` without the model.
+    /// The smooth model, within the bracket the representation allows: success where the
+    /// conservative verdict holds, failure where no corner can succeed (the optimistic verdict
+    /// fails: every corner's ray has failed by `r`), the model's radius between. The limit
+    /// keeps a global fit that overshoots near a sharp feature (a wedge, a hole, a jump) from
+    /// letting in failures that every simulation around says are failures. Where a corner has
+    /// several boundaries (holes, a failing origin) the unbiased boundary's rule. `None`
+    /// without the model.
     #[inline]
     fn smooth_verdict(
         &self,
         location: &Location,
         r: f64,
         conservative: bool,
-        simple: bool,
+        sums: &CornerSums,
         unbiased: bool,
     ) -> Option<bool> {
         let k = self.cells.dims;
@@ -168,8 +172,11 @@ impl Predictor<'_> {
             if conservative {
                 return true;
             }
-            if !simple {
+            if !sums.simple {
                 return unbiased;
+            }
+            if !sums.optimistic {
+                return false;
             }
             let mut u = [0.0; MAX_DIMS];
             for j in 0..k {

@@ -15,10 +15,12 @@
 //!   smoothly between a corner that has one and one that has none. Its errors are as often
 //!   inside as outside the true boundary for a ball, but first-order between corners: where
 //!   the boundary curves within a cell it is off by the curvature times the cell's size squared.
-//! - [`Verdict::Smooth`]: success iff the conservative verdict holds or `r <= 1 / g(u)`, with
-//!   `g` the smooth interpolant of every ray's inverse boundary radius ([`crate::smooth`]):
-//!   the most accurate verdict on curved boundaries, which the success probability integrates
-//!   ([`DEFAULT_PROBABILITY_VERDICT`]). It costs about 1 µs per answer in 6D/1004, so only a
+//! - [`Verdict::Smooth`]: success iff the conservative verdict holds, or the optimistic one
+//!   does and `r <= 1 / g(u)`, with `g` the smooth interpolant of every ray's inverse boundary
+//!   radius ([`crate::smooth`]): the most accurate verdict on curved boundaries, which the
+//!   success probability integrates ([`DEFAULT_PROBABILITY_VERDICT`]). The optimistic limit
+//!   keeps the global fit, which overshoots beside sharp features (a failure wedge, a hole, a
+//!   jump of the radius), from claiming a success that every corner's simulations rule out. It costs about 1 µs per answer in 6D/1004, so only a
 //!   predictor with the model attached computes it ([`Predictor::with_smooth`]); on cells with
 //!   a corner of several boundaries it takes the boundary verdict's rule.
 //! - [`Verdict::Cautious`] (the default verdict, [`DEFAULT_VERDICT`]): the same rule with the
