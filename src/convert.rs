@@ -83,6 +83,15 @@ pub enum WireError {
     /// An empirical density goes through its own service.
     #[error("an empirical error set is sent as samples, not as a density")]
     Empirical,
+    /// A density the wire has no request for yet.
+    #[error(
+        "{what} has no request on the wire yet: integrate it from the database file (latticedb \
+         probability FILE ...), or send a daemon its components one by one"
+    )]
+    NotOnTheWire {
+        /// The density.
+        what: &'static str,
+    },
 }
 
 /// The wire form of a library criterion (`None`: the one recorded at build time).
@@ -196,6 +205,16 @@ pub fn probability_request(q: &ProbabilityQuery) -> Result<wire::ProbabilityRequ
             r.upper[..k].copy_from_slice(upper);
         }
         Density::Empirical { .. } => return Err(WireError::Empirical),
+        Density::Mixture(_) => {
+            return Err(WireError::NotOnTheWire {
+                what: "a Gaussian mixture",
+            })
+        }
+        Density::Particles { .. } => {
+            return Err(WireError::NotOnTheWire {
+                what: "a weighted particle set",
+            })
+        }
     }
     Ok(r)
 }

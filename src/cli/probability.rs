@@ -59,6 +59,15 @@ pub(crate) struct ProbabilityArgs {
     /// (comma- or space-separated, physical units).
     #[arg(long, value_name = "FILE")]
     pub(crate) empirical: Option<PathBuf>,
+    /// The --empirical rows are a weighted particle set: each row ends with its particle's
+    /// non-negative weight (the weights are normalised).
+    #[arg(long, requires = "empirical")]
+    pub(crate) weighted: bool,
+    /// A Gaussian mixture instead: a JSON file of components, each {"weight": w, "mean": [..]
+    /// (default zero), and "sigma": [..] (one or one per coordinate) or "cov": [K x K row-major]},
+    /// physical units; the weights are normalised.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["empirical", "box_lower", "sigma", "cov", "mean"])]
+    pub(crate) mixture: Option<PathBuf>,
     /// A success criterion over the stored outcomes, as JSON or @FILE, e.g.
     /// '{"bounds": {"box": {"lower": [-0.1, -0.1], "upper": [0.1, 0.1]}}}'
     /// (default: the criterion recorded at build time).
@@ -157,6 +166,59 @@ pub(crate) fn read_rows(path: &Path, dims: usize) -> Result<Vec<f64>> {
     Ok(values)
 }
 
+/// One component of a `--mixture` file.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct Component {
+    weight: f64,
+    #[serde(default)]
+    mean: Vec<f64>,
+    #[serde(default)]
+    sigma: Vec<f64>,
+    #[serde(default)]
+    cov: Vec<f64>,
+}
+
+/// The largest `--mixture` file read: far beyond 256 components of 6D means and covariances.
+const MAX_MIXTURE_BYTES: u64 = 4 << 20;
+
+/// A `--mixture` file for a database of `k` error coordinates.
+fn read_mixture(path: &Path, k: usize) -> Result<Density> {
+    let text = latticedb::input::read_text_at_most(path, MAX_MIXTURE_BYTES)?;
+    let components: Vec<Component> = serde_json::from_str(&text).with_context(|| {
+        format!(
+            "{}: not a JSON list of components {{\"weight\", \"mean\", \"sigma\" or \"cov\"}}",
+            path.display()
+        )
+    })?;
+    let mut parts = Vec::with_capacity(components.len());
+    for (i, c) in components.into_iter().enumerate() {
+        let mean = if c.mean.is_empty() {
+            vec![0.0; k]
+        } else {
+            c.mean
+        };
+        if mean.len() != k {
+            bail!(
+                "{} component {i}: a mean of {} values, the database has {k} error coordinates",
+                path.display(),
+                mean.len()
+            );
+        }
+        let gaussian = match (c.cov.is_empty(), per_coordinate(&c.sigma, k)?) {
+            (false, None) => Gaussian::new(&mean, &c.cov),
+            (true, Some(sigma)) => Gaussian::diagonal(&mean, &sigma),
+            _ => bail!(
+                "{} component {i}: give \"sigma\" or \"cov\" (one of them)",
+                path.display()
+            ),
+        }
+        .with_context(|| format!("{} component {i}", path.display()))?;
+        parts.push((c.weight, gaussian));
+    }
+    Ok(Density::Mixture(parts))
+}
+
 /// What `probability` was asked: a density with its estimator, or measured samples.
 enum Question {
     /// A Gaussian or a box.
@@ -174,14 +236,31 @@ enum Question {
 fn question(args: &ProbabilityArgs, k: usize) -> Result<Question> {
     let criterion = args.criterion.as_deref().map(parse_criterion).transpose()?;
     let verdict = args.verdict.verdict();
-    if let Some(path) = &args.empirical {
+    if let Some(path) = args.empirical.as_ref().filter(|_| !args.weighted) {
         return Ok(Question::Empirical {
             samples: read_rows(path, k)?,
             verdict,
             criterion,
         });
     }
-    let density = if !args.box_lower.is_empty() {
+    let density = if let Some(path) = &args.mixture {
+        read_mixture(path, k)?
+    } else if let Some(path) = args.empirical.as_ref().filter(|_| args.weighted) {
+        let rows = read_rows(path, k + 1)?;
+        let (samples, weights) = rows.chunks_exact(k + 1).fold(
+            (Vec::new(), Vec::new()),
+            |(mut samples, mut weights), row| {
+                samples.extend_from_slice(&row[..k]);
+                weights.push(row[k]);
+                (samples, weights)
+            },
+        );
+        Density::Particles {
+            dims: k,
+            samples,
+            weights,
+        }
+    } else if !args.box_lower.is_empty() {
         if args.box_lower.len() != k || args.box_upper.len() != k {
             bail!("the box needs {k} lower and {k} upper values");
         }
@@ -199,7 +278,7 @@ fn question(args: &ProbabilityArgs, k: usize) -> Result<Question> {
             (false, _) => Gaussian::new(&mean, &args.cov)?,
             (true, Some(sigma)) => Gaussian::diagonal(&mean, &sigma)?,
             (true, None) => bail!(
-                "give an error density: --sigma or --cov (with --mean), --box-lower/--box-upper, or --empirical"
+                "give an error density: --sigma or --cov (with --mean), --box-lower/--box-upper, --mixture, or --empirical"
             ),
         };
         Density::Gaussian(gaussian)

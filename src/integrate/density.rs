@@ -185,7 +185,24 @@ pub enum Density {
         /// n x K coordinates.
         samples: Vec<f64>,
     },
+    /// A Gaussian mixture: the weighted sum of Gaussians of one dimension (a pose estimator's
+    /// multi-modal estimate, for a symmetric part say). Weights need not sum to 1: they are
+    /// normalised.
+    Mixture(Vec<(f64, Gaussian)>),
+    /// A weighted particle set (a particle filter's estimate): rows of K coordinates, one
+    /// non-negative weight per row, normalised.
+    Particles {
+        /// K.
+        dims: usize,
+        /// n x K coordinates.
+        samples: Vec<f64>,
+        /// n weights.
+        weights: Vec<f64>,
+    },
 }
+
+/// The most components a mixture may have.
+pub const MAX_COMPONENTS: usize = 256;
 
 impl Density {
     /// Dimension K.
@@ -193,7 +210,8 @@ impl Density {
         match self {
             Density::Gaussian(g) => g.dims(),
             Density::UniformBox { lower, .. } => lower.len(),
-            Density::Empirical { dims, .. } => *dims,
+            Density::Empirical { dims, .. } | Density::Particles { dims, .. } => *dims,
+            Density::Mixture(components) => components.first().map_or(0, |(_, g)| g.dims()),
         }
     }
 
@@ -218,8 +236,59 @@ impl Density {
                 Ok(())
             }
             Density::Empirical { dims, samples } => validate_empirical(*dims, samples),
+            Density::Mixture(components) => validate_mixture(components),
+            Density::Particles {
+                dims,
+                samples,
+                weights,
+            } => {
+                validate_empirical(*dims, samples)?;
+                validate_weights("a particle set", weights, samples.len() / dims)
+            }
         }
     }
+}
+
+/// The checks of a mixture: one to [`MAX_COMPONENTS`] components of one dimension, weights
+/// finite, non-negative and not all zero.
+fn validate_mixture(components: &[(f64, Gaussian)]) -> Result<(), IntegrateError> {
+    if components.is_empty() || components.len() > MAX_COMPONENTS {
+        return Err(IntegrateError::BadDensity(format!(
+            "a mixture needs 1 to {MAX_COMPONENTS} components, got {}",
+            components.len()
+        )));
+    }
+    let dims = components[0].1.dims();
+    if let Some(i) = components.iter().position(|(_, g)| g.dims() != dims) {
+        return Err(IntegrateError::BadDensity(format!(
+            "mixture component {i} has {} coordinates, component 0 {dims}",
+            components[i].1.dims()
+        )));
+    }
+    let weights: Vec<f64> = components.iter().map(|(w, _)| *w).collect();
+    validate_weights("a mixture", &weights, components.len())
+}
+
+/// Weights of `what`: `count` of them, finite, non-negative, with a positive sum.
+fn validate_weights(what: &str, weights: &[f64], count: usize) -> Result<(), IntegrateError> {
+    if weights.len() != count {
+        return Err(IntegrateError::BadDensity(format!(
+            "{what} needs {count} weights, got {}",
+            weights.len()
+        )));
+    }
+    if let Some(i) = weights.iter().position(|w| !(w.is_finite() && *w >= 0.0)) {
+        return Err(IntegrateError::BadDensity(format!(
+            "{what}: weight {i} is {}, not a finite non-negative number",
+            weights[i]
+        )));
+    }
+    if weights.iter().sum::<f64>() <= 0.0 {
+        return Err(IntegrateError::BadDensity(format!(
+            "{what}: the weights sum to zero"
+        )));
+    }
+    Ok(())
 }
 
 /// The checks of an empirical sample set: a whole number of rows, not too many, all finite.

@@ -2,8 +2,8 @@
 //! evaluated through the database's interpolant for a user's error density `rho`.
 //!
 //! Densities ([`Density`]), all in physical units: a Gaussian (mean and full covariance), a
-//! uniform box, or an empirical set of error samples (e.g. measured pose errors of a vision
-//! system). Success is judged by a [`Predictor`] (optionally built with a user's criterion, see
+//! Gaussian mixture, a uniform box, an empirical set of error samples (e.g. measured pose
+//! errors of a vision system) or a weighted particle set (a particle filter's estimate). Success is judged by a [`Predictor`] (optionally built with a user's criterion, see
 //! [`crate::criterion`]) with any of its verdicts ([`Verdict`]; the default is the unbiased
 //! [`crate::predict::DEFAULT_PROBABILITY_VERDICT`]). Every estimate also reports the probability under the
 //! conservative and the optimistic verdicts, the bracket the representation allows: the
@@ -28,12 +28,13 @@
 
 mod density;
 mod directional;
+mod mixture;
 mod qmc;
 mod quantile;
 mod sobol;
 mod tally;
 
-pub use density::{Density, Gaussian};
+pub use density::{Density, Gaussian, MAX_COMPONENTS};
 pub use quantile::normal_quantile;
 
 use density::validate_empirical;
@@ -226,8 +227,16 @@ fn integrate_with(
             density: density.dims(),
         });
     }
-    if let Density::Empirical { dims, samples } = density {
-        return empirical(predictor, *dims, samples, params.verdict);
+    match density {
+        Density::Empirical { dims, samples } => {
+            return empirical(predictor, *dims, samples, params.verdict)
+        }
+        Density::Particles {
+            dims,
+            samples,
+            weights,
+        } => return mixture::particles(predictor, *dims, samples, weights, params.verdict),
+        _ => {}
     }
     if params.samples == 0 || params.samples > MAX_SAMPLES {
         return Err(IntegrateError::TooManySamples {
@@ -249,7 +258,10 @@ fn integrate_with(
             })
         }
         (Estimator::Directional, Density::Gaussian(g)) => directional(predictor, g, params),
+        (_, Density::Mixture(components)) => mixture::mixture(predictor, components, params),
         (Estimator::Directional, _) => Err(IntegrateError::DirectionalNeedsGaussian),
-        (_, Density::Empirical { .. }) => unreachable!("handled above"),
+        (_, Density::Empirical { .. } | Density::Particles { .. }) => {
+            unreachable!("handled above")
+        }
     }
 }
