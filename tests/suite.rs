@@ -156,3 +156,64 @@ fn the_command_line_builds_an_instance_by_family_and_seed() {
     seeded_star.extend([s(&out), "--subtask", "star", "--seed", "3"]);
     assert!(failed(run(&seeded_star)).contains("takes no seed"));
 }
+
+#[test]
+fn validate_uniform_fills_the_sampled_ball_evenly() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("slab.ldb");
+    ok(run(&[
+        "build",
+        "--subtask",
+        "suite-slab",
+        "--seed",
+        "1",
+        "--dims",
+        "3",
+        "--family",
+        "geodesic",
+        "--count",
+        "12",
+        "--epsilon",
+        "0.25",
+        "--max-radius",
+        "2",
+        "--quiet",
+        "--out",
+        s(&db),
+    ]));
+    let out = dir.path().join("uniform");
+    ok(run(&[
+        "validate",
+        s(&db),
+        "--uniform",
+        "--perturbations",
+        "8000",
+        "--quiet",
+        "--out",
+        s(&out),
+    ]));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    assert_eq!(report["summary"]["uniform"], true);
+    // The pose axes: 1 cm per lattice unit; D = 2.
+    let radii: Vec<f64> = report["perturbations"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            let e: Vec<f64> = serde_json::from_value(p["error"].clone()).unwrap();
+            e.iter().map(|x| (x / 0.01).powi(2)).sum::<f64>().sqrt()
+        })
+        .collect();
+    assert_eq!(radii.len(), 8000);
+    assert!(
+        radii.iter().all(|r| *r <= 2.0 + 1e-9),
+        "a perturbation beyond D"
+    );
+    // Uniform in the 3D ball: an eighth within half the radius, seven eighths beyond.
+    let inner = radii.iter().filter(|r| **r <= 1.0).count() as f64 / 8000.0;
+    assert!(
+        (inner - 0.125).abs() < 0.015,
+        "{inner} of the perturbations within D / 2"
+    );
+}
