@@ -199,3 +199,25 @@ fn the_command_line_integrates_a_mixture_file_and_weighted_rows() {
         assert!(refused.contains(expected), "{bad}: {refused}");
     }
 }
+
+#[test]
+fn weights_at_the_edge_of_f64_give_the_same_probability() {
+    let set = latticedb::lattice::geodesic(1).unwrap();
+    let task = Polytope::new(&set, 1.25).unwrap();
+    let model = model(&task, &set, schedule(0.1, 4.0));
+    let predictor = model.predictor();
+    let (samples, weights) = particles(20_000);
+    let params = IntegrationParams::default();
+    let at = |scale: f64| {
+        let density = Density::Particles {
+            dims: 3,
+            samples: samples.clone(),
+            weights: weights.iter().map(|w| w * scale).collect(),
+        };
+        integrate(&predictor, &density, &params).unwrap()
+    };
+    // Their sum overflows f64 unless they are taken relative to the largest.
+    let (plain, huge) = (at(1.0), at(1e305));
+    assert!((plain.probability - huge.probability).abs() < 1e-12);
+    assert!(huge.standard_error.is_finite() && huge.standard_error > 0.0);
+}

@@ -110,12 +110,9 @@ fn the_smooth_verdict_never_claims_what_every_corner_has_ruled_out() {
     // A narrow failure wedge on the coarse 6D lattice: the global fit overshoots beside it
     // (unlimited, it claimed successes beyond every corner's simulated failure here), and the
     // corners' own simulations limit it.
-    let task = latticedb::subtask::suite::Region::new(
-        latticedb::subtask::suite::Family::Wedge,
-        6,
-        0,
-    )
-    .unwrap();
+    let task =
+        latticedb::subtask::suite::Region::new(latticedb::subtask::suite::Family::Wedge, 6, 0)
+            .unwrap();
     let model = model(
         &task,
         &latticedb::lattice::lovisolo_with_count(6, 98).unwrap(),
@@ -134,7 +131,10 @@ fn the_smooth_verdict_never_claims_what_every_corner_has_ruled_out() {
             .collect();
         let (p, _) = predictor.predict(&e).unwrap();
         if p.success_smooth == Some(true) {
-            assert!(p.success_optimistic, "smooth success beyond every corner at {e:?}");
+            assert!(
+                p.success_optimistic,
+                "smooth success beyond every corner at {e:?}"
+            );
             checked += 1;
         }
     }

@@ -283,7 +283,7 @@ fn validate_weights(what: &str, weights: &[f64], count: usize) -> Result<(), Int
             weights[i]
         )));
     }
-    if weights.iter().sum::<f64>() <= 0.0 {
+    if weights.iter().all(|w| *w == 0.0) {
         return Err(IntegrateError::BadDensity(format!(
             "{what}: the weights sum to zero"
         )));

@@ -69,14 +69,16 @@ pub(super) fn particles(
     verdict: Verdict,
 ) -> Result<Integral, IntegrateError> {
     let rows = samples.len() / dims;
-    let total: f64 = weights.iter().sum();
+    // Weights relative to the largest, so that no sum of finite weights overflows.
+    let largest = weights.iter().fold(0.0f64, |m, w| m.max(*w));
+    let total: f64 = weights.iter().map(|w| w / largest).sum();
     let tally = samples
         .par_chunks(dims * CHUNK)
         .zip(weights.par_chunks(CHUNK))
         .map(|(chunk, w)| {
             let mut t = Tally::default();
             for (x, &w) in chunk.chunks_exact(dims).zip(w) {
-                t.add(judge(predictor, x, verdict, None)?.0, w);
+                t.add(judge(predictor, x, verdict, None)?.0, w / largest);
             }
             Ok(t)
         })
@@ -84,7 +86,7 @@ pub(super) fn particles(
         .map_err(IntegrateError::Predict)?
         .divided(total);
     let p = tally.success;
-    let effective = total * total / weights.iter().map(|w| w * w).sum::<f64>();
+    let effective = total * total / weights.iter().map(|w| (w / largest).powi(2)).sum::<f64>();
     let mut integral = summarise(&[tally], rows, rows, super::Estimator::QuasiMonteCarlo);
     integral.standard_error = (p * (1.0 - p) / effective).sqrt();
     Ok(integral)

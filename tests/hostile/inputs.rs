@@ -73,6 +73,8 @@ fn surfaces(dir: &Path) -> Vec<Vec<String>> {
     let plan = s(&plan).to_string();
     [
         vec!["probability", &db, "--empirical", "{}"],
+        vec!["probability", &db, "--empirical", "{}", "--weighted"],
+        vec!["probability", &db, "--mixture", "{}"],
         vec!["probability", &db, "--sigma", "0.01", "--criterion", "@{}"],
         vec!["refine", &db, "--tell", "{}"],
         vec!["import", "--plan", "{}", "--outcomes", &plan, "--out", &out],
@@ -114,7 +116,7 @@ fn an_endless_line_costs_a_bounded_buffer_then_an_error() {
         // A database is no lines, a criterion one small JSON document: both refused whole.
         let expected = match args[0].as_str() {
             "upgrade" => "not a latticedb database",
-            _ if args.iter().any(|a| a.starts_with('@')) => "larger than the",
+            _ if args.iter().any(|a| a.starts_with('@') || a == "--mixture") => "larger than the",
             _ => "longer than",
         };
         bounded(&with(&args, &line), None, LIMIT).refused(expected, MEMORY_MB);
