@@ -90,15 +90,7 @@ impl Ellipsoid {
 }
 
 impl Subtask for Ellipsoid {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn error_axes(&self) -> &[ErrorAxis] {
-        &self.axes
-    }
-    fn output_axes(&self) -> &[OutputAxis] {
-        &self.outputs
-    }
+    crate::subtask::named_axes!();
     fn parameters(&self) -> serde_json::Value {
         json!({ "kind": "ellipsoid", "semi_axes_lattice_units": self.semi_axes })
     }
@@ -191,15 +183,7 @@ impl Star {
 }
 
 impl Subtask for Star {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn error_axes(&self) -> &[ErrorAxis] {
-        &self.axes
-    }
-    fn output_axes(&self) -> &[OutputAxis] {
-        &self.outputs
-    }
+    crate::subtask::named_axes!();
     fn parameters(&self) -> serde_json::Value {
         json!({
             "kind": "star",
@@ -298,15 +282,7 @@ impl Polytope {
 }
 
 impl Subtask for Polytope {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn error_axes(&self) -> &[ErrorAxis] {
-        &self.axes
-    }
-    fn output_axes(&self) -> &[OutputAxis] {
-        &self.outputs
-    }
+    crate::subtask::named_axes!();
     fn parameters(&self) -> serde_json::Value {
         json!({ "kind": "polytope", "gauge_radius_lattice_units": self.gauge_radius })
     }
@@ -398,15 +374,7 @@ impl Holed {
 }
 
 impl Subtask for Holed {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn error_axes(&self) -> &[ErrorAxis] {
-        &self.axes
-    }
-    fn output_axes(&self) -> &[OutputAxis] {
-        &self.outputs
-    }
+    crate::subtask::named_axes!();
     fn parameters(&self) -> serde_json::Value {
         json!({
             "kind": "holed",

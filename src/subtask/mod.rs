@@ -18,6 +18,23 @@
 //! analytic regions (wedges, cones, holes, slabs, lobes, corners, jumps, ...) for measuring
 //! over many shapes.
 
+/// The three accessors of a subtask that keeps its name and axes in the fields `name`, `axes`
+/// and `outputs` (every built-in one does).
+macro_rules! named_axes {
+    () => {
+        fn name(&self) -> &str {
+            &self.name
+        }
+        fn error_axes(&self) -> &[$crate::subtask::ErrorAxis] {
+            &self.axes
+        }
+        fn output_axes(&self) -> &[$crate::subtask::OutputAxis] {
+            &self.outputs
+        }
+    };
+}
+pub(crate) use named_axes;
+
 pub mod analytic;
 pub mod rapier;
 pub mod suite;

@@ -406,15 +406,7 @@ pub(crate) fn pose_difference(nominal: &Pose, actual: &Pose) -> Vec<f64> {
 }
 
 impl Subtask for Grasp {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn error_axes(&self) -> &[ErrorAxis] {
-        &self.axes
-    }
-    fn output_axes(&self) -> &[OutputAxis] {
-        &self.outputs
-    }
+    crate::subtask::named_axes!();
     fn parameters(&self) -> serde_json::Value {
         json!({ "kind": "grasp", "error_space": self.space, "scene": self.params })
     }

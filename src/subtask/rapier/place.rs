@@ -291,15 +291,7 @@ fn judge(p: &PlaceParams, pin_pose: &Pose, part_pose: &Pose) -> Outcome {
 }
 
 impl Subtask for Place {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn error_axes(&self) -> &[ErrorAxis] {
-        &self.axes
-    }
-    fn output_axes(&self) -> &[OutputAxis] {
-        &self.outputs
-    }
+    crate::subtask::named_axes!();
     fn parameters(&self) -> serde_json::Value {
         json!({ "kind": "place", "error_space": self.space, "scene": self.params })
     }

@@ -179,15 +179,7 @@ impl Region {
 }
 
 impl Subtask for Region {
-    fn name(&self) -> &str {
-        &self.name
-    }
-    fn error_axes(&self) -> &[ErrorAxis] {
-        &self.axes
-    }
-    fn output_axes(&self) -> &[OutputAxis] {
-        &self.outputs
-    }
+    crate::subtask::named_axes!();
     fn parameters(&self) -> serde_json::Value {
         json!({
             "kind": self.family.kind(),
