@@ -175,6 +175,19 @@ fn the_command_line_integrates_a_mixture_file_and_weighted_rows() {
         "--json",
     ])));
     assert_eq!(plain["probability"], with["probability"]);
+    // An empty field would shift a row's columns: refused, not skipped.
+    std::fs::write(&weighted, "0.1,,0,2\n").unwrap();
+    let refused = common::failed(run(&[
+        "probability",
+        s(&db),
+        "--empirical",
+        s(&weighted),
+        "--weighted",
+    ]));
+    assert!(
+        refused.contains("line 1: not a row of numbers"),
+        "{refused}"
+    );
     for (bad, expected) in [
         (r#"[]"#, "1 to 256 components"),
         (
@@ -220,4 +233,21 @@ fn weights_at_the_edge_of_f64_give_the_same_probability() {
     let (plain, huge) = (at(1.0), at(1e305));
     assert!((plain.probability - huge.probability).abs() < 1e-12);
     assert!(huge.standard_error.is_finite() && huge.standard_error > 0.0);
+    // A mixture's weights likewise (every component twice, so that at 1e308 the sum
+    // overflows).
+    let scaled = |scale: f64| match mixture() {
+        Density::Mixture(parts) => Density::Mixture(
+            parts
+                .iter()
+                .chain(&parts)
+                .map(|(w, g)| (w * scale, g.clone()))
+                .collect(),
+        ),
+        _ => unreachable!(),
+    };
+    let (plain, huge) = (
+        integrate(&predictor, &scaled(1.0), &params).unwrap(),
+        integrate(&predictor, &scaled(1e308), &params).unwrap(),
+    );
+    assert_eq!(plain.probability, huge.probability);
 }

@@ -204,8 +204,15 @@ fn subtask_for(
             )
         })?,
     };
-    if task.name() != name || task.parameters() != *parameters {
+    if task.name() != name {
         bail!("the file was made for {name:?}, not {:?}", task.name());
+    }
+    if task.parameters() != *parameters {
+        bail!(
+            "the file was made for {name:?} with the parameters {parameters}, not {} (another \
+             --seed, or another version of the subtask)",
+            task.parameters()
+        );
     }
     Ok(task)
 }

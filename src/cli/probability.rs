@@ -61,11 +61,12 @@ pub(crate) struct ProbabilityArgs {
     pub(crate) empirical: Option<PathBuf>,
     /// The --empirical rows are a weighted particle set: each row ends with its particle's
     /// non-negative weight (the weights are normalised).
-    #[arg(long, requires = "empirical")]
+    #[arg(long, requires = "empirical", conflicts_with = "mixture")]
     pub(crate) weighted: bool,
     /// A Gaussian mixture instead: a JSON file of components, each {"weight": w, "mean": [..]
     /// (default zero), and "sigma": [..] (one or one per coordinate) or "cov": [K x K row-major]},
-    /// physical units; the weights are normalised.
+    /// physical units; the weights are normalised. Each component gets its weight's share of
+    /// --samples, at least 1024.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["empirical", "box_lower", "sigma", "cov", "mean"])]
     pub(crate) mixture: Option<PathBuf>,
     /// A success criterion over the stored outcomes, as JSON or @FILE, e.g.
@@ -138,26 +139,30 @@ pub(crate) fn parse_criterion(text: &str) -> Result<Criterion> {
     Ok(Criterion::from_json(&json)?)
 }
 
-pub(crate) fn read_rows(path: &Path, dims: usize) -> Result<Vec<f64>> {
+/// Rows of `dims` numbers, comma- or space-separated (an empty field between commas is an
+/// error, not skipped: it would shift the row's columns); `what` names a row in messages.
+pub(crate) fn read_rows(path: &Path, dims: usize, what: &str) -> Result<Vec<f64>> {
     let mut values = Vec::new();
     for line in latticedb::input::lines(path)? {
         let (number, line) = line?;
-        let n = number - 1;
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
-        let row: Vec<f64> = line
-            .split(|c: char| c == ',' || c.is_whitespace())
-            .filter(|t| !t.is_empty())
+        let fields: Vec<&str> = if line.contains(',') {
+            line.split(',').map(str::trim).collect()
+        } else {
+            line.split_whitespace().collect()
+        };
+        let row: Vec<f64> = fields
+            .iter()
             .map(|t| t.parse::<f64>())
             .collect::<Result<_, _>>()
-            .with_context(|| format!("{} line {}: not a row of numbers", path.display(), n + 1))?;
+            .with_context(|| format!("{} line {number}: not a row of numbers", path.display()))?;
         if row.len() != dims {
             bail!(
-                "{} line {}: {} values, the database has {dims} error coordinates",
+                "{} line {number}: {} values, {what} has {dims}",
                 path.display(),
-                n + 1,
                 row.len()
             );
         }
@@ -205,7 +210,9 @@ fn read_mixture(path: &Path, k: usize) -> Result<Density> {
                 mean.len()
             );
         }
-        let gaussian = match (c.cov.is_empty(), per_coordinate(&c.sigma, k)?) {
+        let sigma = per_coordinate(&c.sigma, k)
+            .with_context(|| format!("{} component {i}: \"sigma\"", path.display()))?;
+        let gaussian = match (c.cov.is_empty(), sigma) {
             (false, None) => Gaussian::new(&mean, &c.cov),
             (true, Some(sigma)) => Gaussian::diagonal(&mean, &sigma),
             _ => bail!(
@@ -236,9 +243,12 @@ enum Question {
 fn question(args: &ProbabilityArgs, k: usize) -> Result<Question> {
     let criterion = args.criterion.as_deref().map(parse_criterion).transpose()?;
     let verdict = args.verdict.verdict();
+    if args.empirical.is_some() && matches!(args.estimator, EstimatorArg::Directional) {
+        bail!("the directional estimator integrates Gaussians and mixtures; an --empirical set is judged row by row (leave out --estimator)");
+    }
     if let Some(path) = args.empirical.as_ref().filter(|_| !args.weighted) {
         return Ok(Question::Empirical {
-            samples: read_rows(path, k)?,
+            samples: read_rows(path, k, "an error of this database")?,
             verdict,
             criterion,
         });
@@ -246,7 +256,11 @@ fn question(args: &ProbabilityArgs, k: usize) -> Result<Question> {
     let density = if let Some(path) = &args.mixture {
         read_mixture(path, k)?
     } else if let Some(path) = args.empirical.as_ref().filter(|_| args.weighted) {
-        let rows = read_rows(path, k + 1)?;
+        let rows = read_rows(
+            path,
+            k + 1,
+            "a weighted row (the error's coordinates, then its weight)",
+        )?;
         let (samples, weights) = rows.chunks_exact(k + 1).fold(
             (Vec::new(), Vec::new()),
             |(mut samples, mut weights), row| {

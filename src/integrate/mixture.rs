@@ -22,7 +22,9 @@ pub(super) fn mixture(
     components: &[(f64, Gaussian)],
     params: &IntegrationParams,
 ) -> Result<Integral, IntegrateError> {
-    let total: f64 = components.iter().map(|(w, _)| w).sum();
+    // Weights relative to the largest, so that no sum of finite weights overflows.
+    let largest = components.iter().fold(0.0f64, |m, (w, _)| m.max(*w));
+    let total: f64 = components.iter().map(|(w, _)| w / largest).sum();
     let mut sum = Integral {
         probability: 0.0,
         standard_error: 0.0,
@@ -36,7 +38,7 @@ pub(super) fn mixture(
     };
     let mut variance = 0.0;
     for (weight, gaussian) in components {
-        let w = weight / total;
+        let w = weight / largest / total;
         if w == 0.0 {
             continue;
         }
