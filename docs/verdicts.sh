@@ -4,6 +4,8 @@
 # held-out perturbations, for uniform lattices and for lattices refined for the density within the
 # 1004 lattice's budget; and the success probability against the simulations themselves.
 #   bash docs/verdicts.sh [analytic|rapier|all]    # analytic: minutes; rapier: about 1.5 hours
+# (analytic: the standard 6D star and ellipsoid; docs/validation.md reports the region suite of
+# docs/suite.py for analytic regions instead)
 # Needs python3 with numpy and scikit-learn for the SVM (clients/python/test.sh's venv has them:
 # `target/pyvenv/bin/pip install scikit-learn`). Databases of docs/validate.sh in
 # target/validation are reused when present (format 1 ones are upgraded on a copy).

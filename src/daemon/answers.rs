@@ -114,7 +114,7 @@ pub fn predict(loaded: &Loaded, request: &wire::PredictRequest) -> wire::Predict
     response(&answer, &e_y[..m], generation, verdict)
 }
 
-/// Batches at least this long are predicted on the rayon pool (in chunks of this size): below
+/// Batches at least this long are predicted on the batch pool (in chunks of this size): below
 /// it, handing work to other threads costs more than it saves.
 pub(super) const PARALLEL_BATCH: usize = 128;
 

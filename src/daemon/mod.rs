@@ -11,9 +11,10 @@
 //! through iceoryx2, `refine` refines the served files in the background; this module starts
 //! and stops the threads and watches the files.
 //!
-//! Threads: one answers info, predict and batch requests of every database; another answers
-//! success-probability requests, each computed on the rayon pool. So a cheap request never waits
-//! behind an expensive one. The main thread watches the files and swaps in a replaced database
+//! Threads: one answers info and predict requests of every database and takes batch requests,
+//! computed on the batch pool ([`pools`], [`batches`]); another answers success-probability
+//! requests, each computed on the probability pool. So a cheap request never waits behind an
+//! expensive one. The main thread watches the files and swaps in a replaced database
 //! (atomic rename by a writer) between requests: each request takes the current database once,
 //! so none is dropped and each is answered by exactly one generation.
 //!

@@ -19,7 +19,7 @@ use super::pools::Pools;
 use super::{DaemonConfig, DaemonError, IpcError, Served, WaitMode};
 
 /// Which requests a serving thread answers: the cheap ones (info, predict, batch) or the
-/// success probabilities (milliseconds each, on the rayon pool).
+/// success probabilities (tens to hundreds of milliseconds each, on the probability pool).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(super) enum Role {
     Cheap,
