@@ -214,82 +214,17 @@ impl Shape {
     /// One instance of `family` in `dims` dimensions from the generator.
     pub(super) fn draw(family: Family, dims: usize, rng: &mut impl Rng) -> Shape {
         match family {
-            Family::Ellipsoid => {
-                let semi_axes: Vec<f64> = (0..dims).map(|_| rng.gen_range(0.5..1.7)).collect();
-                let rotation = Rotation::random(rng, dims);
-                // Off-centre by at most 0.3 semi-axes per axis: the origin stays well inside.
-                let offset: Vec<f64> = semi_axes
-                    .iter()
-                    .map(|a| a * rng.gen_range(-0.3..0.3))
-                    .collect();
-                let centre = rotation.apply(&offset);
-                Shape::Ellipsoid {
-                    centre,
-                    rotation,
-                    semi_axes,
-                }
-            }
+            Family::Ellipsoid => draw_ellipsoid(rng, dims),
             Family::Star => Shape::Star(Lobed::draw(rng, dims)),
-            Family::Wedge => {
-                let star = Lobed::draw(rng, dims);
-                let normal = unit_vector(rng, dims);
-                let side = orthogonal_unit(rng, &normal);
-                let inner = star.base * rng.gen_range(0.3..0.6);
-                Shape::Wedge {
-                    star,
-                    normal,
-                    side,
-                    half_width: rng.gen_range(0.06..0.15),
-                    inner,
-                }
-            }
-            Family::Cone => {
-                let star = Lobed::draw(rng, dims);
-                let angle: f64 = rng.gen_range(35.0f64..50.0).to_radians();
-                let inner = star.base * rng.gen_range(0.3..0.6);
-                Shape::Cone {
-                    star,
-                    axis: unit_vector(rng, dims),
-                    cos_angle: angle.cos(),
-                    inner,
-                }
-            }
-            _ => Shape::draw_unlobed(family, dims, rng),
-        }
-    }
-
-    fn draw_unlobed(family: Family, dims: usize, rng: &mut impl Rng) -> Shape {
-        match family {
-            Family::Hole => {
-                let radius: f64 = rng.gen_range(1.3..1.7);
-                let hole_radius = radius * rng.gen_range(0.2..0.32);
-                let distance = (radius * rng.gen_range(0.45..0.75)).max(hole_radius + 0.15);
-                let direction = unit_vector(rng, dims);
-                Shape::Hole {
-                    radius,
-                    hole_centre: direction.iter().map(|x| x * distance).collect(),
-                    hole_radius,
-                }
-            }
+            Family::Wedge => draw_wedge(rng, dims),
+            Family::Cone => draw_cone(rng, dims),
+            Family::Hole => draw_hole(rng, dims),
             Family::Slab => Shape::Slab {
                 normal: unit_vector(rng, dims),
                 half_thickness: rng.gen_range(0.25..0.45),
                 radius: rng.gen_range(1.4..1.8),
             },
-            Family::Lobes => {
-                let count = rng.gen_range(2..=4);
-                let centres = (0..count)
-                    .map(|_| {
-                        let d = rng.gen_range(0.8..1.1);
-                        unit_vector(rng, dims).iter().map(|x| x * d).collect()
-                    })
-                    .collect();
-                Shape::Lobes {
-                    core: rng.gen_range(0.5..0.7),
-                    centres,
-                    radius: rng.gen_range(0.45..0.65),
-                }
-            }
+            Family::Lobes => draw_lobes(rng, dims),
             Family::Corner => {
                 let faces = 2 * dims + 2;
                 Shape::Corner {
@@ -307,20 +242,20 @@ impl Shape {
                     high: rng.gen_range(1.3..1.7),
                 }
             }
-            Family::Ellipsoid | Family::Star | Family::Wedge | Family::Cone => {
-                unreachable!("lobed families are drawn by Shape::draw")
-            }
         }
     }
 
     /// Whether the scaled error `s` succeeds.
     pub(super) fn inside(&self, s: &[f64]) -> bool {
         let r = norm(s);
-        let mut u = [0.0; crate::lattice::MAX_DIMS];
-        let u = &mut u[..s.len()];
+        let mut unit = [0.0; crate::lattice::MAX_DIMS];
+        let u = &mut unit[..s.len()];
         if r > 0.0 {
             u.iter_mut().zip(s).for_each(|(x, y)| *x = y / r);
         }
+        let u = &*u;
+        // Beyond the star, or in the failure set of a wedge or cone (beyond its inner radius).
+        let star = |star: &Lobed, fails: bool| r == 0.0 || (r <= star.radius(u) && !fails);
         match self {
             Shape::Ellipsoid {
                 centre,
@@ -336,29 +271,23 @@ impl Shape {
                     .sum::<f64>()
                     <= 1.0
             }
-            Shape::Star(star) => r == 0.0 || r <= star.radius(u),
+            Shape::Star(lobed) => star(lobed, false),
             Shape::Wedge {
-                star,
+                star: lobed,
                 normal,
                 side,
                 half_width,
                 inner,
             } => {
                 let in_wedge = dot(u, normal).abs() <= *half_width && dot(u, side) >= 0.0;
-                r == 0.0 || (r <= star.radius(u) && !(in_wedge && r > *inner))
+                star(lobed, in_wedge && r > *inner)
             }
             Shape::Cone {
-                star,
+                star: lobed,
                 axis,
                 cos_angle,
                 inner,
-            } => r == 0.0 || (r <= star.radius(u) && !(dot(u, axis) >= *cos_angle && r > *inner)),
-            _ => self.inside_unlobed(s, r, u),
-        }
-    }
-
-    fn inside_unlobed(&self, s: &[f64], r: f64, u: &[f64]) -> bool {
-        match self {
+            } => star(lobed, dot(u, axis) >= *cos_angle && r > *inner),
             Shape::Hole {
                 radius,
                 hole_centre,
@@ -390,14 +319,12 @@ impl Shape {
                 low,
                 high,
             } => {
-                let bound = if dot(u, first) > 0.0 && dot(u, second) > 0.0 {
-                    high
+                r <= if dot(u, first) > 0.0 && dot(u, second) > 0.0 {
+                    *high
                 } else {
-                    low
-                };
-                r <= *bound
+                    *low
+                }
             }
-            _ => unreachable!("lobed shapes are judged by Shape::inside"),
         }
     }
 
@@ -410,11 +337,7 @@ impl Shape {
                 centre,
                 rotation,
                 semi_axes,
-            } => {
-                out.extend_from_slice(centre);
-                out.extend_from_slice(rotation.entries());
-                out.extend_from_slice(semi_axes);
-            }
+            } => out.extend(centre.iter().chain(rotation.entries()).chain(semi_axes)),
             Shape::Star(star) => star.numbers(&mut out),
             Shape::Wedge {
                 star,
@@ -435,13 +358,6 @@ impl Shape {
                 star.numbers(&mut out);
                 out.extend(axis.iter().chain([cos_angle, inner]));
             }
-            _ => self.numbers_unlobed(&mut out),
-        }
-        out
-    }
-
-    fn numbers_unlobed(&self, out: &mut Vec<f64>) {
-        match self {
             Shape::Hole {
                 radius,
                 hole_centre,
@@ -456,25 +372,87 @@ impl Shape {
                 core,
                 centres,
                 radius,
-            } => {
-                out.extend([*core, *radius]);
-                centres.iter().for_each(|c| out.extend_from_slice(c));
-            }
+            } => out.extend([core, radius].into_iter().chain(centres.iter().flatten())),
             Shape::Corner {
                 normals,
                 offsets,
                 radius,
-            } => {
-                normals.iter().for_each(|n| out.extend_from_slice(n));
-                out.extend(offsets.iter().chain([radius]));
-            }
+            } => out.extend(normals.iter().flatten().chain(offsets).chain([radius])),
             Shape::Jump {
                 first,
                 second,
                 low,
                 high,
             } => out.extend(first.iter().chain(second).chain([low, high])),
-            _ => unreachable!("lobed shapes record through Shape::numbers"),
         }
+        out
+    }
+}
+
+fn draw_ellipsoid(rng: &mut impl Rng, dims: usize) -> Shape {
+    let semi_axes: Vec<f64> = (0..dims).map(|_| rng.gen_range(0.5..1.7)).collect();
+    let rotation = Rotation::random(rng, dims);
+    // Off-centre by at most 0.3 semi-axes per axis: the origin stays well inside.
+    let offset: Vec<f64> = semi_axes
+        .iter()
+        .map(|a| a * rng.gen_range(-0.3..0.3))
+        .collect();
+    Shape::Ellipsoid {
+        centre: rotation.apply(&offset),
+        rotation,
+        semi_axes,
+    }
+}
+
+fn draw_wedge(rng: &mut impl Rng, dims: usize) -> Shape {
+    let star = Lobed::draw(rng, dims);
+    let normal = unit_vector(rng, dims);
+    let side = orthogonal_unit(rng, &normal);
+    let inner = star.base * rng.gen_range(0.3..0.6);
+    Shape::Wedge {
+        star,
+        normal,
+        side,
+        half_width: rng.gen_range(0.06..0.15),
+        inner,
+    }
+}
+
+fn draw_cone(rng: &mut impl Rng, dims: usize) -> Shape {
+    let star = Lobed::draw(rng, dims);
+    let angle: f64 = rng.gen_range(35.0f64..50.0).to_radians();
+    let inner = star.base * rng.gen_range(0.3..0.6);
+    Shape::Cone {
+        star,
+        axis: unit_vector(rng, dims),
+        cos_angle: angle.cos(),
+        inner,
+    }
+}
+
+fn draw_hole(rng: &mut impl Rng, dims: usize) -> Shape {
+    let radius: f64 = rng.gen_range(1.3..1.7);
+    let hole_radius = radius * rng.gen_range(0.2..0.32);
+    let distance = (radius * rng.gen_range(0.45..0.75)).max(hole_radius + 0.15);
+    let direction = unit_vector(rng, dims);
+    Shape::Hole {
+        radius,
+        hole_centre: direction.iter().map(|x| x * distance).collect(),
+        hole_radius,
+    }
+}
+
+fn draw_lobes(rng: &mut impl Rng, dims: usize) -> Shape {
+    let count = rng.gen_range(2..=4);
+    let centres = (0..count)
+        .map(|_| {
+            let d = rng.gen_range(0.8..1.1);
+            unit_vector(rng, dims).iter().map(|x| x * d).collect()
+        })
+        .collect();
+    Shape::Lobes {
+        core: rng.gen_range(0.5..0.7),
+        centres,
+        radius: rng.gen_range(0.45..0.65),
     }
 }
