@@ -7,13 +7,13 @@ against Monte Carlo of the true region.
     target/pyvenv/bin/python docs/suite.py table [--dims 6]
 
 For each family, dimension and seed: a uniform database on the small and on the large lattice
-(6D: Lovisolo 98 and 1004 directions; 3D: geodesic 92 and 1002), epsilon 0.1 and D = 2, and
+(Lovisolo 98 and 1004 directions in 6D and in 3D), epsilon 0.1 and D = 2, and
 the small one refined for the test density to the large one's simulations. Each is validated on
 the same held-out perturbations (normal, the first sigma), beside an SVM trained on as many
 simulations from that density and one trained on as many uniform samples of the sampled ball
 (the database is built before anyone's density is known: the fair comparison for reuse). The
-success probability (default verdict, QMC 2^18) of each database at both sigmas is compared with
-10^6 simulations of the region itself. One JSON row per instance goes to OUT/rows; `table`
+success probability (QMC 2^18, the smooth and the boundary verdict) of each database at both
+sigmas is compared with 10^6 simulations of the region itself. One JSON row per instance goes to OUT/rows; `table`
 prints the medians and worst seeds. Seeds 0-9 are for tuning; the documented figures are over
 seeds 10-19.
 
@@ -38,8 +38,8 @@ ROOT = Path(__file__).resolve().parent.parent
 FAMILIES = ["ellipsoid", "star", "wedge", "cone", "hole", "slab", "lobes", "corner", "jump"]
 VERDICTS = ["cautious", "boundary", "conservative", "interpolated", "optimistic", "smooth"]
 # The verdicts whose success probability is measured (the default first).
-PROBABILITY_VERDICTS = ["smooth", "boundary", "cautious"]
-LATTICES = {6: (("lovisolo", 98), ("lovisolo", 1004)), 3: (("geodesic", 92), ("geodesic", 1002))}
+PROBABILITY_VERDICTS = ["smooth", "boundary"]
+LATTICES = {6: (("lovisolo", 98), ("lovisolo", 1004)), 3: (("lovisolo", 98), ("lovisolo", 1004))}
 # The two test densities, standard deviations in scaled lattice units (radius D = 2).
 SIGMAS = {6: (0.5, 0.35), 3: (0.6, 0.4)}
 # The pose axes' physical amount per lattice unit (metres, then radians).
@@ -174,9 +174,10 @@ def seeds(text):
 
 def run(args):
     out = Path(args.out)
+    # Seeds outermost, so that an interrupted run has every family at a few seeds.
     for dims in args.dims:
-        for family in args.families:
-            for seed in seeds(args.seeds):
+        for seed in seeds(args.seeds):
+            for family in args.families:
                 if (out / "rows" / f"{family}-{dims}d-{seed}.json").exists():
                     continue
                 started = time.time()
@@ -193,31 +194,62 @@ def load_rows(out, dims, seed_range):
     return rows
 
 
-def table(args):
-    rows = load_rows(args.out, args.dims, seeds(args.seeds))
-    methods = VERDICTS + ["svm_density", "svm_uniform"]
-    for dims in args.dims:
-        for family in args.families:
+def cell(values_tpr, values_fpr):
+    """TPR / FPR in %: median (worst seed)."""
+    return (f"{100 * np.median(values_tpr):.1f} ({100 * min(values_tpr):.1f}) / "
+            f"{100 * np.median(values_fpr):.1f} ({100 * max(values_fpr):.1f})")
+
+
+BUDGETS = {"small": "98", "large": "1004", "refined": "98 refined"}
+COLUMNS = ["smooth", "cautious", "boundary", "conservative", "svm_density", "svm_uniform"]
+
+
+def verdict_tables(rows, dims, families):
+    for name, label in BUDGETS.items():
+        print(f"\n{dims}D, {label} directions{' to the 1004 budget' if name == 'refined' else ''}"
+              " (TPR / FPR in %, median (worst seed)):\n")
+        print("| family | seeds | " + " | ".join(COLUMNS) + " |")
+        print("|---" * (len(COLUMNS) + 2) + "|")
+        for family in families:
             mine = [r for r in rows if r["dims"] == dims and r["family"] == family]
             if not mine:
                 continue
-            print(f"\n{family} {dims}D, {len(mine)} seeds: TPR / FPR, median (worst)")
-            for name in ("small", "large", "refined"):
-                cells = []
-                for m in methods:
-                    tpr = [r["databases"][name][m]["tpr"] for r in mine]
-                    fpr = [r["databases"][name][m]["fpr"] for r in mine]
-                    cells.append(f"{m} {np.median(tpr):.3f} ({min(tpr):.3f}) / "
-                                 f"{np.median(fpr):.3f} ({max(fpr):.3f})")
-                print(f"  {name}: " + "; ".join(cells))
+            cells = [cell([r["databases"][name][m]["tpr"] for r in mine],
+                          [r["databases"][name][m]["fpr"] for r in mine]) for m in COLUMNS]
+            print(f"| {family} | {len(mine)} | " + " | ".join(cells) + " |")
+
+
+def probability_table(rows, dims, families):
+    print(f"\n{dims}D success probability minus the truth (10^6 simulations), median of |error|"
+          " (worst seed), at the two sigmas; `in bracket`: cases whose truth lies in the"
+          " bracket [conservative, optimistic]:\n")
+    print("| family | budget | smooth | boundary | in bracket |")
+    print("|---|---|---|---|---|")
+    for family in families:
+        mine = [r for r in rows if r["dims"] == dims and r["family"] == family]
+        if not mine:
+            continue
+        for name, label in BUDGETS.items():
+            out = []
+            for verdict in PROBABILITY_VERDICTS:
+                parts = []
                 for s in SIGMAS[dims]:
-                    for v in PROBABILITY_VERDICTS:
-                        ps = [p for r in mine for p in r["databases"][name]["probabilities"]
-                              if p["sigma"] == s and p["verdict"] == v]
-                        err = [p["probability"] - p["truth"] for p in ps]
-                        print(f"    probability ({v}) at sigma {s}: error median "
-                              f"{np.median(np.abs(err)):.4f}, worst {max(err, key=abs):+.4f}; "
-                              f"truth {np.median([p['truth'] for p in ps]):.3f}")
+                    err = [p["probability"] - p["truth"] for r in mine
+                           for p in r["databases"][name]["probabilities"]
+                           if p["sigma"] == s and p["verdict"] == verdict]
+                    parts.append(f"{np.median(np.abs(err)):.4f} ({max(err, key=abs):+.4f})")
+                out.append(", ".join(parts))
+            smooth = [p for r in mine for p in r["databases"][name]["probabilities"]
+                      if p["verdict"] == "smooth"]
+            covered = sum(p["bracket"][0] <= p["truth"] <= p["bracket"][1] for p in smooth)
+            print(f"| {family} | {label} | {out[0]} | {out[1]} | {covered} of {len(smooth)} |")
+
+
+def table(args):
+    rows = load_rows(args.out, args.dims, seeds(args.seeds))
+    for dims in args.dims:
+        verdict_tables(rows, dims, args.families)
+        probability_table(rows, dims, args.families)
 
 
 def main():
