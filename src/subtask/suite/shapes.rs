@@ -128,6 +128,16 @@ impl Rotation {
             .collect()
     }
 
+    /// Whether `s` lies in the ellipsoid of `semi_axes` along this rotation's axes around
+    /// `centre`.
+    fn inside_ellipsoid(&self, s: &[f64], centre: &[f64], semi_axes: &[f64]) -> bool {
+        let d: Vec<f64> = s.iter().zip(centre).map(|(x, c)| x - c).collect();
+        let mut v = [0.0; crate::lattice::MAX_DIMS];
+        self.apply_transposed(&d, &mut v[..s.len()]);
+        let q: f64 = v.iter().zip(semi_axes).map(|(x, a)| (x / a).powi(2)).sum();
+        q <= 1.0
+    }
+
     /// Every entry, for the record.
     pub(super) fn entries(&self) -> &[f64] {
         &self.rows
@@ -261,16 +271,7 @@ impl Shape {
                 centre,
                 rotation,
                 semi_axes,
-            } => {
-                let d: Vec<f64> = s.iter().zip(centre).map(|(x, c)| x - c).collect();
-                let mut v = [0.0; crate::lattice::MAX_DIMS];
-                rotation.apply_transposed(&d, &mut v[..s.len()]);
-                v.iter()
-                    .zip(semi_axes)
-                    .map(|(x, a)| (x / a).powi(2))
-                    .sum::<f64>()
-                    <= 1.0
-            }
+            } => rotation.inside_ellipsoid(s, centre, semi_axes),
             Shape::Star(lobed) => star(lobed, false),
             Shape::Wedge {
                 star: lobed,
