@@ -28,7 +28,7 @@ pub trait GroundTruth: Subtask {
     fn boundary_radius(&self, u: &[f64]) -> f64;
 }
 
-fn check_dims(dims: usize) -> Result<(), SubtaskError> {
+pub(super) fn check_dims(dims: usize) -> Result<(), SubtaskError> {
     if (MIN_DIMS..=MAX_DIMS).contains(&dims) {
         Ok(())
     } else {
@@ -39,20 +39,34 @@ fn check_dims(dims: usize) -> Result<(), SubtaskError> {
 }
 
 /// Output axes mirroring the error axes (`e_y` has the same units as `e_x`).
-fn mirrored_outputs(axes: &[ErrorAxis]) -> Vec<OutputAxis> {
+pub(super) fn mirrored_outputs(axes: &[ErrorAxis]) -> Vec<OutputAxis> {
     axes.iter()
         .map(|a| OutputAxis::new(&format!("out_{}", a.name), a.unit))
         .collect()
 }
 
 /// Scaled coordinates and radius of a physical error.
-fn scaled(axes: &[ErrorAxis], error: &[f64]) -> ([f64; MAX_DIMS], f64) {
+pub(super) fn scaled(axes: &[ErrorAxis], error: &[f64]) -> ([f64; MAX_DIMS], f64) {
     let mut s = [0.0; MAX_DIMS];
     for (i, (a, e)) in axes.iter().zip(error).enumerate() {
         s[i] = a.to_scaled(*e);
     }
     let r = s.iter().map(|x| x * x).sum::<f64>().sqrt();
     (s, r)
+}
+
+/// The lobe function `f(u)` of [`Star`]: `sum Re((u_i + i u_j)^3)` over the coordinate pairs,
+/// and `u_K^3` for a lone last one; in [-1, 1] for a unit `u`, three lobes per pair.
+pub(super) fn lobes(u: &[f64]) -> f64 {
+    let mut f = 0.0;
+    let mut pairs = u.chunks_exact(2);
+    for p in &mut pairs {
+        f += p[0] * p[0] * p[0] - 3.0 * p[0] * p[1] * p[1];
+    }
+    if let [last] = pairs.remainder() {
+        f += last * last * last;
+    }
+    f
 }
 
 /// A convex success region: an axis-aligned ellipsoid in scaled units.
@@ -167,19 +181,6 @@ impl Star {
         check_dims(dims)?;
         Star::new(unit_axes(dims), 1.5, 0.4)
     }
-
-    /// The lobe function `f(u)` in [-1, 1] for a unit `u`.
-    fn lobes(u: &[f64]) -> f64 {
-        let mut f = 0.0;
-        let mut pairs = u.chunks_exact(2);
-        for p in &mut pairs {
-            f += p[0] * p[0] * p[0] - 3.0 * p[0] * p[1] * p[1];
-        }
-        if let [last] = pairs.remainder() {
-            f += last * last * last;
-        }
-        f
-    }
 }
 
 impl Subtask for Star {
@@ -219,7 +220,7 @@ impl Subtask for Star {
 
 impl GroundTruth for Star {
     fn boundary_radius(&self, u: &[f64]) -> f64 {
-        self.base_radius * (1.0 + self.amplitude * Star::lobes(u))
+        self.base_radius * (1.0 + self.amplitude * lobes(u))
     }
 }
 

@@ -19,10 +19,10 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
 
+use super::analytic::{check_dims, mirrored_outputs, scaled};
 use super::{
     check_error, pose_axes, ErrorAxis, Outcome, OutputAxis, StatusFlags, Subtask, SubtaskError,
 };
-use crate::lattice::{MAX_DIMS, MIN_DIMS};
 use shapes::Shape;
 
 /// A family of success regions.
@@ -108,11 +108,7 @@ pub struct Region {
 impl Region {
     /// Instance `seed` of `family` in `dims` dimensions.
     pub fn new(family: Family, dims: usize, seed: u64) -> Result<Region, SubtaskError> {
-        if !(MIN_DIMS..=MAX_DIMS).contains(&dims) {
-            return Err(SubtaskError::InvalidParameters(format!(
-                "error dimension {dims} is not supported (must be {MIN_DIMS}..={MAX_DIMS})"
-            )));
-        }
+        check_dims(dims)?;
         // One stream per family and seed: instance 3 of the wedge shares nothing with
         // instance 3 of the cone.
         let stream = Family::ALL.iter().position(|f| *f == family).unwrap_or(0) as u64;
@@ -120,10 +116,7 @@ impl Region {
         rng.set_stream(stream + 1);
         let shape = Shape::draw(family, dims, &mut rng);
         let axes = pose_axes(dims);
-        let outputs = axes
-            .iter()
-            .map(|a| OutputAxis::new(&format!("out_{}", a.name), a.unit))
-            .collect();
+        let outputs = mirrored_outputs(&axes);
         Ok(Region {
             name: format!("{}-{dims}d", family.kind()),
             family,
@@ -191,10 +184,7 @@ impl Subtask for Region {
     fn simulate(&self, error: &[f64]) -> Result<Outcome, SubtaskError> {
         check_error(&self.axes, error)?;
         let k = self.axes.len();
-        let mut s = [0.0; MAX_DIMS];
-        for (i, (a, e)) in self.axes.iter().zip(error).enumerate() {
-            s[i] = a.to_scaled(*e);
-        }
+        let (s, _) = scaled(&self.axes, error);
         let s = &s[..k];
         // A smooth nonlinear e_y in the error's units: sin of the own coordinate plus a
         // quadratic coupling to the next.

@@ -19,7 +19,7 @@ pub(super) enum Shape {
         semi_axes: Vec<f64>,
     },
     /// Radius `r0 (1 + a f(R^T u))` along the unit direction `u`, `f` the lobes of
-    /// [`lobes`].
+    /// the analytic star's `lobes`.
     Star(Lobed),
     /// A star that fails beyond `inner` on the directions within `half_width` of the
     /// hyperplane normal to `normal`, on the side of `side`: a narrow failure wedge.
@@ -157,7 +157,7 @@ impl Lobed {
     fn radius(&self, u: &[f64]) -> f64 {
         let mut v = [0.0; crate::lattice::MAX_DIMS];
         self.rotation.apply_transposed(u, &mut v[..u.len()]);
-        self.base * (1.0 + self.amplitude * lobes(&v[..u.len()]))
+        self.base * (1.0 + self.amplitude * crate::subtask::analytic::lobes(&v[..u.len()]))
     }
 
     /// Every number, for the record.
@@ -165,20 +165,6 @@ impl Lobed {
         out.extend([self.base, self.amplitude]);
         out.extend_from_slice(self.rotation.entries());
     }
-}
-
-/// `sum Re((u_i + i u_j)^3)` over the coordinate pairs, and `u_K^3` for a lone last one: in
-/// [-1, 1] on the unit sphere, three lobes per pair.
-fn lobes(u: &[f64]) -> f64 {
-    let mut f = 0.0;
-    let mut pairs = u.chunks_exact(2);
-    for p in &mut pairs {
-        f += p[0] * p[0] * p[0] - 3.0 * p[0] * p[1] * p[1];
-    }
-    if let [last] = pairs.remainder() {
-        f += last * last * last;
-    }
-    f
 }
 
 fn gaussian_vector(rng: &mut impl Rng, dims: usize) -> Vec<f64> {
