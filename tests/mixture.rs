@@ -132,6 +132,8 @@ fn a_mixture_and_weighted_particles_give_the_monte_carlo_probability() {
     };
     let p = integrate(&predictor, &density, &params).unwrap();
     assert_within("particles", (p.probability, p.standard_error), truth);
+    // Particles are judged one by one: the directional estimator is refused, not ignored.
+    assert!(integrate(&predictor, &density, &directional).is_err());
 }
 
 #[test]

@@ -158,7 +158,7 @@ pub enum IntegrateError {
         limit: usize,
     },
     /// The directional estimator needs a Gaussian.
-    #[error("the directional estimator is defined for Gaussian densities only")]
+    #[error("the directional estimator is defined for Gaussian densities and mixtures only")]
     DirectionalNeedsGaussian,
     /// A prediction failed (e.g. an error vector overflowed to infinity).
     #[error(transparent)]
@@ -226,6 +226,16 @@ fn integrate_with(
             database: predictor.dims(),
             density: density.dims(),
         });
+    }
+    // A set of samples is judged row by row: asking for the directional estimator there is a
+    // mistake to say, not to ignore.
+    if params.estimator == Estimator::Directional
+        && matches!(
+            density,
+            Density::Empirical { .. } | Density::Particles { .. }
+        )
+    {
+        return Err(IntegrateError::DirectionalNeedsGaussian);
     }
     match density {
         Density::Empirical { dims, samples } => {
