@@ -50,15 +50,15 @@ pub fn run(args: &IsolationArgs) -> Result<()> {
     server_args.push(path.display().to_string());
     let _daemon = Server::start("daemon", &server_args)?;
     let client = setup::connect(&name)?;
-    let idle_before = paced_predictions(&client, &errors, phase)?;
+    let idle_before = Phase::run(&client, &errors, phase)?;
     let loads = Loads::start(&name, &errors, args.samples)?;
-    let loaded = paced_predictions(&client, &errors, phase)?;
+    let loaded = Phase::run(&client, &errors, phase)?;
     let (batches, probabilities) = loads.stop()?;
-    let idle_after = paced_predictions(&client, &errors, phase)?;
+    let idle_after = Phase::run(&client, &errors, phase)?;
     let (before, during, after) = (
-        Summary::of(&idle_before),
-        Summary::of(&loaded),
-        Summary::of(&idle_after),
+        Summary::of(&idle_before.predictions),
+        Summary::of(&loaded.predictions),
+        Summary::of(&idle_after.predictions),
     );
     let targets = vec![
         Target::at_most("loaded p99 (ms)", during.p99_us / 1000.0, 2.0),
@@ -73,6 +73,11 @@ pub fn run(args: &IsolationArgs) -> Result<()> {
         "idle_before": before,
         "loaded": during,
         "idle_after": after,
+        "host": {
+            "idle_before": idle_before.host_json(),
+            "loaded": loaded.host_json(),
+            "idle_after": idle_after.host_json(),
+        },
         "loads": {
             "batch_errors": 512,
             "batches_answered": batches,
@@ -96,8 +101,101 @@ pub fn run(args: &IsolationArgs) -> Result<()> {
                 ("idle after".into(), after),
             ],
         );
+        report::print_table(
+            "the host meanwhile: how late a bare thread of this process wakes for its 1 kHz \
+             timer (no daemon, no client) beside each phase, and the share of CPU time the \
+             hypervisor stole",
+            &[
+                (
+                    format!("idle before (steal {:.1} %)", idle_before.steal_percent),
+                    Summary::of(&idle_before.host),
+                ),
+                (
+                    format!("loaded (steal {:.1} %)", loaded.steal_percent),
+                    Summary::of(&loaded.host),
+                ),
+                (
+                    format!("idle after (steal {:.1} %)", idle_after.steal_percent),
+                    Summary::of(&idle_after.host),
+                ),
+            ],
+        );
         report::print_targets(&targets);
     })
+}
+
+/// What one phase measured: the predictions, and the host beside them.
+struct Phase {
+    /// The latency of each prediction.
+    predictions: hdrhistogram::Histogram<u64>,
+    /// How late a bare sleeping thread woke for each of its 1 kHz ticks meanwhile: the host's
+    /// own scheduling tail, which no daemon can be faster than.
+    host: hdrhistogram::Histogram<u64>,
+    /// The share of the host's CPU time its hypervisor stole during the phase (`steal` of
+    /// /proc/stat), in percent; NaN where it cannot be read.
+    steal_percent: f64,
+}
+
+impl Phase {
+    /// Paced predictions for `duration` beside the host probe.
+    fn run(
+        client: &latticedb_client::Client,
+        errors: &[Vec<f64>],
+        duration: Duration,
+    ) -> Result<Phase> {
+        let steal_before = steal_ticks();
+        let cpu_before = Instant::now();
+        let probe = std::thread::spawn(move || host_probe(duration));
+        let predictions = paced_predictions(client, errors, duration)?;
+        let host = probe
+            .join()
+            .map_err(|_| anyhow::anyhow!("the host probe panicked"))??;
+        let steal_percent = match (steal_before, steal_ticks()) {
+            (Some(a), Some(b)) => {
+                // SAFETY: sysconf reads a constant.
+                let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
+                let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
+                100.0 * (b - a) as f64 / (hz * cores * cpu_before.elapsed().as_secs_f64())
+            }
+            _ => f64::NAN,
+        };
+        Ok(Phase {
+            predictions,
+            host,
+            steal_percent,
+        })
+    }
+
+    fn host_json(&self) -> serde_json::Value {
+        json!({
+            "timer_lateness": Summary::of(&self.host),
+            "steal_percent": self.steal_percent,
+        })
+    }
+}
+
+/// The `steal` ticks of every core so far (the eighth number of /proc/stat's `cpu` line).
+fn steal_ticks() -> Option<u64> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    stat.lines().next()?.split_whitespace().nth(8)?.parse().ok()
+}
+
+/// A thread that sleeps to 1 kHz ticks (half a millisecond after the predictions' own) for
+/// `duration` and records how late it woke for each.
+fn host_probe(duration: Duration) -> Result<hdrhistogram::Histogram<u64>> {
+    let mut h = report::histogram();
+    let started = Instant::now() + Duration::from_micros(500);
+    let mut tick = 0u64;
+    while started.elapsed() < duration {
+        let due = started + Duration::from_millis(tick);
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
+        }
+        let late = Instant::now().saturating_duration_since(due);
+        h.record((late.as_nanos() as u64).max(1))?;
+        tick += 1;
+    }
+    Ok(h)
 }
 
 /// One prediction every millisecond for `duration` (each request sent on its tick, so a stall
