@@ -199,8 +199,32 @@ impl SmoothBoundary {
 
     /// The interpolated inverse boundary radius `g(u)` at the unit direction `u` (first K
     /// coordinates; lattice units^-1).
+    ///
+    /// On x86-64 processors with AVX2 the same sums run four lanes to an instruction instead
+    /// of two: every lane does the portable loop's operations in the same order (no fused
+    /// multiply-add), so the bits are the same on every processor.
     #[inline]
     pub fn inverse_radius(&self, u: &[f64]) -> f64 {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the processor has AVX2, the one feature the function is built for.
+                return unsafe { self.inverse_radius_avx2(u) };
+            }
+        }
+        self.sum_kernels(u)
+    }
+
+    /// [`Self::sum_kernels`] compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn inverse_radius_avx2(&self, u: &[f64]) -> f64 {
+        self.sum_kernels(u)
+    }
+
+    /// The kernels' sum at `u`, portable code.
+    #[inline(always)]
+    fn sum_kernels(&self, u: &[f64]) -> f64 {
         let k = self.dims;
         let inverse_support = 1.0 / self.support;
         let mut total = [0.0f64; CHUNK];
@@ -271,6 +295,31 @@ mod tests {
             let b = rays.ray(j).first().map_or(2.0, |b| b.estimate());
             let at = model.radius(cells.direction(j));
             assert!((at - b).abs() < 1e-6 * b, "direction {j}: {at} against {b}");
+        }
+    }
+
+    #[test]
+    fn every_processor_gets_the_same_bits() {
+        use rand::{Rng, SeedableRng};
+        let task = Ellipsoid::standard(6).unwrap();
+        let contents = build(
+            &task,
+            &crate::lattice::lovisolo(6, 0.8).unwrap(),
+            RadialSchedule {
+                epsilon: 0.25,
+                max_radius: 2.0,
+            },
+        )
+        .unwrap();
+        let model =
+            SmoothBoundary::fit(&contents.cells.as_ref(), &contents.rays.view(), 2.0).unwrap();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..2000 {
+            let mut u: Vec<f64> = (0..6).map(|_| rng.gen_range(-1.0..1.0)).collect();
+            let norm = u.iter().map(|x| x * x).sum::<f64>().sqrt();
+            u.iter_mut().for_each(|x| *x /= norm);
+            let (fast, portable) = (model.inverse_radius(&u), model.sum_kernels(&u));
+            assert_eq!(fast.to_bits(), portable.to_bits(), "at {u:?}");
         }
     }
 
