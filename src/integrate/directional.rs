@@ -11,7 +11,7 @@ use super::{
     Estimator, Gaussian, Integral, IntegrateError, IntegrationParams, Verdict, CHUNK, MAX_RAY_STEPS,
 };
 use crate::lattice::MAX_DIMS;
-use crate::predict::{PredictError, Predictor};
+use crate::predict::{PredictError, Predictor, VerdictRadii};
 
 pub(super) fn directional(
     predictor: &Predictor<'_>,
@@ -27,6 +27,8 @@ pub(super) fn directional(
         // Beyond this whitened radius the remaining mass (1e-12) is negligible.
         t_max: chi2.inverse_cdf(1.0 - 1e-12).sqrt(),
         chi2,
+        centred: gaussian.mean().iter().all(|&m| m == 0.0)
+            && params.verdict != Verdict::Interpolated,
     };
     let (replicates, per) = replicate_layout(params.samples);
     let chunks = per.div_ceil(CHUNK);
@@ -77,6 +79,10 @@ struct Rays<'a, 'p> {
     verdict: Verdict,
     chi2: ChiSquared,
     t_max: f64,
+    /// The density is centred on the origin, so every ray is a ray of the lattice from the
+    /// origin, and a verdict other than the interpolated one can be integrated along it in
+    /// closed form ([`Predictor::verdict_radii`]).
+    centred: bool,
 }
 
 impl Rays<'_, '_> {
@@ -98,6 +104,16 @@ impl Rays<'_, '_> {
             .map(|d| (step[d] / scales[d]).powi(2))
             .sum::<f64>()
             .sqrt();
+        if self.centred {
+            let mut scaled = [0.0; MAX_DIMS];
+            for d in 0..k {
+                scaled[d] = step[d] / scales[d];
+            }
+            if let Some(radii) = predictor.verdict_radii(&scaled[..k]) {
+                *evaluations += 1;
+                return Ok(self.closed_form(&radii, speed));
+            }
+        }
         let h = (0.25 * predictor.epsilon() / speed).max(t_max / MAX_RAY_STEPS as f64);
         let mut line = predictor.line(&mean[..k], &step[..k])?;
         let mut state_at = |t: f64| -> Result<State, PredictError> {
@@ -147,5 +163,45 @@ impl Rays<'_, '_> {
         }
         ray.add(s0, 1.0 - mass(from));
         Ok(ray)
+    }
+
+    /// The chi-square mass of each state along a ray from the origin whose verdicts hold up to
+    /// `radii` (scaled units), at `speed` scaled units per unit of whitened radius: the ray
+    /// cut where any verdict or the sampled region ends, each stretch judged at its middle.
+    fn closed_form(&self, radii: &VerdictRadii, speed: f64) -> Tally {
+        let requested = match self.verdict {
+            Verdict::Cautious => radii.cautious,
+            Verdict::Boundary => radii.boundary,
+            Verdict::Conservative => radii.conservative,
+            Verdict::Optimistic => radii.optimistic,
+            // Without the model the smooth verdict never holds; `centred` excludes this one.
+            Verdict::Smooth => radii.smooth.unwrap_or(-1.0),
+            Verdict::Interpolated => -1.0,
+        };
+        let edge = radii.outermost;
+        let mut cuts = [requested, radii.conservative, radii.optimistic, edge];
+        for c in cuts.iter_mut() {
+            *c = c.clamp(0.0, edge);
+        }
+        cuts.sort_by(f64::total_cmp);
+        let mass = |r: f64| self.chi2.cdf((r / speed).powi(2));
+        let mut ray = Tally::default();
+        let (mut from, mut mass_from) = (0.0, 0.0);
+        for to in cuts {
+            if to > from {
+                let mid = 0.5 * (from + to);
+                let m = mass(to);
+                let state = State::from_bits(
+                    false,
+                    mid <= requested,
+                    mid <= radii.conservative,
+                    mid <= radii.optimistic,
+                );
+                ray.add(state, m - mass_from);
+                (from, mass_from) = (to, m);
+            }
+        }
+        ray.add(State::from_bits(true, false, false, false), 1.0 - mass_from);
+        ray
     }
 }

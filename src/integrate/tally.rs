@@ -32,6 +32,21 @@ impl State {
         State(bits)
     }
 
+    /// The state of these four verdicts.
+    pub(super) fn from_bits(
+        beyond: bool,
+        success: bool,
+        conservative: bool,
+        optimistic: bool,
+    ) -> State {
+        State(
+            u8::from(beyond) * State::BEYOND
+                | u8::from(success) * State::SUCCESS
+                | u8::from(conservative) * State::CONSERVATIVE
+                | u8::from(optimistic) * State::OPTIMISTIC,
+        )
+    }
+
     pub(super) fn has(self, bit: u8) -> bool {
         self.0 & bit != 0
     }

@@ -178,19 +178,27 @@ impl Predictor<'_> {
             if !sums.optimistic {
                 return false;
             }
-            let mut u = [0.0; MAX_DIMS];
-            for j in 0..k {
-                let c = self.cells.direction(location.corners[j] as usize);
-                for (ui, ci) in u[..k].iter_mut().zip(c) {
-                    *ui += location.weights[j] * ci;
-                }
-            }
-            let norm = u[..k].iter().map(|x| x * x).sum::<f64>().sqrt();
-            for ui in u[..k].iter_mut() {
-                *ui /= norm;
-            }
-            r <= model.radius(&u[..k])
+            r <= model.radius(&self.smooth_direction(location)[..k])
         })
+    }
+
+    /// The unit direction the smooth model is read at for a located error: the corners'
+    /// directions weighted by the error's weights, normalised.
+    #[inline]
+    pub(super) fn smooth_direction(&self, location: &Location) -> [f64; MAX_DIMS] {
+        let k = self.cells.dims;
+        let mut u = [0.0; MAX_DIMS];
+        for j in 0..k {
+            let c = self.cells.direction(location.corners[j] as usize);
+            for (ui, ci) in u[..k].iter_mut().zip(c) {
+                *ui += location.weights[j] * ci;
+            }
+        }
+        let norm = u[..k].iter().map(|x| x * x).sum::<f64>().sqrt();
+        for ui in u[..k].iter_mut() {
+            *ui /= norm;
+        }
+        u
     }
 }
 

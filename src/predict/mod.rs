@@ -60,8 +60,10 @@ mod line;
 mod measure;
 mod outputs;
 mod predictor;
+mod radii;
 
 pub use line::Line;
+pub use radii::VerdictRadii;
 
 use crate::cells::{CellsError, CellsRef};
 use crate::lattice::MAX_DIMS;
