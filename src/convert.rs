@@ -307,9 +307,10 @@ pub fn integrate_status(e: &IntegrateError) -> wire::Status {
     match e {
         IntegrateError::NotPositiveDefinite { .. } => wire::Status::NotPositiveDefinite,
         IntegrateError::TooManySamples { .. } => wire::Status::OverLimit,
-        IntegrateError::DirectionalNeedsGaussian | IntegrateError::BadDensity(_) => {
-            wire::Status::BadRequest
-        }
+        IntegrateError::DirectionalNeedsGaussian
+        | IntegrateError::BadDensity(_)
+        | IntegrateError::BadStandardError(_) => wire::Status::BadRequest,
+        IntegrateError::StandardErrorNotReached { .. } => wire::Status::OverLimit,
         IntegrateError::WrongDims { .. } => wire::Status::BadDimension,
         IntegrateError::Predict(PredictError::NonFinite { .. } | PredictError::TooLarge) => {
             wire::Status::NonFinite

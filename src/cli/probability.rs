@@ -6,7 +6,8 @@ use latticedb::convert::ProbabilityQuery;
 use latticedb::criterion::{Criterion, SuccessTable};
 use latticedb::db::Database;
 use latticedb::integrate::{
-    integrate, integrate_empirical, Density, Estimator, Gaussian, IntegrationParams, Verdict,
+    integrate, integrate_empirical, integrate_to, Density, Estimator, Gaussian, IntegrationParams,
+    Verdict,
 };
 use latticedb::predict::Predictor;
 use serde_json::json;
@@ -74,9 +75,15 @@ pub(crate) struct ProbabilityArgs {
     /// (default: the criterion recorded at build time).
     #[arg(long)]
     pub(crate) criterion: Option<String>,
-    /// Estimator.
-    #[arg(long, value_enum, default_value = "qmc")]
-    pub(crate) estimator: EstimatorArg,
+    /// Estimator (default: qmc; with --standard-error, directional for a Gaussian and qmc for
+    /// a box).
+    #[arg(long, value_enum, conflicts_with = "standard_error")]
+    pub(crate) estimator: Option<EstimatorArg>,
+    /// The standard error wanted, e.g. 0.001: the sample count starts at --samples (default
+    /// 4096) and grows until the estimate is that precise (an error if the most samples
+    /// accepted cannot reach it). Not for --empirical sets, whose rows decide it.
+    #[arg(long, value_name = "SE", conflicts_with = "empirical")]
+    pub(crate) standard_error: Option<f64>,
     /// Which verdict counts as success.
     #[arg(long, value_enum, default_value = "smooth")]
     pub(crate) verdict: VerdictArg,
@@ -243,7 +250,7 @@ enum Question {
 fn question(args: &ProbabilityArgs, k: usize) -> Result<Question> {
     let criterion = args.criterion.as_deref().map(parse_criterion).transpose()?;
     let verdict = args.verdict.verdict();
-    if args.empirical.is_some() && matches!(args.estimator, EstimatorArg::Directional) {
+    if args.empirical.is_some() && matches!(args.estimator, Some(EstimatorArg::Directional)) {
         bail!("the directional estimator integrates Gaussians and mixtures; an --empirical set is judged row by row (leave out --estimator)");
     }
     if let Some(path) = args.empirical.as_ref().filter(|_| !args.weighted) {
@@ -298,13 +305,17 @@ fn question(args: &ProbabilityArgs, k: usize) -> Result<Question> {
         Density::Gaussian(gaussian)
     };
     let estimator = match args.estimator {
-        EstimatorArg::Qmc => Estimator::QuasiMonteCarlo,
-        EstimatorArg::Directional => Estimator::Directional,
+        None if args.standard_error.is_some() => {
+            latticedb::integrate::precision_estimator(&density, Estimator::QuasiMonteCarlo)
+        }
+        None | Some(EstimatorArg::Qmc) => Estimator::QuasiMonteCarlo,
+        Some(EstimatorArg::Directional) => Estimator::Directional,
     };
     Ok(Question::Density(ProbabilityQuery {
         density,
         params: IntegrationParams {
             samples: args.samples.unwrap_or(match estimator {
+                _ if args.standard_error.is_some() => latticedb::integrate::FIRST_SAMPLES,
                 Estimator::QuasiMonteCarlo => 1 << 18,
                 Estimator::Directional => 1 << 12,
             }),
@@ -337,10 +348,24 @@ fn probability_served(name: &str, args: &ProbabilityArgs) -> Result<()> {
                 verdict,
             )
         }
-        Question::Density(q) => (
-            client.success_probability(&latticedb::convert::probability_request(&q)?)?,
-            q.params.verdict,
-        ),
+        Question::Density(mut q) => {
+            // To a standard error: each round asks the daemon again with more samples.
+            let r = loop {
+                let r =
+                    client.success_probability(&latticedb::convert::probability_request(&q)?)?;
+                match args.standard_error {
+                    Some(asked) if r.standard_error > asked => {
+                        q.params.samples = latticedb::integrate::next_samples(
+                            q.params.samples,
+                            r.standard_error,
+                            asked,
+                        )?;
+                    }
+                    _ => break r,
+                }
+            };
+            (r, q.params.verdict)
+        }
     };
     let mut out = probability_report(&Summary {
         probability: r.probability,
@@ -411,7 +436,10 @@ pub(crate) fn probability_command(args: &ProbabilityArgs) -> Result<()> {
     let started = Instant::now();
     let (result, verdict) = match &question {
         Question::Density(q) => (
-            integrate(&predictor, &q.density, &q.params)?,
+            match args.standard_error {
+                Some(asked) => integrate_to(&predictor, &q.density, &q.params, asked)?,
+                None => integrate(&predictor, &q.density, &q.params)?,
+            },
             q.params.verdict,
         ),
         Question::Empirical {

@@ -29,12 +29,14 @@
 mod density;
 mod directional;
 mod mixture;
+mod precision;
 mod qmc;
 mod quantile;
 mod sobol;
 mod tally;
 
 pub use density::{Density, Gaussian, MAX_COMPONENTS};
+pub use precision::{integrate_to, next_samples, precision_estimator, FIRST_SAMPLES};
 pub use quantile::normal_quantile;
 
 use density::validate_empirical;
@@ -163,6 +165,22 @@ pub enum IntegrateError {
     /// A prediction failed (e.g. an error vector overflowed to infinity).
     #[error(transparent)]
     Predict(#[from] PredictError),
+    /// A requested standard error that is not a positive number.
+    #[error("a standard error of {0} was requested; give a positive number such as 0.001")]
+    BadStandardError(f64),
+    /// The largest sample count did not reach the requested standard error.
+    #[error(
+        "a standard error of {asked} was requested, but {samples} samples (the most accepted) \
+         reached only {reached}; ask for less precision"
+    )]
+    StandardErrorNotReached {
+        /// Requested.
+        asked: f64,
+        /// Reached with the most samples.
+        reached: f64,
+        /// Samples of the last estimate.
+        samples: usize,
+    },
     /// The smooth boundary model could not be fitted.
     #[error(transparent)]
     Smooth(#[from] crate::smooth::SmoothError),

@@ -1,0 +1,78 @@
+//! A success probability to a requested standard error: the estimator chosen by the density
+//! and the sample count grown until the estimate is that precise.
+
+use super::{
+    integrate_with, with_model, Density, Estimator, Integral, IntegrateError, IntegrationParams,
+    MAX_SAMPLES, MIN_REPLICATES,
+};
+use crate::predict::Predictor;
+
+/// The first sample count of a precision run when the caller gives none smaller: 256 points of
+/// each of the [`MIN_REPLICATES`] scramblings (measured on the 6D/1004 star at sigma 0.25 D:
+/// the directional estimator's standard error is then about 0.001).
+pub const FIRST_SAMPLES: usize = 256 * MIN_REPLICATES;
+
+/// Success probability of `density` with a standard error of at most `standard_error`.
+///
+/// The estimator: directional for a Gaussian (on a density centred on the origin every ray is
+/// integrated in closed form where the database allows it, so each costs about one
+/// prediction), quasi-Monte Carlo for a box, `params.estimator` for each component of a
+/// mixture; an empirical or particle set is integrated once, row by row (its standard error
+/// is that of its rows, reported, not chosen). The sample count starts at `params.samples` and
+/// grows, each round by the factor the last round's standard error asks for (at least
+/// doubling, at most to [`MAX_SAMPLES`]), until the estimate is as precise as asked; the smooth
+/// model is fitted once for every round.
+pub fn integrate_to(
+    predictor: &Predictor<'_>,
+    density: &Density,
+    params: &IntegrationParams,
+    standard_error: f64,
+) -> Result<Integral, IntegrateError> {
+    if !(standard_error.is_finite() && standard_error > 0.0) {
+        return Err(IntegrateError::BadStandardError(standard_error));
+    }
+    let mut params = IntegrationParams {
+        estimator: precision_estimator(density, params.estimator),
+        samples: params.samples.clamp(1, MAX_SAMPLES),
+        ..*params
+    };
+    with_model(predictor, params.verdict, |p| loop {
+        let r = integrate_with(p, density, &params)?;
+        let rows = matches!(
+            density,
+            Density::Empirical { .. } | Density::Particles { .. }
+        );
+        if rows || r.standard_error <= standard_error {
+            return Ok(r);
+        }
+        params.samples = next_samples(params.samples, r.standard_error, standard_error)?;
+    })
+}
+
+/// The estimator [`integrate_to`] uses for `density` (`asked`: the one to use where the
+/// density leaves the choice open, a mixture's components).
+pub fn precision_estimator(density: &Density, asked: Estimator) -> Estimator {
+    match density {
+        Density::Gaussian(_) => Estimator::Directional,
+        Density::UniformBox { .. } => Estimator::QuasiMonteCarlo,
+        _ => asked,
+    }
+}
+
+/// The sample count of the next round of a precision run whose estimate with `samples`
+/// reached `reached` where `asked` was asked: the error falls at least as `1 / sqrt(n)`, so the
+/// count grows by the square of their ratio and a tenth more for the scatter of the estimate,
+/// at least doubling, to a power of two, at most [`MAX_SAMPLES`]. An error when `samples` was
+/// already the most.
+pub fn next_samples(samples: usize, reached: f64, asked: f64) -> Result<usize, IntegrateError> {
+    if samples >= MAX_SAMPLES || !reached.is_finite() {
+        return Err(IntegrateError::StandardErrorNotReached {
+            asked,
+            reached,
+            samples,
+        });
+    }
+    let factor = (1.1 * (reached / asked).powi(2)).max(2.0);
+    let next = (samples as f64 * factor).min(MAX_SAMPLES as f64);
+    Ok((next as usize).next_power_of_two().min(MAX_SAMPLES))
+}
