@@ -8,6 +8,7 @@
 mod batch;
 mod clients;
 mod episodes;
+mod precision;
 mod probability;
 mod tables;
 
@@ -42,6 +43,7 @@ pub struct ThroughputArgs {
 struct Figures {
     batch: Value,
     probability: Value,
+    precision: Value,
     concurrent: Value,
     build: Value,
 }
@@ -61,6 +63,7 @@ pub fn run(args: &ThroughputArgs) -> Result<()> {
         "database": {"path": db6.display().to_string(), "dims": db.dims(), "directions": db.direction_count()},
         "batch_predict": figures.batch,
         "success_probability": figures.probability,
+        "probability_to_standard_error": figures.precision,
         "concurrent_clients": figures.concurrent,
         "build": figures.build,
         "targets": targets,
@@ -85,6 +88,7 @@ fn measure(args: &ThroughputArgs, db: &Database, db6: &Path, threads: usize) -> 
     let client = setup::connect(&name)?;
     let batch = batch::rates(db, &client, args.quick)?;
     let probability = probability::rates(db, args.quick, threads)?;
+    let precision = precision::cost(db, &client)?;
     let concurrent = clients::concurrent(db, &name, args.quick, args.client_period_us)?;
     daemon.check_alive()?;
     drop(client);
@@ -93,6 +97,7 @@ fn measure(args: &ThroughputArgs, db: &Database, db6: &Path, threads: usize) -> 
     Ok(Figures {
         batch,
         probability,
+        precision,
         concurrent,
         build,
     })
@@ -127,10 +132,19 @@ fn targets(f: &Figures) -> Vec<Target> {
             8e6,
         ),
         Target::at_least("QMC evaluations/s per core (6D)", per_core("qmc"), 4e6),
-        Target::at_least(
-            "directional evaluations/s per core (6D)",
-            per_core("directional"),
-            8e6,
+        Target::at_most(
+            "probability to se 0.001 in process, in predictions",
+            f.precision["in_process"]["in_predictions"]
+                .as_f64()
+                .unwrap_or(f64::NAN),
+            20_000.0,
+        ),
+        Target::at_most(
+            "probability to se 0.001 via the daemon, in predictions",
+            f.precision["daemon"]["in_predictions"]
+                .as_f64()
+                .unwrap_or(f64::NAN),
+            20_000.0,
         ),
         Target::at_most(
             "32 clients: p99 / single-client p99",

@@ -7,6 +7,7 @@ use serde_json::Value;
 pub fn print(out: &Value) {
     print_batches(out);
     print_probabilities(&out["success_probability"]);
+    print_precision(&out["probability_to_standard_error"]);
     print_clients(&out["concurrent_clients"]);
     print_build(&out["build"]);
 }
@@ -59,6 +60,27 @@ fn print_probabilities(probability: &Value) {
             number(&v["evaluations_per_s"]),
             number(&v["evaluations_per_s_per_core"]),
             number(&v["elapsed_s"])
+        );
+    }
+}
+
+fn print_precision(p: &Value) {
+    println!(
+        "\nsuccess probability to a standard error of {} (6D Gaussian, smooth; one in-process \
+         prediction: {:.0} ns)",
+        p["standard_error_asked"],
+        number(&p["in_process_prediction_ns"])
+    );
+    for way in ["in_process", "daemon"] {
+        let v = &p[way];
+        println!(
+            "  {:<11} {:>6} directions  {:.4} s  = {:>8.0} predictions  (p {:.4}, se {:.5})",
+            way,
+            v["directions"],
+            number(&v["elapsed_s"]),
+            number(&v["in_predictions"]),
+            number(&v["probability"]),
+            number(&v["standard_error"])
         );
     }
 }
