@@ -230,6 +230,22 @@ fn a_requested_standard_error_is_reached() {
             }
         }
     }
+    // Each round extends the last one's directions: the answer is that of one run at the
+    // final count.
+    let r = integrate_to(&p, &gaussian, &params, 0.0005).unwrap();
+    let once = integrate(
+        &p,
+        &gaussian,
+        &IntegrationParams {
+            samples: r.samples,
+            estimator: Estimator::Directional,
+            ..params
+        },
+    )
+    .unwrap();
+    assert!((r.probability - once.probability).abs() < 1e-12);
+    assert!((r.standard_error - once.standard_error).abs() < 1e-12);
+    assert_eq!(r.evaluations, once.evaluations);
     for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
         assert!(matches!(
             integrate_to(&p, &gaussian, &params, bad),

@@ -4,6 +4,7 @@
 use rayon::prelude::*;
 use statrs::distribution::{ChiSquared, ContinuousCDF};
 
+use super::precision::next_samples;
 use super::quantile::normal_quantiles;
 use super::sobol::{replicate_layout, replicate_seed, SobolSequence};
 use super::tally::{summarise, State, Tally};
@@ -18,58 +19,133 @@ pub(super) fn directional(
     gaussian: &Gaussian,
     params: &IntegrationParams,
 ) -> Result<Integral, IntegrateError> {
-    let k = predictor.dims();
-    let chi2 = ChiSquared::new(k as f64).expect("k >= 1");
-    let rays = Rays {
-        predictor,
-        gaussian,
-        verdict: params.verdict,
-        // Beyond this whitened radius the remaining mass (1e-12) is negligible.
-        t_max: chi2.inverse_cdf(1.0 - 1e-12).sqrt(),
-        chi2,
-        centred: gaussian.mean().iter().all(|&m| m == 0.0)
-            && params.verdict != Verdict::Interpolated,
-    };
     let (replicates, per) = replicate_layout(params.samples);
-    let chunks = per.div_ceil(CHUNK);
-    let sums: Vec<(usize, Tally, usize)> = (0..replicates * chunks)
-        .into_par_iter()
-        .map(|task| {
-            let (r, c) = (task / chunks, task % chunks);
-            let sequence = SobolSequence::new(replicate_seed(params.seed, r));
-            let mut u = [0.0; MAX_DIMS];
-            let mut v = [0.0; MAX_DIMS];
-            let mut tally = Tally::default();
-            let mut evaluations = 0usize;
-            for i in c * CHUNK..((c + 1) * CHUNK).min(per) {
-                // A uniform direction: a normalised standard normal vector.
-                sequence.point(i, &mut u[..k]);
-                normal_quantiles(&u[..k], &mut v[..k]);
-                let mut norm = 0.0;
-                for vd in &v[..k] {
-                    norm += vd * vd;
-                }
-                let norm = norm.sqrt();
-                for vd in v[..k].iter_mut() {
-                    *vd /= norm;
-                }
-                tally = tally.plus(rays.mass(&v[..k], &mut evaluations)?);
-            }
-            Ok((r, tally, evaluations))
-        })
-        .collect::<Result<_, PredictError>>()?;
-    let mut tallies = vec![Tally::default(); replicates];
-    let mut evaluations = 0;
-    for (r, t, e) in sums {
-        tallies[r] = tallies[r].plus(t.scaled(1.0 / per as f64));
-        evaluations += e;
+    let mut run = Run::new(predictor, gaussian, params, replicates);
+    run.extend(per)?;
+    Ok(run.integral())
+}
+
+/// [`directional`] with the directions of each scrambling extended until the standard error
+/// is at most `asked` (the counts of [`next_samples`]): a round adds directions to those
+/// already integrated, so the answer is the one `directional` gives for the final count, at
+/// the cost of that count alone. A count that needs more scramblings starts over with them.
+pub(super) fn directional_to(
+    predictor: &Predictor<'_>,
+    gaussian: &Gaussian,
+    params: &IntegrationParams,
+    asked: f64,
+) -> Result<Integral, IntegrateError> {
+    let (replicates, mut per) = replicate_layout(params.samples);
+    let mut run = Run::new(predictor, gaussian, params, replicates);
+    loop {
+        run.extend(per)?;
+        let r = run.integral();
+        if r.standard_error <= asked {
+            return Ok(r);
+        }
+        let (more, next) = replicate_layout(next_samples(r.samples, r.standard_error, asked)?);
+        if more != run.sums.len() {
+            run = Run::new(predictor, gaussian, params, more);
+        }
+        per = next;
     }
-    Ok(summarise(
-        &tallies,
-        replicates * per,
-        evaluations,
-        Estimator::Directional,
-    ))
+}
+
+/// A directional integration under way: the mass sums of each scrambling's first `per`
+/// directions.
+struct Run<'a, 'p> {
+    rays: Rays<'a, 'p>,
+    seed: u32,
+    /// Per scrambling, the masses of its directions summed (not yet divided by `per`).
+    sums: Vec<Tally>,
+    /// Directions of each scrambling integrated so far.
+    per: usize,
+    evaluations: usize,
+}
+
+impl<'a, 'p> Run<'a, 'p> {
+    fn new(
+        predictor: &'a Predictor<'p>,
+        gaussian: &'a Gaussian,
+        params: &IntegrationParams,
+        replicates: usize,
+    ) -> Self {
+        let k = predictor.dims();
+        let chi2 = ChiSquared::new(k as f64).expect("k >= 1");
+        Run {
+            rays: Rays {
+                predictor,
+                gaussian,
+                verdict: params.verdict,
+                // Beyond this whitened radius the remaining mass (1e-12) is negligible.
+                t_max: chi2.inverse_cdf(1.0 - 1e-12).sqrt(),
+                chi2,
+                centred: gaussian.mean().iter().all(|&m| m == 0.0)
+                    && params.verdict != Verdict::Interpolated,
+            },
+            seed: params.seed,
+            sums: vec![Tally::default(); replicates],
+            per: 0,
+            evaluations: 0,
+        }
+    }
+
+    /// Integrates the directions of every scrambling from the last one done up to `per`.
+    fn extend(&mut self, per: usize) -> Result<(), PredictError> {
+        let (from, k) = (self.per, self.rays.predictor.dims());
+        if per <= from {
+            return Ok(());
+        }
+        let chunks = (per - from).div_ceil(CHUNK);
+        let rays = &self.rays;
+        let seed = self.seed;
+        let found: Vec<(usize, Tally, usize)> = (0..self.sums.len() * chunks)
+            .into_par_iter()
+            .map(|task| {
+                let (r, c) = (task / chunks, task % chunks);
+                let sequence = SobolSequence::new(replicate_seed(seed, r));
+                let mut u = [0.0; MAX_DIMS];
+                let mut v = [0.0; MAX_DIMS];
+                let mut tally = Tally::default();
+                let mut evaluations = 0usize;
+                for i in from + c * CHUNK..(from + (c + 1) * CHUNK).min(per) {
+                    // A uniform direction: a normalised standard normal vector.
+                    sequence.point(i, &mut u[..k]);
+                    normal_quantiles(&u[..k], &mut v[..k]);
+                    let mut norm = 0.0;
+                    for vd in &v[..k] {
+                        norm += vd * vd;
+                    }
+                    let norm = norm.sqrt();
+                    for vd in v[..k].iter_mut() {
+                        *vd /= norm;
+                    }
+                    tally = tally.plus(rays.mass(&v[..k], &mut evaluations)?);
+                }
+                Ok((r, tally, evaluations))
+            })
+            .collect::<Result<_, PredictError>>()?;
+        for (r, t, e) in found {
+            self.sums[r] = self.sums[r].plus(t);
+            self.evaluations += e;
+        }
+        self.per = per;
+        Ok(())
+    }
+
+    fn integral(&self) -> Integral {
+        let tallies: Vec<Tally> = self
+            .sums
+            .iter()
+            .map(|t| t.scaled(1.0 / self.per as f64))
+            .collect();
+        summarise(
+            &tallies,
+            self.sums.len() * self.per,
+            self.evaluations,
+            Estimator::Directional,
+        )
+    }
 }
 
 /// What every ray of one integration shares.
@@ -121,7 +197,7 @@ impl Rays<'_, '_> {
             let (v, _) = predictor.verdicts_on_line(&mut line, t)?;
             Ok(State::of(&v, self.verdict))
         };
-        let mass = |t: f64| self.chi2.cdf(t * t);
+        let mass = |t: f64| self.chi2_cdf(t * t);
         let mut ray = Tally::default();
         let mut t0 = 0.0;
         let mut s0 = state_at(0.0)?;
@@ -165,6 +241,18 @@ impl Rays<'_, '_> {
         Ok(ray)
     }
 
+    /// The chi-square distribution function of K degrees of freedom at `x` (in closed form
+    /// for an even K: [`even_chi_square_cdf`]).
+    #[inline]
+    fn chi2_cdf(&self, x: f64) -> f64 {
+        let k = self.predictor.dims();
+        if k % 2 == 1 {
+            self.chi2.cdf(x)
+        } else {
+            even_chi_square_cdf(k, x)
+        }
+    }
+
     /// The chi-square mass of each state along a ray from the origin whose verdicts hold up to
     /// `radii` (scaled units), at `speed` scaled units per unit of whitened radius: the ray
     /// cut where any verdict or the sampled region ends, each stretch judged at its middle.
@@ -184,7 +272,7 @@ impl Rays<'_, '_> {
             *c = c.clamp(0.0, edge);
         }
         cuts.sort_by(f64::total_cmp);
-        let mass = |r: f64| self.chi2.cdf((r / speed).powi(2));
+        let mass = |r: f64| self.chi2_cdf((r / speed).powi(2));
         let mut ray = Tally::default();
         let (mut from, mut mass_from) = (0.0, 0.0);
         for to in cuts {
@@ -203,5 +291,38 @@ impl Rays<'_, '_> {
         }
         ray.add(State::from_bits(true, false, false, false), 1.0 - mass_from);
         ray
+    }
+}
+
+/// The chi-square distribution function of an even number `k` of degrees of freedom at `x`:
+/// `1 - exp(-x/2) sum_(i < k/2) (x/2)^i / i!`, a twentieth of the incomplete gamma function's
+/// time.
+fn even_chi_square_cdf(k: usize, x: f64) -> f64 {
+    let half = 0.5 * x;
+    let (mut term, mut sum) = (1.0, 1.0);
+    for i in 1..k / 2 {
+        term *= half / i as f64;
+        sum += term;
+    }
+    (1.0 - (-half).exp() * sum).clamp(0.0, 1.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_closed_form_is_the_incomplete_gamma_function() {
+        for k in [2, 4, 6, 8] {
+            let chi2 = ChiSquared::new(k as f64).unwrap();
+            for i in 0..=400 {
+                let x = 0.1 * i as f64;
+                let (closed, gamma) = (even_chi_square_cdf(k, x), chi2.cdf(x));
+                assert!(
+                    (closed - gamma).abs() < 1e-14,
+                    "k {k}, x {x}: {closed} against {gamma}"
+                );
+            }
+        }
     }
 }

@@ -233,18 +233,35 @@ pub fn integrate(
     })
 }
 
-fn integrate_with(
-    predictor: &Predictor<'_>,
-    density: &Density,
-    params: &IntegrationParams,
-) -> Result<Integral, IntegrateError> {
-    density.validate()?;
+/// The density has the database's dimension.
+fn check_dims(predictor: &Predictor<'_>, density: &Density) -> Result<(), IntegrateError> {
     if density.dims() != predictor.dims() {
         return Err(IntegrateError::WrongDims {
             database: predictor.dims(),
             density: density.dims(),
         });
     }
+    Ok(())
+}
+
+/// A sample count between 1 and [`MAX_SAMPLES`].
+fn check_samples(samples: usize) -> Result<(), IntegrateError> {
+    if samples == 0 || samples > MAX_SAMPLES {
+        return Err(IntegrateError::TooManySamples {
+            requested: samples,
+            limit: MAX_SAMPLES,
+        });
+    }
+    Ok(())
+}
+
+fn integrate_with(
+    predictor: &Predictor<'_>,
+    density: &Density,
+    params: &IntegrationParams,
+) -> Result<Integral, IntegrateError> {
+    density.validate()?;
+    check_dims(predictor, density)?;
     // A set of samples is judged row by row: asking for the directional estimator there is a
     // mistake to say, not to ignore.
     if params.estimator == Estimator::Directional
@@ -266,12 +283,7 @@ fn integrate_with(
         } => return mixture::particles(predictor, *dims, samples, weights, params.verdict),
         _ => {}
     }
-    if params.samples == 0 || params.samples > MAX_SAMPLES {
-        return Err(IntegrateError::TooManySamples {
-            requested: params.samples,
-            limit: MAX_SAMPLES,
-        });
-    }
+    check_samples(params.samples)?;
     match (params.estimator, density) {
         (Estimator::QuasiMonteCarlo, Density::Gaussian(g)) => qmc(predictor, params, |u, x| {
             let mut z = [0.0; MAX_DIMS];

@@ -1,9 +1,10 @@
 //! A success probability to a requested standard error: the estimator chosen by the density
 //! and the sample count grown until the estimate is that precise.
 
+use super::directional::directional_to;
 use super::{
-    integrate_with, with_model, Density, Estimator, Integral, IntegrateError, IntegrationParams,
-    MAX_SAMPLES, MIN_REPLICATES,
+    check_dims, check_samples, integrate_with, with_model, Density, Estimator, Integral,
+    IntegrateError, IntegrationParams, MAX_SAMPLES, MIN_REPLICATES,
 };
 use crate::predict::Predictor;
 
@@ -36,16 +37,25 @@ pub fn integrate_to(
         samples: params.samples.clamp(1, MAX_SAMPLES),
         ..*params
     };
-    with_model(predictor, params.verdict, |p| loop {
-        let r = integrate_with(p, density, &params)?;
+    with_model(predictor, params.verdict, |p| {
+        if let Density::Gaussian(g) = density {
+            // Each round adds directions to the last one's.
+            density.validate()?;
+            check_dims(p, density)?;
+            check_samples(params.samples)?;
+            return directional_to(p, g, &params, standard_error);
+        }
         let rows = matches!(
             density,
             Density::Empirical { .. } | Density::Particles { .. }
         );
-        if rows || r.standard_error <= standard_error {
-            return Ok(r);
+        loop {
+            let r = integrate_with(p, density, &params)?;
+            if rows || r.standard_error <= standard_error {
+                return Ok(r);
+            }
+            params.samples = next_samples(params.samples, r.standard_error, standard_error)?;
         }
-        params.samples = next_samples(params.samples, r.standard_error, standard_error)?;
     })
 }
 
