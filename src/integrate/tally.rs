@@ -39,11 +39,12 @@ impl State {
         conservative: bool,
         optimistic: bool,
     ) -> State {
+        let bit = |on: bool, bit: u8| if on { bit } else { 0 };
         State(
-            u8::from(beyond) * State::BEYOND
-                | u8::from(success) * State::SUCCESS
-                | u8::from(conservative) * State::CONSERVATIVE
-                | u8::from(optimistic) * State::OPTIMISTIC,
+            bit(beyond, State::BEYOND)
+                | bit(success, State::SUCCESS)
+                | bit(conservative, State::CONSERVATIVE)
+                | bit(optimistic, State::OPTIMISTIC),
         )
     }
 
