@@ -44,6 +44,7 @@ pub mod fuzzing;
 pub mod input;
 pub mod integrate;
 pub mod lattice;
+pub mod local;
 pub mod plan;
 pub mod plot;
 pub mod predict;

@@ -18,6 +18,7 @@ const LAYERS: &[&[&str]] = &[
     &["refine", "validate"],
     &["plot", "convert", "external"],
     &["daemon"],
+    &["local"],
     &["fuzzing"],
 ];
 

@@ -162,7 +162,7 @@ pub fn batch(
 /// The answers of `requests` into `slots`, [`GROUP`] at a time through
 /// [`Predictor::predict_group`] (the same answers as [`predict`], their cell searches
 /// interleaved); a request with a wrong layout or dimension gets its error status.
-fn predict_many(
+pub fn predict_many(
     loaded: &Loaded,
     requests: &[wire::PredictRequest],
     slots: &mut [wire::PredictResponse],

@@ -39,6 +39,7 @@ mod cleanup;
 mod pools;
 mod ports;
 mod refine;
+mod snapshots;
 mod watch;
 
 pub use answers::Loaded;
@@ -295,6 +296,7 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
                 source,
             })?;
     }
+    let mut snapshots = snapshots::Snapshots::new(&main_node, &served, &config.limits);
     let mut watcher = watch::Watcher::new(&served, stamps);
     let mut last_check = Instant::now();
     let mut last_cleanup = Instant::now();
@@ -310,6 +312,7 @@ pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonE
             last_check = Instant::now();
             watcher.check();
         }
+        snapshots.publish_changes();
     }
     info!("termination requested; stopping");
     let mut result = Ok(());

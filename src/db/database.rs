@@ -186,6 +186,12 @@ impl Database {
             .collect()
     }
 
+    /// The whole file as it was read and validated (the private snapshot): what the daemon
+    /// publishes to clients that predict in their own process.
+    pub fn bytes(&self) -> &[u8] {
+        &self.map
+    }
+
     /// The file this database was read from.
     pub fn path(&self) -> &Path {
         &self.path

@@ -112,7 +112,9 @@ pub struct Prediction {
 }
 
 impl Prediction {
-    pub(crate) fn from_wire(r: &wire::PredictResponse) -> Result<Prediction, ClientError> {
+    /// The answer a wire response carries (an error for a status other than ok): what a
+    /// client that computes responses itself (local mode) returns.
+    pub fn from_wire(r: &wire::PredictResponse) -> Result<Prediction, ClientError> {
         let status = Status::from_code(r.header.status);
         if status != Status::Ok {
             return Err(ClientError::Refused(status));
