@@ -17,7 +17,8 @@
 //! - `semantics.rs`: files whose sections disagree (boundaries and samples, a crafted refinement
 //!   record, old headers and their metadata);
 //! - `simulators.rs`: external simulators that hang, close their output, write endless lines or
-//!   outlive their shell.
+//!   outlive their shell;
+//! - `snapshots.rs`: forged snapshots published before the daemon's, for local clients.
 
 #[path = "../common/mod.rs"]
 mod common;
@@ -29,6 +30,7 @@ mod inputs;
 mod load;
 mod semantics;
 mod simulators;
+mod snapshots;
 
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
