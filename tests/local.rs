@@ -78,6 +78,14 @@ fn answers_agree(daemon: &Daemon) {
             );
         }
     }
+    // The fastest answer is the in-process call's, bits and outputs.
+    let predictor = latticedb::predict::Predictor::new(&db);
+    let (mut a, mut b) = (vec![0.0; db.output_dims()], vec![0.0; db.output_dims()]);
+    for e in &errors {
+        let x = local.predict_into(e, &mut a).unwrap();
+        let y = predictor.predict_into(e, &mut b).unwrap();
+        assert_eq!(format!("{x:?} {a:?}"), format!("{y:?} {b:?}"), "{e:?}");
+    }
     // Refused alike: a wrong dimension.
     assert!(local.predict(&[0.0; 9]).is_err());
     assert!(local.predict(&vec![0.0; db.dims() + 1]).is_err());
@@ -157,8 +165,13 @@ fn a_client_before_the_daemon_and_after_it() {
     assert!(matches!(local.status(), LocalStatus::RoundTrip { .. }));
     let db = latticedb::db::Database::open(&path).unwrap();
     let error = random_errors(&db, 1, 9).remove(0);
-    // Nobody serves it: the round trip says so.
+    // Nobody serves it: the round trip says so, and the fastest answer says there is none.
     assert!(local.predict(&error).is_err());
+    let mut e_y = vec![0.0; db.output_dims()];
+    assert_eq!(
+        local.predict_into(&error, &mut e_y),
+        Err(latticedb::local::LocalError::NoSnapshot)
+    );
     let mut daemon = Daemon::serving(dir, path, &[]);
     assert!(local.wait_for_snapshot(Duration::from_secs(30)));
     let before = local.predict(&error).unwrap();

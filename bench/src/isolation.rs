@@ -88,40 +88,43 @@ pub fn run(args: &IsolationArgs) -> Result<()> {
         "unix_time_s": report::unix_time_s(),
     });
     report::emit(args.json, &out, || {
-        report::print_table(
+        print(
             &format!(
                 "predictions at 1 kHz ({} s a phase; during the loaded phase {batches} batches \
                  of 512 and {probabilities} probabilities of {} points were answered)",
                 phase.as_secs(),
                 args.samples
             ),
-            &[
-                ("idle before".into(), before),
-                ("loaded".into(), during),
-                ("idle after".into(), after),
-            ],
-        );
-        report::print_table(
-            "the host meanwhile: how late a bare thread of this process wakes for its 1 kHz \
-             timer (no daemon, no client) beside each phase, and the share of CPU time the \
-             hypervisor stole",
-            &[
-                (
-                    format!("idle before (steal {:.1} %)", idle_before.steal_percent),
-                    Summary::of(&idle_before.host),
-                ),
-                (
-                    format!("loaded (steal {:.1} %)", loaded.steal_percent),
-                    Summary::of(&loaded.host),
-                ),
-                (
-                    format!("idle after (steal {:.1} %)", idle_after.steal_percent),
-                    Summary::of(&idle_after.host),
-                ),
-            ],
+            [&idle_before, &loaded, &idle_after],
         );
         report::print_targets(&targets);
     })
+}
+
+/// The tables of the three phases: the predictions, then the host beside them.
+fn print(title: &str, phases: [&Phase; 3]) {
+    let names = ["idle before", "loaded", "idle after"];
+    let rows: Vec<(String, Summary)> = names
+        .iter()
+        .zip(phases)
+        .map(|(n, p)| (n.to_string(), Summary::of(&p.predictions)))
+        .collect();
+    report::print_table(title, &rows);
+    let host: Vec<(String, Summary)> = names
+        .iter()
+        .zip(phases)
+        .map(|(n, p)| {
+            (
+                format!("{n} (steal {:.1} %)", p.steal_percent),
+                Summary::of(&p.host),
+            )
+        })
+        .collect();
+    report::print_table(
+        "the host meanwhile: how late a bare thread of this process wakes for its 1 kHz timer \
+         (no daemon, no client) beside each phase, and the share of CPU time the hypervisor stole",
+        &host,
+    );
 }
 
 /// What one phase measured: the predictions, and the host beside them.

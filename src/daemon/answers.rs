@@ -13,72 +13,12 @@ use rayon::prelude::*;
 use tracing::warn;
 
 use crate::cells::GROUP;
-use crate::criterion::{Criterion, CriterionCache};
+use crate::criterion::Criterion;
 use crate::db::Database;
 use crate::integrate;
 use crate::predict::{PredictError, Prediction, Predictor, Verdict};
-use crate::smooth::SmoothBoundary;
-use std::sync::Arc;
 
-/// A database as currently served, with its criterion cache.
-pub struct Loaded {
-    /// The database.
-    pub db: Database,
-    /// Success tables of the criteria asked for.
-    pub criteria: CriterionCache,
-    /// The smooth boundary model of the recorded criterion, fitted when the database is loaded
-    /// (about 0.1 s in 6D/1004, seconds for a refined lattice of several thousand directions),
-    /// so that no prediction asking for the smooth verdict waits for it. `None` if it cannot be
-    /// fitted.
-    smooth: Option<SmoothBoundary>,
-    /// The smooth models of user criteria (at most [`SMOOTH_MODELS`]), so a repeated request
-    /// does not refit.
-    smooth_by_criterion: CriterionCache<SmoothBoundary>,
-}
-
-/// User criteria whose smooth models a served database keeps (each N x N doubles while it is
-/// fitted, N doubles kept).
-const SMOOTH_MODELS: usize = 16;
-
-impl Loaded {
-    /// A database with an empty cache (at most 64 criteria).
-    pub fn new(db: Database) -> Loaded {
-        let smooth = Predictor::new(&db).fit_smooth().ok();
-        Loaded {
-            db,
-            criteria: CriterionCache::new(64),
-            smooth,
-            smooth_by_criterion: CriterionCache::new(SMOOTH_MODELS),
-        }
-    }
-
-    /// The smooth model of a user criterion's predictor, fitted on first use.
-    fn smooth_for(
-        &self,
-        criterion: &Criterion,
-        predictor: &Predictor<'_>,
-    ) -> Option<Arc<SmoothBoundary>> {
-        self.smooth_by_criterion
-            .get_or_compute(criterion, || predictor.fit_smooth())
-            .ok()
-    }
-
-    /// The recorded criterion's smooth model (`None` if it cannot be fitted: integration then
-    /// reports the error).
-    fn smooth(&self) -> Option<&SmoothBoundary> {
-        self.smooth.as_ref()
-    }
-
-    /// A predictor of the recorded criterion for `verdict`: with the smooth model attached
-    /// when `verdict` is the smooth one (`None` if that model could not be fitted).
-    fn predictor_for(&self, verdict: Verdict) -> Option<Predictor<'_>> {
-        let base = Predictor::new(&self.db);
-        match verdict {
-            Verdict::Smooth => self.smooth().map(|model| base.with_smooth(model)),
-            _ => Some(base),
-        }
-    }
-}
+pub use super::loaded::Loaded;
 
 /// `info`.
 pub fn info(db: &Database, request: &wire::InfoRequest) -> wire::InfoResponse {
@@ -91,7 +31,16 @@ pub fn info(db: &Database, request: &wire::InfoRequest) -> wire::InfoResponse {
 
 /// `predict` (no allocation).
 pub fn predict(loaded: &Loaded, request: &wire::PredictRequest) -> wire::PredictResponse {
-    let db = &loaded.db;
+    predict_by(&loaded.db, request, |verdict| loaded.predictor_for(verdict))
+}
+
+/// [`predict`] with the predictor of each verdict from `predictor_for` (a local client keeps
+/// them made): the same checks and the same answer.
+pub fn predict_by<'a>(
+    db: &Database,
+    request: &wire::PredictRequest,
+    predictor_for: impl FnOnce(Verdict) -> Option<Predictor<'a>>,
+) -> wire::PredictResponse {
     let generation = db.generation();
     let error = |status| wire::PredictResponse::error(status, generation);
     if request.layout_version != wire::LAYOUT_VERSION {
@@ -105,7 +54,7 @@ pub fn predict(loaded: &Loaded, request: &wire::PredictRequest) -> wire::Predict
     let Some(verdict) = crate::convert::verdict_from_code(request.verdict) else {
         return error(wire::Status::BadRequest);
     };
-    let Some(predictor) = loaded.predictor_for(verdict) else {
+    let Some(predictor) = predictor_for(verdict) else {
         warn!("the smooth verdict was asked of a database whose smooth model cannot be fitted");
         return error(wire::Status::Internal);
     };

@@ -36,6 +36,7 @@ use tracing::{info, warn};
 pub mod answers;
 mod batches;
 mod cleanup;
+mod loaded;
 mod pools;
 mod ports;
 mod refine;

@@ -89,10 +89,7 @@ pub(super) fn run(name: &str, shared: &Shared) {
         drop(received);
         match Database::from_bytes(format!("the snapshot of {name}"), &copy) {
             Ok(db) => {
-                let generation = Generation {
-                    loaded: Loaded::new(db),
-                    instance,
-                };
+                let generation = Generation::new(Loaded::new(db), instance);
                 *lock(&shared.current) = Some(Arc::new(generation));
                 *lock(&shared.refused) = None;
                 shared.version.fetch_add(1, Ordering::Release);

@@ -15,7 +15,7 @@
 
 mod loader;
 
-use std::cell::RefCell;
+use std::cell::{Cell, RefCell};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -24,12 +24,50 @@ use latticedb_client::{Client, ClientError, Prediction};
 use latticedb_ipc_types as wire;
 
 use crate::daemon::answers::{self, Loaded};
+use crate::predict::{PredictError, Predictor, Verdict};
 
-/// One installed generation: the database as opened from the snapshot, and the daemon
-/// instance that published it.
+/// The predictors of one generation, made once: the plain one and the one with the smooth
+/// model attached (`None` where the model could not be fitted).
+pub(crate) struct Predictors<'a> {
+    plain: Predictor<'a>,
+    smooth: Option<Predictor<'a>>,
+}
+
+self_cell::self_cell!(
+    /// A generation as opened from the snapshot, with its predictors.
+    pub(crate) struct Opened {
+        owner: Loaded,
+        #[covariant]
+        dependent: Predictors,
+    }
+);
+
+/// One installed generation and the daemon instance that published it.
 pub(crate) struct Generation {
-    loaded: Loaded,
+    opened: Opened,
     instance: u64,
+}
+
+impl Generation {
+    pub(crate) fn new(loaded: Loaded, instance: u64) -> Generation {
+        let opened = Opened::new(loaded, |l| Predictors {
+            plain: Predictor::new(&l.db),
+            smooth: l.predictor_for(Verdict::Smooth),
+        });
+        Generation { opened, instance }
+    }
+
+    fn loaded(&self) -> &Loaded {
+        self.opened.borrow_owner()
+    }
+
+    fn predictor_for(&self, verdict: Verdict) -> Option<Predictor<'_>> {
+        let p = self.opened.borrow_dependent();
+        match verdict {
+            Verdict::Smooth => p.smooth,
+            _ => Some(p.plain),
+        }
+    }
 }
 
 /// What the loader thread and the predicting thread share.
@@ -41,6 +79,18 @@ struct Shared {
     /// Why the last snapshot received could not be used (shown by [`LocalClient::status`]).
     refused: Mutex<Option<String>>,
     stop: AtomicBool,
+}
+
+/// Why [`LocalClient::predict_into`] gave no answer.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LocalError {
+    /// No generation has been installed yet (no daemon publishes one, or the first is still
+    /// being opened): ask [`LocalClient::predict`], which goes through the daemon.
+    #[error("no snapshot of the database has been received yet; predict through the daemon")]
+    NoSnapshot,
+    /// The prediction itself failed (a wrong dimension, a coordinate that is not finite).
+    #[error(transparent)]
+    Predict(#[from] PredictError),
 }
 
 /// Where a [`LocalClient`]'s answers come from at the moment.
@@ -66,7 +116,8 @@ pub struct LocalClient {
     timeout: Duration,
     shared: Arc<Shared>,
     /// The generation this thread predicts on, and the version it was installed at.
-    cached: RefCell<(u64, Option<Arc<Generation>>)>,
+    cached: RefCell<Option<Arc<Generation>>>,
+    cached_version: Cell<u64>,
     remote: RefCell<Option<Client>>,
     loader: Option<std::thread::JoinHandle<()>>,
 }
@@ -89,7 +140,8 @@ impl LocalClient {
             name: name.to_string(),
             timeout,
             shared,
-            cached: RefCell::new((0, None)),
+            cached: RefCell::new(None),
+            cached_version: Cell::new(0),
             remote: RefCell::new(None),
             loader: Some(loader),
         })
@@ -109,24 +161,26 @@ impl LocalClient {
 
     /// Where answers come from now.
     pub fn status(&self) -> LocalStatus {
-        match self.generation() {
+        self.with_generation(|g| match g {
             Some(g) => LocalStatus::Local {
-                generation: g.loaded.db.generation(),
+                generation: g.loaded().db.generation(),
             },
             None => LocalStatus::RoundTrip {
                 refused: lock(&self.shared.refused).clone(),
             },
-        }
+        })
     }
 
-    /// The generation installed last (taken at this call if a newer one was installed).
-    fn generation(&self) -> Option<Arc<Generation>> {
+    /// Runs `f` on the generation installed last (taken at this call if a newer one was
+    /// installed), `None` before the first: one atomic load and no reference count on the way.
+    #[inline(always)]
+    fn with_generation<R>(&self, f: impl FnOnce(Option<&Generation>) -> R) -> R {
         let version = self.shared.version.load(Ordering::Acquire);
-        let mut cached = self.cached.borrow_mut();
-        if cached.0 != version {
-            *cached = (version, lock(&self.shared.current).clone());
+        if self.cached_version.get() != version {
+            *self.cached.borrow_mut() = lock(&self.shared.current).clone();
+            self.cached_version.set(version);
         }
-        cached.1.clone()
+        f(self.cached.borrow().as_deref())
     }
 
     /// The round-trip client, connected at its first use.
@@ -149,13 +203,35 @@ impl LocalClient {
 
     /// [`Self::predict`] with `success` by `verdict` (a [`wire::verdict`] code).
     pub fn predict_with(&self, error: &[f64], verdict: u32) -> Result<Prediction, ClientError> {
-        let Some(g) = self.generation() else {
-            return self.remote(|c| c.predict_with(error, verdict));
-        };
         let request = request(error, verdict)?;
-        let mut response = answers::predict(&g.loaded, &request);
-        response.header.instance = g.instance;
-        Prediction::from_wire(&response)
+        let response = self.with_generation(|g| {
+            g.map(|g| {
+                let mut response =
+                    answers::predict_by(&g.loaded().db, &request, |v| g.predictor_for(v));
+                response.header.instance = g.instance;
+                response
+            })
+        });
+        match response {
+            Some(response) => Prediction::from_wire(&response),
+            None => self.remote(|c| c.predict_with(error, verdict)),
+        }
+    }
+
+    /// The in-process call on the generation installed last: [`Predictor::predict_into`] with
+    /// the cautious verdict (`e_y`: M values), nothing converted, the fastest answer there is.
+    /// [`LocalError::NoSnapshot`] before a first generation ([`Self::predict`] answers through
+    /// the daemon then); [`Self::status`] says which generation answers.
+    #[inline]
+    pub fn predict_into(
+        &self,
+        error: &[f64],
+        e_y: &mut [f64],
+    ) -> Result<crate::predict::Prediction, LocalError> {
+        self.with_generation(|g| match g {
+            Some(g) => Ok(g.opened.borrow_dependent().plain.predict_into(error, e_y)?),
+            None => Err(LocalError::NoSnapshot),
+        })
     }
 
     /// Predicts every error of `errors` (row-major, K coordinates each) with `verdict`, in
@@ -166,31 +242,38 @@ impl LocalClient {
         errors: &[f64],
         verdict: u32,
     ) -> Result<Vec<Prediction>, ClientError> {
-        let Some(g) = self.generation() else {
-            return self.remote(|c| c.predict_batch_with(errors, verdict));
-        };
-        let k = g.loaded.db.dims();
-        if errors.len() % k != 0 {
-            return Err(ClientError::BadInput(format!(
-                "{} values are not a whole number of {k}-coordinate errors",
-                errors.len()
-            )));
-        }
-        let requests = errors
-            .chunks_exact(k)
-            .map(|e| request(e, verdict))
-            .collect::<Result<Vec<_>, _>>()?;
-        let generation = g.loaded.db.generation();
-        let mut slots =
-            vec![wire::PredictResponse::error(wire::Status::Ok, generation); requests.len()];
-        answers::predict_many(&g.loaded, &requests, &mut slots);
-        slots
-            .iter_mut()
-            .map(|r| {
-                r.header.instance = g.instance;
-                Prediction::from_wire(r)
+        let answered = self.with_generation(|g| {
+            g.map(|g| {
+                let k = g.loaded().db.dims();
+                if errors.len() % k != 0 {
+                    return Err(ClientError::BadInput(format!(
+                        "{} values are not a whole number of {k}-coordinate errors",
+                        errors.len()
+                    )));
+                }
+                let requests = errors
+                    .chunks_exact(k)
+                    .map(|e| request(e, verdict))
+                    .collect::<Result<Vec<_>, _>>()?;
+                let generation = g.loaded().db.generation();
+                let mut slots = vec![
+                    wire::PredictResponse::error(wire::Status::Ok, generation);
+                    requests.len()
+                ];
+                answers::predict_many(g.loaded(), &requests, &mut slots);
+                slots
+                    .iter_mut()
+                    .map(|r| {
+                        r.header.instance = g.instance;
+                        Prediction::from_wire(r)
+                    })
+                    .collect()
             })
-            .collect()
+        });
+        match answered {
+            Some(answers) => answers,
+            None => self.remote(|c| c.predict_batch_with(errors, verdict)),
+        }
     }
 }
 

@@ -42,6 +42,9 @@ impl ModeFigures {
             "uds_p50_ratio": self.of(Transport::Uds(i)).p50_us / daemon.p50_us,
             "p999_ratio_to_p50": daemon.p999_us / daemon.p50_us,
             "c_client_p50_ratio": self.of(Transport::CClient(i)).p50_us / daemon.p50_us,
+            "local_p50_ratio_to_in_process":
+                self.of(Transport::Local(i)).p50_us / self.of(Transport::InProcess(i)).p50_us,
+            "local_p50_ratio_to_floor": self.of(Transport::Local(i)).p50_us / floor.p50_us,
             // What the daemon adds beyond the prediction itself, relative to the floor.
             "overhead_p50_ratio_to_floor":
                 (daemon.p50_us - self.of(Transport::InProcess(i)).p50_us) / floor.p50_us,
@@ -156,7 +159,35 @@ struct ModeTarget {
 }
 
 /// Each mode's targets, in the order of the report.
-const MODE_TARGETS: [ModeTarget; 4] = [
+const MODE_TARGETS: [ModeTarget; 8] = [
+    ModeTarget {
+        name: "local p50 / in-process p50 (6D)",
+        figure: &["local_p50_ratio_to_in_process"],
+        bound: Target::at_most,
+        limit: 1.1,
+        spin_only: false,
+    },
+    ModeTarget {
+        name: "local p50 / in-process p50 (2D)",
+        figure: &["2d", "local_p50_ratio_to_in_process"],
+        bound: Target::at_most,
+        limit: 1.1,
+        spin_only: false,
+    },
+    ModeTarget {
+        name: "local p50 / floor p50 (6D)",
+        figure: &["local_p50_ratio_to_floor"],
+        bound: Target::at_most,
+        limit: 1.0,
+        spin_only: false,
+    },
+    ModeTarget {
+        name: "local p50 / floor p50 (2D)",
+        figure: &["2d", "local_p50_ratio_to_floor"],
+        bound: Target::at_most,
+        limit: 1.0,
+        spin_only: false,
+    },
     ModeTarget {
         name: "daemon p50 / floor p50 (6D)",
         figure: &["p50_ratio_to_floor"],

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Result};
+use latticedb::local::LocalClient;
 use latticedb::predict::Predictor;
 use latticedb_ipc_types as wire;
 
@@ -22,19 +23,23 @@ pub enum Transport {
     CClient(usize),
     Uds(usize),
     InProcess(usize),
+    /// Local mode: this process predicting on the daemon's published snapshot.
+    Local(usize),
 }
 
 /// Every transport, in the order of the table and of the first round.
-pub const TRANSPORTS: [Transport; 9] = [
+pub const TRANSPORTS: [Transport; 11] = [
     Transport::Floor,
     Transport::Daemon(0),
     Transport::CClient(0),
     Transport::Uds(0),
     Transport::InProcess(0),
+    Transport::Local(0),
     Transport::Daemon(1),
     Transport::CClient(1),
     Transport::Uds(1),
     Transport::InProcess(1),
+    Transport::Local(1),
 ];
 
 impl Transport {
@@ -47,6 +52,7 @@ impl Transport {
             Transport::CClient(i) => format!("c_client_{}", d(i)),
             Transport::Uds(i) => format!("uds_{}", d(i)),
             Transport::InProcess(i) => format!("in_process_{}", d(i)),
+            Transport::Local(i) => format!("local_{}", d(i)),
         }
     }
 }
@@ -96,7 +102,7 @@ impl Servers {
             Transport::Floor => Some(&self.floor),
             Transport::Daemon(_) | Transport::CClient(_) => Some(&self.daemon),
             Transport::Uds(_) => Some(&self.uds),
-            Transport::InProcess(_) => None,
+            Transport::InProcess(_) | Transport::Local(_) => None,
         }
     }
 
@@ -120,6 +126,15 @@ impl Servers {
         self.floor.check_alive()?;
         self.uds.check_alive()
     }
+}
+
+/// A local-mode client of `name`, once it predicts on its own copy of the snapshot.
+fn local(name: &str) -> Result<LocalClient> {
+    let local = LocalClient::connect(name, setup::CONNECT_TIMEOUT)?;
+    if !local.wait_for_snapshot(setup::CONNECT_TIMEOUT) {
+        bail!("no published snapshot of {name}: {:?}", local.status());
+    }
+    Ok(local)
 }
 
 /// The same 4096 random errors per database for every transport, and each transport's request
@@ -178,6 +193,8 @@ pub struct Connections<'a> {
     floor: FloorClient,
     uds: UdsClient,
     predictors: [Predictor<'a>; 2],
+    /// Local-mode clients per database.
+    local: [LocalClient; 2],
     /// The in-process call's output buffers.
     e_y: [Vec<f64>; 2],
 }
@@ -196,6 +213,7 @@ impl<'a> Connections<'a> {
             floor: FloorClient::connect(&servers.floor_name, wait)?,
             uds: UdsClient::connect(&servers.socket, wait)?,
             predictors: [Predictor::new(&setup.dbs[0]), Predictor::new(&setup.dbs[1])],
+            local: [local(&names[0])?, local(&names[1])?],
             e_y: [
                 vec![0.0; setup.dbs[0].output_dims()],
                 vec![0.0; setup.dbs[1].output_dims()],
@@ -213,6 +231,18 @@ impl<'a> Connections<'a> {
                 let served = self.clients[i].predict(e)?;
                 let over_c = self.c_clients[i].predict(e)?;
                 let over_uds = self.uds.call(request)?;
+                let locally = self.local[i].predict(e)?;
+                let mut local_e_y = vec![0.0; e_y.len()];
+                let fastest = self.local[i].predict_into(e, &mut local_e_y)?;
+                if format!("{locally:?}") != format!("{served:?}")
+                    || format!("{fastest:?}") != format!("{local:?}")
+                    || local_e_y
+                        .iter()
+                        .zip(&e_y)
+                        .any(|(a, b)| a.to_bits() != b.to_bits())
+                {
+                    bail!("the local mode disagrees with the daemon for {e:?}");
+                }
                 let margin = local.margin_lattice_units.to_bits();
                 if served.margin_lattice_units.to_bits() != margin
                     || over_uds.margin_lattice_units.to_bits() != margin
@@ -249,6 +279,11 @@ impl<'a> Connections<'a> {
             Transport::InProcess(i) => {
                 std::hint::black_box(
                     self.predictors[i].predict_into(&inputs.errors[i][j], &mut self.e_y[i])?,
+                );
+            }
+            Transport::Local(i) => {
+                std::hint::black_box(
+                    self.local[i].predict_into(&inputs.errors[i][j], &mut self.e_y[i])?,
                 );
             }
         }

@@ -37,50 +37,8 @@ pub fn cost(db: &Database, client: &latticedb_client::Client) -> Result<Value> {
         ..Default::default()
     };
     let prediction_s = prediction_seconds(db)?;
-    let mut local = Vec::new();
-    let mut answer = None;
-    for _ in 0..RUNS {
-        let started = Instant::now();
-        answer = Some(integrate::integrate_to(
-            &predictor,
-            &density,
-            &params,
-            STANDARD_ERROR,
-        )?);
-        local.push(started.elapsed().as_secs_f64());
-    }
-    let answer = answer.expect("at least one run");
-    let covariance: Vec<f64> = (0..k * k)
-        .map(|ij| {
-            if ij / k == ij % k {
-                sigma[ij / k].powi(2)
-            } else {
-                0.0
-            }
-        })
-        .collect();
-    let mut request =
-        latticedb_client::gaussian(&vec![0.0; k], &covariance, params.samples as u64)?;
-    request.estimator = wire::estimator::DIRECTIONAL;
-    request.verdict = wire::verdict::SMOOTH;
-    let mut served = Vec::new();
-    let mut served_answer = None;
-    for _ in 0..RUNS {
-        let started = Instant::now();
-        let mut asked = request;
-        let r = loop {
-            let r = client.success_probability(&asked)?;
-            if r.standard_error <= STANDARD_ERROR {
-                break r;
-            }
-            asked.samples =
-                integrate::next_samples(asked.samples as usize, r.standard_error, STANDARD_ERROR)?
-                    as u64;
-        };
-        served.push(started.elapsed().as_secs_f64());
-        served_answer = Some(r);
-    }
-    let served_answer = served_answer.expect("at least one run");
+    let (local, answer) = in_process(&predictor, &density, &params)?;
+    let (served, served_answer) = through_daemon(client, k, &sigma, params.samples)?;
     let (local_s, served_s) = (median(&local), median(&served));
     Ok(json!({
         "standard_error_asked": STANDARD_ERROR,
@@ -104,6 +62,67 @@ pub fn cost(db: &Database, client: &latticedb_client::Client) -> Result<Value> {
             "in_predictions": served_s / prediction_s,
         },
     }))
+}
+
+/// [`RUNS`] timed runs of the precision run in process, and the last answer.
+fn in_process(
+    predictor: &Predictor<'_>,
+    density: &Density,
+    params: &IntegrationParams,
+) -> Result<(Vec<f64>, integrate::Integral)> {
+    let mut runs = Vec::new();
+    let mut answer = None;
+    for _ in 0..RUNS {
+        let started = Instant::now();
+        answer = Some(integrate::integrate_to(
+            predictor,
+            density,
+            params,
+            STANDARD_ERROR,
+        )?);
+        runs.push(started.elapsed().as_secs_f64());
+    }
+    Ok((runs, answer.expect("at least one run")))
+}
+
+/// [`RUNS`] timed runs through the daemon: the directional estimator asked again with more
+/// directions until precise, and the last answer.
+fn through_daemon(
+    client: &latticedb_client::Client,
+    k: usize,
+    sigma: &[f64],
+    first: usize,
+) -> Result<(Vec<f64>, latticedb_client::Probability)> {
+    let covariance: Vec<f64> = (0..k * k)
+        .map(|ij| {
+            if ij / k == ij % k {
+                sigma[ij / k].powi(2)
+            } else {
+                0.0
+            }
+        })
+        .collect();
+    let mut request = latticedb_client::gaussian(&vec![0.0; k], &covariance, first as u64)?;
+    request.estimator = wire::estimator::DIRECTIONAL;
+    request.verdict = wire::verdict::SMOOTH;
+    let mut runs = Vec::new();
+    let mut answer = None;
+    for _ in 0..RUNS {
+        let started = Instant::now();
+        let mut asked = request;
+        let r = loop {
+            let r = client.success_probability(&asked)?;
+            if r.standard_error <= STANDARD_ERROR {
+                break r;
+            }
+            asked.samples =
+                integrate::next_samples(asked.samples as usize, r.standard_error, STANDARD_ERROR)?
+                    as u64;
+        };
+        runs.push(started.elapsed().as_secs_f64());
+        answer = Some(r);
+    }
+    Ok((runs, answer.expect("at least one run")))
 }
 
 /// Seconds per in-process 6D prediction (default verdict, one thread, one `predict_into` per
