@@ -66,6 +66,9 @@ pub struct Service {
     /// The event service to notify after sending a request (request-response only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub doorbell: Option<&'static str>,
+    /// What the daemon publishes (publish-subscribe only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub publishes: Option<Payload>,
     /// What it answers.
     pub doc: &'static str,
 }
@@ -84,7 +87,7 @@ pub struct Payload {
     /// The longest slice the daemon allocates (slices only).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub max_slice_len: Option<usize>,
-    /// The user header: none of the services has one (iceoryx2's `()`).
+    /// The user header's type (`None`: iceoryx2's `()`, no header).
     pub user_header: Option<&'static str>,
 }
 
@@ -458,6 +461,7 @@ fn services() -> Vec<Service> {
         request: Some(request),
         response: Some(response),
         doorbell: Some(doorbell),
+        publishes: None,
         doc,
     };
     let event = |kind, name, doc| Service {
@@ -467,6 +471,7 @@ fn services() -> Vec<Service> {
         request: None,
         response: None,
         doorbell: None,
+        publishes: None,
         doc,
     };
     vec![
@@ -520,6 +525,26 @@ fn services() -> Vec<Service> {
             "latticedb/{database}/doorbell-probability",
             "Rung after each probability and probability-empirical request.",
         ),
+        Service {
+            kind: "snapshot",
+            name: "latticedb/{database}/snapshot",
+            pattern: "publish-subscribe",
+            request: None,
+            response: None,
+            doorbell: None,
+            publishes: Some(Payload {
+                ty: "u8",
+                type_name: "u8",
+                slice: true,
+                max_slice_len: None,
+                user_header: Some("u64"),
+            }),
+            doc: "Each generation of the database as the daemon validated it: the whole .ldb \
+                  file's bytes, once per generation, the daemon's instance in the user header; \
+                  the latest is kept as history (size 1), so a subscriber that comes later \
+                  receives it. For clients that predict in their own process (local mode): \
+                  copy the bytes out before checking them, and check them as a file.",
+        },
     ]
 }
 
@@ -528,8 +553,9 @@ pub fn contract() -> Contract {
     Contract {
         layout_version: LAYOUT_VERSION,
         summary: "A latticedb daemon serves each database on five iceoryx2 request-response \
-                  services and two doorbell event services named latticedb/{database}/{kind}; \
-                  every payload is a fixed-size C struct listed in `types`.",
+                  services and two doorbell event services named latticedb/{database}/{kind}, \
+                  and publishes each generation on a publish-subscribe service; every \
+                  request-response payload is a fixed-size C struct listed in `types`.",
         constants: crate::constants(),
         services: services(),
         protocol: PROTOCOL.to_vec(),

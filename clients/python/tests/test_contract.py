@@ -109,7 +109,7 @@ class Walker:
     def __init__(self, database):
         iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
         self.node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
-        self.ports, self.bells, self.seen = {}, {}, set()
+        self.ports, self.bells, self.subscribers, self.seen = {}, {}, {}, set()
         deadline = time.monotonic() + 20
         # The readiness rule: `info` is created last, so once it opens every other service
         # opens at the first try.
@@ -121,6 +121,18 @@ class Walker:
                     if s["pattern"] == "event":
                         service = self.node.service_builder(name).event().open()
                         self.bells[kind] = service.notifier_builder().create()
+                    elif s["pattern"] == "publish-subscribe":
+                        published = s["publishes"]
+                        payload = PRIMITIVES[published["type"]]
+                        if published["slice"]:
+                            payload = iox2.Slice[payload]
+                        service = (
+                            self.node.service_builder(name)
+                            .publish_subscribe(payload)
+                            .user_header(PRIMITIVES[published["user_header"]])
+                            .open()
+                        )
+                        self.subscribers[kind] = service.subscriber_builder().create()
                     else:
                         request = T[s["request"]["type"]]
                         response = T[s["response"]["type"]]
@@ -129,7 +141,7 @@ class Walker:
                         service = self.node.service_builder(name).request_response(request, response).open()
                         self.ports[kind] = service.client_builder().create()
                     break
-                except (iox2.EventOpenError, iox2.RequestResponseOpenError):
+                except (iox2.EventOpenError, iox2.RequestResponseOpenError, iox2.PublishSubscribeOpenError):
                     assert kind == "info", f"{kind} missing once info exists"
                     assert time.monotonic() < deadline, f"{kind} never opened"
                     time.sleep(0.05)
@@ -256,6 +268,23 @@ def test_instance_names_the_daemon_and_generation_the_file(daemon):
     instances = {a.header.instance for a in answers}
     assert len(instances) == 1 and 0 not in instances
     assert {a.header.generation for a in answers} == {1}
+
+
+def test_the_snapshot_is_the_served_file_and_its_header_the_instance(daemon):
+    walker, db = daemon
+    subscriber = walker.subscribers["snapshot"]
+    deadline = time.monotonic() + 20
+    while True:
+        sample = subscriber.receive()
+        if sample is not None:
+            break
+        assert time.monotonic() < deadline, "no snapshot published"
+        time.sleep(0.01)
+    payload = sample.payload()
+    # The binding's len() of a received slice counts bytes (docs/wire.md); here a byte is an element.
+    data = ctypes.string_at(payload.as_ptr(), payload.len())
+    assert data == db.read_bytes()
+    assert sample.user_header().contents.value == walker.info().header.instance
 
 
 def test_batch_answers_in_order_and_refuses_a_bad_count_as_a_whole(daemon):
