@@ -525,27 +525,32 @@ fn services() -> Vec<Service> {
             "latticedb/{database}/doorbell-probability",
             "Rung after each probability and probability-empirical request.",
         ),
-        Service {
-            kind: "snapshot",
-            name: "latticedb/{database}/snapshot",
-            pattern: "publish-subscribe",
-            request: None,
-            response: None,
-            doorbell: None,
-            publishes: Some(Payload {
-                ty: "u8",
-                type_name: "u8",
-                slice: true,
-                max_slice_len: None,
-                user_header: Some("u64"),
-            }),
-            doc: "Each generation of the database as the daemon validated it: the whole .ldb \
-                  file's bytes, once per generation, the daemon's instance in the user header; \
-                  the latest is kept as history (size 1), so a subscriber that comes later \
-                  receives it. For clients that predict in their own process (local mode): \
-                  copy the bytes out before checking them, and check them as a file.",
-        },
+        snapshot_service(),
     ]
+}
+
+/// The publish-subscribe service of published snapshots.
+fn snapshot_service() -> Service {
+    Service {
+        kind: "snapshot",
+        name: "latticedb/{database}/snapshot",
+        pattern: "publish-subscribe",
+        request: None,
+        response: None,
+        doorbell: None,
+        publishes: Some(Payload {
+            ty: "u8",
+            type_name: "u8",
+            slice: true,
+            max_slice_len: None,
+            user_header: Some("u64"),
+        }),
+        doc: "Each generation of the database as the daemon validated it: the whole .ldb \
+              file's bytes, once per generation, the daemon's instance in the user header; \
+              the latest is kept as history (size 1), so a subscriber that comes later \
+              receives it. For clients that predict in their own process (local mode): \
+              copy the bytes out before checking them, and check them as a file.",
+    }
 }
 
 /// The wire contract of this layout version.
