@@ -7,6 +7,12 @@
 
 Requests travel over iceoryx2 shared memory (the official PyPI binding); the wire types are
 ctypes mirrors of the Rust ones (`latticedb.wire`).
+
+Every answer is a round trip to the daemon: this package has no local mode (the Rust
+`latticedb::local::LocalClient` predicts in its own process on the snapshot the daemon
+publishes; a Python one would need the prediction code as a native module, which this
+package does not build). A round trip costs a few microseconds, about the time of Python's own
+call overhead for one prediction; batches (`predict_batch`) amortise it.
 """
 
 import ctypes
