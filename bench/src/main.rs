@@ -20,6 +20,7 @@ mod memory;
 mod refining;
 mod report;
 mod setup;
+mod swap;
 mod throughput;
 mod uds;
 
@@ -69,6 +70,8 @@ enum Command {
     Isolation(isolation::IsolationArgs),
     /// A hash of every answer on each database, to show a change keeps the same bits.
     Fingerprint(fingerprint::FingerprintArgs),
+    /// How soon a local client predicts on a new generation, and its latency meanwhile.
+    Swap(swap::SwapArgs),
     /// (internal) The daemon, pinned, serving FILES.
     #[command(hide = true)]
     ServeDaemon {
@@ -126,6 +129,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Memory(args) => memory::run(&args),
         Command::Fingerprint(args) => fingerprint::run(&args),
         Command::Isolation(args) => isolation::run(&args),
+        Command::Swap(args) => swap::run(&args),
         Command::ServeDaemon {
             wait,
             refine,

@@ -203,7 +203,7 @@ impl LocalClient {
 
     /// [`Self::predict`] with `success` by `verdict` (a [`wire::verdict`] code).
     pub fn predict_with(&self, error: &[f64], verdict: u32) -> Result<Prediction, ClientError> {
-        let request = request(error, verdict)?;
+        let request = Client::request(error, verdict)?;
         let response = self.with_generation(|g| {
             g.map(|g| {
                 let mut response =
@@ -253,7 +253,7 @@ impl LocalClient {
                 }
                 let requests = errors
                     .chunks_exact(k)
-                    .map(|e| request(e, verdict))
+                    .map(|e| Client::request(e, verdict))
                     .collect::<Result<Vec<_>, _>>()?;
                 let generation = g.loaded().db.generation();
                 let mut slots = vec![
@@ -284,26 +284,6 @@ impl Drop for LocalClient {
             let _ = loader.join();
         }
     }
-}
-
-/// The wire request of one error (checked as the round trip checks it).
-fn request(error: &[f64], verdict: u32) -> Result<wire::PredictRequest, ClientError> {
-    if error.len() > wire::MAX_DIMS {
-        return Err(ClientError::BadInput(format!(
-            "{} error coordinates; at most {} fit a request",
-            error.len(),
-            wire::MAX_DIMS
-        )));
-    }
-    let mut request = wire::PredictRequest {
-        layout_version: wire::LAYOUT_VERSION,
-        dims: error.len() as u32,
-        verdict,
-        reserved: 0,
-        error: [0.0; wire::MAX_DIMS],
-    };
-    request.error[..error.len()].copy_from_slice(error);
-    Ok(request)
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {

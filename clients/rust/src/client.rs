@@ -104,10 +104,7 @@ impl Client {
 
     /// The wire request for one error answered by `verdict`; more coordinates than a request
     /// holds are bad input.
-    pub(crate) fn request(
-        error: &[f64],
-        verdict: u32,
-    ) -> Result<wire::PredictRequest, ClientError> {
+    pub fn request(error: &[f64], verdict: u32) -> Result<wire::PredictRequest, ClientError> {
         if error.len() > wire::MAX_DIMS {
             return Err(ClientError::BadInput(format!(
                 "{} error coordinates; at most {} fit a request",
