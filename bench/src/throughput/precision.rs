@@ -14,8 +14,8 @@ use serde_json::{json, Value};
 /// The standard error asked for.
 const STANDARD_ERROR: f64 = 0.001;
 
-/// Timed runs of each way; the median is reported.
-const RUNS: usize = 5;
+/// Rounds of the three timings; the medians are reported.
+const RUNS: usize = 7;
 
 /// The cost of a probability to [`STANDARD_ERROR`] for a centred Gaussian of 0.3 D per axis
 /// (the density of the estimators' rates), smooth verdict, beside the time of one in-process
@@ -36,10 +36,28 @@ pub fn cost(db: &Database, client: &latticedb_client::Client) -> Result<Value> {
         verdict: Verdict::Smooth,
         ..Default::default()
     };
-    let prediction_s = prediction_seconds(db)?;
-    let (local, answer) = in_process(&predictor, &density, &params)?;
-    let (served, served_answer) = through_daemon(client, k, &sigma, params.samples)?;
-    let (local_s, served_s) = (median(&local), median(&served));
+    // Rounds alternate a pass of predictions, a run in process and one through the daemon, so
+    // that the ratios compare times of the same moments of a drifting host.
+    let request = served_request(k, &sigma, params.samples)?;
+    let (mut prediction, mut local, mut served) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut local_ratio, mut served_ratio) = (Vec::new(), Vec::new());
+    let (mut answer, mut served_answer) = (None, None);
+    for _ in 0..RUNS {
+        let p = prediction_seconds(db)?;
+        let (l, a) = in_process(&predictor, &density, &params)?;
+        let (d, b) = through_daemon(client, &request)?;
+        (answer, served_answer) = (Some(a), Some(b));
+        prediction.push(p);
+        local.push(l);
+        served.push(d);
+        local_ratio.push(l / p);
+        served_ratio.push(d / p);
+    }
+    let (answer, served_answer) = (
+        answer.expect("at least one run"),
+        served_answer.expect("at least one run"),
+    );
+    let (local_s, served_s, prediction_s) = (median(&local), median(&served), median(&prediction));
     Ok(json!({
         "standard_error_asked": STANDARD_ERROR,
         "verdict": "smooth",
@@ -51,7 +69,7 @@ pub fn cost(db: &Database, client: &latticedb_client::Client) -> Result<Value> {
             "directions": answer.samples,
             "probability": answer.probability,
             "standard_error": answer.standard_error,
-            "in_predictions": local_s / prediction_s,
+            "in_predictions": median(&local_ratio),
         },
         "daemon": {
             "elapsed_s": served_s,
@@ -59,40 +77,24 @@ pub fn cost(db: &Database, client: &latticedb_client::Client) -> Result<Value> {
             "directions": served_answer.samples,
             "probability": served_answer.probability,
             "standard_error": served_answer.standard_error,
-            "in_predictions": served_s / prediction_s,
+            "in_predictions": median(&served_ratio),
         },
     }))
 }
 
-/// [`RUNS`] timed runs of the precision run in process, and the last answer.
+/// One timed precision run in process, and its answer.
 fn in_process(
     predictor: &Predictor<'_>,
     density: &Density,
     params: &IntegrationParams,
-) -> Result<(Vec<f64>, integrate::Integral)> {
-    let mut runs = Vec::new();
-    let mut answer = None;
-    for _ in 0..RUNS {
-        let started = Instant::now();
-        answer = Some(integrate::integrate_to(
-            predictor,
-            density,
-            params,
-            STANDARD_ERROR,
-        )?);
-        runs.push(started.elapsed().as_secs_f64());
-    }
-    Ok((runs, answer.expect("at least one run")))
+) -> Result<(f64, integrate::Integral)> {
+    let started = Instant::now();
+    let answer = integrate::integrate_to(predictor, density, params, STANDARD_ERROR)?;
+    Ok((started.elapsed().as_secs_f64(), answer))
 }
 
-/// [`RUNS`] timed runs through the daemon: the directional estimator asked again with more
-/// directions until precise, and the last answer.
-fn through_daemon(
-    client: &latticedb_client::Client,
-    k: usize,
-    sigma: &[f64],
-    first: usize,
-) -> Result<(Vec<f64>, latticedb_client::Probability)> {
+/// The daemon's request: the centred Gaussian, directional, smooth, `first` directions.
+fn served_request(k: usize, sigma: &[f64], first: usize) -> Result<wire::ProbabilityRequest> {
     let covariance: Vec<f64> = (0..k * k)
         .map(|ij| {
             if ij / k == ij % k {
@@ -105,35 +107,37 @@ fn through_daemon(
     let mut request = latticedb_client::gaussian(&vec![0.0; k], &covariance, first as u64)?;
     request.estimator = wire::estimator::DIRECTIONAL;
     request.verdict = wire::verdict::SMOOTH;
-    let mut runs = Vec::new();
-    let mut answer = None;
-    for _ in 0..RUNS {
-        let started = Instant::now();
-        let mut asked = request;
-        let r = loop {
-            let r = client.success_probability(&asked)?;
-            if r.standard_error <= STANDARD_ERROR {
-                break r;
-            }
-            asked.samples =
-                integrate::next_samples(asked.samples as usize, r.standard_error, STANDARD_ERROR)?
-                    as u64;
-        };
-        runs.push(started.elapsed().as_secs_f64());
-        answer = Some(r);
+    Ok(request)
+}
+
+/// One timed precision run through the daemon (asked again with more directions until
+/// precise), and its answer.
+fn through_daemon(
+    client: &latticedb_client::Client,
+    request: &wire::ProbabilityRequest,
+) -> Result<(f64, latticedb_client::Probability)> {
+    let started = Instant::now();
+    let mut asked = *request;
+    loop {
+        let r = client.success_probability(&asked)?;
+        if r.standard_error <= STANDARD_ERROR {
+            return Ok((started.elapsed().as_secs_f64(), r));
+        }
+        asked.samples =
+            integrate::next_samples(asked.samples as usize, r.standard_error, STANDARD_ERROR)?
+                as u64;
     }
-    Ok((runs, answer.expect("at least one run")))
 }
 
 /// Seconds per in-process 6D prediction (default verdict, one thread, one `predict_into` per
-/// error, as the batch table's single calls): the median of 50 passes over the 4096 random
+/// error, as the batch table's single calls): the median of 5 passes over the 4096 random
 /// errors of the batch rates.
 fn prediction_seconds(db: &Database) -> Result<f64> {
     let errors = crate::setup::random_errors(db, 4096, 7);
     let plain = Predictor::new(db);
     let mut e_y = vec![0.0; db.output_dims()];
     let mut passes = Vec::new();
-    for _ in 0..50 {
+    for _ in 0..5 {
         let started = Instant::now();
         for e in &errors {
             std::hint::black_box(plain.predict_into(e, &mut e_y)?);

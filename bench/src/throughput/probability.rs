@@ -36,9 +36,13 @@ fn samples(estimator: Estimator, quick: bool) -> usize {
 }
 
 /// Every estimate's rates, for a Gaussian that keeps most of its mass inside the sampled
-/// region; the rate per core divides by the `threads` the estimators run on.
+/// region (centred: the directional estimator's rays are in closed form, one evaluation
+/// each); the rate per core divides by the `threads` the estimators run on.
 pub fn rates(db: &Database, quick: bool, threads: usize) -> Result<Value> {
-    let predictor = Predictor::new(db);
+    let plain = Predictor::new(db);
+    // Fitted once beforehand, as a daemon keeps it: the rates are of evaluations, not of fits.
+    let model = plain.fit_smooth()?;
+    let with_model = plain.with_smooth(&model);
     let density = centred_gaussian(db)?;
     let mut out = serde_json::Map::new();
     for (name, estimator, verdict) in ESTIMATES {
@@ -48,7 +52,12 @@ pub fn rates(db: &Database, quick: bool, threads: usize) -> Result<Value> {
             verdict,
             ..Default::default()
         };
-        out.insert(name.into(), timed(&predictor, &density, &params, threads)?);
+        let predictor = if verdict == Verdict::Smooth {
+            &with_model
+        } else {
+            &plain
+        };
+        out.insert(name.into(), timed(predictor, &density, &params, threads)?);
     }
     Ok(Value::Object(out))
 }
