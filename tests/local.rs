@@ -86,6 +86,18 @@ fn answers_agree(daemon: &Daemon) {
         let y = predictor.predict_into(e, &mut b).unwrap();
         assert_eq!(format!("{x:?} {a:?}"), format!("{y:?} {b:?}"), "{e:?}");
     }
+    let flat: Vec<f64> = errors.iter().flatten().copied().collect();
+    let (n, m) = (errors.len(), db.output_dims());
+    let fresh =
+        || -> Vec<Result<latticedb::predict::Prediction, latticedb::predict::PredictError>> {
+            (0..n)
+                .map(|_| Err(latticedb::predict::PredictError::NonFinite { index: 0 }))
+                .collect()
+        };
+    let (mut oa, mut ob, mut ya, mut yb) = (fresh(), fresh(), vec![0.0; n * m], vec![0.0; n * m]);
+    local.predict_batch_into(&flat, &mut ya, &mut oa).unwrap();
+    predictor.predict_batch(&flat, &mut yb, &mut ob).unwrap();
+    assert_eq!(format!("{oa:?} {ya:?}"), format!("{ob:?} {yb:?}"));
     // Refused alike: a wrong dimension.
     assert!(local.predict(&[0.0; 9]).is_err());
     assert!(local.predict(&vec![0.0; db.dims() + 1]).is_err());

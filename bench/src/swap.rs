@@ -69,37 +69,21 @@ pub fn run(args: &SwapArgs) -> Result<()> {
         std::thread::sleep(Duration::from_millis(1));
     }
     let mut latency = report::histogram();
-    let mut e_y = vec![0.0; db.output_dims()];
     let mut swaps = Vec::new();
     for s in 0..if args.quick { 3 } else { 10 } {
         let generation = db.generation() + 1 + s as u64;
-        let mut next = Contents::from_database(&db);
-        next.metadata.generation = generation;
-        db::write_atomic(&path, &next)?;
-        let renamed = Instant::now();
-        let (mut published, mut installed) = (None, None);
-        let mut i = 0;
-        while installed.is_none() {
-            let t = Instant::now();
-            std::hint::black_box(local.predict_into(&errors[i % errors.len()], &mut e_y)?);
-            latency.record((t.elapsed().as_nanos() as u64).max(1))?;
-            i += 1;
-            if published.is_none() && received(&watcher, &mut last)? {
-                published = Some(renamed.elapsed());
-            }
-            if local.status() == (LocalStatus::Local { generation }) {
-                installed = Some(renamed.elapsed());
-            }
-            if renamed.elapsed() > Duration::from_secs(60) {
-                bail!("generation {generation} never reached the local client");
-            }
-        }
-        let (published, installed) = (published.unwrap_or_default(), installed.unwrap_or_default());
-        swaps.push(json!({
-            "generation": generation,
-            "rename_to_publication_ms": published.as_secs_f64() * 1e3,
-            "publication_to_local_ms": installed.saturating_sub(published).as_secs_f64() * 1e3,
-        }));
+        swaps.push(one_swap(
+            &Swap {
+                db: &db,
+                path: &path,
+                local: &local,
+                watcher: &watcher,
+                errors: &errors,
+                generation,
+            },
+            &mut last,
+            &mut latency,
+        )?);
     }
     daemon.check_alive()?;
     let during = Summary::of(&latency);
@@ -129,6 +113,57 @@ pub fn run(args: &SwapArgs) -> Result<()> {
             &[("local 6D".into(), during)],
         );
     })
+}
+
+/// What one swap needs.
+struct Swap<'a> {
+    db: &'a latticedb::db::Database,
+    path: &'a std::path::Path,
+    local: &'a LocalClient,
+    watcher: &'a Subscriber<ipc::Service, [u8], u64>,
+    errors: &'a [Vec<f64>],
+    generation: u64,
+}
+
+/// Renames `generation` over the served file and predicts locally (into `latency`) until the
+/// local client answers on it; returns the swap's delays.
+fn one_swap(
+    w: &Swap<'_>,
+    last: &mut Vec<u8>,
+    latency: &mut hdrhistogram::Histogram<u64>,
+) -> Result<serde_json::Value> {
+    let (db, generation) = (w.db, w.generation);
+    let mut next = Contents::from_database(db);
+    next.metadata.generation = generation;
+    db::write_atomic(w.path, &next)?;
+    let renamed = Instant::now();
+    let (mut published, mut installed) = (None, None);
+    let mut e_y = vec![0.0; db.output_dims()];
+    let mut i = 0;
+    while installed.is_none() {
+        let t = Instant::now();
+        std::hint::black_box(
+            w.local
+                .predict_into(&w.errors[i % w.errors.len()], &mut e_y)?,
+        );
+        latency.record((t.elapsed().as_nanos() as u64).max(1))?;
+        i += 1;
+        if published.is_none() && received(w.watcher, last)? {
+            published = Some(renamed.elapsed());
+        }
+        if w.local.status() == (LocalStatus::Local { generation }) {
+            installed = Some(renamed.elapsed());
+        }
+        if renamed.elapsed() > Duration::from_secs(60) {
+            bail!("generation {generation} never reached the local client");
+        }
+    }
+    let (published, installed) = (published.unwrap_or_default(), installed.unwrap_or_default());
+    Ok(json!({
+        "generation": generation,
+        "rename_to_publication_ms": published.as_secs_f64() * 1e3,
+        "publication_to_local_ms": installed.saturating_sub(published).as_secs_f64() * 1e3,
+    }))
 }
 
 /// Whether a sample other than the last one seen has arrived (its header and section table,

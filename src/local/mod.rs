@@ -234,6 +234,26 @@ impl LocalClient {
         })
     }
 
+    /// The in-process batch on the generation installed last: [`Predictor::predict_batch`]
+    /// (cautious verdict, eight cell searches interleaved, this thread) into `e_y` (M values
+    /// per error) and `out` (one answer per error), nothing converted.
+    /// [`LocalError::NoSnapshot`] before a first generation.
+    pub fn predict_batch_into(
+        &self,
+        errors: &[f64],
+        e_y: &mut [f64],
+        out: &mut [Result<crate::predict::Prediction, PredictError>],
+    ) -> Result<(), LocalError> {
+        self.with_generation(|g| match g {
+            Some(g) => Ok(g
+                .opened
+                .borrow_dependent()
+                .plain
+                .predict_batch(errors, e_y, out)?),
+            None => Err(LocalError::NoSnapshot),
+        })
+    }
+
     /// Predicts every error of `errors` (row-major, K coordinates each) with `verdict`, in
     /// this thread, eight cell searches interleaved: [`Client::predict_batch_with`], answered
     /// in this process.

@@ -17,7 +17,12 @@ const BATCH_SIZES: [usize; 7] = [1, 4, 16, 64, 256, 1024, 4096];
 const CHUNK: usize = 256;
 
 /// The batch rates: `daemon` per batch size, and the three in-process rates.
-pub fn rates(db: &Database, client: &latticedb_client::Client, quick: bool) -> Result<Value> {
+pub fn rates(
+    db: &Database,
+    client: &latticedb_client::Client,
+    local: &latticedb::local::LocalClient,
+    quick: bool,
+) -> Result<Value> {
     let window = Duration::from_millis(if quick { 150 } else { 1000 });
     let errors: Vec<f64> = setup::random_errors(db, 4096, 7)
         .into_iter()
@@ -28,11 +33,13 @@ pub fn rates(db: &Database, client: &latticedb_client::Client, quick: bool) -> R
     let one_thread = in_process.rate(InProcess::OneThread, window);
     let all_threads = in_process.rate(InProcess::AllThreads, window);
     let single_calls = in_process.rate(InProcess::SingleCalls, window);
+    let local_batches = local_rate(local, &errors, db.output_dims(), db.dims(), window)?;
     Ok(json!({
         "daemon": daemon,
         "in_process_1_thread_per_s": one_thread,
         "in_process_all_threads_per_s": all_threads,
         "in_process_single_calls_1_thread_per_s": single_calls,
+        "local_batch_1024_1_thread_per_s": local_batches,
     }))
 }
 
@@ -63,6 +70,37 @@ fn daemon_rates(
         }));
     }
     Ok(rows)
+}
+
+/// Predictions per second of a local client's batches of 1024 (its `predict_batch_into`, one
+/// thread) over every row of `errors`, again and again for `window` (three times at least).
+fn local_rate(
+    local: &latticedb::local::LocalClient,
+    errors: &[f64],
+    m: usize,
+    k: usize,
+    window: Duration,
+) -> Result<f64> {
+    const LOCAL_BATCH: usize = 1024;
+    let mut e_y = vec![0.0; LOCAL_BATCH * m];
+    let mut out: Vec<Result<Prediction, PredictError>> = (0..LOCAL_BATCH)
+        .map(|_| Err(PredictError::NonFinite { index: 0 }))
+        .collect();
+    let mut pass = |done: &mut usize| -> Result<()> {
+        for batch in errors.chunks_exact(LOCAL_BATCH * k) {
+            local.predict_batch_into(batch, &mut e_y, &mut out)?;
+            std::hint::black_box(&out);
+            *done += LOCAL_BATCH;
+        }
+        Ok(())
+    };
+    pass(&mut 0)?;
+    let started = Instant::now();
+    let mut done = 0usize;
+    while done < 3 * errors.len() / k || started.elapsed() < window {
+        pass(&mut done)?;
+    }
+    Ok(done as f64 / started.elapsed().as_secs_f64())
 }
 
 /// How the in-process batch rate is measured.

@@ -86,7 +86,11 @@ fn measure(args: &ThroughputArgs, db: &Database, db6: &Path, threads: usize) -> 
     daemon_args.push(link.display().to_string());
     let mut daemon = Server::start("daemon", &daemon_args)?;
     let client = setup::connect(&name)?;
-    let batch = batch::rates(db, &client, args.quick)?;
+    let local = latticedb::local::LocalClient::connect(&name, setup::CONNECT_TIMEOUT)?;
+    if !local.wait_for_snapshot(setup::CONNECT_TIMEOUT) {
+        anyhow::bail!("no published snapshot of {name}: {:?}", local.status());
+    }
+    let batch = batch::rates(db, &client, &local, args.quick)?;
     let probability = probability::rates(db, args.quick, threads)?;
     let precision = precision::cost(db, &client)?;
     let concurrent = clients::concurrent(db, &name, args.quick, args.client_period_us)?;
@@ -130,6 +134,16 @@ fn targets(f: &Figures) -> Vec<Target> {
                 .as_f64()
                 .unwrap_or(f64::NAN),
             8e6,
+        ),
+        Target::at_least(
+            "local batches of 1024 over in-process predict_batch, 1 thread",
+            f.batch["local_batch_1024_1_thread_per_s"]
+                .as_f64()
+                .unwrap_or(f64::NAN)
+                / f.batch["in_process_1_thread_per_s"]
+                    .as_f64()
+                    .unwrap_or(f64::NAN),
+            1.0,
         ),
         Target::at_least("QMC evaluations/s per core (6D)", per_core("qmc"), 4e6),
         Target::at_most(

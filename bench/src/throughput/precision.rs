@@ -25,11 +25,7 @@ pub fn cost(db: &Database, client: &latticedb_client::Client) -> Result<Value> {
     let model = predictor.fit_smooth()?;
     let predictor = predictor.with_smooth(&model);
     let k = db.dims();
-    let sigma: Vec<f64> = db
-        .scales()
-        .iter()
-        .map(|s| 0.3 * db.max_radius() * s)
-        .collect();
+    let sigma = super::probability::centred_sigma(db);
     let density = Density::Gaussian(Gaussian::diagonal(&vec![0.0; k], &sigma)?);
     let params = IntegrationParams {
         samples: integrate::FIRST_SAMPLES,
@@ -38,7 +34,7 @@ pub fn cost(db: &Database, client: &latticedb_client::Client) -> Result<Value> {
     };
     // Rounds alternate a pass of predictions, a run in process and one through the daemon, so
     // that the ratios compare times of the same moments of a drifting host.
-    let request = served_request(k, &sigma, params.samples)?;
+    let request = served_request(&sigma, params.samples)?;
     let (mut prediction, mut local, mut served) = (Vec::new(), Vec::new(), Vec::new());
     let (mut local_ratio, mut served_ratio) = (Vec::new(), Vec::new());
     let (mut answer, mut served_answer) = (None, None);
@@ -94,17 +90,10 @@ fn in_process(
 }
 
 /// The daemon's request: the centred Gaussian, directional, smooth, `first` directions.
-fn served_request(k: usize, sigma: &[f64], first: usize) -> Result<wire::ProbabilityRequest> {
-    let covariance: Vec<f64> = (0..k * k)
-        .map(|ij| {
-            if ij / k == ij % k {
-                sigma[ij / k].powi(2)
-            } else {
-                0.0
-            }
-        })
-        .collect();
-    let mut request = latticedb_client::gaussian(&vec![0.0; k], &covariance, first as u64)?;
+fn served_request(sigma: &[f64], first: usize) -> Result<wire::ProbabilityRequest> {
+    let covariance = super::probability::diagonal_covariance(sigma);
+    let mut request =
+        latticedb_client::gaussian(&vec![0.0; sigma.len()], &covariance, first as u64)?;
     request.estimator = wire::estimator::DIRECTIONAL;
     request.verdict = wire::verdict::SMOOTH;
     Ok(request)

@@ -64,13 +64,25 @@ pub fn rates(db: &Database, quick: bool, threads: usize) -> Result<Value> {
 
 /// A Gaussian at the origin with 0.3 D per axis (in each axis's units), independent axes.
 fn centred_gaussian(db: &Database) -> Result<Density> {
-    let k = db.dims();
-    let sigma: Vec<f64> = db
-        .scales()
+    let cov = diagonal_covariance(&centred_sigma(db));
+    Ok(Density::Gaussian(Gaussian::new(
+        &vec![0.0; db.dims()],
+        &cov,
+    )?))
+}
+
+/// The standard deviations of the bench's Gaussian: 0.3 D per axis, in each axis's units.
+pub(super) fn centred_sigma(db: &Database) -> Vec<f64> {
+    db.scales()
         .iter()
         .map(|s| 0.3 * db.max_radius() * s)
-        .collect();
-    let cov: Vec<f64> = (0..k * k)
+        .collect()
+}
+
+/// The K x K covariance (row-major) of independent axes with standard deviations `sigma`.
+pub(super) fn diagonal_covariance(sigma: &[f64]) -> Vec<f64> {
+    let k = sigma.len();
+    (0..k * k)
         .map(|ij| {
             if ij / k == ij % k {
                 sigma[ij / k].powi(2)
@@ -78,8 +90,7 @@ fn centred_gaussian(db: &Database) -> Result<Density> {
                 0.0
             }
         })
-        .collect();
-    Ok(Density::Gaussian(Gaussian::new(&vec![0.0; k], &cov)?))
+        .collect()
 }
 
 /// One estimate warmed up on at most 4096 samples, then timed [`PROBABILITY_RUNS`] times: the

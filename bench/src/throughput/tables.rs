@@ -42,11 +42,13 @@ fn print_batches(out: &Value) {
     }
     println!(
         "  in process (predict_batch): {:.0}/s on 1 thread, {:.0}/s on {} threads; one \
-         predict_into per error: {:.0}/s on 1 thread",
+         predict_into per error: {:.0}/s on 1 thread; local-mode batches of 1024: {:.0}/s on 1 \
+         thread",
         number(&b["in_process_1_thread_per_s"]),
         number(&b["in_process_all_threads_per_s"]),
         out["threads"],
         number(&b["in_process_single_calls_1_thread_per_s"]),
+        number(&b["local_batch_1024_1_thread_per_s"]),
     );
 }
 
