@@ -187,10 +187,13 @@ fn a_client_before_the_daemon_and_after_it() {
     let mut daemon = Daemon::serving(dir, path, &[]);
     assert!(local.wait_for_snapshot(Duration::from_secs(30)));
     let before = local.predict(&error).unwrap();
-    // The daemon gone, the client answers on its copy.
+    // The daemon gone, the client answers on its copy, also after it has looked for the
+    // publisher twice (and found it gone).
     daemon.kill_hard();
-    for _ in 0..100 {
+    let killed = Instant::now();
+    while killed.elapsed() < Duration::from_millis(2500) {
         assert!(same(&local.predict(&error).unwrap(), &before));
+        std::thread::sleep(Duration::from_millis(10));
     }
     // A restarted daemon serving a new generation is followed.
     write_generation(&daemon.path, &db, db.generation() + 5);

@@ -25,6 +25,8 @@ struct Snapshot {
     served: Arc<Served>,
     publisher: Publisher<ipc::Service, [u8], u64>,
     published: Option<Arc<Loaded>>,
+    /// The generation whose publication last failed (logged once).
+    failed: Option<u64>,
 }
 
 /// Every served database's publisher.
@@ -43,6 +45,7 @@ impl Snapshots {
                     served: Arc::clone(s),
                     publisher,
                     published: None,
+                    failed: None,
                 }),
                 Err(e) => {
                     warn!(
@@ -63,23 +66,33 @@ impl Snapshots {
     /// connections).
     pub(super) fn publish_changes(&mut self) {
         for s in &mut self.snapshots {
+            // First, so that chunks subscribers let go of (or left behind when they died) come
+            // back before a loan needs them, and new subscribers get the history.
+            if let Err(e) = s.publisher.update_connections() {
+                warn!(name = s.served.name, "snapshot subscribers: {e:?}");
+            }
             let current = s.served.get();
             if s.published
                 .as_ref()
                 .is_some_and(|p| Arc::ptr_eq(p, &current))
             {
-                if let Err(e) = s.publisher.update_connections() {
-                    warn!(name = s.served.name, "snapshot subscribers: {e:?}");
-                }
                 continue;
             }
             match publish(&s.publisher, current.db.bytes(), s.served.instance) {
-                Ok(()) => s.published = Some(current),
-                Err(e) => warn!(
-                    name = s.served.name,
-                    generation = current.db.generation(),
-                    "snapshot not published (retried): {e}"
-                ),
+                Ok(()) => {
+                    s.published = Some(current);
+                    s.failed = None;
+                }
+                Err(e) => {
+                    let generation = current.db.generation();
+                    if s.failed != Some(generation) {
+                        warn!(
+                            name = s.served.name,
+                            generation, "snapshot not published (retried every 20 ms): {e}"
+                        );
+                        s.failed = Some(generation);
+                    }
+                }
             }
         }
     }

@@ -33,13 +33,20 @@ mod snapshot;
 mod table;
 pub mod upgrade;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use crate::cells::Cells;
 use crate::radial::{RadialSchedule, Rays, SampleLayout};
 use crate::subtask::StatusFlags;
 
 pub use database::Database;
+
+/// Checks that `prefix`, the start of a file of `len` bytes, is a header and section table that
+/// describe exactly `len` bytes (magic, version, checksum, sections tiling the file): what a
+/// reader can check before it copies the rest. `label` names the file in errors.
+pub fn check_prefix(label: &Path, prefix: &[u8], len: u64) -> Result<(), DbError> {
+    table::read_table(label, prefix, len).map(|_| ())
+}
 pub use encode::encode;
 pub use files::{check_writable, open_regular, stamp, write_atomic, write_bytes_atomic, FileStamp};
 pub use format::{Section, FORMAT_VERSION, MAGIC, SECTION_ALIGN};

@@ -76,7 +76,7 @@ struct Shared {
     /// Bumped at each installed generation, so that a prediction sees a change with one load.
     version: AtomicU64,
     current: Mutex<Option<Arc<Generation>>>,
-    /// Why the last snapshot received could not be used (shown by [`LocalClient::status`]).
+    /// Why the last snapshot received could not be used ([`LocalClient::refused`]).
     refused: Mutex<Option<String>>,
     stop: AtomicBool,
 }
@@ -157,6 +157,12 @@ impl LocalClient {
             std::thread::sleep(Duration::from_millis(1));
         }
         true
+    }
+
+    /// Why the last snapshot received could not be used, if it could not (whether or not an
+    /// earlier generation answers meanwhile): a checksum, a truncation, memory not mapped.
+    pub fn refused(&self) -> Option<String> {
+        lock(&self.shared.refused).clone()
     }
 
     /// Where answers come from now.

@@ -13,21 +13,28 @@ use latticedb_ipc_types as wire;
 
 use crate::common::{self, check_answer, random_errors, Daemon};
 
-/// Waits until `local` reports a refusal whose message contains `expected`, `tick` called
-/// meanwhile (the forger handing its history to new subscribers).
-fn refused(local: &LocalClient, expected: &str, tick: &dyn Fn()) {
+/// Waits until `local` reports a refusal whose message contains `expected` (and differs from
+/// `before`, the refusal of the sample published before), `tick` called meanwhile (the forger
+/// handing its history to new subscribers).
+fn refused(
+    local: &LocalClient,
+    expected: &str,
+    before: &Option<String>,
+    tick: &dyn Fn(),
+) -> String {
     let started = Instant::now();
     loop {
         tick();
-        if let LocalStatus::RoundTrip { refused: Some(why) } = local.status() {
-            if why.contains(expected) {
-                return;
+        if let Some(why) = local.refused() {
+            if why.contains(expected) && Some(&why) != before.as_ref() {
+                assert!(matches!(local.status(), LocalStatus::RoundTrip { .. }));
+                return why;
             }
         }
         assert!(
             started.elapsed() < Duration::from_secs(20),
             "never refused with {expected:?}: {:?}",
-            local.status()
+            local.refused()
         );
         std::thread::sleep(Duration::from_millis(10));
     }
@@ -67,15 +74,17 @@ fn forged_snapshots_are_refused_and_the_round_trip_answers() {
     let local = LocalClient::connect(&name, Duration::from_secs(20)).unwrap();
     let mut flipped = good.clone();
     flipped[good.len() / 2] ^= 0x40;
+    let mut before = None;
     for (bytes, expected) in [
-        (vec![0xab; 4096], "the snapshot of"),
-        (good[..good.len() / 2].to_vec(), "the snapshot of"),
+        (vec![0xab; 4096], "magic"),
+        (good[..good.len() / 2].to_vec(), "bytes"),
         (flipped, "checksum"),
     ] {
         publish(&bytes);
-        refused(&local, expected, &|| {
+        let why = refused(&local, expected, &before, &|| {
             publisher.update_connections().unwrap();
         });
+        before = Some(why);
     }
     // The daemon cannot publish on the forger's service, and serves regardless: the local
     // client answers through it.
