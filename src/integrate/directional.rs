@@ -176,15 +176,12 @@ impl Rays<'_, '_> {
         for d in 0..k {
             step[d] = a[d] - mean[d];
         }
-        let speed = (0..k)
-            .map(|d| (step[d] / scales[d]).powi(2))
-            .sum::<f64>()
-            .sqrt();
+        let mut scaled = [0.0; MAX_DIMS];
+        for d in 0..k {
+            scaled[d] = step[d] / scales[d];
+        }
+        let speed = scaled[..k].iter().map(|x| x * x).sum::<f64>().sqrt();
         if self.centred {
-            let mut scaled = [0.0; MAX_DIMS];
-            for d in 0..k {
-                scaled[d] = step[d] / scales[d];
-            }
             if let Some(radii) = predictor.verdict_radii(&scaled[..k]) {
                 *evaluations += 1;
                 return Ok(self.closed_form(&radii, speed));

@@ -3,8 +3,8 @@
 
 use super::directional::directional_to;
 use super::{
-    check_dims, check_samples, integrate_with, with_model, Density, Estimator, Integral,
-    IntegrateError, IntegrationParams, MAX_SAMPLES, MIN_REPLICATES,
+    check_dims, integrate_with, with_model, Density, Estimator, Integral, IntegrateError,
+    IntegrationParams, MAX_SAMPLES, MIN_REPLICATES,
 };
 use crate::predict::Predictor;
 
@@ -40,9 +40,9 @@ pub fn integrate_to(
     with_model(predictor, params.verdict, |p| {
         if let Density::Gaussian(g) = density {
             // Each round adds directions to the last one's.
+            // (The sample count was clamped into range above.)
             density.validate()?;
             check_dims(p, density)?;
-            check_samples(params.samples)?;
             return directional_to(p, g, &params, standard_error);
         }
         let rows = matches!(
