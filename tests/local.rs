@@ -98,7 +98,12 @@ fn answers_agree(daemon: &Daemon) {
     local.predict_batch_into(&flat, &mut ya, &mut oa).unwrap();
     predictor.predict_batch(&flat, &mut yb, &mut ob).unwrap();
     assert_eq!(format!("{oa:?} {ya:?}"), format!("{ob:?} {yb:?}"));
-    // Refused alike: a wrong dimension.
+    // Refused alike: a wrong dimension, an empty batch, a batch of part of an error.
+    for bad in [&[][..], &flat[..flat.len() - 1]] {
+        let verdict = wire::verdict::CAUTIOUS;
+        assert!(local.predict_batch_with(bad, verdict).is_err());
+        assert!(remote.predict_batch_with(bad, verdict).is_err());
+    }
     assert!(local.predict(&[0.0; 9]).is_err());
     assert!(local.predict(&vec![0.0; db.dims() + 1]).is_err());
 }
@@ -174,7 +179,7 @@ fn a_client_before_the_daemon_and_after_it() {
     let name = common::unique("localearly");
     let path = copy_of("place-2d-12.ldb", dir.path(), &name);
     let local = LocalClient::connect(&name, Duration::from_millis(500)).unwrap();
-    assert!(matches!(local.status(), LocalStatus::RoundTrip { .. }));
+    assert!(matches!(local.status(), LocalStatus::RoundTrip));
     let db = latticedb::db::Database::open(&path).unwrap();
     let error = random_errors(&db, 1, 9).remove(0);
     // Nobody serves it: the round trip says so, and the fastest answer says there is none.

@@ -62,11 +62,15 @@ impl Generation {
     }
 
     fn predictor_for(&self, verdict: Verdict) -> Option<Predictor<'_>> {
-        let p = self.opened.borrow_dependent();
         match verdict {
-            Verdict::Smooth => p.smooth,
-            _ => Some(p.plain),
+            Verdict::Smooth => self.opened.borrow_dependent().smooth,
+            _ => Some(*self.plain()),
         }
+    }
+
+    /// The predictor without the smooth model.
+    fn plain(&self) -> &Predictor<'_> {
+        &self.opened.borrow_dependent().plain
     }
 }
 
@@ -101,12 +105,10 @@ pub enum LocalStatus {
         /// Its generation.
         generation: u64,
     },
-    /// No generation yet (no daemon publishes one, or the first is still being opened): the
-    /// daemon answers, if one serves the name.
-    RoundTrip {
-        /// Why the last snapshot received was refused, if one was.
-        refused: Option<String>,
-    },
+    /// No generation yet (no daemon publishes one, the first is still being opened, or every
+    /// one received was refused: [`LocalClient::refused`] says why): the daemon answers, if
+    /// one serves the name.
+    RoundTrip,
 }
 
 /// A client that predicts in its own process on the daemon's published snapshot (see the
@@ -171,9 +173,7 @@ impl LocalClient {
             Some(g) => LocalStatus::Local {
                 generation: g.loaded().db.generation(),
             },
-            None => LocalStatus::RoundTrip {
-                refused: lock(&self.shared.refused).clone(),
-            },
+            None => LocalStatus::RoundTrip,
         })
     }
 
@@ -235,7 +235,7 @@ impl LocalClient {
         e_y: &mut [f64],
     ) -> Result<crate::predict::Prediction, LocalError> {
         self.with_generation(|g| match g {
-            Some(g) => Ok(g.opened.borrow_dependent().plain.predict_into(error, e_y)?),
+            Some(g) => Ok(g.plain().predict_into(error, e_y)?),
             None => Err(LocalError::NoSnapshot),
         })
     }
@@ -251,11 +251,7 @@ impl LocalClient {
         out: &mut [Result<crate::predict::Prediction, PredictError>],
     ) -> Result<(), LocalError> {
         self.with_generation(|g| match g {
-            Some(g) => Ok(g
-                .opened
-                .borrow_dependent()
-                .plain
-                .predict_batch(errors, e_y, out)?),
+            Some(g) => Ok(g.plain().predict_batch(errors, e_y, out)?),
             None => Err(LocalError::NoSnapshot),
         })
     }
@@ -271,12 +267,7 @@ impl LocalClient {
         let answered = self.with_generation(|g| {
             g.map(|g| {
                 let k = g.loaded().db.dims();
-                if errors.len() % k != 0 {
-                    return Err(ClientError::BadInput(format!(
-                        "{} values are not a whole number of {k}-coordinate errors",
-                        errors.len()
-                    )));
-                }
+                Client::check_rows(errors, k)?;
                 let requests = errors
                     .chunks_exact(k)
                     .map(|e| Client::request(e, verdict))

@@ -27,7 +27,7 @@ fn refused(
         tick();
         if let Some(why) = local.refused() {
             if why.contains(expected) && Some(&why) != before.as_ref() {
-                assert!(matches!(local.status(), LocalStatus::RoundTrip { .. }));
+                assert!(matches!(local.status(), LocalStatus::RoundTrip));
                 return why;
             }
         }
@@ -95,5 +95,5 @@ fn forged_snapshots_are_refused_and_the_round_trip_answers() {
         let p = local.predict(&e).unwrap();
         check_answer(&db, &e, &p).unwrap();
     }
-    assert!(matches!(local.status(), LocalStatus::RoundTrip { .. }));
+    assert!(matches!(local.status(), LocalStatus::RoundTrip));
 }

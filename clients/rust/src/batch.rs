@@ -60,12 +60,7 @@ impl Client {
         verdict: u32,
     ) -> Result<Vec<Prediction>, ClientError> {
         let k = self.info.dims.max(1);
-        if errors.is_empty() || errors.len() % k != 0 {
-            return Err(ClientError::BadInput(format!(
-                "{} values are not a whole number of {k}-coordinate errors",
-                errors.len()
-            )));
-        }
+        Client::check_rows(errors, k)?;
         let chunks: Vec<&[f64]> = errors.chunks(k * wire::BATCH_CAPACITY).collect();
         let mut out = Vec::with_capacity(errors.len() / k);
         let (answered, daemon_gone) = self.predict_in_flight(&chunks, k, verdict, &mut out)?;

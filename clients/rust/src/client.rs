@@ -102,6 +102,19 @@ impl Client {
         .and_then(|r| Info::from_wire(&r))
     }
 
+    /// Checks that `values` are one or more whole rows of `k` coordinates (errors or samples
+    /// of a `k`-dimensional database).
+    pub fn check_rows(values: &[f64], k: usize) -> Result<(), ClientError> {
+        let k = k.max(1);
+        if values.is_empty() || values.len() % k != 0 {
+            return Err(ClientError::BadInput(format!(
+                "{} values are not a whole number of {k}-coordinate errors",
+                values.len()
+            )));
+        }
+        Ok(())
+    }
+
     /// The wire request for one error answered by `verdict`; more coordinates than a request
     /// holds are bad input.
     pub fn request(error: &[f64], verdict: u32) -> Result<wire::PredictRequest, ClientError> {

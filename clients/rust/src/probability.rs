@@ -52,12 +52,7 @@ impl Client {
         criterion: &wire::Criterion,
     ) -> Result<Probability, ClientError> {
         let k = self.info.dims.max(1);
-        if samples.is_empty() || samples.len() % k != 0 {
-            return Err(ClientError::BadInput(format!(
-                "{} values are not a whole number of {k}-coordinate errors",
-                samples.len()
-            )));
-        }
+        Client::check_rows(samples, k)?;
         let timeout = self.timeout.max(Duration::from_secs(10));
         let per_chunk = (wire::EMPIRICAL_CAPACITY / k) * k;
         let mut combined: Option<Probability> = None;
