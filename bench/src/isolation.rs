@@ -34,6 +34,11 @@ pub struct IsolationArgs {
     /// How the daemon waits for requests.
     #[arg(long, value_enum, default_value = "events")]
     pub wait: Wait,
+    /// Real-time priority N (SCHED_FIFO) for the daemon's prediction thread
+    /// (`serve --realtime-priority N`) and for the bench's paced client and its host probes, as
+    /// a robot's control loop would run (events mode; needs CAP_SYS_NICE).
+    #[arg(long, value_name = "N")]
+    pub realtime_priority: Option<u8>,
 }
 
 /// Runs `isolation`.
@@ -47,14 +52,18 @@ pub fn run(args: &IsolationArgs) -> Result<()> {
     let path = dir.path().join(format!("{name}.ldb"));
     std::fs::copy(&source, &path)?;
     let mut server_args = setup::server_args("serve-daemon", args.wait, None);
+    if let Some(priority) = args.realtime_priority {
+        server_args.extend(["--realtime-priority".into(), priority.to_string()]);
+    }
     server_args.push(path.display().to_string());
     let _daemon = Server::start("daemon", &server_args)?;
     let client = setup::connect(&name)?;
-    let idle_before = Phase::run(&client, &errors, phase)?;
+    let rt = args.realtime_priority;
+    let idle_before = Phase::run(&client, &errors, phase, rt)?;
     let loads = Loads::start(&name, &errors, args.samples)?;
-    let loaded = Phase::run(&client, &errors, phase)?;
+    let loaded = Phase::run(&client, &errors, phase, rt)?;
     let (batches, probabilities) = loads.stop()?;
-    let idle_after = Phase::run(&client, &errors, phase)?;
+    let idle_after = Phase::run(&client, &errors, phase, rt)?;
     let (before, during, after) = (
         Summary::of(&idle_before.predictions),
         Summary::of(&loaded.predictions),
@@ -70,6 +79,7 @@ pub fn run(args: &IsolationArgs) -> Result<()> {
         "seconds_per_phase": phase.as_secs(),
         "prediction_rate_hz": 1000,
         "wait": args.wait.name(),
+        "realtime_priority": args.realtime_priority,
         "idle_before": before,
         "loaded": during,
         "idle_after": after,
@@ -121,44 +131,82 @@ fn print(title: &str, phases: [&Phase; 3]) {
         })
         .collect();
     report::print_table(
-        "the host meanwhile: how late a bare thread of this process wakes for its 1 kHz timer \
-         (no daemon, no client) beside each phase, and the share of CPU time the hypervisor stole",
+        "the host meanwhile: how late a bare thread of this process on each core wakes for its \
+         1 kHz timer (no daemon, no client) beside each phase, and the share of CPU time the \
+         hypervisor stole",
         &host,
     );
+    for (n, p) in names.iter().zip(phases) {
+        let stalls = p.stalls_json();
+        println!(
+            "  {n}: {} predictions over {} ms, {} of them while a bare thread was as late; {} \
+             bare-thread wake-ups over {} ms",
+            stalls["predictions"],
+            STALL.as_millis(),
+            stalls["predictions_during_a_host_stall"],
+            stalls["host"],
+            STALL.as_millis()
+        );
+    }
 }
 
 /// What one phase measured: the predictions, and the host beside them.
 struct Phase {
     /// The latency of each prediction.
     predictions: hdrhistogram::Histogram<u64>,
-    /// How late a bare sleeping thread woke for each of its 1 kHz ticks meanwhile: the host's
-    /// own scheduling tail, which no daemon can be faster than.
+    /// How late a bare sleeping thread on each core woke for each of its 1 kHz ticks
+    /// meanwhile: the host's own scheduling tail, which no daemon can be faster than.
     host: hdrhistogram::Histogram<u64>,
+    /// The predictions that took longer than [`STALL`].
+    prediction_stalls: Vec<Stall>,
+    /// The bare threads' wake-ups later than [`STALL`].
+    host_stalls: Vec<Stall>,
     /// The share of the host's CPU time its hypervisor stole during the phase (`steal` of
     /// /proc/stat), in percent; NaN where it cannot be read.
     steal_percent: f64,
 }
 
 impl Phase {
-    /// Paced predictions for `duration` beside the host probe.
+    /// Paced predictions for `duration` beside the host probes (one per core), all at
+    /// real-time priority `realtime` if given.
     fn run(
         client: &latticedb_client::Client,
         errors: &[Vec<f64>],
         duration: Duration,
+        realtime: Option<u8>,
     ) -> Result<Phase> {
         let steal_before = steal_ticks();
-        let cpu_before = Instant::now();
-        let probe = std::thread::spawn(move || host_probe(duration));
-        let predictions = paced_predictions(client, errors, duration)?;
-        let host = probe
-            .join()
-            .map_err(|_| anyhow::anyhow!("the host probe panicked"))??;
+        let origin = Instant::now();
+        let probes: Vec<_> = core_affinity::get_core_ids()
+            .unwrap_or_default()
+            .into_iter()
+            .map(|core| {
+                std::thread::spawn(move || {
+                    core_affinity::set_for_current(core);
+                    set_fifo(realtime)?;
+                    host_probe(origin, duration, core.id)
+                })
+            })
+            .collect();
+        set_fifo(realtime)?;
+        let predictions = paced_predictions(client, errors, origin, duration);
+        reset_policy(realtime);
+        let (predictions, prediction_stalls) = predictions?;
+        let mut host = report::histogram();
+        let mut host_stalls = Vec::new();
+        for probe in probes {
+            let (h, stalls) = probe
+                .join()
+                .map_err(|_| anyhow::anyhow!("a host probe panicked"))??;
+            host.add(&h)?;
+            host_stalls.extend(stalls);
+        }
         let steal_percent = match (steal_before, steal_ticks()) {
             (Some(a), Some(b)) => {
                 // SAFETY: sysconf reads a constant.
                 let hz = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
                 let cores = std::thread::available_parallelism().map_or(1, |n| n.get()) as f64;
-                100.0 * (b - a) as f64 / (hz * cores * cpu_before.elapsed().as_secs_f64())
+                100.0 * (b - a) as f64 / (hz * cores * origin.elapsed().as_secs_f64())
             }
             _ => f64::NAN,
         };
@@ -166,6 +214,26 @@ impl Phase {
             predictions,
             host,
             steal_percent,
+            prediction_stalls,
+            host_stalls,
+        })
+    }
+
+    /// The predictions that took over [`STALL`], and how many of them overlap in time a
+    /// bare thread's wake-up that was as late (the host stalled then, not the daemon).
+    fn stalls_json(&self) -> serde_json::Value {
+        let overlapping = |p: &Stall| {
+            self.host_stalls
+                .iter()
+                .any(|h| h.start_ms < p.end_ms() && p.start_ms < h.end_ms())
+        };
+        json!({
+            "over_ms": STALL.as_secs_f64() * 1e3,
+            "predictions": self.prediction_stalls.len(),
+            "predictions_during_a_host_stall": self.prediction_stalls.iter().filter(|p| overlapping(p)).count(),
+            "host": self.host_stalls.len(),
+            "prediction_stalls": self.prediction_stalls,
+            "host_stalls": self.host_stalls,
         })
     }
 
@@ -173,7 +241,36 @@ impl Phase {
         json!({
             "timer_lateness": Summary::of(&self.host),
             "steal_percent": self.steal_percent,
+            "stalls": self.stalls_json(),
         })
+    }
+}
+
+/// Gives the calling thread real-time priority `priority` (`SCHED_FIFO`), if given.
+fn set_fifo(priority: Option<u8>) -> Result<()> {
+    let Some(priority) = priority else {
+        return Ok(());
+    };
+    let param = libc::sched_param {
+        sched_priority: priority.into(),
+    };
+    // SAFETY: sched_setscheduler(0, ..) changes the calling thread's policy, reading `param`.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        anyhow::bail!(
+            "real-time priority {priority} for the bench's client: {} (needs CAP_SYS_NICE)",
+            std::io::Error::last_os_error()
+        );
+    }
+    Ok(())
+}
+
+/// Back to the normal policy after [`set_fifo`], so that the bench's bookkeeping between
+/// phases runs as any thread.
+fn reset_policy(priority: Option<u8>) {
+    if priority.is_some() {
+        let param = libc::sched_param { sched_priority: 0 };
+        // SAFETY: as in set_fifo.
+        unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
     }
 }
 
@@ -183,22 +280,54 @@ fn steal_ticks() -> Option<u64> {
     stat.lines().next()?.split_whitespace().nth(8)?.parse().ok()
 }
 
-/// A thread that sleeps to 1 kHz ticks (half a millisecond after the predictions' own) for
-/// `duration` and records how late it woke for each.
-fn host_probe(duration: Duration) -> Result<hdrhistogram::Histogram<u64>> {
+/// How long a wait counts as a stall: half the 10 ms bound on a prediction.
+const STALL: Duration = Duration::from_millis(5);
+
+/// A wait over [`STALL`]: when it began and how long it lasted, milliseconds from the phase's
+/// start; on which core for a host probe.
+#[derive(Debug, Clone, serde::Serialize)]
+struct Stall {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    core: Option<usize>,
+    start_ms: f64,
+    ms: f64,
+}
+
+impl Stall {
+    fn end_ms(&self) -> f64 {
+        self.start_ms + self.ms
+    }
+}
+
+/// A thread pinned to `core` that sleeps to 1 kHz ticks (half a millisecond after the
+/// predictions' own) for `duration` from `origin` and records how late it woke for each, and
+/// each wake-up later than [`STALL`].
+fn host_probe(
+    origin: Instant,
+    duration: Duration,
+    core: usize,
+) -> Result<(hdrhistogram::Histogram<u64>, Vec<Stall>)> {
     let mut h = report::histogram();
-    let started = Instant::now() + Duration::from_micros(500);
+    let mut stalls = Vec::new();
+    let started = origin + Duration::from_micros(500);
     let mut tick = 0u64;
-    while started.elapsed() < duration {
+    while origin.elapsed() < duration {
         let due = started + Duration::from_millis(tick);
         if let Some(wait) = due.checked_duration_since(Instant::now()) {
             std::thread::sleep(wait);
         }
         let late = Instant::now().saturating_duration_since(due);
         h.record((late.as_nanos() as u64).max(1))?;
+        if late > STALL {
+            stalls.push(Stall {
+                core: Some(core),
+                start_ms: (due - origin).as_secs_f64() * 1e3,
+                ms: late.as_secs_f64() * 1e3,
+            });
+        }
         tick += 1;
     }
-    Ok(h)
+    Ok((h, stalls))
 }
 
 /// One prediction every millisecond for `duration` (each request sent on its tick, so a stall
@@ -206,10 +335,11 @@ fn host_probe(duration: Duration) -> Result<hdrhistogram::Histogram<u64>> {
 fn paced_predictions(
     client: &latticedb_client::Client,
     errors: &[Vec<f64>],
+    started: Instant,
     duration: Duration,
-) -> Result<hdrhistogram::Histogram<u64>> {
+) -> Result<(hdrhistogram::Histogram<u64>, Vec<Stall>)> {
     let mut h = report::histogram();
-    let started = Instant::now();
+    let mut stalls = Vec::new();
     let mut tick = 0u64;
     while started.elapsed() < duration {
         let due = started + Duration::from_millis(tick);
@@ -218,10 +348,18 @@ fn paced_predictions(
         }
         let t = Instant::now();
         std::hint::black_box(client.predict(&errors[tick as usize % errors.len()])?);
-        h.record((t.elapsed().as_nanos() as u64).max(1))?;
+        let took = t.elapsed();
+        h.record((took.as_nanos() as u64).max(1))?;
+        if took > STALL {
+            stalls.push(Stall {
+                core: None,
+                start_ms: (t - started).as_secs_f64() * 1e3,
+                ms: took.as_secs_f64() * 1e3,
+            });
+        }
         tick += 1;
     }
-    Ok(h)
+    Ok((h, stalls))
 }
 
 /// One request of a load's loop.

@@ -82,6 +82,9 @@ enum Command {
         refine: bool,
         #[arg(long)]
         pin: Option<usize>,
+        /// `serve --realtime-priority`.
+        #[arg(long)]
+        realtime_priority: Option<u8>,
         files: Vec<PathBuf>,
     },
     /// (internal) The bare iceoryx2 floor server.
@@ -134,6 +137,7 @@ fn run(cli: Cli) -> Result<()> {
             wait,
             refine,
             pin: core,
+            realtime_priority,
             files,
         } => {
             pin(core);
@@ -145,6 +149,7 @@ fn run(cli: Cli) -> Result<()> {
                 },
                 limits: latticedb::daemon::Limits::default(),
                 watch_interval: Duration::from_secs(1),
+                realtime_priority,
                 refine: refine.then(|| latticedb::daemon::RefineConfig {
                     threads: 1,
                     params: latticedb::refine::RefineParams {

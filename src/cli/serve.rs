@@ -15,6 +15,11 @@ pub(crate) struct ServeArgs {
     /// How to wait for requests.
     #[arg(long, value_enum, default_value = "events")]
     pub(crate) wait: WaitArg,
+    /// Give the thread that answers predictions real-time priority N (SCHED_FIFO, 1-99; events
+    /// mode only; needs CAP_SYS_NICE or `ulimit -r` of at least N), so that nothing else on the
+    /// host delays a prediction.
+    #[arg(long, value_name = "N")]
+    pub(crate) realtime_priority: Option<u8>,
     /// Clients per service.
     #[arg(long, default_value_t = Limits::default().max_clients)]
     pub(crate) max_clients: usize,
@@ -124,6 +129,7 @@ pub(crate) fn serve_command(args: &ServeArgs) -> Result<()> {
             max_nodes: (2 * args.max_clients).max(16),
         },
         watch_interval: Duration::from_millis(args.watch_interval_ms.max(10)),
+        realtime_priority: args.realtime_priority,
         refine: args.refine.then(|| daemon::RefineConfig {
             threads: args.refine_threads.max(1),
             params: latticedb::refine::RefineParams {

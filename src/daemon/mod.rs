@@ -36,9 +36,11 @@ use tracing::{info, warn};
 pub mod answers;
 mod batches;
 mod cleanup;
+mod handoff;
 mod loaded;
 mod pools;
 mod ports;
+mod realtime;
 mod refine;
 mod snapshots;
 mod watch;
@@ -101,6 +103,11 @@ pub struct DaemonConfig {
     pub watch_interval: Duration,
     /// Refine the served databases in the background (`serve --refine`), if set.
     pub refine: Option<RefineConfig>,
+    /// A real-time priority (`SCHED_FIFO`, 1 to 99) for the thread that answers predictions
+    /// (`serve --realtime-priority`), events mode only: it then preempts every other thread of
+    /// the host the moment a doorbell rings, so neither the daemon's own pools nor other
+    /// programs delay a prediction (docs/security.md). `None`: the normal policy.
+    pub realtime_priority: Option<u8>,
 }
 
 /// Background refinement in the daemon's process: the served files are refined round by round
@@ -153,6 +160,16 @@ pub enum DaemonError {
         context: &'static str,
         /// The cause.
         source: std::io::Error,
+    },
+    /// A real-time priority was asked for and cannot be had.
+    #[error(
+        "cannot give the prediction thread real-time priority {priority} (SCHED_FIFO): {detail}"
+    )]
+    Realtime {
+        /// The priority asked for.
+        priority: u8,
+        /// Why, with a hint.
+        detail: String,
     },
     /// A serving thread panicked.
     #[error("a serving thread panicked")]
@@ -262,6 +279,9 @@ pub fn database_name(path: &Path) -> String {
 /// Runs the daemon until SIGINT or SIGTERM (or `stop` is set), then returns after the serving
 /// threads have finished their current requests.
 pub fn serve(config: &DaemonConfig, stop: Arc<AtomicBool>) -> Result<(), DaemonError> {
+    if let Some(priority) = config.realtime_priority {
+        realtime::check(priority, config.wait)?;
+    }
     let (served, stamps) = open_served(&config.files)?;
     set_log_level_from_env_or(LogLevel::Error);
     // Our own handlers (not iceoryx2's): SIGINT and SIGTERM set `stop`, whatever the nodes do.
@@ -392,7 +412,9 @@ fn start_serving(
             std::thread::Builder::new()
                 .name(format!("latticedb-{role:?}").to_lowercase())
                 .spawn(move || {
-                    let result = ports::serve_role(role, &served, &config, &pools, &stop, &startup);
+                    let result = realtime::apply(role, &config).and_then(|()| {
+                        ports::serve_role(role, &served, &config, &pools, &stop, &startup)
+                    });
                     if let Err(e) = &result {
                         // Do not leave the other threads waiting at start-up.
                         stop.store(true, Ordering::SeqCst);

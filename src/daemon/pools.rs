@@ -8,6 +8,7 @@
 
 use std::sync::Arc;
 
+use super::handoff::Handoff;
 use super::DaemonError;
 
 /// The nice value of the batch pool's threads: below the serving threads, so that a prediction
@@ -43,8 +44,9 @@ fn become_compute_thread(nice: i32) {
 
 /// The two pools.
 pub(crate) struct Pools {
-    /// Batches of predictions.
-    pub(crate) batch: rayon::ThreadPool,
+    /// Batches of predictions, handed over through [`Handoff`] (never spawned on directly by
+    /// a serving thread).
+    pub(crate) batch: Handoff,
     /// Success probabilities.
     pub(crate) probability: rayon::ThreadPool,
 }
@@ -64,8 +66,14 @@ impl Pools {
                     source: std::io::Error::other(e),
                 })
         };
+        let batch = Arc::new(build("batch", BATCH_NICE)?);
+        let batch =
+            Handoff::new(batch, "latticedb-dispatch").map_err(|source| DaemonError::System {
+                context: "starting the batch dispatcher",
+                source,
+            })?;
         Ok(Arc::new(Pools {
-            batch: build("batch", BATCH_NICE)?,
+            batch,
             probability: build("probability", PROBABILITY_NICE)?,
         }))
     }

@@ -318,3 +318,78 @@ fn the_command_line_asks_a_daemon_when_given_a_name() {
     assert_eq!(served["mass_beyond"], local["mass_beyond"]);
     daemon.terminate();
 }
+
+/// `serve --realtime-priority`: where the priority can be had (root, CAP_SYS_NICE), the thread
+/// that answers predictions runs at it (`SCHED_FIFO`) and answers as any daemon; where it
+/// cannot, `serve` refuses before serving, saying what is needed. Spin mode and priorities out
+/// of range are refused either way.
+#[test]
+fn a_realtime_daemon_answers_at_its_priority_or_says_what_it_needs() {
+    let file = common::shipped("place-2d-12.ldb");
+    for (extra, expected) in [
+        (
+            vec!["--realtime-priority", "0"],
+            "priorities run from 1 to 99",
+        ),
+        (
+            vec!["--realtime-priority", "10", "--wait", "spin"],
+            "only in events mode",
+        ),
+    ] {
+        let mut args = vec!["serve", common::s(&file)];
+        args.extend(extra);
+        common::bounded(&args, None, Duration::from_secs(20)).refused(expected, 200);
+    }
+    let trial = std::thread::spawn(|| {
+        let param = libc::sched_param { sched_priority: 10 };
+        // SAFETY: sched_setscheduler(0, ..) on this short-lived thread, reading `param`.
+        unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
+    });
+    if !trial.join().unwrap() {
+        let args = ["serve", common::s(&file), "--realtime-priority", "10"];
+        common::bounded(&args, None, Duration::from_secs(20)).refused("CAP_SYS_NICE", 200);
+        return;
+    }
+    let daemon = Daemon::start(
+        "place-2d-12.ldb",
+        "realtime",
+        &["--realtime-priority", "10"],
+    );
+    let client = daemon.connect();
+    let db = daemon.database();
+    for e in random_errors(&db, 200, 7) {
+        assert_answer(&db, &e, &client.predict(&e).unwrap());
+    }
+    // Fields 40 and 41 of /proc/PID/task/TID/stat: the real-time priority and the policy.
+    let tasks = format!("/proc/{}/task", daemon.child.id());
+    let threads: Vec<(String, String)> = std::fs::read_dir(&tasks)
+        .unwrap()
+        .map(|t| {
+            let dir = t.unwrap().path();
+            let comm = std::fs::read_to_string(dir.join("comm")).unwrap();
+            let stat = std::fs::read_to_string(dir.join("stat")).unwrap();
+            let after_name = &stat[stat.rfind(')').unwrap() + 2..];
+            let fields: Vec<&str> = after_name.split_whitespace().collect();
+            // Fields from the third on: 40 is index 37, 41 is index 38.
+            (
+                comm.trim().to_string(),
+                format!("{} {}", fields[37], fields[38]),
+            )
+        })
+        .collect();
+    let fifo = libc::SCHED_FIFO.to_string();
+    let cheap: Vec<_> = threads
+        .iter()
+        .filter(|(c, _)| c == "latticedb-cheap")
+        .collect();
+    assert_eq!(cheap.len(), 1, "{threads:?}");
+    assert_eq!(cheap[0].1, format!("10 {fifo}"), "{threads:?}");
+    assert!(
+        threads
+            .iter()
+            .filter(|(c, _)| c != "latticedb-cheap")
+            .all(|(_, p)| !p.ends_with(&format!(" {fifo}"))),
+        "only the prediction thread runs at real-time priority: {threads:?}"
+    );
+    daemon.terminate();
+}
