@@ -168,6 +168,9 @@ pub struct ProbabilityQuery {
     pub params: IntegrationParams,
     /// The user's criterion (`None`: the recorded one).
     pub criterion: Option<Criterion>,
+    /// The standard error asked for (`None`: exactly `params.samples`); see
+    /// [`integrate::integrate_to`](crate::integrate::integrate_to).
+    pub standard_error: Option<f64>,
 }
 
 /// The wire request of a query (not of an empirical density).
@@ -188,6 +191,7 @@ pub fn probability_request(q: &ProbabilityQuery) -> Result<wire::ProbabilityRequ
         verdict: verdict_code(q.params.verdict),
         seed: q.params.seed,
         samples: q.params.samples as u64,
+        standard_error: q.standard_error.unwrap_or(0.0),
         mean: [0.0; wire::MAX_DIMS],
         covariance: [0.0; wire::MAX_DIMS * wire::MAX_DIMS],
         lower: [0.0; wire::MAX_DIMS],
@@ -236,6 +240,11 @@ pub fn probability_query(
     if r.samples == 0 || r.samples > max_samples as u64 {
         return Err(wire::Status::OverLimit);
     }
+    let standard_error = match r.standard_error {
+        se if !se.is_finite() => return Err(wire::Status::NonFinite),
+        se if se < 0.0 => return Err(wire::Status::BadRequest),
+        se => (se > 0.0).then_some(se),
+    };
     let k = dims;
     let density = match r.density {
         wire::density::GAUSSIAN => {
@@ -272,6 +281,7 @@ pub fn probability_query(
             seed: r.seed,
         },
         criterion: criterion_from_wire(&r.criterion, output_dims)?,
+        standard_error,
     })
 }
 

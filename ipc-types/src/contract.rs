@@ -362,6 +362,17 @@ const CONVENTIONS: &[Rule] = &[
                status 5, as are counts beyond the capacities or the daemon's limits.",
     },
     Rule {
+        name: "standard error",
+        rule:
+            "`ProbabilityRequest.standard_error` 0 integrates with exactly `samples`. A positive \
+               value asks for a standard error at most that: the daemon integrates a Gaussian \
+               with the directional estimator and a box with QMC (the request's `estimator` is \
+               then not used; the response's says which ran), starting from `samples` and \
+               growing the count until the estimate is that precise, within its maximum of \
+               samples (status 5 if the maximum is not enough); the response's `samples` is the \
+               count used. A NaN or infinite value is status 2, a negative one status 6.",
+    },
+    Rule {
         name: "batch",
         rule: "The batch response is a slice of `count` PredictResponses in request order, each \
                with its own status; a request refused as a whole (layout, count) is answered by \

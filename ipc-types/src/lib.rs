@@ -32,7 +32,7 @@ use iceoryx2::prelude::ZeroCopySend;
 
 wire_constants! {
     /// Version of the layout of every type here; bumped on any change.
-    pub const LAYOUT_VERSION: u32 = 3;
+    pub const LAYOUT_VERSION: u32 = 4;
 
     /// Largest error dimension K a request can carry.
     pub const MAX_DIMS: usize = 8;
@@ -79,7 +79,7 @@ wire_status! {
 
 wire_struct! {
     /// The common head of every response.
-    #[type_name("latticedb/ResponseHeader/v3")]
+    #[type_name("latticedb/ResponseHeader/v4")]
     pub struct ResponseHeader {
         /// A [`Status`] code.
         pub status: u32,
@@ -109,7 +109,7 @@ impl ResponseHeader {
 
 wire_struct! {
     /// Ask for a database's description.
-    #[type_name("latticedb/InfoRequest/v3")]
+    #[type_name("latticedb/InfoRequest/v4")]
     pub struct InfoRequest {
         /// [`LAYOUT_VERSION`] of the client.
         pub layout_version: u32,
@@ -120,7 +120,7 @@ wire_struct! {
 
 wire_struct! {
     /// A database's description.
-    #[type_name("latticedb/InfoResponse/v3")]
+    #[type_name("latticedb/InfoResponse/v4")]
     pub struct InfoResponse {
         /// Status and generation.
         pub header: ResponseHeader,
@@ -184,7 +184,7 @@ wire_codes! {
 
 wire_struct! {
     /// A success criterion `S_Y` over the stored outcomes, inline in a request.
-    #[type_name("latticedb/Criterion/v3")]
+    #[type_name("latticedb/Criterion/v4")]
     pub struct Criterion {
         /// A [`criterion`] kind code.
         pub kind: u32,
@@ -215,7 +215,7 @@ impl Criterion {
 
 wire_struct! {
     /// Predict the outcome of one input error.
-    #[type_name("latticedb/PredictRequest/v3")]
+    #[type_name("latticedb/PredictRequest/v4")]
     pub struct PredictRequest {
         /// [`LAYOUT_VERSION`] of the client.
         pub layout_version: u32,
@@ -232,7 +232,7 @@ wire_struct! {
 
 wire_struct! {
     /// The prediction for one input error.
-    #[type_name("latticedb/PredictResponse/v3")]
+    #[type_name("latticedb/PredictResponse/v4")]
     pub struct PredictResponse {
         /// Status and generation.
         pub header: ResponseHeader,
@@ -351,7 +351,7 @@ wire_codes! {
 
 wire_struct! {
     /// Success probability (paper eq. 5) for an error density and a success criterion.
-    #[type_name("latticedb/ProbabilityRequest/v3")]
+    #[type_name("latticedb/ProbabilityRequest/v4")]
     pub struct ProbabilityRequest {
         /// [`LAYOUT_VERSION`] of the client.
         pub layout_version: u32,
@@ -365,8 +365,14 @@ wire_struct! {
         pub verdict: u32,
         /// Seed of the scrambling.
         pub seed: u32,
-        /// Points (QMC) or directions (directional).
+        /// Points (QMC) or directions (directional); with a `standard_error`, those of the
+        /// first round.
         pub samples: u64,
+        /// 0: integrate with exactly `samples`. Otherwise the standard error asked for: the
+        /// daemon chooses the estimator (directional for a Gaussian, QMC for a box) and grows
+        /// the sample count from `samples` until the estimate's standard error is at most this,
+        /// within its `--max-samples` (status 5 if that is not enough).
+        pub standard_error: f64,
         /// Gaussian mean, physical units.
         pub mean: [f64; MAX_DIMS],
         /// Gaussian covariance, `dims x dims` row-major (stride `dims`), physical units squared.
@@ -384,7 +390,7 @@ wire_struct! {
     /// Predict the outcomes of up to [`BATCH_CAPACITY`] input errors in one round trip; the response
     /// is a slice of `count` [`PredictResponse`]s in the same order (a single element carrying the
     /// status when the request as a whole is refused).
-    #[type_name("latticedb/BatchRequest/v3")]
+    #[type_name("latticedb/BatchRequest/v4")]
     pub struct BatchRequest {
         /// [`LAYOUT_VERSION`] of the client.
         pub layout_version: u32,
@@ -401,7 +407,7 @@ wire_struct! {
     /// chunk's samples predicted successful (samples beyond the sampled radius D are reported in
     /// `mass_beyond`, never counted as successes), over `samples` samples: the answers of several
     /// chunks combine by weighting with their sample counts.
-    #[type_name("latticedb/EmpiricalRequest/v3")]
+    #[type_name("latticedb/EmpiricalRequest/v4")]
     pub struct EmpiricalRequest {
         /// [`LAYOUT_VERSION`] of the client.
         pub layout_version: u32,
@@ -420,7 +426,7 @@ wire_struct! {
 
 wire_struct! {
     /// A success probability.
-    #[type_name("latticedb/ProbabilityResponse/v3")]
+    #[type_name("latticedb/ProbabilityResponse/v4")]
     pub struct ProbabilityResponse {
         /// Status and generation.
         pub header: ResponseHeader,

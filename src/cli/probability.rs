@@ -82,7 +82,12 @@ pub(crate) struct ProbabilityArgs {
     /// The standard error wanted, e.g. 0.001: the sample count starts at --samples (default
     /// 4096) and grows until the estimate is that precise (an error if the most samples
     /// accepted cannot reach it). Not for --empirical sets, whose rows decide it.
-    #[arg(long, value_name = "SE", conflicts_with = "empirical")]
+    #[arg(
+        long,
+        value_name = "SE",
+        conflicts_with = "empirical",
+        allow_negative_numbers = true
+    )]
     pub(crate) standard_error: Option<f64>,
     /// Which verdict counts as success.
     #[arg(long, value_enum, default_value = "smooth")]
@@ -248,6 +253,12 @@ enum Question {
 /// The one place that turns the command line into a library question, for a database of `k`
 /// error coordinates: the same whether it is answered in process or by a daemon.
 fn question(args: &ProbabilityArgs, k: usize) -> Result<Question> {
+    if let Some(se) = args
+        .standard_error
+        .filter(|se| !(se.is_finite() && *se > 0.0))
+    {
+        bail!("--standard-error must be a positive number (got {se}), e.g. 0.001");
+    }
     let criterion = args.criterion.as_deref().map(parse_criterion).transpose()?;
     let verdict = args.verdict.verdict();
     if args.empirical.is_some() && matches!(args.estimator, Some(EstimatorArg::Directional)) {
@@ -324,6 +335,7 @@ fn question(args: &ProbabilityArgs, k: usize) -> Result<Question> {
             seed: args.seed,
         },
         criterion,
+        standard_error: args.standard_error,
     }))
 }
 
@@ -348,24 +360,10 @@ fn probability_served(name: &str, args: &ProbabilityArgs) -> Result<()> {
                 verdict,
             )
         }
-        Question::Density(mut q) => {
-            // To a standard error: each round asks the daemon again with more samples.
-            let r = loop {
-                let r =
-                    client.success_probability(&latticedb::convert::probability_request(&q)?)?;
-                match args.standard_error {
-                    Some(asked) if r.standard_error > asked => {
-                        q.params.samples = latticedb::integrate::next_samples(
-                            q.params.samples,
-                            r.standard_error,
-                            asked,
-                        )?;
-                    }
-                    _ => break r,
-                }
-            };
-            (r, q.params.verdict)
-        }
+        Question::Density(q) => (
+            client.success_probability(&latticedb::convert::probability_request(&q)?)?,
+            q.params.verdict,
+        ),
     };
     let mut out = probability_report(&Summary {
         probability: r.probability,

@@ -246,7 +246,16 @@ pub fn probability(
                     loaded,
                     query.criterion.as_ref(),
                     query.params.verdict,
-                    |predictor| integrate::integrate(predictor, &query.density, &query.params),
+                    |predictor| match query.standard_error {
+                        None => integrate::integrate(predictor, &query.density, &query.params),
+                        Some(asked) => integrate::integrate_to_at_most(
+                            predictor,
+                            &query.density,
+                            &query.params,
+                            asked,
+                            max_samples,
+                        ),
+                    },
                 )
             });
     crate::convert::probability_response(result, db.generation())
@@ -317,6 +326,7 @@ mod tests {
             verdict,
             seed: 0,
             samples: 1 << 12,
+            standard_error: 0.0,
             mean: [0.0; wire::MAX_DIMS],
             covariance: [0.0; wire::MAX_DIMS * wire::MAX_DIMS],
             lower: [0.0; wire::MAX_DIMS],

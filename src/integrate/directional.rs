@@ -34,6 +34,7 @@ pub(super) fn directional_to(
     gaussian: &Gaussian,
     params: &IntegrationParams,
     asked: f64,
+    max_samples: usize,
 ) -> Result<Integral, IntegrateError> {
     let (replicates, mut per) = replicate_layout(params.samples);
     let mut run = Run::new(predictor, gaussian, params, replicates);
@@ -43,7 +44,8 @@ pub(super) fn directional_to(
         if r.standard_error <= asked {
             return Ok(r);
         }
-        let (more, next) = replicate_layout(next_samples(r.samples, r.standard_error, asked)?);
+        let next = next_samples(r.samples, r.standard_error, asked, max_samples)?;
+        let (more, next) = replicate_layout(next);
         if more != run.sums.len() {
             run = Run::new(predictor, gaussian, params, more);
         }

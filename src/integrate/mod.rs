@@ -36,7 +36,9 @@ mod sobol;
 mod tally;
 
 pub use density::{Density, Gaussian, MAX_COMPONENTS};
-pub use precision::{integrate_to, next_samples, precision_estimator, FIRST_SAMPLES};
+pub use precision::{
+    integrate_to, integrate_to_at_most, next_samples, precision_estimator, FIRST_SAMPLES,
+};
 pub use quantile::normal_quantile;
 
 use density::validate_empirical;

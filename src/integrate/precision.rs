@@ -29,12 +29,26 @@ pub fn integrate_to(
     params: &IntegrationParams,
     standard_error: f64,
 ) -> Result<Integral, IntegrateError> {
+    integrate_to_at_most(predictor, density, params, standard_error, MAX_SAMPLES)
+}
+
+/// [`integrate_to`] with the sample count grown to at most `max_samples` (a daemon's
+/// `--max-samples`) instead of [`MAX_SAMPLES`]: an error if the estimate is not precise
+/// enough at that count.
+pub fn integrate_to_at_most(
+    predictor: &Predictor<'_>,
+    density: &Density,
+    params: &IntegrationParams,
+    standard_error: f64,
+    max_samples: usize,
+) -> Result<Integral, IntegrateError> {
     if !(standard_error.is_finite() && standard_error > 0.0) {
         return Err(IntegrateError::BadStandardError(standard_error));
     }
+    let max_samples = max_samples.clamp(1, MAX_SAMPLES);
     let mut params = IntegrationParams {
         estimator: precision_estimator(density, params.estimator),
-        samples: params.samples.clamp(1, MAX_SAMPLES),
+        samples: params.samples.clamp(1, max_samples),
         ..*params
     };
     with_model(predictor, params.verdict, |p| {
@@ -43,7 +57,7 @@ pub fn integrate_to(
             // (The sample count was clamped into range above.)
             density.validate()?;
             check_dims(p, density)?;
-            return directional_to(p, g, &params, standard_error);
+            return directional_to(p, g, &params, standard_error, max_samples);
         }
         let rows = matches!(
             density,
@@ -54,7 +68,12 @@ pub fn integrate_to(
             if rows || r.standard_error <= standard_error {
                 return Ok(r);
             }
-            params.samples = next_samples(params.samples, r.standard_error, standard_error)?;
+            params.samples = next_samples(
+                params.samples,
+                r.standard_error,
+                standard_error,
+                max_samples,
+            )?;
         }
     })
 }
@@ -72,10 +91,15 @@ pub fn precision_estimator(density: &Density, asked: Estimator) -> Estimator {
 /// The sample count of the next round of a precision run whose estimate with `samples`
 /// reached `reached` where `asked` was asked: the error falls at least as `1 / sqrt(n)`, so the
 /// count grows by the square of their ratio and a tenth more for the scatter of the estimate,
-/// at least doubling, to a power of two, at most [`MAX_SAMPLES`]. An error when `samples` was
+/// at least doubling, to a power of two, at most `max_samples`. An error when `samples` was
 /// already the most.
-pub fn next_samples(samples: usize, reached: f64, asked: f64) -> Result<usize, IntegrateError> {
-    if samples >= MAX_SAMPLES || !reached.is_finite() {
+pub fn next_samples(
+    samples: usize,
+    reached: f64,
+    asked: f64,
+    max_samples: usize,
+) -> Result<usize, IntegrateError> {
+    if samples >= max_samples || !reached.is_finite() {
         return Err(IntegrateError::StandardErrorNotReached {
             asked,
             reached,
@@ -83,6 +107,6 @@ pub fn next_samples(samples: usize, reached: f64, asked: f64) -> Result<usize, I
         });
     }
     let factor = (1.1 * (reached / asked).powi(2)).max(2.0);
-    let next = (samples as f64 * factor).min(MAX_SAMPLES as f64);
-    Ok((next as usize).next_power_of_two().min(MAX_SAMPLES))
+    let next = (samples as f64 * factor).min(max_samples as f64);
+    Ok((next as usize).next_power_of_two().min(max_samples))
 }

@@ -93,6 +93,30 @@ fn probabilities_over_ipc_equal_in_process_ones_bit_for_bit() {
         over_ipc.standard_error.to_bits(),
         local.standard_error.to_bits()
     );
+    // To a standard error: the daemon grows the directions itself, in one round trip, to the
+    // answer `integrate_to` gives in process.
+    let asked = 0.002;
+    let over_ipc = client
+        .success_probability(&latticedb_client::gaussian_to(&[0.0; 3], &cov, asked).unwrap())
+        .unwrap();
+    let local = integrate::integrate_to(
+        &Predictor::new(&db),
+        &integrate::Density::Gaussian(integrate::Gaussian::new(&[0.0; 3], &cov).unwrap()),
+        &integrate::IntegrationParams {
+            samples: integrate::FIRST_SAMPLES,
+            ..Default::default()
+        },
+        asked,
+    )
+    .unwrap();
+    assert_eq!(
+        latticedb_client::FIRST_SAMPLES,
+        integrate::FIRST_SAMPLES as u64
+    );
+    assert!(over_ipc.standard_error <= asked, "{over_ipc:?}");
+    assert_eq!(over_ipc.samples, local.samples as u64);
+    assert_eq!(over_ipc.probability.to_bits(), local.probability.to_bits());
+    assert_eq!(over_ipc.estimator, wire::estimator::DIRECTIONAL);
     // An empirical set (read by the daemon in the client's shared memory) likewise, under both
     // verdicts and a user criterion.
     let criterion = wire::Criterion {
@@ -316,6 +340,37 @@ fn the_command_line_asks_a_daemon_when_given_a_name() {
     assert_eq!(served["samples"], 3000);
     assert_eq!(served["probability"], local["probability"]);
     assert_eq!(served["mass_beyond"], local["mass_beyond"]);
+    // To a standard error: one request, which the daemon grows as `integrate_to` does here.
+    let precise = |file: &str| {
+        common::json(common::run(&[
+            "probability",
+            file,
+            "--json",
+            "--sigma",
+            "0.004,0.004",
+            "--standard-error",
+            "0.002",
+        ]))
+    };
+    let (served, local) = (precise(&daemon.name), precise(path));
+    assert_eq!(served["served_by"], "daemon");
+    assert_eq!(served["probability"], local["probability"]);
+    assert_eq!(served["samples"], local["samples"]);
+    assert!(
+        served["standard_error"].as_f64().unwrap() <= 0.002,
+        "{served}"
+    );
+    for bad in ["0", "-0.001", "nan"] {
+        let refused = common::failed(common::run(&[
+            "probability",
+            &daemon.name,
+            "--sigma",
+            "0.004",
+            "--standard-error",
+            bad,
+        ]));
+        assert!(refused.contains("must be a positive number"), "{refused}");
+    }
     daemon.terminate();
 }
 

@@ -99,6 +99,24 @@ fn malformed_probability_requests_get_their_status() {
     let mut nan = ok;
     nan.mean[0] = f64::NAN;
     assert_eq!(probability(nan), Status::NonFinite);
+    // A standard error that is no number, negative, or beyond reach of the daemon's maximum of
+    // samples.
+    for (standard_error, status) in [
+        (f64::NAN, Status::NonFinite),
+        (f64::INFINITY, Status::NonFinite),
+        (-0.001, Status::BadRequest),
+        (1e-12, Status::OverLimit),
+    ] {
+        let asked = wire::ProbabilityRequest {
+            standard_error,
+            ..ok
+        };
+        assert_eq!(
+            probability(asked),
+            status,
+            "standard error {standard_error}"
+        );
+    }
     // A user criterion that is valid is answered, and cannot raise the probability.
     let base = client.success_probability(&ok).unwrap();
     let mut strict = ok;

@@ -1,6 +1,6 @@
 //! What a success probability to a standard error of 0.001 costs, in units of one in-process
 //! prediction of the same run: in process (the smooth model fitted once beforehand, as a
-//! daemon keeps it) and through the daemon (asked again with more directions until precise).
+//! daemon keeps it) and through the daemon (one request carrying the standard error asked).
 
 use std::time::Instant;
 
@@ -89,33 +89,31 @@ fn in_process(
     Ok((started.elapsed().as_secs_f64(), answer))
 }
 
-/// The daemon's request: the centred Gaussian, directional, smooth, `first` directions.
+/// The daemon's request: the centred Gaussian, smooth, to [`STANDARD_ERROR`] from `first`
+/// directions (`ProbabilityRequest.standard_error`: the daemon grows them itself).
 fn served_request(sigma: &[f64], first: usize) -> Result<wire::ProbabilityRequest> {
     let covariance = super::probability::diagonal_covariance(sigma);
     let mut request =
-        latticedb_client::gaussian(&vec![0.0; sigma.len()], &covariance, first as u64)?;
-    request.estimator = wire::estimator::DIRECTIONAL;
+        latticedb_client::gaussian_to(&vec![0.0; sigma.len()], &covariance, STANDARD_ERROR)?;
+    request.samples = first as u64;
     request.verdict = wire::verdict::SMOOTH;
     Ok(request)
 }
 
-/// One timed precision run through the daemon (asked again with more directions until
-/// precise), and its answer.
+/// One timed precision run through the daemon (one request, which the daemon answers to the
+/// standard error asked), and its answer.
 fn through_daemon(
     client: &latticedb_client::Client,
     request: &wire::ProbabilityRequest,
 ) -> Result<(f64, latticedb_client::Probability)> {
     let started = Instant::now();
-    let mut asked = *request;
-    loop {
-        let r = client.success_probability(&asked)?;
-        if r.standard_error <= STANDARD_ERROR {
-            return Ok((started.elapsed().as_secs_f64(), r));
-        }
-        asked.samples =
-            integrate::next_samples(asked.samples as usize, r.standard_error, STANDARD_ERROR)?
-                as u64;
-    }
+    let r = client.success_probability(request)?;
+    anyhow::ensure!(
+        r.standard_error <= STANDARD_ERROR,
+        "the daemon answered a standard error of {} where {STANDARD_ERROR} was asked",
+        r.standard_error
+    );
+    Ok((started.elapsed().as_secs_f64(), r))
 }
 
 /// Seconds per in-process 6D prediction (default verdict, one thread, one `predict_into` per

@@ -38,6 +38,9 @@ int main(int argc, char** argv) {
         std::printf("probability %a standard_error %a bracket %a %a\n", probability.probability,
                     probability.standard_error, probability.probability_conservative,
                     probability.probability_optimistic);
+        const auto precise = client.success_probability_to(mean.data(), covariance.data(), dims, 0.005);
+        std::printf("precise %a standard_error %a samples %llu\n", precise.probability,
+                    precise.standard_error, static_cast<unsigned long long>(precise.samples));
         // A wrong dimension is an exception with the library's message.
         try {
             client.predict(errors.data(), dims + 1);

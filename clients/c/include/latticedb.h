@@ -365,6 +365,19 @@ int32_t ldb_success_probability(const ldb_client *client,
                                 ldb_probability *out);
 
 /**
+ * The success probability for a Gaussian error density (as `ldb_success_probability`) to a
+ * standard error of at most `standard_error`: the daemon integrates it directionally and adds
+ * directions until the estimate is that precise, in one round trip (`out->samples` says how
+ * many it used; `LDB_STATUS_OVER_LIMIT` if its maximum of samples is not enough).
+ */
+int32_t ldb_success_probability_to(const ldb_client *client,
+                                   const double *mean,
+                                   const double *covariance,
+                                   uintptr_t dims,
+                                   double standard_error,
+                                   ldb_probability *out);
+
+/**
  * The success probability of a measured error set: `count` errors of `dims` coordinates
  * (row-major, physical units), judged by `verdict` (an `LDB_VERDICT_` code) under the
  * recorded criterion.

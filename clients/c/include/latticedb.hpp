@@ -112,6 +112,17 @@ public:
         return out;
     }
 
+    /// The success probability for a Gaussian error density to a standard error of at most
+    /// `standard_error`: the daemon adds directions until the estimate is that precise, in one
+    /// round trip (`samples` of the answer says how many it used).
+    Probability success_probability_to(const double* mean, const double* covariance,
+                                       std::size_t dims, double standard_error) const {
+        Probability out{};
+        detail::check(
+            ldb_success_probability_to(handle_, mean, covariance, dims, standard_error, &out));
+        return out;
+    }
+
     /// The success probability of `count` measured errors of `dims` coordinates (row-major).
     Probability success_probability_empirical(const double* samples, std::size_t count,
                                               std::size_t dims,

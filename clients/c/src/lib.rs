@@ -456,6 +456,40 @@ pub unsafe extern "C" fn ldb_success_probability(
     })
 }
 
+/// The success probability for a Gaussian error density (as `ldb_success_probability`) to a
+/// standard error of at most `standard_error`: the daemon integrates it directionally and adds
+/// directions until the estimate is that precise, in one round trip (`out->samples` says how
+/// many it used; `LDB_STATUS_OVER_LIMIT` if its maximum of samples is not enough).
+#[no_mangle]
+pub unsafe extern "C" fn ldb_success_probability_to(
+    client: *const ldb_client,
+    mean: *const f64,
+    covariance: *const f64,
+    dims: usize,
+    standard_error: f64,
+    out: *mut ldb_probability,
+) -> i32 {
+    guarded(|| {
+        if client.is_null() || out.is_null() {
+            return Err(bad("ldb_success_probability_to: null pointer"));
+        }
+        let mean = values(mean, dims)?;
+        let covariance = values(
+            covariance,
+            dims.checked_mul(dims)
+                .ok_or_else(|| bad("ldb_success_probability_to: dims overflows"))?,
+        )?;
+        let request =
+            latticedb_client::gaussian_to(mean, covariance, standard_error).map_err(failed)?;
+        let p = (*client)
+            .client
+            .success_probability(&request)
+            .map_err(failed)?;
+        *out = probability_to_c(&p);
+        Ok(())
+    })
+}
+
 /// The success probability of a measured error set: `count` errors of `dims` coordinates
 /// (row-major, physical units), judged by `verdict` (an `LDB_VERDICT_` code) under the
 /// recorded criterion.

@@ -190,6 +190,16 @@ fn check_cpp_extras(cpp: &str) {
         .map(hex_float)
         .collect();
     assert!((0.0..=1.0).contains(&f[0]), "{probability}");
+    // To a standard error of 0.005: reached, with at least the first round's directions.
+    let precise: Vec<&str> = cpp
+        .lines()
+        .find(|l| l.starts_with("precise"))
+        .unwrap()
+        .split_whitespace()
+        .collect();
+    assert!((0.0..=1.0).contains(&hex_float(precise[1])), "{precise:?}");
+    assert!(hex_float(precise[3]) <= 0.005, "{precise:?}");
+    assert!(precise[5].parse::<u64>().unwrap() >= 4096, "{precise:?}");
     let refused = cpp.lines().find(|l| l.starts_with("refused")).unwrap();
     assert!(refused.starts_with("refused 6:"), "{refused}");
 }

@@ -516,11 +516,28 @@ class Client:
         )
 
     def success_probability(
-        self, mean, covariance, samples=1 << 16, directional=False, seed=0, verdict="smooth"
+        self,
+        mean,
+        covariance,
+        samples=1 << 16,
+        directional=False,
+        seed=0,
+        verdict="smooth",
+        standard_error=None,
     ):
         """Success probability for a Gaussian error density (physical units), with the
         bracket the representation allows (`probability_conservative`,
-        `probability_optimistic`)."""
+        `probability_optimistic`).
+
+        With `standard_error` (e.g. 0.001) the daemon integrates directionally from 4096
+        directions (or `samples`, if given smaller) and adds directions until the estimate is
+        that precise, in one round trip; the answer's `samples` is the count it used."""
+        if standard_error is not None:
+            if not (np.isfinite(standard_error) and standard_error > 0):
+                raise ValueError(
+                    f"a standard error must be a positive number (got {standard_error})"
+                )
+            samples, directional = min(samples, 4096), True
         mean = np.asarray(mean, dtype=np.float64).ravel()
         cov = np.asarray(covariance, dtype=np.float64)
         k = mean.size
@@ -534,6 +551,7 @@ class Client:
             verdict=wire.verdict_code(verdict),
             seed=seed,
             samples=samples,
+            standard_error=standard_error or 0.0,
         )
         for i in range(k):
             request.mean[i] = mean[i]

@@ -1,4 +1,4 @@
-"""ctypes mirrors of the daemon's wire types (crate latticedb-ipc-types, layout version 3).
+"""ctypes mirrors of the daemon's wire types (crate latticedb-ipc-types, layout version 4).
 
 Each class announces the same iceoryx2 type name as the Rust type; `tests/test_layout.py`
 checks every size and field offset against `latticedb ipc-layout --json`.
@@ -6,7 +6,7 @@ checks every size and field offset against `latticedb ipc-layout --json`.
 
 import ctypes
 
-LAYOUT_VERSION = 3
+LAYOUT_VERSION = 4
 MAX_DIMS = 8
 MAX_OUTPUTS = 16
 NAME_BYTES = 64
@@ -69,7 +69,7 @@ def _named(name):
     return decorate
 
 
-@_named("latticedb/ResponseHeader/v3")
+@_named("latticedb/ResponseHeader/v4")
 class ResponseHeader(ctypes.Structure):
     _fields_ = [
         ("status", ctypes.c_uint32),
@@ -79,12 +79,12 @@ class ResponseHeader(ctypes.Structure):
     ]
 
 
-@_named("latticedb/InfoRequest/v3")
+@_named("latticedb/InfoRequest/v4")
 class InfoRequest(ctypes.Structure):
     _fields_ = [("layout_version", ctypes.c_uint32), ("reserved", ctypes.c_uint32)]
 
 
-@_named("latticedb/InfoResponse/v3")
+@_named("latticedb/InfoResponse/v4")
 class InfoResponse(ctypes.Structure):
     _fields_ = [
         ("header", ResponseHeader),
@@ -104,7 +104,7 @@ class InfoResponse(ctypes.Structure):
     ]
 
 
-@_named("latticedb/Criterion/v3")
+@_named("latticedb/Criterion/v4")
 class Criterion(ctypes.Structure):
     _fields_ = [
         ("kind", ctypes.c_uint32),
@@ -116,7 +116,7 @@ class Criterion(ctypes.Structure):
     ]
 
 
-@_named("latticedb/PredictRequest/v3")
+@_named("latticedb/PredictRequest/v4")
 class PredictRequest(ctypes.Structure):
     _fields_ = [
         ("layout_version", ctypes.c_uint32),
@@ -127,7 +127,7 @@ class PredictRequest(ctypes.Structure):
     ]
 
 
-@_named("latticedb/PredictResponse/v3")
+@_named("latticedb/PredictResponse/v4")
 class PredictResponse(ctypes.Structure):
     _fields_ = [
         ("header", ResponseHeader),
@@ -151,7 +151,7 @@ class PredictResponse(ctypes.Structure):
     ]
 
 
-@_named("latticedb/ProbabilityRequest/v3")
+@_named("latticedb/ProbabilityRequest/v4")
 class ProbabilityRequest(ctypes.Structure):
     _fields_ = [
         ("layout_version", ctypes.c_uint32),
@@ -161,6 +161,7 @@ class ProbabilityRequest(ctypes.Structure):
         ("verdict", ctypes.c_uint32),
         ("seed", ctypes.c_uint32),
         ("samples", ctypes.c_uint64),
+        ("standard_error", ctypes.c_double),
         ("mean", ctypes.c_double * MAX_DIMS),
         ("covariance", ctypes.c_double * (MAX_DIMS * MAX_DIMS)),
         ("lower", ctypes.c_double * MAX_DIMS),
@@ -169,7 +170,7 @@ class ProbabilityRequest(ctypes.Structure):
     ]
 
 
-@_named("latticedb/BatchRequest/v3")
+@_named("latticedb/BatchRequest/v4")
 class BatchRequest(ctypes.Structure):
     """Up to BATCH_CAPACITY errors in one round trip (`count` used)."""
 
@@ -180,7 +181,7 @@ class BatchRequest(ctypes.Structure):
     ]
 
 
-@_named("latticedb/EmpiricalRequest/v3")
+@_named("latticedb/EmpiricalRequest/v4")
 class EmpiricalRequest(ctypes.Structure):
     """A chunk of an empirical error set: `samples` rows of `dims` values in `values`."""
 
@@ -194,7 +195,7 @@ class EmpiricalRequest(ctypes.Structure):
     ]
 
 
-@_named("latticedb/ProbabilityResponse/v3")
+@_named("latticedb/ProbabilityResponse/v4")
 class ProbabilityResponse(ctypes.Structure):
     _fields_ = [
         ("header", ResponseHeader),

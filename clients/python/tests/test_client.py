@@ -342,3 +342,18 @@ def test_clients_of_a_stalled_daemon_keep_their_places_and_get_their_answers(tmp
         daemon.send_signal(signal.SIGCONT)
         daemon.terminate()
         assert daemon.wait(timeout=20) == 0
+
+
+def test_a_probability_to_a_standard_error_is_one_request_equal_to_the_command_line(served):
+    _, path, client = served
+    p = client.success_probability([0, 0, 0], np.eye(3) * 1e-4, standard_error=0.005)
+    args = [BIN, "probability", str(path), "--json", "--sigma", "0.01"]
+    want = json.loads(
+        subprocess.run(args + ["--standard-error", "0.005"], check=True, capture_output=True).stdout
+    )
+    assert p.standard_error <= 0.005
+    assert p.samples == want["samples"] >= 4096
+    assert p.probability == want["probability"]
+    for bad in (0, -0.001, math.nan):
+        with pytest.raises(ValueError):
+            client.success_probability([0, 0, 0], np.eye(3) * 1e-4, standard_error=bad)

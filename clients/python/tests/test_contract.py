@@ -24,6 +24,7 @@ CONTRACT = json.loads(
     subprocess.run([BIN, "ipc-layout", "--json"], check=True, capture_output=True).stdout
 )
 CONST = {c["name"]: c["value"] for c in CONTRACT["constants"]}
+DEFAULTS = {c["name"]: c["value"] for c in CONTRACT["daemon_defaults"]}
 CODES = {s["name"]: {c["name"]: c["value"] for c in s["codes"]} for s in CONTRACT["codes"]}
 SETS = {s["name"]: s for s in CONTRACT["codes"]}
 STATUS = CODES["status"]
@@ -407,6 +408,30 @@ def test_probability_walks_every_density_estimator_verdict_and_criterion(daemon)
             q.covariance[i * CONST["MAX_DIMS"] + i] = (0.5 * s) ** 2
 
     assert refused(in_an_8x8_grid) == STATUS["not_positive_definite"]
+
+    # The standard-error rule: a positive value grows the count from `samples` until the
+    # estimate is that precise, a Gaussian directionally and a box by QMC whatever `estimator`
+    # says; NaN is status 2, negative status 6, out of reach status 5. (On this ball every
+    # direction's mass is the same: a centred Gaussian's standard error is 0 at once.)
+    precise = gaussian(0.5, samples=1 << 12)
+    precise.standard_error = 0.002
+    r = walker.call("probability", precise)
+    assert r.header.status == ok and r.standard_error <= 0.002 and r.samples >= 1 << 12
+    assert r.estimator == CODES["estimator"]["directional"]
+    box = gaussian(0.5)
+    box.density = CODES["density"]["uniform_box"]
+    box.estimator = CODES["estimator"]["directional"]
+    for i, s in enumerate(SCALES):
+        box.lower[i], box.upper[i] = -1.5 * s, 1.5 * s
+    box.standard_error = 0.01
+    r = walker.call("probability", box)
+    assert r.header.status == ok and r.standard_error <= 0.01
+    assert r.estimator == CODES["estimator"]["quasi_monte_carlo"]
+    assert refused(lambda q: setattr(q, "standard_error", math.nan)) == STATUS["non_finite"]
+    assert refused(lambda q: setattr(q, "standard_error", -0.001)) == STATUS["bad_request"]
+    # Out of reach: a box straddling the boundary asked to 1e-15, from the most samples.
+    box.standard_error, box.samples = 1e-15, DEFAULTS["MAX_SAMPLES"]
+    assert walker.call("probability", box).header.status == STATUS["over_limit"]
 
 
 def test_empirical_chunks_follow_the_contract(daemon):

@@ -145,6 +145,7 @@ pub fn gaussian(
         verdict: wire::verdict::SMOOTH,
         seed: 0,
         samples,
+        standard_error: 0.0,
         mean: [0.0; wire::MAX_DIMS],
         covariance: [0.0; wire::MAX_DIMS * wire::MAX_DIMS],
         lower: [0.0; wire::MAX_DIMS],
@@ -153,5 +154,29 @@ pub fn gaussian(
     };
     request.mean[..k].copy_from_slice(mean);
     request.covariance[..k * k].copy_from_slice(covariance);
+    Ok(request)
+}
+
+/// The first round's directions of [`gaussian_to`]: 256 for each of the 16 scramblings the
+/// daemon's estimators use at least (the library's `integrate::FIRST_SAMPLES`).
+pub const FIRST_SAMPLES: u64 = 4096;
+
+/// A request for the success probability of a Gaussian error density to a standard error of
+/// at most `standard_error`: the daemon integrates it directionally, starting from
+/// [`FIRST_SAMPLES`] directions and adding more until the estimate is that precise (within its
+/// `--max-samples`), in one round trip. Otherwise as [`gaussian`].
+pub fn gaussian_to(
+    mean: &[f64],
+    covariance: &[f64],
+    standard_error: f64,
+) -> Result<wire::ProbabilityRequest, ClientError> {
+    if !(standard_error.is_finite() && standard_error > 0.0) {
+        return Err(ClientError::BadInput(format!(
+            "a standard error must be a positive number (got {standard_error})"
+        )));
+    }
+    let mut request = gaussian(mean, covariance, FIRST_SAMPLES)?;
+    request.estimator = wire::estimator::DIRECTIONAL;
+    request.standard_error = standard_error;
     Ok(request)
 }
