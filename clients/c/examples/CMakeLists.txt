@@ -1,4 +1,5 @@
-# A C and a C++ robot program using the latticedb client: copy this folder into your project.
+# C and C++ robot programs using the latticedb client (predict: round trips to the daemon;
+# local: predictions in the program's own process on the daemon's snapshot): copy this folder.
 #   cargo build --release -p latticedb-c        # builds liblatticedb_c.{so,a} in target/release
 #   cmake -S clients/c/examples -B build -DLATTICEDB_LIB_DIR=$PWD/target/release
 #   cmake --build build && ./build/predict grasp-2d-12 0.01,0.0
@@ -28,6 +29,10 @@ set_property(TARGET latticedb PROPERTY INTERFACE_INCLUDE_DIRECTORIES "${LATTICED
 add_executable(predict predict.c)
 target_link_libraries(predict PRIVATE latticedb)
 set_property(TARGET predict PROPERTY C_STANDARD 99)
+
+add_executable(local local.c)
+target_link_libraries(local PRIVATE latticedb)
+set_property(TARGET local PROPERTY C_STANDARD 99)
 
 add_executable(predict_cpp predict.cpp)
 target_link_libraries(predict_cpp PRIVATE latticedb)

@@ -38,6 +38,13 @@ int main(int argc, char** argv) {
         std::printf("probability %a standard_error %a bracket %a %a\n", probability.probability,
                     probability.standard_error, probability.probability_conservative,
                     probability.probability_optimistic);
+        // The same first error predicted in this process, on the daemon's published snapshot.
+        latticedb::LocalClient local(argv[1]);
+        local.wait(std::chrono::seconds(20));
+        const auto here = local.predict(errors.data(), dims);
+        std::printf("local generation %llu success %u margin %a\n",
+                    static_cast<unsigned long long>(local.local_generation()), here.success,
+                    here.margin_lattice_units);
         const auto precise = client.success_probability_to(mean.data(), covariance.data(), dims, 0.005);
         std::printf("precise %a standard_error %a samples %llu\n", precise.probability,
                     precise.standard_error, static_cast<unsigned long long>(precise.samples));

@@ -151,6 +151,64 @@ private:
     ldb_client* handle_ = nullptr;
 };
 
+/// A local client: predictions computed in this process on the snapshot the daemon publishes
+/// of each generation, bit for bit the daemon's answers at in-process speed (through the
+/// daemon until a first snapshot is installed).
+class LocalClient {
+public:
+    /// Starts a local client of `name`, at once (a daemon started later is found);
+    /// `timeout` bounds each round trip made before the first snapshot.
+    explicit LocalClient(const std::string& name,
+                         std::chrono::milliseconds timeout = std::chrono::seconds(15)) {
+        detail::check(
+            ldb_local_connect(name.c_str(), static_cast<uint32_t>(timeout.count()), &handle_));
+    }
+    ~LocalClient() { ldb_local_close(handle_); }
+    LocalClient(const LocalClient&) = delete;
+    LocalClient& operator=(const LocalClient&) = delete;
+    LocalClient(LocalClient&& other) noexcept : handle_(std::exchange(other.handle_, nullptr)) {}
+    LocalClient& operator=(LocalClient&& other) noexcept {
+        if (this != &other) {
+            ldb_local_close(handle_);
+            handle_ = std::exchange(other.handle_, nullptr);
+        }
+        return *this;
+    }
+
+    /// Waits up to `limit` for a first snapshot; throws (LDB_TIMEOUT) if none is installed.
+    void wait(std::chrono::milliseconds limit) const {
+        detail::check(ldb_local_wait(handle_, static_cast<uint32_t>(limit.count())));
+    }
+
+    /// The generation answers are computed on here, or 0 while they go through the daemon.
+    uint64_t local_generation() const {
+        uint32_t local = 0;
+        uint64_t generation = 0;
+        detail::check(ldb_local_status(handle_, &local, &generation));
+        return local ? generation : 0;
+    }
+
+    /// Predicts for one error of `dims` coordinates (physical units), `success` by `verdict`.
+    Prediction predict(const double* error, std::size_t dims,
+                       uint32_t verdict = LDB_VERDICT_CAUTIOUS) const {
+        Prediction out{};
+        detail::check(ldb_local_predict(handle_, error, dims, verdict, &out));
+        return out;
+    }
+
+    /// Predicts for `count` errors of `dims` coordinates each (row-major), on this thread.
+    std::vector<Prediction> predict_batch(const double* errors, std::size_t count,
+                                          std::size_t dims,
+                                          uint32_t verdict = LDB_VERDICT_CAUTIOUS) const {
+        std::vector<Prediction> out(count);
+        detail::check(ldb_local_predict_batch(handle_, errors, count, dims, verdict, out.data()));
+        return out;
+    }
+
+private:
+    ldb_local* handle_ = nullptr;
+};
+
 }  // namespace latticedb
 
 #endif  // LATTICEDB_HPP

@@ -19,6 +19,9 @@ use std::time::Duration;
 use latticedb_client::{Client, ClientError};
 use latticedb_ipc_types as wire;
 
+mod local;
+pub use local::*;
+
 /// Success.
 pub const LDB_OK: i32 = 0;
 /// No daemon serves the database (within the timeout).

@@ -202,6 +202,34 @@ fn check_cpp_extras(cpp: &str) {
     assert!(precise[5].parse::<u64>().unwrap() >= 4096, "{precise:?}");
     let refused = cpp.lines().find(|l| l.starts_with("refused")).unwrap();
     assert!(refused.starts_with("refused 6:"), "{refused}");
+    // latticedb::LocalClient: the first error's answer, computed in the C++ process.
+    let first = cpp.lines().find(|l| l.starts_with("known")).unwrap();
+    let local: Vec<&str> = cpp
+        .lines()
+        .find(|l| l.starts_with("local generation"))
+        .unwrap()
+        .split_whitespace()
+        .collect();
+    let round_trip: Vec<&str> = first.split_whitespace().collect();
+    assert_ne!(local[2], "0", "answered through the daemon: {local:?}");
+    assert_eq!(
+        (local[4], local[6]),
+        (round_trip[3], round_trip[9]),
+        "{local:?} {first}"
+    );
+}
+
+/// The local example: every answer computed in its own process on the published snapshot (the
+/// status line says so), equal to the library's, and a wrong dimension refused.
+fn check_local(database: &Database, predictor: &Predictor<'_>, out: &str) {
+    assert!(
+        out.starts_with(&format!("local 1 generation {}\n", database.generation())),
+        "{out}"
+    );
+    check_predictions(predictor, out);
+    check_smooth(database, out);
+    let refused = out.lines().find(|l| l.starts_with("refused")).unwrap();
+    assert!(refused.starts_with("refused 5:"), "{refused}");
 }
 
 /// With no daemon, the C example fails with a clear code and message, within the timeout.
@@ -240,6 +268,7 @@ fn c_and_cpp_examples_answer_as_the_library_does() {
         assert!(c.starts_with("database grasp-2d dims 2 outputs"), "{c}");
         check_predictions(&predictor, &c);
         check_smooth(&served.database, &c);
+        check_local(&served.database, &predictor, &run("local"));
         for program in ["predict_cpp", "predict_cpp20"] {
             if !build.join(program).exists() {
                 continue;
