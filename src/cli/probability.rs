@@ -274,24 +274,7 @@ fn question(args: &ProbabilityArgs, k: usize) -> Result<Question> {
     let density = if let Some(path) = &args.mixture {
         read_mixture(path, k)?
     } else if let Some(path) = args.empirical.as_ref().filter(|_| args.weighted) {
-        let rows = read_rows(
-            path,
-            k + 1,
-            "a weighted row (the error's coordinates, then its weight)",
-        )?;
-        let (samples, weights) = rows.chunks_exact(k + 1).fold(
-            (Vec::new(), Vec::new()),
-            |(mut samples, mut weights), row| {
-                samples.extend_from_slice(&row[..k]);
-                weights.push(row[k]);
-                (samples, weights)
-            },
-        );
-        Density::Particles {
-            dims: k,
-            samples,
-            weights,
-        }
+        read_particles(path, k)?
     } else if !args.box_lower.is_empty() {
         if args.box_lower.len() != k || args.box_upper.len() != k {
             bail!("the box needs {k} lower and {k} upper values");
@@ -337,6 +320,29 @@ fn question(args: &ProbabilityArgs, k: usize) -> Result<Question> {
         criterion,
         standard_error: args.standard_error,
     }))
+}
+
+/// The weighted particle set of `--empirical FILE --weighted`: rows of `k` coordinates and a
+/// weight.
+fn read_particles(path: &Path, k: usize) -> Result<Density> {
+    let rows = read_rows(
+        path,
+        k + 1,
+        "a weighted row (the error's coordinates, then its weight)",
+    )?;
+    let (samples, weights) = rows.chunks_exact(k + 1).fold(
+        (Vec::new(), Vec::new()),
+        |(mut samples, mut weights), row| {
+            samples.extend_from_slice(&row[..k]);
+            weights.push(row[k]);
+            (samples, weights)
+        },
+    );
+    Ok(Density::Particles {
+        dims: k,
+        samples,
+        weights,
+    })
 }
 
 /// `probability NAME`: the same question asked of a daemon.

@@ -68,6 +68,39 @@ fn each_verdict_asked_over_ipc_is_the_library_one() {
 }
 
 #[test]
+fn a_probability_to_a_standard_error_is_one_round_trip_equal_to_integrate_to() {
+    let daemon = Daemon::start("grasp-3d-42.ldb", "bitsse", &[]);
+    let db = daemon.database();
+    let client = daemon.connect();
+    let cov = [1e-4, 0.0, 0.0, 0.0, 1e-4, 0.0, 0.0, 0.0, 1e-4];
+    // The daemon grows the directions itself, in one round trip, to the
+    // answer `integrate_to` gives in process.
+    let asked = 0.002;
+    let over_ipc = client
+        .success_probability(&latticedb_client::gaussian_to(&[0.0; 3], &cov, asked).unwrap())
+        .unwrap();
+    let local = integrate::integrate_to(
+        &Predictor::new(&db),
+        &integrate::Density::Gaussian(integrate::Gaussian::new(&[0.0; 3], &cov).unwrap()),
+        &integrate::IntegrationParams {
+            samples: integrate::FIRST_SAMPLES,
+            ..Default::default()
+        },
+        asked,
+    )
+    .unwrap();
+    assert_eq!(
+        latticedb_client::FIRST_SAMPLES,
+        integrate::FIRST_SAMPLES as u64
+    );
+    assert!(over_ipc.standard_error <= asked, "{over_ipc:?}");
+    assert_eq!(over_ipc.samples, local.samples as u64);
+    assert_eq!(over_ipc.probability.to_bits(), local.probability.to_bits());
+    assert_eq!(over_ipc.estimator, wire::estimator::DIRECTIONAL);
+    daemon.terminate();
+}
+
+#[test]
 fn probabilities_over_ipc_equal_in_process_ones_bit_for_bit() {
     let daemon = Daemon::start("grasp-3d-42.ldb", "bitsp", &[]);
     let db = daemon.database();
@@ -93,30 +126,6 @@ fn probabilities_over_ipc_equal_in_process_ones_bit_for_bit() {
         over_ipc.standard_error.to_bits(),
         local.standard_error.to_bits()
     );
-    // To a standard error: the daemon grows the directions itself, in one round trip, to the
-    // answer `integrate_to` gives in process.
-    let asked = 0.002;
-    let over_ipc = client
-        .success_probability(&latticedb_client::gaussian_to(&[0.0; 3], &cov, asked).unwrap())
-        .unwrap();
-    let local = integrate::integrate_to(
-        &Predictor::new(&db),
-        &integrate::Density::Gaussian(integrate::Gaussian::new(&[0.0; 3], &cov).unwrap()),
-        &integrate::IntegrationParams {
-            samples: integrate::FIRST_SAMPLES,
-            ..Default::default()
-        },
-        asked,
-    )
-    .unwrap();
-    assert_eq!(
-        latticedb_client::FIRST_SAMPLES,
-        integrate::FIRST_SAMPLES as u64
-    );
-    assert!(over_ipc.standard_error <= asked, "{over_ipc:?}");
-    assert_eq!(over_ipc.samples, local.samples as u64);
-    assert_eq!(over_ipc.probability.to_bits(), local.probability.to_bits());
-    assert_eq!(over_ipc.estimator, wire::estimator::DIRECTIONAL);
     // An empirical set (read by the daemon in the client's shared memory) likewise, under both
     // verdicts and a user criterion.
     let criterion = wire::Criterion {
