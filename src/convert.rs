@@ -80,8 +80,11 @@ pub enum WireError {
         /// The wire's room.
         limit: usize,
     },
-    /// An empirical density goes through its own service.
-    #[error("an empirical error set is sent as samples, not as a density")]
+    /// An empirical density or a weighted particle set goes through its own service, as
+    /// chunks of samples (`Client::success_probability_empirical`, `..._particles`).
+    #[error(
+        "an empirical error set or a weighted particle set is sent as samples, not as a density"
+    )]
     Empirical,
     /// A density the wire has no request for yet.
     #[error(
@@ -214,11 +217,7 @@ pub fn probability_request(q: &ProbabilityQuery) -> Result<wire::ProbabilityRequ
                 what: "a Gaussian mixture",
             })
         }
-        Density::Particles { .. } => {
-            return Err(WireError::NotOnTheWire {
-                what: "a weighted particle set",
-            })
-        }
+        Density::Particles { .. } => return Err(WireError::Empirical),
     }
     Ok(r)
 }

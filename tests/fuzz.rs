@@ -146,10 +146,16 @@ fn every_request_handler_holds_against_arbitrary_and_forged_requests() {
         dims: 3,
         verdict: wire::verdict::BOUNDARY,
         samples: 10,
+        weighted: 0,
+        reserved: 0,
         criterion: wire::Criterion::RECORDED,
         values: [0.1; wire::EMPIRICAL_CAPACITY],
     });
     empirical.values[3] = 5.0;
+    // The same chunk as a weighted particle set (rows of 3 coordinates and a weight).
+    let mut weighted = empirical.clone();
+    weighted.weighted = 1;
+    weighted.samples = 8;
     let valid = [
         as_bytes(
             &predict as *const _ as *const u8,
@@ -161,6 +167,10 @@ fn every_request_handler_holds_against_arbitrary_and_forged_requests() {
         ),
         as_bytes(
             &*empirical as *const _ as *const u8,
+            std::mem::size_of::<wire::EmpiricalRequest>(),
+        ),
+        as_bytes(
+            &*weighted as *const _ as *const u8,
             std::mem::size_of::<wire::EmpiricalRequest>(),
         ),
     ];

@@ -306,6 +306,18 @@ const PROTOCOL: &[Rule] = &[
                seen; chunks answered by different instances came from different daemons.",
     },
     Rule {
+        name: "weighted chunks",
+        rule: "`EmpiricalRequest.weighted` = 1 makes a chunk part of a weighted particle set: \
+               each of its `samples` rows holds K coordinates and then a weight (finite, not \
+               negative, not all 0 in the chunk; status 2 for a NaN or infinite weight, 6 \
+               otherwise), at most EMPIRICAL_CAPACITY / (K + 1) rows; any other value than 0 \
+               or 1 is status 6. A chunk answers its weighted fractions p_i; with W_i the sum of \
+               chunk i's weights (divide every weight by the set's largest first, so that no \
+               sum overflows), the set's probability is P = sum(W_i p_i) / sum(W_i), the other \
+               fractions combine like P, and its standard error is sqrt(P (1 - P) / n_eff) \
+               with n_eff = (sum w)^2 / sum(w^2) over every weight.",
+    },
+    Rule {
         name: "trust",
         rule: "The daemon reads exactly a request's own bytes and bounds every count by the \
                request type's capacity and its limits; a client must likewise not trust a \

@@ -406,7 +406,10 @@ wire_struct! {
     /// `dims` coordinates, row-major, physical units, in `values`. The answer is the fraction of the
     /// chunk's samples predicted successful (samples beyond the sampled radius D are reported in
     /// `mass_beyond`, never counted as successes), over `samples` samples: the answers of several
-    /// chunks combine by weighting with their sample counts.
+    /// chunks combine by weighting with their sample counts. With `weighted` = 1 it is a chunk
+    /// of a weighted particle set: each row holds `dims` coordinates and then its weight
+    /// (finite, not negative, not all 0), and the answer is the weighted fraction: chunks
+    /// combine by weighting with the sums of their weights.
     #[type_name("latticedb/EmpiricalRequest/v4")]
     pub struct EmpiricalRequest {
         /// [`LAYOUT_VERSION`] of the client.
@@ -415,11 +418,15 @@ wire_struct! {
         pub dims: u32,
         /// A [`verdict`] code.
         pub verdict: u32,
-        /// Samples in `values` (1 to `EMPIRICAL_CAPACITY / dims`).
+        /// Samples in `values` (1 to `EMPIRICAL_CAPACITY / dims`, or `/ (dims + 1)` weighted).
         pub samples: u32,
+        /// 0: rows of `dims` coordinates; 1: rows of `dims` coordinates and a weight.
+        pub weighted: u32,
+        /// 0.
+        pub reserved: u32,
         /// The success criterion.
         pub criterion: Criterion,
-        /// The samples' coordinates.
+        /// The samples' coordinates (and weights).
         pub values: [f64; EMPIRICAL_CAPACITY],
     }
 }

@@ -366,6 +366,22 @@ fn probability_served(name: &str, args: &ProbabilityArgs) -> Result<()> {
                 verdict,
             )
         }
+        Question::Density(ProbabilityQuery {
+            density: Density::Particles {
+                samples, weights, ..
+            },
+            params,
+            criterion,
+            ..
+        }) => (
+            client.success_probability_particles(
+                &samples,
+                &weights,
+                latticedb::convert::verdict_code(params.verdict),
+                &latticedb::convert::criterion_to_wire(criterion.as_ref())?,
+            )?,
+            params.verdict,
+        ),
         Question::Density(q) => (
             client.success_probability(&latticedb::convert::probability_request(&q)?)?,
             q.params.verdict,

@@ -261,7 +261,8 @@ pub fn probability(
     crate::convert::probability_response(result, db.generation())
 }
 
-/// `probability-empirical`: a chunk of an empirical error set, read where the client wrote it.
+/// `probability-empirical`: a chunk of an empirical error set (or, `weighted`, of a weighted
+/// particle set), read where the client wrote it.
 pub fn empirical(loaded: &Loaded, request: &wire::EmpiricalRequest) -> wire::ProbabilityResponse {
     let db = &loaded.db;
     let generation = db.generation();
@@ -273,11 +274,16 @@ pub fn empirical(loaded: &Loaded, request: &wire::EmpiricalRequest) -> wire::Pro
     if request.dims as usize != k || k == 0 {
         return fail(wire::Status::BadDimension);
     }
+    let row = match request.weighted {
+        0 => k,
+        1 => k + 1,
+        _ => return fail(wire::Status::BadRequest),
+    };
     let samples = request.samples as usize;
-    if samples == 0 || samples > wire::EMPIRICAL_CAPACITY / k {
+    if samples == 0 || samples > wire::EMPIRICAL_CAPACITY / row {
         return fail(wire::Status::OverLimit);
     }
-    let values = &request.values[..samples * k];
+    let values = &request.values[..samples * row];
     if values.iter().any(|v| !v.is_finite()) {
         return fail(wire::Status::NonFinite);
     }
@@ -287,7 +293,23 @@ pub fn empirical(loaded: &Loaded, request: &wire::EmpiricalRequest) -> wire::Pro
     let result = crate::convert::criterion_from_wire(&request.criterion, db.output_dims())
         .and_then(|criterion| {
             with_predictor(loaded, criterion.as_ref(), verdict, |predictor| {
-                integrate::integrate_empirical(predictor, k, values, verdict)
+                if row == k {
+                    return integrate::integrate_empirical(predictor, k, values, verdict);
+                }
+                let particles = integrate::Density::Particles {
+                    dims: k,
+                    samples: values
+                        .chunks_exact(row)
+                        .flat_map(|r| &r[..k])
+                        .copied()
+                        .collect(),
+                    weights: values.chunks_exact(row).map(|r| r[k]).collect(),
+                };
+                let params = integrate::IntegrationParams {
+                    verdict,
+                    ..Default::default()
+                };
+                integrate::integrate(predictor, &particles, &params)
             })
         });
     crate::convert::probability_response(result, generation)
@@ -440,6 +462,8 @@ mod tests {
             dims: 3,
             verdict: wire::verdict::BOUNDARY,
             samples: 2,
+            weighted: 0,
+            reserved: 0,
             criterion: wire::Criterion::RECORDED,
             values: [0.0; wire::EMPIRICAL_CAPACITY],
         };
@@ -477,6 +501,63 @@ mod tests {
             empirical(&loaded, &request).header.status,
             wire::Status::BadRequest as u32
         );
+    }
+
+    /// A weighted chunk: rows of K coordinates and a weight, answered as the library answers the
+    /// particle set; weights that are no density, a row count past the weighted capacity and an
+    /// unknown `weighted` code are refused.
+    #[test]
+    fn a_weighted_chunk_is_the_library_particle_set() {
+        let (_dir, loaded) = star();
+        let mut request = Box::new(wire::EmpiricalRequest {
+            layout_version: wire::LAYOUT_VERSION,
+            dims: 3,
+            verdict: wire::verdict::BOUNDARY,
+            samples: 3,
+            weighted: 1,
+            reserved: 0,
+            criterion: wire::Criterion::RECORDED,
+            values: [0.0; wire::EMPIRICAL_CAPACITY],
+        });
+        // A success of weight 3, a failure beyond D of weight 1, a success of weight 0.
+        request.values[..12]
+            .copy_from_slice(&[0.1, 0.0, 0.0, 3.0, 5.0, 5.0, 5.0, 1.0, 0.0, 0.1, 0.0, 0.0]);
+        let r = empirical(&loaded, &request);
+        assert_eq!(r.header.status, wire::Status::Ok as u32, "{r:?}");
+        let particles = integrate::Density::Particles {
+            dims: 3,
+            samples: vec![0.1, 0.0, 0.0, 5.0, 5.0, 5.0, 0.0, 0.1, 0.0],
+            weights: vec![3.0, 1.0, 0.0],
+        };
+        let params = integrate::IntegrationParams {
+            verdict: Verdict::Boundary,
+            ..Default::default()
+        };
+        let library =
+            integrate::integrate(&Predictor::new(&loaded.db), &particles, &params).unwrap();
+        assert_eq!(r.probability.to_bits(), library.probability.to_bits());
+        assert_eq!(r.probability, 0.75);
+        assert_eq!(r.mass_beyond, 0.25);
+        let status = |r: &wire::EmpiricalRequest| empirical(&loaded, r).header.status;
+        for (row, weight, expected) in [
+            (1, -1.0, wire::Status::BadRequest),
+            (1, f64::NAN, wire::Status::NonFinite),
+        ] {
+            let mut bad = request.clone();
+            bad.values[row * 4 + 3] = weight;
+            assert_eq!(status(&bad), expected as u32, "weight {weight}");
+        }
+        let mut zero = request.clone();
+        for row in 0..3 {
+            zero.values[row * 4 + 3] = 0.0;
+        }
+        assert_eq!(status(&zero), wire::Status::BadRequest as u32);
+        let mut many = request.clone();
+        many.samples = (wire::EMPIRICAL_CAPACITY / 4 + 1) as u32;
+        assert_eq!(status(&many), wire::Status::OverLimit as u32);
+        let mut code = request.clone();
+        code.weighted = 2;
+        assert_eq!(status(&code), wire::Status::BadRequest as u32);
     }
 
     #[test]

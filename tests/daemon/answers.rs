@@ -349,6 +349,38 @@ fn the_command_line_asks_a_daemon_when_given_a_name() {
     assert_eq!(served["samples"], 3000);
     assert_eq!(served["probability"], local["probability"]);
     assert_eq!(served["mass_beyond"], local["mass_beyond"]);
+    // A weighted particle set (a third of the weights 0, more rows than one chunk holds):
+    // sent in chunks and combined by their sums of weights, as the library weighs the set.
+    let particles = dir.path().join("particles.csv");
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let text: Vec<String> = (0..3000)
+        .map(|i| {
+            let w = if i % 3 == 0 {
+                0.0
+            } else {
+                rng.gen_range(0.0..5.0)
+            };
+            let (a, b) = (rng.gen_range(-0.02..0.02), rng.gen_range(-0.02..0.02));
+            format!("{a},{b},{w}")
+        })
+        .collect();
+    std::fs::write(&particles, text.join("\n")).unwrap();
+    let weighted = ["--empirical", particles.to_str().unwrap(), "--weighted"];
+    let served = run_with(&daemon.name, &weighted);
+    let local = run_with(path, &weighted);
+    assert_eq!(served["served_by"], "daemon");
+    assert_eq!(served["samples"], 3000);
+    for field in ["probability", "standard_error", "mass_beyond"] {
+        let (s, l) = (
+            served[field].as_f64().unwrap(),
+            local[field].as_f64().unwrap(),
+        );
+        assert!(
+            (s - l).abs() <= 1e-12,
+            "{field}: {s} served, {l} in process"
+        );
+    }
+    assert!(local["probability"].as_f64().unwrap() > 0.0);
     // To a standard error: one request, which the daemon grows as `integrate_to` does here.
     let precise = |file: &str| {
         common::json(common::run(&[

@@ -237,6 +237,8 @@ fn forged_empirical_counts_get_a_status_while_other_clients_stay_bit_identical()
         dims: 3,
         verdict: wire::verdict::BOUNDARY,
         samples: 0,
+        weighted: 0,
+        reserved: 0,
         criterion: wire::Criterion::RECORDED,
         values: [0.001; wire::EMPIRICAL_CAPACITY],
     });

@@ -45,6 +45,11 @@ int main(int argc, char** argv) {
         std::printf("local generation %llu success %u margin %a\n",
                     static_cast<unsigned long long>(local.local_generation()), here.success,
                     here.margin_lattice_units);
+        // The errors as a particle set of equal weights: the fraction the smooth verdict passes.
+        const std::vector<double> weights(errors.size() / dims, 1.0);
+        const auto particles = client.success_probability_particles(
+            errors.data(), weights.data(), weights.size(), dims);
+        std::printf("particles %a\n", particles.probability);
         const auto precise = client.success_probability_to(mean.data(), covariance.data(), dims, 0.005);
         std::printf("precise %a standard_error %a samples %llu\n", precise.probability,
                     precise.standard_error, static_cast<unsigned long long>(precise.samples));

@@ -396,6 +396,19 @@ int32_t ldb_success_probability_empirical(const ldb_client *client,
                                           ldb_probability *out);
 
 /**
+ * The success probability of a weighted particle set: `count` particles of `dims`
+ * coordinates (row-major, physical units) and `count` weights (finite, not negative, not all
+ * 0), judged by `verdict` (an `LDB_VERDICT_` code) under the recorded criterion.
+ */
+int32_t ldb_success_probability_particles(const ldb_client *client,
+                                          const double *samples,
+                                          const double *weights,
+                                          uintptr_t count,
+                                          uintptr_t dims,
+                                          uint32_t verdict,
+                                          ldb_probability *out);
+
+/**
  * Copies the message of the last failure on this thread into `buffer` (`length` bytes,
  * NUL-terminated, cut if needed) and returns the message's full length in bytes. A null
  * buffer or a length of 0 only returns the length.

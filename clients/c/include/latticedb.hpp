@@ -133,6 +133,17 @@ public:
         return out;
     }
 
+    /// The success probability of `count` weighted particles of `dims` coordinates (row-major)
+    /// with their `count` weights.
+    Probability success_probability_particles(const double* samples, const double* weights,
+                                              std::size_t count, std::size_t dims,
+                                              uint32_t verdict = LDB_VERDICT_SMOOTH) const {
+        Probability out{};
+        detail::check(ldb_success_probability_particles(handle_, samples, weights, count, dims,
+                                                        verdict, &out));
+        return out;
+    }
+
 #if __cplusplus >= 202002L
     /// Predicts for one error.
     Prediction predict(std::span<const double> error) const {

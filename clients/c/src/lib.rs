@@ -528,6 +528,36 @@ pub unsafe extern "C" fn ldb_success_probability_empirical(
     })
 }
 
+/// The success probability of a weighted particle set: `count` particles of `dims`
+/// coordinates (row-major, physical units) and `count` weights (finite, not negative, not all
+/// 0), judged by `verdict` (an `LDB_VERDICT_` code) under the recorded criterion.
+#[no_mangle]
+pub unsafe extern "C" fn ldb_success_probability_particles(
+    client: *const ldb_client,
+    samples: *const f64,
+    weights: *const f64,
+    count: usize,
+    dims: usize,
+    verdict: u32,
+    out: *mut ldb_probability,
+) -> i32 {
+    guarded(|| {
+        if client.is_null() || out.is_null() {
+            return Err(bad("ldb_success_probability_particles: null pointer"));
+        }
+        let total = count
+            .checked_mul(dims)
+            .ok_or_else(|| bad("ldb_success_probability_particles: count x dims overflows"))?;
+        let (samples, weights) = (values(samples, total)?, values(weights, count)?);
+        let p = (*client)
+            .client
+            .success_probability_particles(samples, weights, verdict, &wire::Criterion::RECORDED)
+            .map_err(failed)?;
+        *out = probability_to_c(&p);
+        Ok(())
+    })
+}
+
 /// Copies the message of the last failure on this thread into `buffer` (`length` bytes,
 /// NUL-terminated, cut if needed) and returns the message's full length in bytes. A null
 /// buffer or a length of 0 only returns the length.

@@ -181,7 +181,7 @@ fn check_smooth(database: &Database, stdout: &str) {
 
 /// What only the C++ examples print: a probability, and a refused request as an exception
 /// with the library's code.
-fn check_cpp_extras(cpp: &str) {
+fn check_cpp_extras(database: &Database, cpp: &str) {
     let probability = cpp.lines().find(|l| l.starts_with("probability")).unwrap();
     let f: Vec<f64> = probability
         .split_whitespace()
@@ -202,6 +202,21 @@ fn check_cpp_extras(cpp: &str) {
     assert!(precise[5].parse::<u64>().unwrap() >= 4096, "{precise:?}");
     let refused = cpp.lines().find(|l| l.starts_with("refused")).unwrap();
     assert!(refused.starts_with("refused 6:"), "{refused}");
+    // The errors as particles of equal weights: the library's fraction under the smooth verdict.
+    let errors: Vec<f64> = ERRORS
+        .iter()
+        .flat_map(|t| t.split(',').map(|v| v.parse::<f64>().unwrap()))
+        .collect();
+    let want = latticedb::integrate::integrate_empirical(
+        &Predictor::new(database),
+        2,
+        &errors,
+        latticedb::predict::Verdict::Smooth,
+    )
+    .unwrap()
+    .probability;
+    let particles = cpp.lines().find(|l| l.starts_with("particles")).unwrap();
+    assert_eq!(hex_float(&particles[10..]), want, "{particles}");
     // latticedb::LocalClient: the first error's answer, computed in the C++ process.
     let first = cpp.lines().find(|l| l.starts_with("known")).unwrap();
     let local: Vec<&str> = cpp
@@ -275,7 +290,7 @@ fn c_and_cpp_examples_answer_as_the_library_does() {
             }
             let cpp = run(program);
             check_predictions(&predictor, &cpp);
-            check_cpp_extras(&cpp);
+            check_cpp_extras(&served.database, &cpp);
         }
     }
     check_no_daemon(&dir.path().join("shared"));

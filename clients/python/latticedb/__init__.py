@@ -449,20 +449,38 @@ class Client:
             instance=int(r["header"]["instance"][-1]),
         )
 
-    def success_probability_empirical(self, samples, verdict="smooth", criterion=None):
+    def success_probability_empirical(self, samples, verdict="smooth", criterion=None, weights=None):
         """Success probability of an empirical error set: an (n, K) array (physical units),
         e.g. measured pose errors. The fraction predicted successful under `verdict` (a key of
         `wire.VERDICT`); samples beyond the sampled radius are reported in `mass_beyond`.
         `criterion` is a `wire.Criterion` (default: the one recorded at build time). Sent in
-        chunks of `wire.EMPIRICAL_CAPACITY` values, whose answers are combined exactly."""
+        chunks of `wire.EMPIRICAL_CAPACITY` values, whose answers are combined exactly.
+
+        With `weights` (n finite, non-negative values, not all 0) it is a weighted particle set
+        (a particle filter's estimate): the weighted fraction, chunks combined by their sums of
+        weights, the standard error that of the set's effective size (sum w)^2 / sum w^2."""
         x = np.ascontiguousarray(np.atleast_2d(np.asarray(samples, dtype=np.float64)))
         n, k = x.shape
         if n == 0:
             raise ValueError("an empty sample set")
-        per = max(wire.EMPIRICAL_CAPACITY // k, 1)
-        counts = np.zeros(4)  # successes, conservative, optimistic, beyond
+        if weights is not None:
+            w = np.asarray(weights, dtype=np.float64).ravel()
+            if w.size != n:
+                raise ValueError(f"{n} particles need {n} weights (got {w.size})")
+            if not np.all(np.isfinite(w)) or np.any(w < 0):
+                raise ValueError("particle weights must be finite and not negative")
+            if w.max() == 0:
+                raise ValueError("every particle weight is 0")
+            if not np.all(np.isfinite(x)):
+                raise ValueError("a particle's coordinates must be finite")
+            w = w / w.max()
+            # Particles of weight 0 count for nothing: not sent (no chunk is then all zeros).
+            x = np.ascontiguousarray(np.hstack([x, w[:, None]])[w > 0])
+        row = x.shape[1]
+        per = max(wire.EMPIRICAL_CAPACITY // row, 1)
+        parts = []  # (rows, weight sum, the four fractions)
         generation, instance = 0, 0
-        for start in range(0, n, per):
+        for start in range(0, len(x), per):
             chunk = np.ascontiguousarray(x[start : start + per])
 
             def send(chunk=chunk):
@@ -475,6 +493,8 @@ class Client:
                 request.dims = k
                 request.verdict = wire.verdict_code(verdict)
                 request.samples = len(chunk)
+                request.weighted = 0 if weights is None else 1
+                request.reserved = 0
                 request.criterion = criterion if criterion is not None else wire.Criterion()
                 ctypes.memmove(
                     ctypes.addressof(request) + wire.EmpiricalRequest.values.offset,
@@ -489,24 +509,26 @@ class Client:
             t = max(self.timeout_s, 10.0)
             r = self._request(send, t, resend_after_s=t).payload().contents
             check_status(r.header)
-            m = len(chunk)
-            counts += np.round(
-                np.array(
-                    [
-                        r.probability,
-                        r.probability_conservative,
-                        r.probability_optimistic,
-                        r.mass_beyond,
-                    ]
-                )
-                * m
+            fractions = np.array(
+                [r.probability, r.probability_conservative, r.probability_optimistic, r.mass_beyond]
             )
+            total = len(chunk) if weights is None else float(chunk[:, k].sum())
+            parts.append((len(chunk), total, fractions))
             generation = r.header.generation
             instance = r.header.instance
-        p = counts / n
+        if weights is None:
+            # Counts recovered from each chunk's fractions: exact.
+            p = sum(np.round(f * m) for m, _, f in parts) / n
+            effective = n
+        elif len(parts) == 1:
+            p = parts[0][2]
+            effective = w.sum() ** 2 / (w * w).sum()
+        else:
+            p = sum(total * f for _, total, f in parts) / sum(total for _, total, _ in parts)
+            effective = w.sum() ** 2 / (w * w).sum()
         return Probability(
             probability=p[0],
-            standard_error=float(np.sqrt(p[0] * (1 - p[0]) / n)),
+            standard_error=float(np.sqrt(p[0] * (1 - p[0]) / effective)),
             probability_conservative=p[1],
             probability_optimistic=p[2],
             mass_beyond=p[3],

@@ -183,13 +183,16 @@ class BatchRequest(ctypes.Structure):
 
 @_named("latticedb/EmpiricalRequest/v4")
 class EmpiricalRequest(ctypes.Structure):
-    """A chunk of an empirical error set: `samples` rows of `dims` values in `values`."""
+    """A chunk of an empirical error set: `samples` rows of `dims` values in `values` (with
+    `weighted` = 1, rows of `dims` values and a weight: a chunk of a weighted particle set)."""
 
     _fields_ = [
         ("layout_version", ctypes.c_uint32),
         ("dims", ctypes.c_uint32),
         ("verdict", ctypes.c_uint32),
         ("samples", ctypes.c_uint32),
+        ("weighted", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
         ("criterion", Criterion),
         ("values", ctypes.c_double * EMPIRICAL_CAPACITY),
     ]

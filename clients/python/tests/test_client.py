@@ -357,3 +357,24 @@ def test_a_probability_to_a_standard_error_is_one_request_equal_to_the_command_l
     for bad in (0, -0.001, math.nan):
         with pytest.raises(ValueError):
             client.success_probability([0, 0, 0], np.eye(3) * 1e-4, standard_error=bad)
+
+
+def test_a_weighted_particle_set_is_the_command_lines(served, tmp_path):
+    _, path, client = served
+    rng = np.random.default_rng(11)
+    x = rng.uniform(-0.03, 0.03, size=(2500, 3))
+    w = rng.uniform(0.0, 2.0, size=2500)
+    w[::4] = 0.0
+    p = client.success_probability_empirical(x, verdict="boundary", weights=w)
+    rows = tmp_path / "particles.csv"
+    rows.write_text("\n".join(",".join(repr(float(v)) for v in (*r, wr)) for r, wr in zip(x, w)))
+    args = [BIN, "probability", str(path), "--json", "--verdict", "boundary"]
+    args += ["--empirical", str(rows), "--weighted"]
+    want = json.loads(subprocess.run(args, check=True, capture_output=True).stdout)
+    assert p.samples == 2500
+    assert abs(p.probability - want["probability"]) <= 1e-12
+    assert abs(p.standard_error - want["standard_error"]) <= 1e-12
+    assert abs(p.mass_beyond - want["mass_beyond"]) <= 1e-12
+    for bad in (np.full(2500, -1.0), np.zeros(2500), np.full(3, 1.0)):
+        with pytest.raises(ValueError):
+            client.success_probability_empirical(x, weights=bad)

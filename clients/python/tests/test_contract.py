@@ -464,6 +464,29 @@ def test_empirical_chunks_follow_the_contract(daemon):
     assert walker.call("probability-empirical", r).header.status == STATUS["bad_request"]
 
 
+def test_weighted_chunks_follow_the_contract(daemon):
+    walker, _ = daemon
+
+    def chunk(rows, weighted=1, samples=None):
+        r = T["EmpiricalRequest"](layout_version=VERSION, dims=4, verdict=CODES["verdict"]["boundary"],
+                                  samples=len(rows) if samples is None else samples, weighted=weighted)
+        for i, v in enumerate(x for row in rows for x in row):
+            r.values[i] = v
+        return walker.call("probability-empirical", r)
+
+    inside, beyond = physical([0.1, 0.0, 0.0, 0.0]), physical([5.0, 0.0, 0.0, 0.0])
+    # Weight 3 inside, 1 beyond D: the weighted fractions.
+    r = chunk([inside + [3.0], beyond + [1.0]])
+    assert r.header.status == STATUS["ok"] and r.probability == 0.75 and r.mass_beyond == 0.25
+    assert chunk([inside + [1.0]], weighted=0, samples=1).header.status == STATUS["ok"]
+    assert chunk([inside + [math.nan]]).header.status == STATUS["non_finite"]
+    assert chunk([inside + [-1.0]]).header.status == STATUS["bad_request"]
+    assert chunk([inside + [0.0]]).header.status == STATUS["bad_request"]
+    assert chunk([inside + [1.0]], weighted=2).header.status == STATUS["bad_request"]
+    past = CONST["EMPIRICAL_CAPACITY"] // 5 + 1
+    assert chunk([inside + [1.0]], samples=past).header.status == STATUS["over_limit"]
+
+
 def test_every_status_a_request_can_cause_was_seen(daemon):
     """Run last in this module: the statuses the walk above saw are every one the contract lists
     but `internal`, which no request's content causes (a daemon bug)."""

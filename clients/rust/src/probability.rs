@@ -53,19 +53,122 @@ impl Client {
     ) -> Result<Probability, ClientError> {
         let k = self.info.dims.max(1);
         Client::check_rows(samples, k)?;
-        let timeout = self.timeout.max(Duration::from_secs(10));
-        let per_chunk = (wire::EMPIRICAL_CAPACITY / k) * k;
         let mut combined: Option<Probability> = None;
+        self.send_chunks(samples, k, false, verdict, criterion, |part, _| {
+            combined = Some(match combined.take() {
+                None => part,
+                Some(a) => combine(&a, &part),
+            });
+        })?;
+        let mut p = combined.expect("at least one chunk");
+        // The binomial standard error of the whole set as a sample of the true density.
+        p.standard_error = (p.probability * (1.0 - p.probability) / p.samples as f64).sqrt();
+        Ok(p)
+    }
+
+    /// Success probability of a weighted particle set (a particle filter's estimate):
+    /// `samples` holds K values per particle (physical units), `weights` one finite,
+    /// non-negative weight per particle, not all 0 (they need not sum to 1). Sent in chunks of
+    /// rows of K coordinates and a weight; the chunks' weighted fractions are combined by their
+    /// sums of weights, and the standard error is the binomial one of the set's effective size
+    /// `(sum w)^2 / sum w^2`, as the library computes it.
+    pub fn success_probability_particles(
+        &self,
+        samples: &[f64],
+        weights: &[f64],
+        verdict: u32,
+        criterion: &wire::Criterion,
+    ) -> Result<Probability, ClientError> {
+        let k = self.info.dims.max(1);
+        Client::check_rows(samples, k)?;
+        let rows = samples.len() / k;
+        if weights.len() != rows {
+            return Err(ClientError::BadInput(format!(
+                "{rows} particles need {rows} weights (got {})",
+                weights.len()
+            )));
+        }
+        if let Some(w) = weights.iter().find(|w| !(w.is_finite() && **w >= 0.0)) {
+            return Err(ClientError::BadInput(format!(
+                "a particle weight must be finite and not negative (got {w})"
+            )));
+        }
+        // Weights relative to the largest, so that no sum of finite weights overflows.
+        let largest = weights.iter().fold(0.0f64, |m, w| m.max(*w));
+        if largest == 0.0 {
+            return Err(ClientError::BadInput("every particle weight is 0".into()));
+        }
+        if samples.iter().any(|v| !v.is_finite()) {
+            return Err(ClientError::BadInput(
+                "a particle's coordinates must be finite".into(),
+            ));
+        }
+        // Particles of weight 0 count for nothing: they are not sent (so that no chunk is all
+        // zeros, which the daemon refuses).
+        let (mut interleaved, mut kept) = (Vec::with_capacity(rows * (k + 1)), Vec::new());
+        for (x, w) in samples
+            .chunks_exact(k)
+            .zip(weights)
+            .filter(|(_, w)| **w > 0.0)
+        {
+            interleaved.extend_from_slice(x);
+            interleaved.push(*w);
+            kept.push(*w);
+        }
+        let mut parts: Vec<(f64, Probability)> = Vec::new();
+        let mut offset = 0;
+        self.send_chunks(
+            &interleaved,
+            k + 1,
+            true,
+            verdict,
+            criterion,
+            |part, rows| {
+                let total: f64 = kept[offset..offset + rows]
+                    .iter()
+                    .map(|w| w / largest)
+                    .sum();
+                offset += rows;
+                parts.push((total, part));
+            },
+        )?;
+        let mut p = if parts.len() == 1 {
+            parts.pop().expect("one chunk").1
+        } else {
+            weigh(&parts)
+        };
+        p.samples = rows as u64;
+        let total: f64 = weights.iter().map(|w| w / largest).sum();
+        let effective = total * total / weights.iter().map(|w| (w / largest).powi(2)).sum::<f64>();
+        p.standard_error = (p.probability * (1.0 - p.probability) / effective).sqrt();
+        Ok(p)
+    }
+
+    /// Sends `values` (rows of `row` values) in chunks of at most
+    /// [`wire::EMPIRICAL_CAPACITY`] values, handing each answer and its row count to `each`.
+    fn send_chunks(
+        &self,
+        values: &[f64],
+        row: usize,
+        weighted: bool,
+        verdict: u32,
+        criterion: &wire::Criterion,
+        mut each: impl FnMut(Probability, usize),
+    ) -> Result<(), ClientError> {
+        let timeout = self.timeout.max(Duration::from_secs(10));
+        let per_chunk = (wire::EMPIRICAL_CAPACITY / row) * row;
         let mut request = Box::new(wire::EmpiricalRequest {
             layout_version: wire::LAYOUT_VERSION,
-            dims: k as u32,
+            dims: (row - usize::from(weighted)) as u32,
             verdict,
             samples: 0,
+            weighted: u32::from(weighted),
+            reserved: 0,
             criterion: *criterion,
             values: [0.0; wire::EMPIRICAL_CAPACITY],
         });
-        for chunk in samples.chunks(per_chunk) {
-            request.samples = (chunk.len() / k) as u32;
+        for chunk in values.chunks(per_chunk) {
+            request.samples = (chunk.len() / row) as u32;
             request.values[..chunk.len()].copy_from_slice(chunk);
             let r = self.call(
                 timeout,
@@ -89,16 +192,29 @@ impl Client {
                         .map(|r| *r.payload()))
                 },
             )?;
-            let part = Probability::from_wire(&r)?;
-            combined = Some(match combined {
-                None => part,
-                Some(a) => combine(&a, &part),
-            });
+            each(Probability::from_wire(&r)?, chunk.len() / row);
         }
-        let mut p = combined.expect("at least one chunk");
-        // The binomial standard error of the whole set as a sample of the true density.
-        p.standard_error = (p.probability * (1.0 - p.probability) / p.samples as f64).sqrt();
-        Ok(p)
+        Ok(())
+    }
+}
+
+/// The answer for the chunks of one weighted particle set, each with the sum of its weights:
+/// every fraction weighted by its chunk's sum.
+fn weigh(parts: &[(f64, Probability)]) -> Probability {
+    let total: f64 = parts.iter().map(|(w, _)| w).sum();
+    let mix = |f: fn(&Probability) -> f64| parts.iter().map(|(w, p)| w * f(p)).sum::<f64>() / total;
+    let first = &parts[0].1;
+    Probability {
+        probability: mix(|p| p.probability),
+        standard_error: f64::NAN,
+        probability_conservative: mix(|p| p.probability_conservative),
+        probability_optimistic: mix(|p| p.probability_optimistic),
+        mass_beyond: mix(|p| p.mass_beyond),
+        samples: parts.iter().map(|(_, p)| p.samples).sum(),
+        replicates: 1,
+        estimator: first.estimator,
+        generation: parts.iter().map(|(_, p)| p.generation).max().unwrap_or(0),
+        instance: parts.iter().map(|(_, p)| p.instance).max().unwrap_or(0),
     }
 }
 
