@@ -86,15 +86,6 @@ pub enum WireError {
         "an empirical error set or a weighted particle set is sent as samples, not as a density"
     )]
     Empirical,
-    /// A density the wire has no request for yet.
-    #[error(
-        "{what} has no request on the wire yet: integrate it from the database file (latticedb \
-         probability FILE ...), or send a daemon its components one by one"
-    )]
-    NotOnTheWire {
-        /// The density.
-        what: &'static str,
-    },
 }
 
 /// The wire form of a library criterion (`None`: the one recorded at build time).
@@ -200,6 +191,11 @@ pub fn probability_request(q: &ProbabilityQuery) -> Result<wire::ProbabilityRequ
         lower: [0.0; wire::MAX_DIMS],
         upper: [0.0; wire::MAX_DIMS],
         criterion: criterion_to_wire(q.criterion.as_ref())?,
+        components: 0,
+        reserved: 0,
+        weights: [0.0; wire::MIXTURE_CAPACITY],
+        means: [0.0; wire::MIXTURE_CAPACITY * wire::MAX_DIMS],
+        covariances: [0.0; wire::MIXTURE_CAPACITY * wire::MAX_DIMS * wire::MAX_DIMS],
     };
     match &q.density {
         Density::Gaussian(g) => {
@@ -212,10 +208,22 @@ pub fn probability_request(q: &ProbabilityQuery) -> Result<wire::ProbabilityRequ
             r.upper[..k].copy_from_slice(upper);
         }
         Density::Empirical { .. } => return Err(WireError::Empirical),
-        Density::Mixture(_) => {
-            return Err(WireError::NotOnTheWire {
-                what: "a Gaussian mixture",
-            })
+        Density::Mixture(components) => {
+            if components.len() > wire::MIXTURE_CAPACITY {
+                return Err(WireError::TooLong {
+                    what: "the mixture's components",
+                    got: components.len(),
+                    limit: wire::MIXTURE_CAPACITY,
+                });
+            }
+            r.density = wire::density::MIXTURE;
+            r.components = components.len() as u32;
+            for (c, (weight, g)) in components.iter().enumerate() {
+                r.weights[c] = *weight;
+                let (m, v) = (c * wire::MAX_DIMS, c * wire::MAX_DIMS * wire::MAX_DIMS);
+                r.means[m..m + k].copy_from_slice(g.mean());
+                r.covariances[v..v + k * k].copy_from_slice(&g.covariance());
+            }
         }
         Density::Particles { .. } => return Err(WireError::Empirical),
     }
@@ -267,6 +275,7 @@ pub fn probability_query(
                 upper: upper.to_vec(),
             }
         }
+        wire::density::MIXTURE => mixture_from_wire(r, k)?,
         _ => return Err(wire::Status::BadRequest),
     };
     let estimator = estimator_from_code(r.estimator).ok_or(wire::Status::BadRequest)?;
@@ -282,6 +291,27 @@ pub fn probability_query(
         criterion: criterion_from_wire(&r.criterion, output_dims)?,
         standard_error,
     })
+}
+
+/// The mixture of a request: `components` (1 to the capacity, status 5 otherwise) finite
+/// weights, means and covariances (status 2 otherwise), each covariance symmetric positive
+/// definite (status 3); the weights' own rules are the library's (status 6).
+fn mixture_from_wire(r: &wire::ProbabilityRequest, k: usize) -> Result<Density, wire::Status> {
+    let n = r.components as usize;
+    if n == 0 || n > wire::MIXTURE_CAPACITY {
+        return Err(wire::Status::OverLimit);
+    }
+    let mut components = Vec::with_capacity(n);
+    for c in 0..n {
+        let (m, v) = (c * wire::MAX_DIMS, c * wire::MAX_DIMS * wire::MAX_DIMS);
+        let (mean, cov) = (&r.means[m..m + k], &r.covariances[v..v + k * k]);
+        if !r.weights[c].is_finite() || mean.iter().chain(cov).any(|v| !v.is_finite()) {
+            return Err(wire::Status::NonFinite);
+        }
+        let g = Gaussian::new(mean, cov).map_err(|_| wire::Status::NotPositiveDefinite)?;
+        components.push((r.weights[c], g));
+    }
+    Ok(Density::Mixture(components))
 }
 
 /// The wire response of an integration (or of the refusal before it).

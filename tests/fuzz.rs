@@ -156,6 +156,17 @@ fn every_request_handler_holds_against_arbitrary_and_forged_requests() {
     let mut weighted = empirical.clone();
     weighted.weighted = 1;
     weighted.samples = 8;
+    // A two-component mixture (the probability handler's densest request).
+    let mixture = latticedb_client::mixture(
+        &[2.0, 1.0],
+        &[0.1, 0.0, 0.0, -0.2, 0.1, 0.0],
+        &[
+            0.04, 0.0, 0.0, 0.0, 0.04, 0.0, 0.0, 0.0, 0.04, 0.09, 0.0, 0.0, 0.0, 0.09, 0.0, 0.0,
+            0.0, 0.09,
+        ],
+        1 << 12,
+    )
+    .unwrap();
     let valid = [
         as_bytes(
             &predict as *const _ as *const u8,
@@ -172,6 +183,10 @@ fn every_request_handler_holds_against_arbitrary_and_forged_requests() {
         as_bytes(
             &*weighted as *const _ as *const u8,
             std::mem::size_of::<wire::EmpiricalRequest>(),
+        ),
+        as_bytes(
+            &mixture as *const _ as *const u8,
+            std::mem::size_of::<wire::ProbabilityRequest>(),
         ),
     ];
     let mut cases = 0;

@@ -374,6 +374,17 @@ const CONVENTIONS: &[Rule] = &[
                status 5, as are counts beyond the capacities or the daemon's limits.",
     },
     Rule {
+        name: "mixture",
+        rule: "Density 2 (mixture) uses `components` (1 to MIXTURE_CAPACITY; status 5 \
+               otherwise) Gaussians: weight `weights[c]`, mean at `means[c * MAX_DIMS..]`, \
+               covariance K x K row-major (stride K) at `covariances[c * MAX_DIMS * \
+               MAX_DIMS..]`, physical units; `mean`, `covariance`, `lower` and `upper` are \
+               ignored. A NaN or infinite value is status 2, a covariance not symmetric \
+               positive definite 3, a negative weight or weights all 0 status 6. The weights \
+               are normalised; each component is integrated with its weight's share of \
+               `samples` (at least 1024), and the answer is the weighted sum.",
+    },
+    Rule {
         name: "standard error",
         rule:
             "`ProbabilityRequest.standard_error` 0 integrates with exactly `samples`. A positive \

@@ -49,6 +49,9 @@ wire_constants! {
     /// Sample values (`f64`) one [`EmpiricalRequest`] carries at most: 4096 / K samples of K
     /// coordinates (a client sends larger sets in chunks).
     pub const EMPIRICAL_CAPACITY: usize = 4096;
+
+    /// Gaussian components a [`ProbabilityRequest`] of the mixture density carries at most.
+    pub const MIXTURE_CAPACITY: usize = 8;
 }
 
 wire_status! {
@@ -312,6 +315,8 @@ wire_codes! {
         GAUSSIAN = 0,
         /// Uniform box between `lower` and `upper`.
         UNIFORM_BOX = 1,
+        /// Gaussian mixture: `components` Gaussians with `weights`, `means` and `covariances`.
+        MIXTURE = 2,
     }
 }
 
@@ -383,6 +388,17 @@ wire_struct! {
         pub upper: [f64; MAX_DIMS],
         /// The success criterion.
         pub criterion: Criterion,
+        /// Mixture components used (density `MIXTURE`): 1 to [`MIXTURE_CAPACITY`].
+        pub components: u32,
+        /// 0.
+        pub reserved: u32,
+        /// Mixture weights (finite, not negative, not all 0; normalised by the daemon).
+        pub weights: [f64; MIXTURE_CAPACITY],
+        /// Mixture means, component c's at `c * MAX_DIMS`, physical units.
+        pub means: [f64; MIXTURE_CAPACITY * MAX_DIMS],
+        /// Mixture covariances, component c's `dims x dims` row-major (stride `dims`) at
+        /// `c * MAX_DIMS * MAX_DIMS`, physical units squared.
+        pub covariances: [f64; MIXTURE_CAPACITY * MAX_DIMS * MAX_DIMS],
     }
 }
 

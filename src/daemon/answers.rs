@@ -354,6 +354,11 @@ mod tests {
             lower: [0.0; wire::MAX_DIMS],
             upper: [0.0; wire::MAX_DIMS],
             criterion: wire::Criterion::RECORDED,
+            components: 0,
+            reserved: 0,
+            weights: [0.0; wire::MIXTURE_CAPACITY],
+            means: [0.0; wire::MIXTURE_CAPACITY * wire::MAX_DIMS],
+            covariances: [0.0; wire::MIXTURE_CAPACITY * wire::MAX_DIMS * wire::MAX_DIMS],
         };
         for i in 0..3 {
             q.covariance[i * 3 + i] = variance;

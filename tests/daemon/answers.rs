@@ -381,6 +381,32 @@ fn the_command_line_asks_a_daemon_when_given_a_name() {
         );
     }
     assert!(local["probability"].as_f64().unwrap() > 0.0);
+    // A Gaussian mixture: one request, answered as the library integrates it, bit for bit; more
+    // components than a request holds are refused with the limit.
+    let mix = dir.path().join("mix.json");
+    std::fs::write(
+        &mix,
+        r#"[{"weight": 2, "mean": [0.002, 0], "sigma": [0.004]},
+            {"weight": 1, "mean": [-0.003, 0.001], "cov": [1e-5, 0, 0, 2e-5]}]"#,
+    )
+    .unwrap();
+    let mixture = ["--mixture", mix.to_str().unwrap()];
+    let served = run_with(&daemon.name, &mixture);
+    let local = run_with(path, &mixture);
+    assert_eq!(served["served_by"], "daemon");
+    assert_eq!(served["probability"], local["probability"]);
+    assert_eq!(served["standard_error"], local["standard_error"]);
+    let nine: Vec<String> = (0..9)
+        .map(|_| r#"{"weight": 1, "sigma": [0.004]}"#.to_string())
+        .collect();
+    std::fs::write(&mix, format!("[{}]", nine.join(","))).unwrap();
+    let refused = common::failed(common::run(&[
+        "probability",
+        &daemon.name,
+        "--mixture",
+        mix.to_str().unwrap(),
+    ]));
+    assert!(refused.contains("at most 8 fit a request"), "{refused}");
     // To a standard error: one request, which the daemon grows as `integrate_to` does here.
     let precise = |file: &str| {
         common::json(common::run(&[

@@ -45,6 +45,14 @@ int main(int argc, char** argv) {
         std::printf("local generation %llu success %u margin %a\n",
                     static_cast<unsigned long long>(local.local_generation()), here.success,
                     here.margin_lattice_units);
+        // Two halves of the same Gaussian, each with the 4096 points of its share: the same
+        // probability.
+        std::vector<double> means(2 * dims, 0.0), covariances(covariance);
+        covariances.insert(covariances.end(), covariance.begin(), covariance.end());
+        const double halves[2] = {0.5, 0.5};
+        const auto mixture = client.success_probability_mixture(
+            halves, means.data(), covariances.data(), 2, dims, 8192);
+        std::printf("mixture %a\n", mixture.probability);
         // The errors as a particle set of equal weights: the fraction the smooth verdict passes.
         const std::vector<double> weights(errors.size() / dims, 1.0);
         const auto particles = client.success_probability_particles(

@@ -396,6 +396,22 @@ int32_t ldb_success_probability_empirical(const ldb_client *client,
                                           ldb_probability *out);
 
 /**
+ * The success probability for a Gaussian mixture of `components` (at most 8): `weights`
+ * (`components` values, not negative, not all 0), `means` (`components` x `dims`, row-major)
+ * and `covariances` (`components` matrices `dims` x `dims`, row-major, one after the other),
+ * physical units, each component by quasi-Monte Carlo with `samples` points, under the
+ * recorded criterion and the smooth verdict.
+ */
+int32_t ldb_success_probability_mixture(const ldb_client *client,
+                                        const double *weights,
+                                        const double *means,
+                                        const double *covariances,
+                                        uintptr_t components,
+                                        uintptr_t dims,
+                                        uint64_t samples,
+                                        ldb_probability *out);
+
+/**
  * The success probability of a weighted particle set: `count` particles of `dims`
  * coordinates (row-major, physical units) and `count` weights (finite, not negative, not all
  * 0), judged by `verdict` (an `LDB_VERDICT_` code) under the recorded criterion.

@@ -133,6 +133,17 @@ public:
         return out;
     }
 
+    /// The success probability for a Gaussian mixture of `components` (at most 8): weights,
+    /// means (components x dims) and covariances (components matrices dims x dims).
+    Probability success_probability_mixture(const double* weights, const double* means,
+                                            const double* covariances, std::size_t components,
+                                            std::size_t dims, uint64_t samples = 65536) const {
+        Probability out{};
+        detail::check(ldb_success_probability_mixture(handle_, weights, means, covariances,
+                                                      components, dims, samples, &out));
+        return out;
+    }
+
     /// The success probability of `count` weighted particles of `dims` coordinates (row-major)
     /// with their `count` weights.
     Probability success_probability_particles(const double* samples, const double* weights,

@@ -528,6 +528,45 @@ pub unsafe extern "C" fn ldb_success_probability_empirical(
     })
 }
 
+/// The success probability for a Gaussian mixture of `components` (at most 8): `weights`
+/// (`components` values, not negative, not all 0), `means` (`components` x `dims`, row-major)
+/// and `covariances` (`components` matrices `dims` x `dims`, row-major, one after the other),
+/// physical units, each component by quasi-Monte Carlo with `samples` points, under the
+/// recorded criterion and the smooth verdict.
+#[no_mangle]
+pub unsafe extern "C" fn ldb_success_probability_mixture(
+    client: *const ldb_client,
+    weights: *const f64,
+    means: *const f64,
+    covariances: *const f64,
+    components: usize,
+    dims: usize,
+    samples: u64,
+    out: *mut ldb_probability,
+) -> i32 {
+    guarded(|| {
+        if client.is_null() || out.is_null() {
+            return Err(bad("ldb_success_probability_mixture: null pointer"));
+        }
+        let overflow = || bad("ldb_success_probability_mixture: sizes overflow");
+        let mean_values = components.checked_mul(dims).ok_or_else(overflow)?;
+        let cov_values = mean_values.checked_mul(dims).ok_or_else(overflow)?;
+        let request = latticedb_client::mixture(
+            values(weights, components)?,
+            values(means, mean_values)?,
+            values(covariances, cov_values)?,
+            samples,
+        )
+        .map_err(failed)?;
+        let p = (*client)
+            .client
+            .success_probability(&request)
+            .map_err(failed)?;
+        *out = probability_to_c(&p);
+        Ok(())
+    })
+}
+
 /// The success probability of a weighted particle set: `count` particles of `dims`
 /// coordinates (row-major, physical units) and `count` weights (finite, not negative, not all
 /// 0), judged by `verdict` (an `LDB_VERDICT_` code) under the recorded criterion.

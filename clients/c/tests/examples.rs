@@ -190,6 +190,13 @@ fn check_cpp_extras(database: &Database, cpp: &str) {
         .map(hex_float)
         .collect();
     assert!((0.0..=1.0).contains(&f[0]), "{probability}");
+    // Two halves of the same Gaussian: its probability, bit for bit.
+    let mixture = cpp.lines().find(|l| l.starts_with("mixture")).unwrap();
+    assert_eq!(
+        hex_float(&mixture[8..]).to_bits(),
+        f[0].to_bits(),
+        "{mixture}"
+    );
     // To a standard error of 0.005: reached, with at least the first round's directions.
     let precise: Vec<&str> = cpp
         .lines()

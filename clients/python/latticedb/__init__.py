@@ -589,6 +589,49 @@ class Client:
         t = max(self.timeout_s, 10.0)
         return self._probability_result(self._request(send, t, resend_after_s=t).payload().contents)
 
+    def success_probability_mixture(
+        self, weights, means, covariances, samples=1 << 16, seed=0, verdict="smooth"
+    ):
+        """Success probability for a Gaussian mixture (a pose estimator's multi-modal
+        estimate): `weights` (n values, not negative, not all 0), `means` (n, K) and
+        `covariances` (n, K, K), physical units, at most `wire.MIXTURE_CAPACITY` components,
+        each integrated by quasi-Monte Carlo with its weight's share of `samples` points."""
+        w = np.asarray(weights, dtype=np.float64).ravel()
+        m = np.atleast_2d(np.asarray(means, dtype=np.float64))
+        n, k = m.shape
+        c = np.asarray(covariances, dtype=np.float64).reshape(-1, k, k) if m.size else None
+        if not 1 <= n <= wire.MIXTURE_CAPACITY or w.size != n or c is None or c.shape[0] != n:
+            raise ValueError(
+                f"a mixture needs 1 to {wire.MIXTURE_CAPACITY} components, each with a weight, "
+                f"a mean of K values and a K x K covariance (got {w.size} weights, means "
+                f"{m.shape}, covariances {None if c is None else c.shape})"
+            )
+        request = wire.ProbabilityRequest(
+            layout_version=wire.LAYOUT_VERSION,
+            dims=k,
+            density=wire.DENSITY["mixture"],
+            estimator=wire.ESTIMATOR["qmc"],
+            verdict=wire.verdict_code(verdict),
+            seed=seed,
+            samples=samples,
+            components=n,
+        )
+        for i in range(n):
+            request.weights[i] = w[i]
+            for j in range(k):
+                request.means[i * wire.MAX_DIMS + j] = m[i, j]
+            for j, v in enumerate(c[i].ravel()):
+                request.covariances[i * wire.MAX_DIMS * wire.MAX_DIMS + j] = v
+        send = self._send_copy(
+            "probability",
+            wire.ProbabilityRequest,
+            wire.ProbabilityResponse,
+            request,
+            self._probability_bell,
+        )
+        t = max(self.timeout_s, 10.0)
+        return self._probability_result(self._request(send, t, resend_after_s=t).payload().contents)
+
     @staticmethod
     def _probability_result(r):
         check_status(r.header)

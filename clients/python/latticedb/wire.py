@@ -13,6 +13,8 @@ NAME_BYTES = 64
 # Errors one BatchRequest carries at most; sample values one EmpiricalRequest carries at most.
 BATCH_CAPACITY = 512
 EMPIRICAL_CAPACITY = 4096
+# Gaussian components one ProbabilityRequest of the mixture density carries at most.
+MIXTURE_CAPACITY = 8
 
 STATUS = {
     0: "ok",
@@ -52,7 +54,7 @@ def verdict_code(verdict):
 
 
 # Density codes (`ProbabilityRequest.density`).
-DENSITY = {"gaussian": 0, "uniform_box": 1}
+DENSITY = {"gaussian": 0, "uniform_box": 1, "mixture": 2}
 # Estimator codes (`ProbabilityRequest.estimator`).
 ESTIMATOR = {"qmc": 0, "directional": 1}
 # Criterion kinds (`Criterion.kind`).
@@ -167,6 +169,11 @@ class ProbabilityRequest(ctypes.Structure):
         ("lower", ctypes.c_double * MAX_DIMS),
         ("upper", ctypes.c_double * MAX_DIMS),
         ("criterion", Criterion),
+        ("components", ctypes.c_uint32),
+        ("reserved", ctypes.c_uint32),
+        ("weights", ctypes.c_double * MIXTURE_CAPACITY),
+        ("means", ctypes.c_double * (MIXTURE_CAPACITY * MAX_DIMS)),
+        ("covariances", ctypes.c_double * (MIXTURE_CAPACITY * MAX_DIMS * MAX_DIMS)),
     ]
 
 

@@ -97,7 +97,7 @@ def test_every_mirrored_code_and_constant_matches_the_contract():
     symbols = {"dimensionless": "1", "metre": "m", "radian": "rad", "newton": "N"}
     assert wire.UNIT == {v: symbols[k] for k, v in codes["unit"].items()}
     constants = {c["name"]: c["value"] for c in contract["constants"]}
-    for name in ("LAYOUT_VERSION", "MAX_DIMS", "MAX_OUTPUTS", "NAME_BYTES", "BATCH_CAPACITY", "EMPIRICAL_CAPACITY"):
+    for name in ("LAYOUT_VERSION", "MAX_DIMS", "MAX_OUTPUTS", "NAME_BYTES", "BATCH_CAPACITY", "EMPIRICAL_CAPACITY", "MIXTURE_CAPACITY"):
         assert getattr(wire, name) == constants[name], name
     services = {s["kind"]: s for s in contract["services"]}
     # What the client opens: each kind with the types (and slice flag) it uses.
@@ -378,3 +378,29 @@ def test_a_weighted_particle_set_is_the_command_lines(served, tmp_path):
     for bad in (np.full(2500, -1.0), np.zeros(2500), np.full(3, 1.0)):
         with pytest.raises(ValueError):
             client.success_probability_empirical(x, weights=bad)
+
+
+def test_a_mixture_is_one_request_equal_to_the_command_line(served, tmp_path):
+    _, path, client = served
+    weights = [2.0, 1.0]
+    means = [[0.002, 0.0, 0.0], [-0.003, 0.001, 0.0]]
+    covariances = [np.eye(3) * 1e-4, np.diag([1e-4, 2e-4, 1e-4])]
+    p = client.success_probability_mixture(weights, means, covariances, samples=8192)
+    mix = tmp_path / "mix.json"
+    mix.write_text(
+        json.dumps(
+            [
+                {"weight": w, "mean": m, "cov": [float(v) for v in c.ravel()]}
+                for w, m, c in zip(weights, means, covariances)
+            ]
+        )
+    )
+    args = [BIN, "probability", str(path), "--json", "--mixture", str(mix), "--samples", "8192"]
+    want = json.loads(subprocess.run(args, check=True, capture_output=True).stdout)
+    assert p.probability == want["probability"]
+    assert p.standard_error == want["standard_error"]
+    with pytest.raises(ValueError):
+        client.success_probability_mixture([1.0] * 9, [[0.0] * 3] * 9, [np.eye(3)] * 9)
+    with pytest.raises(latticedb.DaemonError) as e:
+        client.success_probability_mixture([1.0, -1.0], means, covariances)
+    assert e.value.status == 6

@@ -342,7 +342,38 @@ def test_probability_walks_every_density_estimator_verdict_and_criterion(daemon)
     assert r.header.status == ok and r.probability == 1.0
     box.estimator = CODES["estimator"]["directional"]  # Gaussians only
     assert walker.call("probability", box).header.status == STATUS["bad_request"]
-    assert set(CODES["density"]) == {"gaussian", "uniform_box"}
+    assert set(CODES["density"]) == {"gaussian", "uniform_box", "mixture"}
+
+    # The mixture rule: components from `weights`, `means` and `covariances` (stride K, each
+    # component's block at c * MAX_DIMS and c * MAX_DIMS^2), normalised weights, each component
+    # with its share of the points. Two halves of the Gaussian at twice the points: its answer.
+    def mixture(halves=(0.5, 0.5), samples=1 << 13):
+        q = gaussian(0.5, samples=samples)
+        q.density = CODES["density"]["mixture"]
+        q.components = len(halves)
+        for c, w in enumerate(halves):
+            q.weights[c] = w
+            for i, s in enumerate(SCALES):
+                q.covariances[c * CONST["MAX_DIMS"] ** 2 + i * 4 + i] = (0.5 * s) ** 2
+        q.covariance[0] = math.nan  # ignored for a mixture
+        return q
+
+    single = walker.call("probability", gaussian(0.5))
+    r = walker.call("probability", mixture())
+    assert r.header.status == ok and r.probability == single.probability
+    r = walker.call("probability", mixture(halves=(3.0, 3.0)))  # weights are normalised
+    assert r.header.status == ok and r.probability == single.probability
+    too_many = mixture(halves=(1.0,) * 2)
+    too_many.components = CONST["MIXTURE_CAPACITY"] + 1
+    assert walker.call("probability", too_many).header.status == STATUS["over_limit"]
+    none = mixture()
+    none.components = 0
+    assert walker.call("probability", none).header.status == STATUS["over_limit"]
+    for halves, status in [((0.5, math.nan), "non_finite"), ((0.5, -0.5), "bad_request"), ((0.0, 0.0), "bad_request")]:
+        assert walker.call("probability", mixture(halves=halves)).header.status == STATUS[status], halves
+    flat = mixture()
+    flat.covariances[0] = 0.0
+    assert walker.call("probability", flat).header.status == STATUS["not_positive_definite"]
 
     def criterion(kind, required=0, forbidden=0, a=(), b=()):
         c = T["Criterion"](kind=CODES["criterion"][kind], required_flags=required, forbidden_flags=forbidden)

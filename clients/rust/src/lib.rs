@@ -48,5 +48,5 @@ pub use client::Client;
 pub use connection::RESEND_AFTER;
 pub use error::{shown, ClientError, IpcError};
 pub use latticedb_ipc_types::Status;
-pub use probability::{gaussian, gaussian_to, FIRST_SAMPLES};
+pub use probability::{gaussian, gaussian_to, mixture, FIRST_SAMPLES};
 pub use wait::{SPIN_FOR, YIELD_FOR};

@@ -267,6 +267,11 @@ pub fn gaussian(
         lower: [0.0; wire::MAX_DIMS],
         upper: [0.0; wire::MAX_DIMS],
         criterion: wire::Criterion::RECORDED,
+        components: 0,
+        reserved: 0,
+        weights: [0.0; wire::MIXTURE_CAPACITY],
+        means: [0.0; wire::MIXTURE_CAPACITY * wire::MAX_DIMS],
+        covariances: [0.0; wire::MIXTURE_CAPACITY * wire::MAX_DIMS * wire::MAX_DIMS],
     };
     request.mean[..k].copy_from_slice(mean);
     request.covariance[..k * k].copy_from_slice(covariance);
@@ -294,5 +299,45 @@ pub fn gaussian_to(
     let mut request = gaussian(mean, covariance, FIRST_SAMPLES)?;
     request.estimator = wire::estimator::DIRECTIONAL;
     request.standard_error = standard_error;
+    Ok(request)
+}
+
+/// A probability request for a Gaussian mixture (a pose estimator's multi-modal estimate):
+/// `weights` (n finite, non-negative values, not all 0; normalised by the daemon), `means`
+/// (n x K, row-major) and `covariances` (n matrices K x K row-major, one after the other),
+/// physical units, at most [`wire::MIXTURE_CAPACITY`] components, each integrated by
+/// quasi-Monte Carlo with `samples` points, smooth verdict, recorded criterion.
+pub fn mixture(
+    weights: &[f64],
+    means: &[f64],
+    covariances: &[f64],
+    samples: u64,
+) -> Result<wire::ProbabilityRequest, ClientError> {
+    let n = weights.len();
+    if n == 0 || n > wire::MIXTURE_CAPACITY || means.len() % n != 0 {
+        return Err(ClientError::BadInput(format!(
+            "a mixture needs 1 to {} components with a mean each (got {n} weights, {} mean \
+             values)",
+            wire::MIXTURE_CAPACITY,
+            means.len()
+        )));
+    }
+    let k = means.len() / n;
+    if k == 0 || k > wire::MAX_DIMS || covariances.len() != n * k * k {
+        return Err(ClientError::BadInput(format!(
+            "{n} components of {k} coordinates need {} covariance values (got {})",
+            n * k * k,
+            covariances.len()
+        )));
+    }
+    let mut request = gaussian(&means[..k], &covariances[..k * k], samples)?;
+    request.density = wire::density::MIXTURE;
+    request.components = n as u32;
+    for c in 0..n {
+        request.weights[c] = weights[c];
+        let (m, v) = (c * wire::MAX_DIMS, c * wire::MAX_DIMS * wire::MAX_DIMS);
+        request.means[m..m + k].copy_from_slice(&means[c * k..(c + 1) * k]);
+        request.covariances[v..v + k * k].copy_from_slice(&covariances[c * k * k..(c + 1) * k * k]);
+    }
     Ok(request)
 }
