@@ -4,6 +4,14 @@
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
+/// mimalloc, not the system allocator: the daemon's threads free what others allocated (a
+/// batch's request is freed on a pool thread), and glibc's `free` then takes the allocating
+/// thread's arena lock; a low-priority pool thread preempted while holding it would hold up
+/// the prediction thread's next allocation, whatever its priority. mimalloc frees across
+/// threads without a lock.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 mod cli;
 use cli::build::{build_command, BuildArgs};
 use cli::lattice::{lattice_command, LatticeArgs};

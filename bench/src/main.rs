@@ -11,6 +11,11 @@
 //! The servers it measures are child processes running this same binary with hidden
 //! subcommands (`serve-daemon`, `serve-floor`, `serve-uds`).
 
+/// The allocator of the `latticedb` binary (see its `main.rs`): the bench's daemon and its
+/// clients allocate as the real ones do.
+#[global_allocator]
+static ALLOCATOR: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 mod c_client;
 mod fingerprint;
 mod floor;
