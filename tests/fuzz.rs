@@ -123,7 +123,21 @@ fn every_request_handler_holds_against_arbitrary_and_forged_requests() {
     let (_, db) = common::written(dir.path(), "star.ldb", &common::coarse_star_3d().contents);
     let loaded = Loaded::new(db);
     let mut rng = ChaCha8Rng::seed_from_u64(2);
-    // Valid requests of every kind, to mutate.
+    let valid = valid_requests();
+    let mut cases = 0;
+    for _ in 0..40_000 {
+        // Pure noise, and valid requests with forged fields.
+        let noise: Vec<u8> = (0..rng.gen_range(0..2048)).map(|_| rng.gen()).collect();
+        fuzzing::requests(&loaded, &noise);
+        let base = &valid[rng.gen_range(0..valid.len())];
+        fuzzing::requests(&loaded, &mutate(&mut rng, &base[..base.len().min(4096)]));
+        cases += 2;
+    }
+    eprintln!("requests: {cases} inputs to every handler");
+}
+
+/// Valid requests of every kind, as bytes, to mutate.
+fn valid_requests() -> Vec<Vec<u8>> {
     let mut predict = wire::PredictRequest {
         layout_version: wire::LAYOUT_VERSION,
         dims: 3,
@@ -167,7 +181,7 @@ fn every_request_handler_holds_against_arbitrary_and_forged_requests() {
         1 << 12,
     )
     .unwrap();
-    let valid = [
+    vec![
         as_bytes(
             &predict as *const _ as *const u8,
             std::mem::size_of_val(&predict),
@@ -188,17 +202,7 @@ fn every_request_handler_holds_against_arbitrary_and_forged_requests() {
             &mixture as *const _ as *const u8,
             std::mem::size_of::<wire::ProbabilityRequest>(),
         ),
-    ];
-    let mut cases = 0;
-    for _ in 0..40_000 {
-        // Pure noise, and valid requests with forged fields.
-        let noise: Vec<u8> = (0..rng.gen_range(0..2048)).map(|_| rng.gen()).collect();
-        fuzzing::requests(&loaded, &noise);
-        let base = &valid[rng.gen_range(0..valid.len())];
-        fuzzing::requests(&loaded, &mutate(&mut rng, &base[..base.len().min(4096)]));
-        cases += 2;
-    }
-    eprintln!("requests: {cases} inputs to every handler");
+    ]
 }
 
 #[test]

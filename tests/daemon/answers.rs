@@ -310,6 +310,22 @@ fn connecting_to_an_unserved_database_is_a_clear_error() {
     }
 }
 
+/// `latticedb probability` with `density` (and a user criterion, 8192 samples) asked of the
+/// daemon by name and of its file, as JSON.
+fn served_and_local(daemon: &Daemon, density: &[&str]) -> (serde_json::Value, serde_json::Value) {
+    let criterion =
+        r#"{"bounds": {"box": {"lower": [-1, -0.001, -1, -1, -1], "upper": [1, 0.001, 1, 1, 1]}}}"#;
+    let run_with = |file: &str| -> serde_json::Value {
+        let mut a = vec!["probability", file, "--json", "--samples", "8192"];
+        a.extend(density);
+        a.extend(["--criterion", criterion]);
+        common::json(common::run(&a))
+    };
+    let served = run_with(&daemon.name);
+    assert_eq!(served["served_by"], "daemon");
+    (served, run_with(daemon.path.to_str().unwrap()))
+}
+
 #[test]
 fn the_command_line_asks_a_daemon_when_given_a_name() {
     let daemon = Daemon::start("place-2d-12.ldb", "cli", &[]);
@@ -327,28 +343,21 @@ fn the_command_line_asks_a_daemon_when_given_a_name() {
         })
         .collect();
     std::fs::write(&rows, text.join("\n")).unwrap();
-    let criterion =
-        r#"{"bounds": {"box": {"lower": [-1, -0.001, -1, -1, -1], "upper": [1, 0.001, 1, 1, 1]}}}"#;
-    let run_with = |file: &str, density: &[&str]| -> serde_json::Value {
-        let mut a = vec!["probability", file, "--json", "--samples", "8192"];
-        a.extend(density);
-        a.extend(["--criterion", criterion]);
-        common::json(common::run(&a))
-    };
-    let path = daemon.path.to_str().unwrap();
-    let gaussian = ["--sigma", "0.004,0.004"];
-    let served = run_with(&daemon.name, &gaussian);
-    let local = run_with(path, &gaussian);
-    assert_eq!(served["served_by"], "daemon");
+    let (served, local) = served_and_local(&daemon, &["--sigma", "0.004,0.004"]);
     assert_eq!(served["probability"], local["probability"]);
     assert_eq!(served["standard_error"], local["standard_error"]);
-    let empirical = ["--empirical", rows.to_str().unwrap()];
-    let served = run_with(&daemon.name, &empirical);
-    let local = run_with(path, &empirical);
-    assert_eq!(served["served_by"], "daemon");
+    let (served, local) = served_and_local(&daemon, &["--empirical", rows.to_str().unwrap()]);
     assert_eq!(served["samples"], 3000);
     assert_eq!(served["probability"], local["probability"]);
     assert_eq!(served["mass_beyond"], local["mass_beyond"]);
+    daemon.terminate();
+}
+
+#[test]
+fn the_command_line_sends_a_daemon_weighted_particles_in_chunks() {
+    let daemon = Daemon::start("place-2d-12.ldb", "clip", &[]);
+    daemon.connect();
+    let dir = tempfile::tempdir().unwrap();
     // A weighted particle set (a third of the weights 0, more rows than one chunk holds):
     // sent in chunks and combined by their sums of weights, as the library weighs the set.
     let particles = dir.path().join("particles.csv");
@@ -366,9 +375,7 @@ fn the_command_line_asks_a_daemon_when_given_a_name() {
         .collect();
     std::fs::write(&particles, text.join("\n")).unwrap();
     let weighted = ["--empirical", particles.to_str().unwrap(), "--weighted"];
-    let served = run_with(&daemon.name, &weighted);
-    let local = run_with(path, &weighted);
-    assert_eq!(served["served_by"], "daemon");
+    let (served, local) = served_and_local(&daemon, &weighted);
     assert_eq!(served["samples"], 3000);
     for field in ["probability", "standard_error", "mass_beyond"] {
         let (s, l) = (
@@ -381,6 +388,14 @@ fn the_command_line_asks_a_daemon_when_given_a_name() {
         );
     }
     assert!(local["probability"].as_f64().unwrap() > 0.0);
+    daemon.terminate();
+}
+
+#[test]
+fn the_command_line_sends_a_daemon_a_mixture() {
+    let daemon = Daemon::start("place-2d-12.ldb", "clim", &[]);
+    daemon.connect();
+    let dir = tempfile::tempdir().unwrap();
     // A Gaussian mixture: one request, answered as the library integrates it, bit for bit; more
     // components than a request holds are refused with the limit.
     let mix = dir.path().join("mix.json");
@@ -391,9 +406,7 @@ fn the_command_line_asks_a_daemon_when_given_a_name() {
     )
     .unwrap();
     let mixture = ["--mixture", mix.to_str().unwrap()];
-    let served = run_with(&daemon.name, &mixture);
-    let local = run_with(path, &mixture);
-    assert_eq!(served["served_by"], "daemon");
+    let (served, local) = served_and_local(&daemon, &mixture);
     assert_eq!(served["probability"], local["probability"]);
     assert_eq!(served["standard_error"], local["standard_error"]);
     let nine: Vec<String> = (0..9)
@@ -407,6 +420,14 @@ fn the_command_line_asks_a_daemon_when_given_a_name() {
         mix.to_str().unwrap(),
     ]));
     assert!(refused.contains("at most 8 fit a request"), "{refused}");
+    daemon.terminate();
+}
+
+#[test]
+fn the_command_line_asks_a_daemon_to_a_standard_error() {
+    let daemon = Daemon::start("place-2d-12.ldb", "clise", &[]);
+    daemon.connect();
+    let path = daemon.path.to_str().unwrap();
     // To a standard error: one request, which the daemon grows as `integrate_to` does here.
     let precise = |file: &str| {
         common::json(common::run(&[

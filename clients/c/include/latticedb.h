@@ -358,6 +358,66 @@ int32_t ldb_predict_batch_verdict(const ldb_client *client,
                                   ldb_prediction *out);
 
 /**
+ * Copies the message of the last failure on this thread into `buffer` (`length` bytes,
+ * NUL-terminated, cut if needed) and returns the message's full length in bytes. A null
+ * buffer or a length of 0 only returns the length.
+ */
+uintptr_t ldb_last_error(char *buffer, uintptr_t length);
+
+/**
+ * The text of a status code (a static NUL-terminated string).
+ */
+const char *ldb_status_text(int32_t status);
+
+/**
+ * Starts a local client of the database `name`, returning at once: it subscribes to the
+ * daemon's snapshots (a daemon started later is found, a restarted one followed) and keeps
+ * answering on the last generation it installed if the daemon stops. `timeout_ms` bounds each
+ * round trip it makes before its first snapshot. On success `*out` holds a handle to release
+ * with `ldb_local_close`.
+ */
+int32_t ldb_local_connect(const char *name, uint32_t timeout_ms, ldb_local **out);
+
+/**
+ * Releases a handle of `ldb_local_connect` (null is ignored); its thread ends.
+ */
+void ldb_local_close(ldb_local *local);
+
+/**
+ * Waits up to `limit_ms` for a first snapshot to be installed: `LDB_OK` once there is one,
+ * `LDB_TIMEOUT` otherwise (with the reason a snapshot was refused, if one was, in
+ * `ldb_last_error`). Predictions do not need it: they go through the daemon until then.
+ */
+int32_t ldb_local_wait(const ldb_local *local, uint32_t limit_ms);
+
+/**
+ * Where answers come from now: `*local` is 1 and `*generation` the installed generation when
+ * they are computed here, 0 and 0 while they go through the daemon.
+ */
+int32_t ldb_local_status(const ldb_local *local, uint32_t *is_local, uint64_t *generation);
+
+/**
+ * Predicts the outcome of one input error of `dims` coordinates (physical units), `success`
+ * by `verdict` (an `LDB_VERDICT_` code): the daemon's answer, bit for bit, computed here.
+ */
+int32_t ldb_local_predict(const ldb_local *local,
+                          const double *error,
+                          uintptr_t dims,
+                          uint32_t verdict,
+                          ldb_prediction *out);
+
+/**
+ * Predicts for `count` input errors of `dims` coordinates each (row-major, physical units),
+ * writing `count` predictions to `out`, every `success` by `verdict`, on this thread.
+ */
+int32_t ldb_local_predict_batch(const ldb_local *local,
+                                const double *errors,
+                                uintptr_t count,
+                                uintptr_t dims,
+                                uint32_t verdict,
+                                ldb_prediction *out);
+
+/**
  * The success probability for a Gaussian error density: `mean` (`dims` values) and covariance
  * (`dims` x `dims`, row-major), physical units, by quasi-Monte Carlo with `samples` points,
  * under the recorded success criterion and the smooth boundary verdict (the default of
@@ -423,66 +483,6 @@ int32_t ldb_success_probability_particles(const ldb_client *client,
                                           uintptr_t dims,
                                           uint32_t verdict,
                                           ldb_probability *out);
-
-/**
- * Copies the message of the last failure on this thread into `buffer` (`length` bytes,
- * NUL-terminated, cut if needed) and returns the message's full length in bytes. A null
- * buffer or a length of 0 only returns the length.
- */
-uintptr_t ldb_last_error(char *buffer, uintptr_t length);
-
-/**
- * The text of a status code (a static NUL-terminated string).
- */
-const char *ldb_status_text(int32_t status);
-
-/**
- * Starts a local client of the database `name`, returning at once: it subscribes to the
- * daemon's snapshots (a daemon started later is found, a restarted one followed) and keeps
- * answering on the last generation it installed if the daemon stops. `timeout_ms` bounds each
- * round trip it makes before its first snapshot. On success `*out` holds a handle to release
- * with `ldb_local_close`.
- */
-int32_t ldb_local_connect(const char *name, uint32_t timeout_ms, ldb_local **out);
-
-/**
- * Releases a handle of `ldb_local_connect` (null is ignored); its thread ends.
- */
-void ldb_local_close(ldb_local *local);
-
-/**
- * Waits up to `limit_ms` for a first snapshot to be installed: `LDB_OK` once there is one,
- * `LDB_TIMEOUT` otherwise (with the reason a snapshot was refused, if one was, in
- * `ldb_last_error`). Predictions do not need it: they go through the daemon until then.
- */
-int32_t ldb_local_wait(const ldb_local *local, uint32_t limit_ms);
-
-/**
- * Where answers come from now: `*local` is 1 and `*generation` the installed generation when
- * they are computed here, 0 and 0 while they go through the daemon.
- */
-int32_t ldb_local_status(const ldb_local *local, uint32_t *is_local, uint64_t *generation);
-
-/**
- * Predicts the outcome of one input error of `dims` coordinates (physical units), `success`
- * by `verdict` (an `LDB_VERDICT_` code): the daemon's answer, bit for bit, computed here.
- */
-int32_t ldb_local_predict(const ldb_local *local,
-                          const double *error,
-                          uintptr_t dims,
-                          uint32_t verdict,
-                          ldb_prediction *out);
-
-/**
- * Predicts for `count` input errors of `dims` coordinates each (row-major, physical units),
- * writing `count` predictions to `out`, every `success` by `verdict`, on this thread.
- */
-int32_t ldb_local_predict_batch(const ldb_local *local,
-                                const double *errors,
-                                uintptr_t count,
-                                uintptr_t dims,
-                                uint32_t verdict,
-                                ldb_prediction *out);
 
 #ifdef __cplusplus
 }  // extern "C"

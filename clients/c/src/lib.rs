@@ -20,7 +20,9 @@ use latticedb_client::{Client, ClientError};
 use latticedb_ipc_types as wire;
 
 mod local;
+mod probability;
 pub use local::*;
+pub use probability::*;
 
 /// Success.
 pub const LDB_OK: i32 = 0;
@@ -256,21 +258,6 @@ fn to_c(p: &latticedb_client::Prediction) -> ldb_prediction {
     }
 }
 
-fn probability_to_c(p: &latticedb_client::Probability) -> ldb_probability {
-    ldb_probability {
-        probability: p.probability,
-        standard_error: p.standard_error,
-        probability_conservative: p.probability_conservative,
-        probability_optimistic: p.probability_optimistic,
-        mass_beyond: p.mass_beyond,
-        samples: p.samples,
-        replicates: p.replicates,
-        estimator: p.estimator,
-        generation: p.generation,
-        instance: p.instance,
-    }
-}
-
 /// Connects to the daemon serving the database `name` (the file stem it serves), waiting up to
 /// `timeout_ms` for it. On success `*out` holds a handle to release with `ldb_close`.
 #[no_mangle]
@@ -422,177 +409,6 @@ pub unsafe extern "C" fn ldb_predict_batch_verdict(
         for (o, p) in out.iter_mut().zip(&answers) {
             *o = to_c(p);
         }
-        Ok(())
-    })
-}
-
-/// The success probability for a Gaussian error density: `mean` (`dims` values) and covariance
-/// (`dims` x `dims`, row-major), physical units, by quasi-Monte Carlo with `samples` points,
-/// under the recorded success criterion and the smooth boundary verdict (the default of
-/// probabilities).
-#[no_mangle]
-pub unsafe extern "C" fn ldb_success_probability(
-    client: *const ldb_client,
-    mean: *const f64,
-    covariance: *const f64,
-    dims: usize,
-    samples: u64,
-    out: *mut ldb_probability,
-) -> i32 {
-    guarded(|| {
-        if client.is_null() || out.is_null() {
-            return Err(bad("ldb_success_probability: null pointer"));
-        }
-        let mean = values(mean, dims)?;
-        let covariance = values(
-            covariance,
-            dims.checked_mul(dims)
-                .ok_or_else(|| bad("ldb_success_probability: dims overflows"))?,
-        )?;
-        let request = latticedb_client::gaussian(mean, covariance, samples).map_err(failed)?;
-        let p = (*client)
-            .client
-            .success_probability(&request)
-            .map_err(failed)?;
-        *out = probability_to_c(&p);
-        Ok(())
-    })
-}
-
-/// The success probability for a Gaussian error density (as `ldb_success_probability`) to a
-/// standard error of at most `standard_error`: the daemon integrates it directionally and adds
-/// directions until the estimate is that precise, in one round trip (`out->samples` says how
-/// many it used; `LDB_STATUS_OVER_LIMIT` if its maximum of samples is not enough).
-#[no_mangle]
-pub unsafe extern "C" fn ldb_success_probability_to(
-    client: *const ldb_client,
-    mean: *const f64,
-    covariance: *const f64,
-    dims: usize,
-    standard_error: f64,
-    out: *mut ldb_probability,
-) -> i32 {
-    guarded(|| {
-        if client.is_null() || out.is_null() {
-            return Err(bad("ldb_success_probability_to: null pointer"));
-        }
-        let mean = values(mean, dims)?;
-        let covariance = values(
-            covariance,
-            dims.checked_mul(dims)
-                .ok_or_else(|| bad("ldb_success_probability_to: dims overflows"))?,
-        )?;
-        let request =
-            latticedb_client::gaussian_to(mean, covariance, standard_error).map_err(failed)?;
-        let p = (*client)
-            .client
-            .success_probability(&request)
-            .map_err(failed)?;
-        *out = probability_to_c(&p);
-        Ok(())
-    })
-}
-
-/// The success probability of a measured error set: `count` errors of `dims` coordinates
-/// (row-major, physical units), judged by `verdict` (an `LDB_VERDICT_` code) under the
-/// recorded criterion.
-#[no_mangle]
-pub unsafe extern "C" fn ldb_success_probability_empirical(
-    client: *const ldb_client,
-    samples: *const f64,
-    count: usize,
-    dims: usize,
-    verdict: u32,
-    out: *mut ldb_probability,
-) -> i32 {
-    guarded(|| {
-        if client.is_null() || out.is_null() {
-            return Err(bad("ldb_success_probability_empirical: null pointer"));
-        }
-        let expected = (*client).client.described().dims;
-        if dims != expected {
-            return Err(bad(&format!(
-                "ldb_success_probability_empirical: {dims} coordinates per error, the database has {expected}"
-            )));
-        }
-        let total = count
-            .checked_mul(dims)
-            .ok_or_else(|| bad("ldb_success_probability_empirical: count x dims overflows"))?;
-        let samples = values(samples, total)?;
-        let p = (*client)
-            .client
-            .success_probability_empirical(samples, verdict, &wire::Criterion::RECORDED)
-            .map_err(failed)?;
-        *out = probability_to_c(&p);
-        Ok(())
-    })
-}
-
-/// The success probability for a Gaussian mixture of `components` (at most 8): `weights`
-/// (`components` values, not negative, not all 0), `means` (`components` x `dims`, row-major)
-/// and `covariances` (`components` matrices `dims` x `dims`, row-major, one after the other),
-/// physical units, each component by quasi-Monte Carlo with `samples` points, under the
-/// recorded criterion and the smooth verdict.
-#[no_mangle]
-pub unsafe extern "C" fn ldb_success_probability_mixture(
-    client: *const ldb_client,
-    weights: *const f64,
-    means: *const f64,
-    covariances: *const f64,
-    components: usize,
-    dims: usize,
-    samples: u64,
-    out: *mut ldb_probability,
-) -> i32 {
-    guarded(|| {
-        if client.is_null() || out.is_null() {
-            return Err(bad("ldb_success_probability_mixture: null pointer"));
-        }
-        let overflow = || bad("ldb_success_probability_mixture: sizes overflow");
-        let mean_values = components.checked_mul(dims).ok_or_else(overflow)?;
-        let cov_values = mean_values.checked_mul(dims).ok_or_else(overflow)?;
-        let request = latticedb_client::mixture(
-            values(weights, components)?,
-            values(means, mean_values)?,
-            values(covariances, cov_values)?,
-            samples,
-        )
-        .map_err(failed)?;
-        let p = (*client)
-            .client
-            .success_probability(&request)
-            .map_err(failed)?;
-        *out = probability_to_c(&p);
-        Ok(())
-    })
-}
-
-/// The success probability of a weighted particle set: `count` particles of `dims`
-/// coordinates (row-major, physical units) and `count` weights (finite, not negative, not all
-/// 0), judged by `verdict` (an `LDB_VERDICT_` code) under the recorded criterion.
-#[no_mangle]
-pub unsafe extern "C" fn ldb_success_probability_particles(
-    client: *const ldb_client,
-    samples: *const f64,
-    weights: *const f64,
-    count: usize,
-    dims: usize,
-    verdict: u32,
-    out: *mut ldb_probability,
-) -> i32 {
-    guarded(|| {
-        if client.is_null() || out.is_null() {
-            return Err(bad("ldb_success_probability_particles: null pointer"));
-        }
-        let total = count
-            .checked_mul(dims)
-            .ok_or_else(|| bad("ldb_success_probability_particles: count x dims overflows"))?;
-        let (samples, weights) = (values(samples, total)?, values(weights, count)?);
-        let p = (*client)
-            .client
-            .success_probability_particles(samples, weights, verdict, &wire::Criterion::RECORDED)
-            .map_err(failed)?;
-        *out = probability_to_c(&p);
         Ok(())
     })
 }
