@@ -252,4 +252,14 @@ fn a_requested_standard_error_is_reached() {
             Err(IntegrateError::BadStandardError(_))
         ));
     }
+    // A standard error no count within the limit can reach is refused after the first round,
+    // not computed up to the limit: the error names the first round's count.
+    for density in [&gaussian, &boxed] {
+        match integrate_to(&p, density, &params, 1e-300) {
+            Err(IntegrateError::StandardErrorNotReached { samples, .. }) => {
+                assert_eq!(samples, params.samples, "refused after the first round")
+            }
+            other => panic!("{other:?}"),
+        }
+    }
 }

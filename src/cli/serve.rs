@@ -172,7 +172,14 @@ pub(crate) fn ipc_layout_command(args: &IpcLayoutArgs) -> Result<()> {
                 payload(&s.request),
                 payload(&s.response)
             ),
-            None => outln!("  {:<44} event (doorbell)", s.name),
+            None => match &s.publishes {
+                Some(sample) => outln!(
+                    "  {:<44} publish-subscribe, publishes {}",
+                    s.name,
+                    payload(&Some(sample.clone()))
+                ),
+                None => outln!("  {:<44} event (doorbell)", s.name),
+            },
         }
     }
     for set in &contract.codes {

@@ -38,6 +38,7 @@ mod tally;
 pub use density::{Density, Gaussian, MAX_COMPONENTS};
 pub use precision::{
     integrate_to, integrate_to_at_most, next_samples, precision_estimator, FIRST_SAMPLES,
+    UNREACHABLE_FACTOR,
 };
 pub use quantile::normal_quantile;
 
@@ -170,10 +171,11 @@ pub enum IntegrateError {
     /// A requested standard error that is not a positive number.
     #[error("a standard error of {0} was requested; give a positive number such as 0.001")]
     BadStandardError(f64),
-    /// The largest sample count did not reach the requested standard error.
+    /// The largest sample count did not reach the requested standard error, or would not:
+    /// the last estimate's error asks for more than [`UNREACHABLE_FACTOR`] times the most.
     #[error(
-        "a standard error of {asked} was requested, but {samples} samples (the most accepted) \
-         reached only {reached}; ask for less precision"
+        "a standard error of {asked:.3e} was requested, but {samples} samples reached only \
+         {reached:.3e}, and the most accepted cannot reach it; ask for less precision"
     )]
     StandardErrorNotReached {
         /// Requested.

@@ -88,6 +88,11 @@ pub fn precision_estimator(density: &Density, asked: Estimator) -> Estimator {
     }
 }
 
+/// How many times the most samples a round's standard error may ask for and still be tried
+/// (the error falls at least as `1 / sqrt(n)`; the factor leaves room for estimates that
+/// scatter).
+pub const UNREACHABLE_FACTOR: f64 = 4.0;
+
 /// The sample count of the next round of a precision run whose estimate with `samples`
 /// reached `reached` where `asked` was asked: the error falls at least as `1 / sqrt(n)`, so the
 /// count grows by the square of their ratio and a tenth more for the scatter of the estimate,
@@ -99,14 +104,18 @@ pub fn next_samples(
     asked: f64,
     max_samples: usize,
 ) -> Result<usize, IntegrateError> {
-    if samples >= max_samples || !reached.is_finite() {
+    let factor = (1.1 * (reached / asked).powi(2)).max(2.0);
+    // A count the error asks for beyond a few times the most is not tried: the rounds would
+    // compute up to the most and fail all the same (a standard error of 1e-300 would take
+    // minutes).
+    let unreachable = samples as f64 * factor > UNREACHABLE_FACTOR * max_samples as f64;
+    if samples >= max_samples || !reached.is_finite() || unreachable {
         return Err(IntegrateError::StandardErrorNotReached {
             asked,
             reached,
             samples,
         });
     }
-    let factor = (1.1 * (reached / asked).powi(2)).max(2.0);
     let next = (samples as f64 * factor).min(max_samples as f64);
     Ok((next as usize).next_power_of_two().min(max_samples))
 }

@@ -171,8 +171,9 @@ pub(super) const CONVENTIONS: &[Rule] = &[
                with the directional estimator and a box with QMC (the request's `estimator` is \
                then not used; the response's says which ran), starting from `samples` and \
                growing the count until the estimate is that precise, within its maximum of \
-               samples (status 5 if the maximum is not enough); the response's `samples` is the \
-               count used. A NaN or infinite value is status 2, a negative one status 6.",
+               samples (status 5 if the maximum is not enough, at once when a round's error \
+               asks for more than 4 times the maximum); the response's `samples` is the count \
+               used. A NaN or infinite value is status 2, a negative one status 6.",
     },
     Rule {
         name: "batch",
