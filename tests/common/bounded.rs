@@ -17,7 +17,8 @@ pub struct Bounded {
     pub code: Option<i32>,
     /// Its standard error.
     pub stderr: String,
-    /// Its peak resident memory, kilobytes (the kernel's `ru_maxrss`).
+    /// Its peak resident memory, kilobytes (the kernel's `ru_maxrss`, or the child's own
+    /// `VmHWM` where that may be the test process's: see [`bounded`]).
     pub max_rss_kb: i64,
     /// How long it ran.
     pub elapsed: Duration,
@@ -64,6 +65,13 @@ pub fn bounded<S: AsRef<OsStr>>(args: &[S], stdin: Option<Stdio>, limit: Duratio
         .spawn()
         .unwrap();
     let pid = child.id() as libc::pid_t;
+    // The kernel's `ru_maxrss` counts the memory the child had before its exec, and a child
+    // spawned with vfork or forked shares or copies this test process's: a parallel test that
+    // needs a few hundred megabytes then shows in every child. So the child's own peak is
+    // also read from /proc (after its exec), and used where `ru_maxrss` is no more than this
+    // process's own peak.
+    let inherited = high_water_kb(std::process::id() as libc::pid_t).unwrap_or(i64::MAX);
+    let mut own_peak = 0;
     let started = Instant::now();
     let mut timed_out = false;
     // Reaped here with wait4(2), which gives this child's own resource use (its peak memory).
@@ -73,6 +81,9 @@ pub fn bounded<S: AsRef<OsStr>>(args: &[S], stdin: Option<Stdio>, limit: Duratio
         let reaped = unsafe { libc::wait4(pid, &mut status, libc::WNOHANG, &mut usage) };
         if reaped == pid {
             break;
+        }
+        if let Some(kb) = high_water_kb(pid) {
+            own_peak = own_peak.max(kb);
         }
         if started.elapsed() > limit && !timed_out {
             timed_out = true;
@@ -84,7 +95,11 @@ pub fn bounded<S: AsRef<OsStr>>(args: &[S], stdin: Option<Stdio>, limit: Duratio
     drop(child);
     let elapsed = started.elapsed();
     let code = libc::WIFEXITED(status).then(|| libc::WEXITSTATUS(status));
-    let max_rss_kb = usage.ru_maxrss;
+    let max_rss_kb = if usage.ru_maxrss <= inherited {
+        own_peak
+    } else {
+        usage.ru_maxrss
+    };
     std::thread::sleep(Duration::from_millis(100));
     // SAFETY: signal 0 only asks whether any process of the group is alive.
     let left_behind = unsafe { libc::kill(-pid, 0) } == 0;
@@ -100,4 +115,12 @@ pub fn bounded<S: AsRef<OsStr>>(args: &[S], stdin: Option<Stdio>, limit: Duratio
         timed_out,
         left_behind,
     }
+}
+
+/// The peak resident memory of process `pid` (`VmHWM` of /proc/PID/status), kilobytes; `None`
+/// once it has exited.
+fn high_water_kb(pid: libc::pid_t) -> Option<i64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
 }
