@@ -248,20 +248,12 @@ impl Phase {
 
 /// Gives the calling thread real-time priority `priority` (`SCHED_FIFO`), if given.
 fn set_fifo(priority: Option<u8>) -> Result<()> {
-    let Some(priority) = priority else {
-        return Ok(());
-    };
-    let param = libc::sched_param {
-        sched_priority: priority.into(),
-    };
-    // SAFETY: sched_setscheduler(0, ..) changes the calling thread's policy, reading `param`.
-    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
-        anyhow::bail!(
-            "real-time priority {priority} for the bench's client: {} (needs CAP_SYS_NICE)",
-            std::io::Error::last_os_error()
-        );
+    match priority {
+        Some(priority) => latticedb::daemon::set_fifo(priority).map_err(|why| {
+            anyhow::anyhow!("real-time priority {priority} for the bench's client: {why}")
+        }),
+        None => Ok(()),
     }
-    Ok(())
 }
 
 /// Back to the normal policy after [`set_fifo`], so that the bench's bookkeeping between
@@ -269,7 +261,7 @@ fn set_fifo(priority: Option<u8>) -> Result<()> {
 fn reset_policy(priority: Option<u8>) {
     if priority.is_some() {
         let param = libc::sched_param { sched_priority: 0 };
-        // SAFETY: as in set_fifo.
+        // SAFETY: sched_setscheduler(0, ..) changes the calling thread's policy, reading `param`.
         unsafe { libc::sched_setscheduler(0, libc::SCHED_OTHER, &param) };
     }
 }

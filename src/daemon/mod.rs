@@ -47,6 +47,7 @@ mod watch;
 
 pub use answers::Loaded;
 use ports::Role;
+pub use realtime::set_fifo;
 
 use crate::db::Database;
 

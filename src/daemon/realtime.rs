@@ -46,8 +46,10 @@ pub(super) fn apply(role: Role, config: &DaemonConfig) -> Result<(), DaemonError
     }
 }
 
-/// `SCHED_FIFO` at `priority` for the calling thread, or why not (with a hint).
-fn set_fifo(priority: u8) -> Result<(), String> {
+/// `SCHED_FIFO` at `priority` for the calling thread, or why not (with a hint). Public for
+/// the threads of a client that would run as the daemon's prediction thread does (the bench's
+/// paced client).
+pub fn set_fifo(priority: u8) -> Result<(), String> {
     let param = libc::sched_param {
         sched_priority: i32::from(priority),
     };

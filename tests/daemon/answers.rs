@@ -483,11 +483,8 @@ fn a_realtime_daemon_answers_at_its_priority_or_says_what_it_needs() {
         args.extend(extra);
         common::bounded(&args, None, Duration::from_secs(20)).refused(expected, 200);
     }
-    let trial = std::thread::spawn(|| {
-        let param = libc::sched_param { sched_priority: 10 };
-        // SAFETY: sched_setscheduler(0, ..) on this short-lived thread, reading `param`.
-        unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) == 0 }
-    });
+    // A short-lived thread of this test tries the priority the daemon will ask for.
+    let trial = std::thread::spawn(|| latticedb::daemon::set_fifo(10).is_ok());
     if !trial.join().unwrap() {
         let args = ["serve", common::s(&file), "--realtime-priority", "10"];
         common::bounded(&args, None, Duration::from_secs(20)).refused("CAP_SYS_NICE", 200);

@@ -34,7 +34,7 @@ pub fn cost(db: &Database, client: &latticedb_client::Client) -> Result<Value> {
     };
     // Rounds alternate a pass of predictions, a run in process and one through the daemon, so
     // that the ratios compare times of the same moments of a drifting host.
-    let request = served_request(&sigma, params.samples)?;
+    let request = served_request(&sigma)?;
     let (mut prediction, mut local, mut served) = (Vec::new(), Vec::new(), Vec::new());
     let (mut local_ratio, mut served_ratio) = (Vec::new(), Vec::new());
     let (mut answer, mut served_answer) = (None, None);
@@ -89,15 +89,16 @@ fn in_process(
     Ok((started.elapsed().as_secs_f64(), answer))
 }
 
-/// The daemon's request: the centred Gaussian, smooth, to [`STANDARD_ERROR`] from `first`
-/// directions (`ProbabilityRequest.standard_error`: the daemon grows them itself).
-fn served_request(sigma: &[f64], first: usize) -> Result<wire::ProbabilityRequest> {
+/// The daemon's request: the centred Gaussian, smooth (the client's default), to
+/// [`STANDARD_ERROR`] from the same first directions as in process
+/// (`ProbabilityRequest.standard_error`: the daemon grows them itself).
+fn served_request(sigma: &[f64]) -> Result<wire::ProbabilityRequest> {
     let covariance = super::probability::diagonal_covariance(sigma);
-    let mut request =
-        latticedb_client::gaussian_to(&vec![0.0; sigma.len()], &covariance, STANDARD_ERROR)?;
-    request.samples = first as u64;
-    request.verdict = wire::verdict::SMOOTH;
-    Ok(request)
+    Ok(latticedb_client::gaussian_to(
+        &vec![0.0; sigma.len()],
+        &covariance,
+        STANDARD_ERROR,
+    )?)
 }
 
 /// One timed precision run through the daemon (one request, which the daemon answers to the

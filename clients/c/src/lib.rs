@@ -200,8 +200,11 @@ fn code(error: &ClientError) -> i32 {
     }
 }
 
+/// A status code and its message.
+type Failure = (i32, String);
+
 /// Runs `body`, turning its error or panic into a status code and a message.
-fn guarded(body: impl FnOnce() -> Result<(), (i32, String)>) -> i32 {
+fn guarded(body: impl FnOnce() -> Result<(), Failure>) -> i32 {
     match catch_unwind(AssertUnwindSafe(body)) {
         Ok(Ok(())) => LDB_OK,
         Ok(Err((status, message))) => {
@@ -215,16 +218,16 @@ fn guarded(body: impl FnOnce() -> Result<(), (i32, String)>) -> i32 {
     }
 }
 
-fn failed(error: ClientError) -> (i32, String) {
+fn failed(error: ClientError) -> Failure {
     (code(&error), error.to_string())
 }
 
-fn bad(message: &str) -> (i32, String) {
+fn bad(message: &str) -> Failure {
     (LDB_BAD_INPUT, message.to_string())
 }
 
 /// `count` values at `data` (an empty slice for a count of 0).
-unsafe fn values<'a>(data: *const f64, count: usize) -> Result<&'a [f64], (i32, String)> {
+unsafe fn values<'a>(data: *const f64, count: usize) -> Result<&'a [f64], Failure> {
     if count == 0 {
         return Ok(&[]);
     }
@@ -232,6 +235,27 @@ unsafe fn values<'a>(data: *const f64, count: usize) -> Result<&'a [f64], (i32, 
         return Err(bad("a null pointer for a non-empty array"));
     }
     Ok(std::slice::from_raw_parts(data, count))
+}
+
+/// `count` rows of `dims` values at `data`, for the call named `what`.
+unsafe fn rows<'a>(
+    what: &str,
+    data: *const f64,
+    count: usize,
+    dims: usize,
+) -> Result<&'a [f64], Failure> {
+    let total = count
+        .checked_mul(dims)
+        .ok_or_else(|| bad(&format!("{what}: count x dims overflows")))?;
+    values(data, total)
+}
+
+/// Writes `answers` to the `answers.len()` predictions at `out`.
+unsafe fn write_predictions(out: *mut ldb_prediction, answers: &[latticedb_client::Prediction]) {
+    let out = std::slice::from_raw_parts_mut(out, answers.len());
+    for (o, p) in out.iter_mut().zip(answers) {
+        *o = to_c(p);
+    }
 }
 
 fn to_c(p: &latticedb_client::Prediction) -> ldb_prediction {
@@ -391,24 +415,18 @@ pub unsafe extern "C" fn ldb_predict_batch_verdict(
         if client.is_null() || (count > 0 && out.is_null()) {
             return Err(bad("ldb_predict_batch: null pointer"));
         }
-        let total = count
-            .checked_mul(dims)
-            .ok_or_else(|| bad("ldb_predict_batch: count x dims overflows"))?;
+        let errors = rows("ldb_predict_batch", errors, count, dims)?;
         let expected = (*client).client.described().dims;
         if dims != expected {
             return Err(bad(&format!(
                 "ldb_predict_batch: {dims} coordinates per error, the database has {expected}"
             )));
         }
-        let errors = values(errors, total)?;
         let answers = (*client)
             .client
             .predict_batch_with(errors, verdict)
             .map_err(failed)?;
-        let out = std::slice::from_raw_parts_mut(out, count);
-        for (o, p) in out.iter_mut().zip(&answers) {
-            *o = to_c(p);
-        }
+        write_predictions(out, &answers);
         Ok(())
     })
 }

@@ -7,7 +7,9 @@ use std::time::Duration;
 
 use latticedb::local::{LocalClient, LocalStatus};
 
-use crate::{bad, failed, guarded, ldb_prediction, to_c, values, LDB_TIMEOUT};
+use crate::{
+    bad, failed, guarded, ldb_prediction, rows, to_c, values, write_predictions, LDB_TIMEOUT,
+};
 
 /// A local client of one database: its own copy of the daemon's current generation, kept
 /// current by a thread of its own. Used by the thread that connected it.
@@ -132,10 +134,7 @@ pub unsafe extern "C" fn ldb_local_predict_batch(
         if local.is_null() || (count > 0 && out.is_null()) {
             return Err(bad("ldb_local_predict_batch: null pointer"));
         }
-        let total = count
-            .checked_mul(dims)
-            .ok_or_else(|| bad("ldb_local_predict_batch: count x dims overflows"))?;
-        let errors = values(errors, total)?;
+        let errors = rows("ldb_local_predict_batch", errors, count, dims)?;
         let answers = (*local)
             .client
             .predict_batch_with(errors, verdict)
@@ -146,10 +145,7 @@ pub unsafe extern "C" fn ldb_local_predict_batch(
                  database's dimension"
             )));
         }
-        let out = std::slice::from_raw_parts_mut(out, count);
-        for (o, p) in out.iter_mut().zip(&answers) {
-            *o = to_c(p);
-        }
+        write_predictions(out, &answers);
         Ok(())
     })
 }

@@ -1,13 +1,12 @@
 //! Success probabilities in C: a Gaussian (to a sample count or a standard error), a Gaussian
 //! mixture, a measured error set and a weighted particle set, each asked of the daemon.
 
-use crate::{bad, failed, guarded, ldb_client, ldb_probability, values};
-
-/// A status code and its message.
-type Failure = (i32, String);
+use latticedb_client::{ClientError, Probability};
 use latticedb_ipc_types as wire;
 
-fn probability_to_c(p: &latticedb_client::Probability) -> ldb_probability {
+use crate::{bad, failed, guarded, ldb_client, ldb_probability, rows, values, Failure};
+
+fn probability_to_c(p: &Probability) -> ldb_probability {
     ldb_probability {
         probability: p.probability,
         standard_error: p.standard_error,
@@ -35,17 +34,20 @@ unsafe fn gaussian_values<'a>(
     Ok((values(mean, dims)?, values(covariance, squared)?))
 }
 
-/// Asks `client` for the probability of `request` and writes the answer to `out`.
-unsafe fn answer(
+/// Asks `client` for the probability of `request`, or says why the request could not be made.
+unsafe fn ask(
     client: *const ldb_client,
-    request: Result<wire::ProbabilityRequest, latticedb_client::ClientError>,
+    request: Result<wire::ProbabilityRequest, ClientError>,
+) -> Result<Probability, ClientError> {
+    (*client).client.success_probability(&request?)
+}
+
+/// Writes the answer to `out`.
+unsafe fn answer(
     out: *mut ldb_probability,
+    answered: Result<Probability, ClientError>,
 ) -> Result<(), Failure> {
-    let p = (*client)
-        .client
-        .success_probability(&request.map_err(failed)?)
-        .map_err(failed)?;
-    *out = probability_to_c(&p);
+    *out = probability_to_c(&answered.map_err(failed)?);
     Ok(())
 }
 
@@ -68,11 +70,8 @@ pub unsafe extern "C" fn ldb_success_probability(
         }
         let (mean, covariance) =
             gaussian_values("ldb_success_probability", mean, covariance, dims)?;
-        answer(
-            client,
-            latticedb_client::gaussian(mean, covariance, samples),
-            out,
-        )
+        let request = latticedb_client::gaussian(mean, covariance, samples);
+        answer(out, ask(client, request))
     })
 }
 
@@ -95,11 +94,8 @@ pub unsafe extern "C" fn ldb_success_probability_to(
         }
         let (mean, covariance) =
             gaussian_values("ldb_success_probability_to", mean, covariance, dims)?;
-        answer(
-            client,
-            latticedb_client::gaussian_to(mean, covariance, standard_error),
-            out,
-        )
+        let request = latticedb_client::gaussian_to(mean, covariance, standard_error);
+        answer(out, ask(client, request))
     })
 }
 
@@ -125,16 +121,14 @@ pub unsafe extern "C" fn ldb_success_probability_empirical(
                 "ldb_success_probability_empirical: {dims} coordinates per error, the database has {expected}"
             )));
         }
-        let total = count
-            .checked_mul(dims)
-            .ok_or_else(|| bad("ldb_success_probability_empirical: count x dims overflows"))?;
-        let samples = values(samples, total)?;
-        let p = (*client)
-            .client
-            .success_probability_empirical(samples, verdict, &wire::Criterion::RECORDED)
-            .map_err(failed)?;
-        *out = probability_to_c(&p);
-        Ok(())
+        let samples = rows("ldb_success_probability_empirical", samples, count, dims)?;
+        let criterion = wire::Criterion::RECORDED;
+        answer(
+            out,
+            (*client)
+                .client
+                .success_probability_empirical(samples, verdict, &criterion),
+        )
     })
 }
 
@@ -167,7 +161,7 @@ pub unsafe extern "C" fn ldb_success_probability_mixture(
             values(covariances, cov_values)?,
             samples,
         );
-        answer(client, request, out)
+        answer(out, ask(client, request))
     })
 }
 
@@ -188,15 +182,14 @@ pub unsafe extern "C" fn ldb_success_probability_particles(
         if client.is_null() || out.is_null() {
             return Err(bad("ldb_success_probability_particles: null pointer"));
         }
-        let total = count
-            .checked_mul(dims)
-            .ok_or_else(|| bad("ldb_success_probability_particles: count x dims overflows"))?;
-        let (samples, weights) = (values(samples, total)?, values(weights, count)?);
-        let p = (*client)
-            .client
-            .success_probability_particles(samples, weights, verdict, &wire::Criterion::RECORDED)
-            .map_err(failed)?;
-        *out = probability_to_c(&p);
-        Ok(())
+        let samples = rows("ldb_success_probability_particles", samples, count, dims)?;
+        let weights = values(weights, count)?;
+        let criterion = wire::Criterion::RECORDED;
+        answer(
+            out,
+            (*client)
+                .client
+                .success_probability_particles(samples, weights, verdict, &criterion),
+        )
     })
 }

@@ -105,7 +105,7 @@ impl Client {
         }
         // Particles of weight 0 count for nothing: they are not sent (so that no chunk is all
         // zeros, which the daemon refuses).
-        let (mut interleaved, mut kept) = (Vec::with_capacity(rows * (k + 1)), Vec::new());
+        let mut interleaved = Vec::with_capacity(rows * (k + 1));
         for (x, w) in samples
             .chunks_exact(k)
             .zip(weights)
@@ -113,22 +113,16 @@ impl Client {
         {
             interleaved.extend_from_slice(x);
             interleaved.push(*w);
-            kept.push(*w);
         }
         let mut parts: Vec<(f64, Probability)> = Vec::new();
-        let mut offset = 0;
         self.send_chunks(
             &interleaved,
             k + 1,
             true,
             verdict,
             criterion,
-            |part, rows| {
-                let total: f64 = kept[offset..offset + rows]
-                    .iter()
-                    .map(|w| w / largest)
-                    .sum();
-                offset += rows;
+            |part, chunk| {
+                let total = chunk.chunks_exact(k + 1).map(|r| r[k] / largest).sum();
                 parts.push((total, part));
             },
         )?;
@@ -145,7 +139,8 @@ impl Client {
     }
 
     /// Sends `values` (rows of `row` values) in chunks of at most
-    /// [`wire::EMPIRICAL_CAPACITY`] values, handing each answer and its row count to `each`.
+    /// [`wire::EMPIRICAL_CAPACITY`] values, handing each answer and the chunk it answers to
+    /// `each`.
     fn send_chunks(
         &self,
         values: &[f64],
@@ -153,7 +148,7 @@ impl Client {
         weighted: bool,
         verdict: u32,
         criterion: &wire::Criterion,
-        mut each: impl FnMut(Probability, usize),
+        mut each: impl FnMut(Probability, &[f64]),
     ) -> Result<(), ClientError> {
         let timeout = self.timeout.max(Duration::from_secs(10));
         let per_chunk = (wire::EMPIRICAL_CAPACITY / row) * row;
@@ -192,7 +187,7 @@ impl Client {
                         .map(|r| *r.payload()))
                 },
             )?;
-            each(Probability::from_wire(&r)?, chunk.len() / row);
+            each(Probability::from_wire(&r)?, chunk);
         }
         Ok(())
     }
